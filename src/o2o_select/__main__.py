@@ -1,0 +1,5 @@
+import sys
+
+from o2o_select.cli import main
+
+sys.exit(main())

@@ -1,0 +1,1 @@
+"""The decision core: knows nothing of torch or gymnasium."""

@@ -1,0 +1,111 @@
+"""The world a strategy acts on: a recorded curve bank or live candidates.
+
+An :class:`Arena` owns the candidates and the :class:`~o2o_select.core.ledger.BudgetLedger`.
+Its two online operations -- fine-tune one iteration, evaluate for ``steps``
+transitions -- charge the ledger *first* and only then do the work, so no code
+path can spend more than the budget.  Subclasses implement ``_finetune`` and
+``_evaluate``: :class:`o2o_select.core.bank.BankArena` replays a curve bank,
+the RL backend's live arena runs d3rlpy.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+from o2o_select.core.errors import O2OError, OracleUnavailableError
+from o2o_select.core.ledger import BudgetLedger
+
+
+@dataclass(frozen=True)
+class CandidateInfo:
+    """What a strategy may know about a pretrained candidate before going online."""
+
+    index: int
+    name: str
+    ope: float
+    algo: str = ""
+    hparams: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """Result of one online evaluation of ``pi^i_j``.
+
+    ``estimate`` is the mean return of the episodes used; ``n_episodes`` how many.
+    """
+
+    candidate: int
+    checkpoint: int
+    estimate: float
+    n_episodes: int
+    steps: int
+
+
+class Arena(ABC):
+    """Candidates plus a ledger; the only door to online interaction."""
+
+    def __init__(
+        self,
+        candidates: Sequence[CandidateInfo],
+        behavior_value: float,
+        finetune_steps: int,
+        eval_steps: int,
+        ledger: BudgetLedger,
+    ) -> None:
+        if not candidates:
+            raise O2OError("an arena needs at least one candidate")
+        self.candidates = list(candidates)
+        self.behavior_value = float(behavior_value)
+        self.finetune_steps = int(finetune_steps)
+        self.eval_steps = int(eval_steps)
+        self.ledger = ledger
+        self._checkpoint = [0] * len(self.candidates)
+
+    # -- state --------------------------------------------------------------
+    @property
+    def n_candidates(self) -> int:
+        return len(self.candidates)
+
+    def checkpoint(self, i: int) -> int:
+        """How many fine-tuning iterations candidate ``i`` has had."""
+        return self._checkpoint[i]
+
+    # -- online operations (charged) ----------------------------------------
+    def finetune(self, i: int) -> int:
+        """Fine-tune candidate ``i`` for one iteration; return its new checkpoint index."""
+        c = self.candidates[i]
+        self.ledger.charge("finetune", self.finetune_steps, c.name, self._checkpoint[i] + 1)
+        self._finetune(i)
+        self._checkpoint[i] += 1
+        return self._checkpoint[i]
+
+    def evaluate(self, i: int, steps: int | None = None) -> Evaluation:
+        """Evaluate candidate ``i`` at its current checkpoint for ``steps`` transitions."""
+        steps = self.eval_steps if steps is None else int(steps)
+        c = self.candidates[i]
+        j = self._checkpoint[i]
+        self.ledger.charge("evaluate", steps, c.name, j)
+        estimate, n_episodes = self._evaluate(i, j, steps)
+        return Evaluation(i, j, float(estimate), int(n_episodes), steps)
+
+    # -- oracle (banks only) --------------------------------------------------
+    def true_value(self, i: int, j: int) -> float:
+        """True value ``v^i_j``; only recorded curve banks know it."""
+        raise OracleUnavailableError(
+            "true values are unknown for live candidates; the 'best' strategy needs a curve bank"
+        )
+
+    # -- hooks ----------------------------------------------------------------
+    @abstractmethod
+    def _finetune(self, i: int) -> None:
+        """Run one fine-tuning iteration of candidate ``i`` (already charged)."""
+
+    @abstractmethod
+    def _evaluate(self, i: int, j: int, steps: int) -> tuple[float, int]:
+        """Evaluate ``pi^i_j`` for ``steps`` transitions (already charged).
+
+        Returns ``(estimate, n_episodes)``.
+        """

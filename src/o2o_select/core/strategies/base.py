@@ -1,0 +1,202 @@
+"""The strategy interface: ask/tell, driven by events.
+
+A strategy never touches an environment.  The driver (:func:`run_strategy`)
+asks it for the next :class:`Action`, performs that action on an
+:class:`~o2o_select.core.arena.Arena` (which charges the ledger first), and
+tells the strategy the outcome.  The same strategy object therefore runs
+against a recorded curve bank and against live d3rlpy candidates, the way Ray
+Tune's schedulers and optuna's pruners are driven by trial events.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+from typing import Any, ClassVar
+
+import numpy as np
+
+from o2o_select.core.arena import Arena, CandidateInfo, Evaluation
+from o2o_select.core.errors import O2OError
+
+
+@dataclass(frozen=True)
+class FineTune:
+    """Fine-tune ``candidate`` for one iteration (costs ``finetune_steps``)."""
+
+    candidate: int
+
+
+@dataclass(frozen=True)
+class Evaluate:
+    """Evaluate ``candidate`` at its current checkpoint for ``steps`` transitions.
+
+    ``steps=None`` means the arena's default ``eval_steps``.
+    """
+
+    candidate: int
+    steps: int | None = None
+
+
+Action = FineTune | Evaluate
+
+
+@dataclass(frozen=True)
+class FineTuned:
+    """Outcome of :class:`FineTune`: the candidate's new checkpoint index."""
+
+    candidate: int
+    checkpoint: int
+
+
+Outcome = FineTuned | Evaluation
+
+
+@dataclass(frozen=True)
+class Problem:
+    """What a strategy knows when the online stage starts."""
+
+    candidates: Sequence[CandidateInfo]
+    behavior_value: float
+    finetune_steps: int
+    eval_steps: int
+    budget: int
+    #: ``true_value(i, j)`` where the arena has an oracle (curve banks), else ``None``.
+    true_value: Callable[[int, int], float] | None = None
+
+    @property
+    def n_candidates(self) -> int:
+        return len(self.candidates)
+
+
+@dataclass
+class SelectionResult:
+    """What a strategy returns: the selected policy and how it got there."""
+
+    strategy: str
+    candidate: int
+    name: str
+    checkpoint: int
+    estimate: float | None
+    spent: int
+    budget: int
+    history: list[dict[str, Any]] = field(default_factory=list)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+class Strategy(ABC):
+    """One online selection strategy.
+
+    Life cycle: :meth:`start` once, then alternate :meth:`ask` / :meth:`tell`
+    until :meth:`ask` returns ``None``, then :meth:`recommend`.
+    """
+
+    #: Registry name (``--strategies ours``).
+    name: ClassVar[str]
+    #: Whether the strategy needs ``Problem.true_value`` (oracle).
+    needs_oracle: ClassVar[bool] = False
+
+    def __init__(self) -> None:
+        self.problem: Problem | None = None
+        self.rng: np.random.Generator = np.random.default_rng(0)
+        self.history: list[dict[str, Any]] = []
+
+    def start(self, problem: Problem, rng: np.random.Generator) -> None:
+        """Reset all state for a new online stage."""
+        if self.needs_oracle and problem.true_value is None:
+            raise O2OError(
+                f"strategy {self.name!r} needs true values, which only a curve bank has"
+            )
+        self.problem = problem
+        self.rng = rng
+        self.history = []
+        self._start()
+
+    @abstractmethod
+    def _start(self) -> None: ...
+
+    @abstractmethod
+    def ask(self, remaining: int) -> Action | None:
+        """The next action, or ``None`` when done; ``remaining`` is the ledger's budget left."""
+
+    def tell(self, action: Action, outcome: Outcome) -> None:  # noqa: B027 - optional hook
+        """Receive the outcome of the last action."""
+
+    @abstractmethod
+    def recommend(self) -> tuple[int, int, float | None]:
+        """``(candidate, checkpoint, estimate)`` of the policy to deploy."""
+
+    # -- helpers ---------------------------------------------------------------
+    @property
+    def p(self) -> Problem:
+        if self.problem is None:
+            raise RuntimeError("strategy used before start()")
+        return self.problem
+
+    def ope_order(self) -> list[int]:
+        """Candidate indices by decreasing OPE estimate (ties: lower index first)."""
+        return sorted(range(self.p.n_candidates), key=lambda i: (-self.p.candidates[i].ope, i))
+
+    def ope_ranks(self) -> list[int]:
+        """``r^i``: 1 for the best OPE estimate, K for the worst."""
+        ranks = [0] * self.p.n_candidates
+        for r, i in enumerate(self.ope_order(), start=1):
+            ranks[i] = r
+        return ranks
+
+
+def problem_for(arena: Arena) -> Problem:
+    """The :class:`Problem` a strategy sees for ``arena``."""
+    oracle: Callable[[int, int], float] | None = None
+    if getattr(arena, "has_oracle", False):
+        oracle = arena.true_value
+    return Problem(
+        candidates=arena.candidates,
+        behavior_value=arena.behavior_value,
+        finetune_steps=arena.finetune_steps,
+        eval_steps=arena.eval_steps,
+        budget=arena.ledger.limit,
+        true_value=oracle,
+    )
+
+
+def run_strategy(
+    strategy: Strategy,
+    arena: Arena,
+    seed: int | np.random.Generator = 0,
+    on_event: Callable[[Action, Outcome], None] | None = None,
+) -> SelectionResult:
+    """Drive ``strategy`` on ``arena`` until it stops; return its selection.
+
+    The arena charges the ledger before every action, so the budget cannot be
+    exceeded whatever the strategy asks; a strategy asking for more than is
+    left is a bug and surfaces as :class:`~o2o_select.core.errors.BudgetExceededError`.
+    """
+    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    strategy.start(problem_for(arena), rng)
+    while True:
+        action = strategy.ask(arena.ledger.remaining)
+        if action is None:
+            break
+        outcome: Outcome
+        if isinstance(action, FineTune):
+            outcome = FineTuned(action.candidate, arena.finetune(action.candidate))
+        else:
+            outcome = arena.evaluate(action.candidate, action.steps)
+        strategy.tell(action, outcome)
+        if on_event is not None:
+            on_event(action, outcome)
+    i, j, est = strategy.recommend()
+    return SelectionResult(
+        strategy=strategy.name,
+        candidate=i,
+        name=arena.candidates[i].name,
+        checkpoint=j,
+        estimate=est,
+        spent=arena.ledger.spent,
+        budget=arena.ledger.limit,
+        history=strategy.history,
+    )

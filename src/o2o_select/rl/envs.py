@@ -1,0 +1,64 @@
+"""Environment construction: any gymnasium continuous-control id, bullet envs included."""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import logging
+from typing import Any
+
+from o2o_select.core.errors import O2OError
+
+_BULLET_IMPORTED = False
+
+
+def _import_bullet() -> None:
+    """Register ``*BulletEnv-v0`` ids (pybullet_envs_gymnasium), quietly, once."""
+    global _BULLET_IMPORTED
+    if _BULLET_IMPORTED:
+        return
+    try:
+        # pybullet prints its build banner on import; keep stdout clean.
+        with contextlib.redirect_stdout(io.StringIO()):
+            import pybullet_envs_gymnasium  # noqa: F401
+    except ImportError:  # pragma: no cover - optional at import time
+        logging.getLogger(__name__).debug("pybullet_envs_gymnasium not installed")
+    _BULLET_IMPORTED = True
+
+
+def make_env(env_id: str, seed: int | None = None, **kwargs: Any) -> Any:
+    """Make a gymnasium env by id; seed its reset and action space.
+
+    Raises
+    ------
+    O2OError
+        If the id is unknown or the action space is not continuous (``Box``).
+    """
+    import gymnasium as gym
+
+    if "Bullet" in env_id:
+        _import_bullet()
+    try:
+        with contextlib.redirect_stdout(io.StringIO()):
+            env = gym.make(env_id, **kwargs)
+    except gym.error.Error as e:
+        raise O2OError(f"unknown environment id {env_id!r}: {e}") from None
+    if not isinstance(env.action_space, gym.spaces.Box):
+        env.close()
+        raise O2OError(
+            f"environment {env_id!r} has a {type(env.action_space).__name__} action space; "
+            "o2o-select needs continuous (Box) actions"
+        )
+    if seed is not None:
+        env.reset(seed=seed)
+        env.action_space.seed(seed)
+    return env
+
+
+def env_shapes(env_id: str) -> tuple[tuple[int, ...], tuple[int, ...]]:
+    """``(observation_shape, action_shape)`` of ``env_id``."""
+    env = make_env(env_id)
+    try:
+        return tuple(env.observation_space.shape), tuple(env.action_space.shape)
+    finally:
+        env.close()
