@@ -1,0 +1,148 @@
+"""Algorithm 1: adaptive policy selection and fine-tuning by max-UCB."""
+
+from __future__ import annotations
+
+import heapq
+import warnings
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+import numpy as np
+
+from o2o_select.core.arena import Evaluation
+from o2o_select.core.errors import ForecastFallbackWarning, O2OError
+from o2o_select.core.forecast import Forecaster
+from o2o_select.core.strategies.base import Action, Evaluate, FineTune, FineTuned, Outcome, Strategy
+
+
+@dataclass(frozen=True)
+class OursConfig:
+    """Constants of Algorithm 1, with the paper's values as defaults.
+
+    ``pseudo_observations`` is ``t̲`` (paper: 5); the forecaster carries ``R``
+    (100 simulations) and the 95th percentile.
+    """
+
+    pseudo_observations: int = 5
+    forecaster: Forecaster = field(default_factory=Forecaster)
+
+    def __post_init__(self) -> None:
+        if self.pseudo_observations < 1:
+            raise O2OError(
+                f"pseudo_observations must be >= 1, got {self.pseudo_observations}"
+            )
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"pseudo_observations": self.pseudo_observations,
+                "forecaster": self.forecaster.to_dict()}
+
+
+def queue_key(max_ucb: float, rank: int, ope_rank: int) -> tuple[float, int, int]:
+    """Heap key of Algorithm 1: larger max-UCB first, then smaller rank.
+
+    ``rank`` is the candidate's OPE rank (1 = best) while it is pretrained and
+    0 once fine-tuned, so a fine-tuned policy beats a pretrained one at equal
+    max-UCB.  Ties among fine-tuned policies (both rank 0), which the paper
+    leaves open, go to the better OPE rank.
+    """
+    return (-max_ucb, rank, ope_rank)
+
+
+class Ours(Strategy):
+    """Adaptive selection and fine-tuning (the paper's Algorithm 1).
+
+    Each iteration pops the candidate with the largest max-UCB, fine-tunes it
+    one iteration, evaluates it, appends the estimate to its value series,
+    refits the forecaster and pushes it back with its new max-UCB over the
+    iterations that the remaining budget still allows.  Returns the policy in
+    ``Π`` with the best estimated value.
+    """
+
+    name: ClassVar[str] = "ours"
+
+    def __init__(self, config: OursConfig | None = None) -> None:
+        super().__init__()
+        self.config = config or OursConfig()
+
+    def _start(self) -> None:
+        p = self.p
+        self.iteration_cost = p.finetune_steps + p.eval_steps
+        self.ranks = self.ope_ranks()
+        v_b = p.behavior_value
+        self.series: list[list[float]] = [
+            [v_b] * self.config.pseudo_observations for _ in range(p.n_candidates)
+        ]
+        self.heap: list[tuple[tuple[float, int, int], int]] = [
+            (queue_key(v_b, self.ranks[i], self.ranks[i]), i) for i in range(p.n_candidates)
+        ]
+        heapq.heapify(self.heap)
+        self.policies: list[tuple[float, int, int]] = []  # Π: (estimate, candidate, checkpoint)
+        self._current: int | None = None
+        self._awaiting_eval = False
+        self._remaining_at_pop = 0
+
+    def ask(self, remaining: int) -> Action | None:
+        if self._awaiting_eval:
+            if self._current is None:  # pragma: no cover - internal invariant
+                raise RuntimeError("evaluation pending without a current candidate")
+            return Evaluate(self._current)
+        if remaining < self.iteration_cost or not self.heap:
+            return None
+        _, i = heapq.heappop(self.heap)
+        self._current = i
+        self._remaining_at_pop = remaining
+        return FineTune(i)
+
+    def tell(self, action: Action, outcome: Outcome) -> None:
+        if isinstance(outcome, FineTuned):
+            self._awaiting_eval = True
+            return
+        if not isinstance(outcome, Evaluation):  # pragma: no cover
+            raise TypeError(f"unexpected outcome {outcome!r}")
+        self._awaiting_eval = False
+        i, j = outcome.candidate, outcome.checkpoint
+        self.policies.append((outcome.estimate, i, j))
+        self.series[i].append(outcome.estimate)
+        remaining_after = self._remaining_at_pop - self.iteration_cost
+        horizon = remaining_after // self.iteration_cost
+        ucb: list[float] = []
+        m_ucb: float | None = None
+        fallback: str | None = None
+        if horizon >= 1:
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always", ForecastFallbackWarning)
+                fc = self.config.forecaster.ucb(np.asarray(self.series[i]), horizon, self.rng)
+            for w in caught:  # re-emit anything that is not ours to record
+                if not issubclass(w.category, ForecastFallbackWarning):
+                    warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+            ucb, m_ucb, fallback = [float(x) for x in fc.ucb], fc.max_ucb, fc.fallback
+            heapq.heappush(self.heap, (queue_key(m_ucb, 0, self.ranks[i]), i))
+        self.history.append(
+            {
+                "iteration": len(self.policies),
+                "candidate": self.p.candidates[i].name,
+                "index": i,
+                "checkpoint": j,
+                "estimate": outcome.estimate,
+                "n_episodes": outcome.n_episodes,
+                "max_ucb": m_ucb,
+                "ucb": ucb,
+                "fallback": fallback,
+                "queue": [self.p.candidates[k].name for _, k in sorted(self.heap)],
+                "spent": self.p.budget - remaining_after,
+            }
+        )
+
+    def recommend(self) -> tuple[int, int, float | None]:
+        if not self.policies:
+            # Budget below one iteration: nothing in Π; deploy the OPE pick.
+            return self.ope_order()[0], 0, None
+        best = max(range(len(self.policies)), key=lambda k: (self.policies[k][0], -k))
+        est, i, j = self.policies[best]
+        return i, j, est
+
+    def config_dict(self) -> dict[str, Any]:
+        return self.config.to_dict()
+
+
+__all__ = ["Ours", "OursConfig", "queue_key"]

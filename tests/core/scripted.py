@@ -1,0 +1,38 @@
+"""A deterministic arena for strategy tests: evaluation returns the true value."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from o2o_select.core.arena import Arena, CandidateInfo
+from o2o_select.core.ledger import BudgetLedger
+
+
+class ScriptedArena(Arena):
+    has_oracle = True
+
+    def __init__(
+        self,
+        values: Sequence[Sequence[float]],
+        ope: Sequence[float],
+        budget: int,
+        behavior_value: float = 0.0,
+        finetune_steps: int = 10,
+        eval_steps: int = 10,
+    ) -> None:
+        cands = [CandidateInfo(i, f"c{i}", float(o)) for i, o in enumerate(ope)]
+        super().__init__(cands, behavior_value, finetune_steps, eval_steps, BudgetLedger(budget))
+        self.values = np.asarray(values, dtype=float)
+        self.calls: list[tuple[str, int]] = []
+
+    def true_value(self, i: int, j: int) -> float:
+        return float(self.values[i, j])
+
+    def _finetune(self, i: int) -> None:
+        self.calls.append(("finetune", i))
+
+    def _evaluate(self, i: int, j: int, steps: int) -> tuple[float, int]:
+        self.calls.append(("evaluate", i))
+        return float(self.values[i, j]), 1

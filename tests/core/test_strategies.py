@@ -1,0 +1,152 @@
+import heapq
+import warnings
+
+import numpy as np
+import pytest
+from scripted import ScriptedArena
+
+from o2o_select.core.errors import BudgetExceededError, O2OError
+from o2o_select.core.forecast import Forecaster, UCBForecast
+from o2o_select.core.strategies import (
+    FT,
+    OE,
+    OPE,
+    Best,
+    FineTune,
+    Ours,
+    OursConfig,
+    make_strategy,
+    queue_key,
+    run_strategy,
+)
+
+
+class StubForecaster(Forecaster):
+    """Returns a scripted max-UCB per call and records the series it saw."""
+
+    def __init__(self, bounds):
+        object.__setattr__(self, "_bounds", list(bounds))
+        object.__setattr__(self, "seen", [])
+
+    def ucb(self, series, horizon, rng):
+        self.seen.append((list(series), horizon))
+        b = self._bounds.pop(0)
+        return UCBForecast(np.full(horizon, b), b)
+
+
+def ours(bounds, t=5):
+    return Ours(OursConfig(pseudo_observations=t, forecaster=StubForecaster(bounds)))
+
+
+def test_queue_key_orders_value_then_rank():
+    h = [queue_key(5.0, 2, 2), queue_key(5.0, 0, 3), queue_key(6.0, 4, 4), queue_key(5.0, 1, 1)]
+    heapq.heapify(h)
+    order = [heapq.heappop(h) for _ in range(4)]
+    assert order == [queue_key(6.0, 4, 4), queue_key(5.0, 0, 3), queue_key(5.0, 1, 1), queue_key(5.0, 2, 2)]
+
+
+def test_first_pop_is_best_ope_and_fine_tuned_wins_ties_at_vb():
+    # OPE ranks: c1 (9) > c2 (5) > c0 (1).  v_B = 0.
+    vals = np.zeros((3, 5))
+    arena = ScriptedArena(vals, ope=[1, 9, 5], budget=60, behavior_value=0.0)
+    s = ours([0.0, 0.0, 0.0])  # every max-UCB equals v_B
+    res = run_strategy(s, arena)
+    # c1 popped first; pushed back with rank 0 at max-UCB == v_B beats pretrained ones
+    assert [h["candidate"] for h in res.history] == ["c1", "c1", "c1"]
+    assert res.spent == 60
+
+
+def test_switches_when_max_ucb_drops_below_vb_and_follows_ope_rank():
+    vals = np.zeros((3, 5))
+    arena = ScriptedArena(vals, ope=[1, 9, 5], budget=80, behavior_value=0.0)
+    s = ours([-1.0, -2.0, -3.0])  # every fine-tuned policy looks worse than v_B
+    res = run_strategy(s, arena)
+    assert [h["candidate"] for h in res.history] == ["c1", "c2", "c0", "c1"]
+    # the queue after iteration 1: c2, c0 pretrained (ranks 2, 3) then c1 (-1)
+    assert res.history[0]["queue"] == ["c2", "c0", "c1"]
+
+
+def test_fine_tuned_ties_broken_by_ope_rank():
+    vals = np.zeros((2, 5))
+    arena = ScriptedArena(vals, ope=[1, 2], budget=60, behavior_value=0.0)
+    s = ours([5.0, 5.0, 5.0])  # c1 then c0? no: c1 at 5 beats pretrained c0 at 0
+    res = run_strategy(s, arena)
+    assert [h["candidate"] for h in res.history] == ["c1", "c1", "c1"]
+
+
+def test_pseudo_observations_and_horizon():
+    vals = np.array([[0, 3, 4, 5, 6]], dtype=float)
+    arena = ScriptedArena(vals, ope=[0], budget=60, behavior_value=7.0)  # 3 iterations
+    s = ours([1.0, 1.0], t=5)
+    run_strategy(s, arena)
+    seen = s.config.forecaster.seen
+    assert seen[0] == ([7.0] * 5 + [3.0], 2)  # horizon = iterations left
+    assert seen[1] == ([7.0] * 5 + [3.0, 4.0], 1)
+    assert len(seen) == 2  # no forecast with no iteration left
+
+
+def test_returns_best_estimated_policy_in_pi():
+    vals = np.array([[0, 3, 9, 2, 1], [0, 5, 1, 1, 1]], dtype=float)
+    arena = ScriptedArena(vals, ope=[2, 1], budget=80, behavior_value=0.0)
+    s = ours([10.0, 10.0, -5.0, 0.0])
+    res = run_strategy(s, arena)
+    # c0 ft twice (3, 9), then third: 2 -> max-UCB -5 -> c1 pretrained (0) next: 5
+    assert [(h["candidate"], h["checkpoint"]) for h in res.history] == [
+        ("c0", 1), ("c0", 2), ("c0", 3), ("c1", 1)]
+    assert (res.name, res.checkpoint, res.estimate) == ("c0", 2, 9.0)
+
+
+def test_real_forecaster_deterministic_under_seed():
+    rng = np.random.default_rng(0)
+    vals = np.cumsum(rng.normal(0, 1, (4, 12)), axis=1)
+    def go(seed):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            a = ScriptedArena(vals, ope=[3, 1, 2, 0], budget=200, behavior_value=0.0)
+            return run_strategy(Ours(), a, seed=seed)
+    r1, r2 = go(1), go(1)
+    assert r1.history == r2.history and r1.checkpoint == r2.checkpoint
+
+
+def test_baselines():
+    vals = np.array([[5, 6, 7, 8], [9, 1, 1, 1], [2, 20, 30, 40]], dtype=float)
+    mk = lambda b: ScriptedArena(vals, ope=[1, 0, 3], budget=b)  # noqa: E731
+    r = run_strategy(OPE(), mk(30))
+    assert (r.name, r.checkpoint, r.spent) == ("c2", 0, 0)
+    r = run_strategy(Best(), mk(30))
+    assert (r.name, r.checkpoint, r.spent) == ("c1", 0, 0)
+    a = mk(31)
+    r = run_strategy(OE(), a)  # 31 // 3 = 10 transitions each
+    assert (r.name, r.estimate, r.spent) == ("c1", 9.0, 30)
+    assert [h["candidate"] for h in r.history] == ["c2", "c0", "c1"]
+    r = run_strategy(FT(), mk(35))  # 3 fine-tuning iterations of 10
+    assert (r.name, r.checkpoint, r.spent) == ("c2", 3, 30)
+
+
+def test_best_needs_oracle():
+    class Live(ScriptedArena):
+        has_oracle = False
+    with pytest.raises(O2OError, match="curve bank"):
+        run_strategy(Best(), Live(np.zeros((1, 2)), [0], 10))
+
+
+def test_make_strategy_unknown():
+    with pytest.raises(O2OError, match="unknown strategy"):
+        make_strategy("ucb1")
+
+
+def test_ledger_refuses_a_rogue_strategy():
+    class Greedy(FT):
+        def ask(self, remaining):
+            self._remaining = remaining
+            return FineTune(self.candidate)  # ignores the budget
+    a = ScriptedArena(np.zeros((1, 10)), [0], budget=25)
+    with pytest.raises(BudgetExceededError):
+        run_strategy(Greedy(), a)
+    assert a.ledger.spent == 20 and a.calls.count(("finetune", 0)) == 2
+
+
+def test_budget_below_one_iteration_falls_back_to_ope_pick():
+    a = ScriptedArena(np.zeros((2, 3)), [0, 1], budget=19)
+    r = run_strategy(Ours(), a)
+    assert (r.candidate, r.checkpoint, r.estimate, r.spent) == (1, 0, None, 0)
