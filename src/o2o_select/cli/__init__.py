@@ -31,8 +31,11 @@ def _register() -> None:
 def main(argv: list[str] | None = None) -> int:
     """Console entry point: run the app, turning user errors into one line."""
     _register()
+    from o2o_select.cli.replay import expand_multi_options
+
+    args = expand_multi_options(list(sys.argv[1:] if argv is None else argv))
     try:
-        app(args=argv, standalone_mode=False)
+        app(args=args, standalone_mode=False, prog_name="o2o")
     except O2OError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -1,3 +1,131 @@
-"""`o2o` sub-commands (see module docstring of o2o_select.cli)."""
+"""``o2o replay``: strategies on recorded curve banks, printed as the paper's tables."""
 
-from o2o_select.cli import app  # noqa: F401
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from o2o_select.cli import app
+from o2o_select.core.errors import O2OError
+
+#: Options that take several space-separated values (``--budget 160000 320000``).
+#: click options have a fixed arity, so these are expanded to repeated options
+#: before click parses them (see :func:`expand_multi_options`).
+MULTI_VALUE_OPTIONS = ("--budget", "--strategies")
+
+
+def expand_multi_options(argv: list[str], options: tuple[str, ...] = MULTI_VALUE_OPTIONS) -> list[str]:
+    """Rewrite ``--opt a b c`` as ``--opt a --opt b --opt c``.
+
+    Values are taken greedily while they look like values of that option:
+    integers for ``--budget``, known strategy names (or comma lists) for
+    ``--strategies``; anything else (a bank path, another option) ends the run.
+    """
+    from o2o_select.core.strategies import STRATEGIES
+
+    def is_value(opt: str, tok: str) -> bool:
+        if tok.startswith("-"):
+            return False
+        if opt == "--budget":
+            return tok.replace("_", "").isdigit()
+        return all(t in STRATEGIES for t in tok.split(",") if t)
+
+    out: list[str] = []
+    k = 0
+    while k < len(argv):
+        tok = argv[k]
+        out.append(tok)
+        k += 1
+        if tok in options:
+            first = True
+            while k < len(argv) and (first or is_value(tok, argv[k])):
+                if not first:
+                    out.append(tok)
+                out.append(argv[k])
+                k += 1
+                first = False
+    return out
+
+
+def _split_strategies(values: list[str]) -> list[str]:
+    out: list[str] = []
+    for v in values:
+        out.extend(t.strip().lower() for t in v.split(",") if t.strip())
+    return out
+
+
+@app.command("replay")
+def replay_cmd(
+    banks: Annotated[list[Path], typer.Argument(help="Curve bank files (.json or .json.gz).")],
+    budget: Annotated[list[int], typer.Option("--budget", "-b", help="Online budget(s) N; several print several tables.")],
+    seeds: Annotated[int, typer.Option("--seeds", "-s", help="Number of replay seeds (0..S-1).")] = 4,
+    strategies: Annotated[list[str] | None, typer.Option("--strategies", help="Strategies (default: ope best oe ft ours).")] = None,
+    json_out: Annotated[Path | None, typer.Option("--json", help="Write one flat record per (bank, strategy, seed).")] = None,
+    fmt: Annotated[str, typer.Option("--format", help="Table format: markdown or latex.")] = "markdown",
+    plot: Annotated[Path | None, typer.Option("--plot", help="Draw the ours timeline (first seed) per bank into DIR.")] = None,
+    model: Annotated[str, typer.Option("--model", help="Forecast model, e.g. ar2-arch1, ar2-const, ar2-garch11.")] = "ar2-arch1",
+    simulations: Annotated[int, typer.Option("--simulations", help="R, simulated paths per forecast.")] = 100,
+    quantile: Annotated[float, typer.Option("--quantile", help="UCB percentile.")] = 95.0,
+    pseudo: Annotated[int, typer.Option("--pseudo-obs", help="Pseudo-observations of v_B.")] = 5,
+    max_root: Annotated[float, typer.Option("--max-root", help="AR spectral radius above which the fallback bound is used (inf: never).")] = 1.0,
+    workers: Annotated[int | None, typer.Option("--workers", help="Processes (default: all cores).")] = None,
+) -> None:
+    """Replay strategies on curve banks and print the paper's tables (one per budget)."""
+    from o2o_select.core.forecast import forecaster_from_name
+    from o2o_select.core.strategies import OursConfig
+    from o2o_select.experiments.replay import ReplaySpec, replay
+    from o2o_select.experiments.tables import format_table
+
+    if fmt not in ("markdown", "latex"):
+        raise O2OError(f"--format must be markdown or latex, got {fmt!r}")
+    if seeds < 1:
+        raise O2OError(f"--seeds must be >= 1, got {seeds}")
+    strats = _split_strategies(strategies) if strategies else ["ope", "best", "oe", "ft", "ours"]
+    forecaster = forecaster_from_name(model, simulations=simulations, quantile=quantile, max_root=max_root)
+    spec = ReplaySpec(
+        budgets=tuple(budget),
+        seeds=tuple(range(seeds)),
+        strategies=tuple(dict.fromkeys(strats)),
+        ours=OursConfig(pseudo_observations=pseudo, forecaster=forecaster),
+    )
+    for b in banks:
+        if not b.exists():
+            raise O2OError(f"{b}: no such curve bank")
+    t0 = time.perf_counter()
+    n = len(banks)
+    done = [0]
+
+    def progress(path: str) -> None:
+        done[0] += 1
+        print(f"[{done[0]}/{n}] replayed {path}", file=sys.stderr)
+
+    records = replay([str(b) for b in banks], spec, workers=workers, progress=progress if n > 1 else None)
+    print(f"replayed {len(records)} runs in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
+    for b in spec.budgets:
+        print(format_table(records, b, fmt))
+        print()
+    if json_out is not None:
+        json_out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = json_out.with_name(json_out.name + ".tmp")
+        tmp.write_text(json.dumps(records, indent=1))
+        tmp.replace(json_out)
+        print(f"wrote {len(records)} records to {json_out}", file=sys.stderr)
+    if plot is not None:
+        from o2o_select.core.bank import load_bank
+        from o2o_select.experiments.timeline import plot_ours_timeline
+
+        plot.mkdir(parents=True, exist_ok=True)
+        for path in banks:
+            bank = load_bank(str(path))
+            for b in spec.budgets:
+                recs = [r for r in records if r["bank"] == path.name and r["budget"] == b
+                        and r["strategy"] == "ours" and r["seed"] == spec.seeds[0]]
+                if recs:
+                    stem = path.name.removesuffix(".gz").removesuffix(".json")
+                    out = plot_ours_timeline(bank, recs[0], plot / f"{stem}-N{b}-ours.png")
+                    print(f"wrote {out}", file=sys.stderr)

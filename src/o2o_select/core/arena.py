@@ -91,6 +91,14 @@ class Arena(ABC):
         estimate, n_episodes = self._evaluate(i, j, steps)
         return Evaluation(i, j, float(estimate), int(n_episodes), steps)
 
+    def replay_finetune(self, i: int, checkpoint: int) -> None:
+        """Put candidate ``i`` at ``checkpoint`` without running or charging (resume)."""
+        self._checkpoint[i] = checkpoint
+        self._restored(i, checkpoint)
+
+    def _restored(self, i: int, j: int) -> None:  # noqa: B027 - optional hook
+        """Hook: candidate ``i`` now stands at checkpoint ``j`` (live arenas reload it)."""
+
     # -- oracle (banks only) --------------------------------------------------
     def true_value(self, i: int, j: int) -> float:
         """True value ``v^i_j``; only recorded curve banks know it."""

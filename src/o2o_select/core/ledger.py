@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -34,6 +35,8 @@ class BudgetLedger:
     limit: int
     spent: int = 0
     charges: list[Charge] = field(default_factory=list)
+    #: Called after every accepted charge (e.g. a resume journal).
+    listeners: list[Callable[[Charge], None]] = field(default_factory=list, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if isinstance(self.limit, bool) or not isinstance(self.limit, int) or self.limit < 0:
@@ -78,7 +81,17 @@ class BudgetLedger:
         self.spent += steps
         c = Charge(kind, steps, candidate, checkpoint, self.spent)
         self.charges.append(c)
+        for listener in self.listeners:
+            listener(c)
         return c
+
+    def restore(self, spent: int) -> None:
+        """Start from ``spent`` transitions already charged (a resumed run)."""
+        if spent < 0 or spent > self.limit:
+            raise BudgetError(
+                f"cannot resume: {spent} transitions were already spent, the budget is {self.limit}"
+            )
+        self.spent = spent
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready summary (limit, spent and every charge)."""

@@ -13,12 +13,15 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
 from o2o_select.core.arena import Arena, CandidateInfo, Evaluation
 from o2o_select.core.errors import O2OError
+
+if TYPE_CHECKING:
+    from o2o_select.core.journal import Journal
 
 
 @dataclass(frozen=True)
@@ -168,27 +171,62 @@ def run_strategy(
     arena: Arena,
     seed: int | np.random.Generator = 0,
     on_event: Callable[[Action, Outcome], None] | None = None,
+    journal: Journal | None = None,
 ) -> SelectionResult:
     """Drive ``strategy`` on ``arena`` until it stops; return its selection.
 
     The arena charges the ledger before every action, so the budget cannot be
     exceeded whatever the strategy asks; a strategy asking for more than is
     left is a bug and surfaces as :class:`~o2o_select.core.errors.BudgetExceededError`.
+
+    With a :class:`~o2o_select.core.journal.Journal`, every charge and outcome
+    is logged as it happens, and a journal from an interrupted run is
+    replayed first (see :mod:`o2o_select.core.journal`).
     """
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
     strategy.start(problem_for(arena), rng)
+    base = arena.ledger.spent
+    replaying = journal is not None and len(journal.outcomes) > 0
+    if journal is not None:
+        if not replaying:
+            arena.ledger.restore(base + journal.spent)
+        arena.ledger.listeners.append(journal.record_charge)
+    seq = 0
     while True:
+        outcome: Outcome | None = None
+        if journal is not None and replaying:
+            # Re-drive the strategy through the recorded steps, showing it the
+            # budget exactly as it stood when it first asked.
+            if seq < len(journal.outcomes):
+                arena.ledger.restore(base + journal.spent_before(seq))
+            else:
+                arena.ledger.restore(base + journal.spent)
+                replaying = False
         action = strategy.ask(arena.ledger.remaining)
         if action is None:
+            if journal is not None and replaying:
+                raise O2OError(
+                    f"{journal.path}: resume diverged at step {seq}: the strategy stops "
+                    "where the journal goes on; was the configuration changed?"
+                )
             break
-        outcome: Outcome
-        if isinstance(action, FineTune):
+        if journal is not None and replaying:
+            outcome = journal.recorded(seq, action)
+            arena.ledger.restore(base + journal.spent_through(seq))
+            if isinstance(outcome, FineTuned):
+                arena.replay_finetune(outcome.candidate, outcome.checkpoint)
+        elif isinstance(action, FineTune):
             outcome = FineTuned(action.candidate, arena.finetune(action.candidate))
         else:
             outcome = arena.evaluate(action.candidate, action.steps)
+        if outcome is None:  # pragma: no cover - recorded() returns or raises
+            raise RuntimeError("no outcome")
+        if journal is not None and seq >= len(journal.outcomes):
+            journal.record_outcome(seq, action, outcome)
         strategy.tell(action, outcome)
         if on_event is not None:
             on_event(action, outcome)
+        seq += 1
     i, j, est = strategy.recommend()
     return SelectionResult(
         strategy=strategy.name,

@@ -1,0 +1,67 @@
+"""Figure of one ``ours`` run: what was fine-tuned when, its estimates and UCB bands."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+
+def plot_ours_timeline(bank: Any, record: dict[str, Any], path: str | Path) -> Path:
+    """Draw the timeline of an ``ours`` replay (or live) record.
+
+    Top: each iteration's estimate (marker coloured by candidate), the
+    candidate's true value at that checkpoint when ``bank`` is given (hollow
+    marker), and the UCB fan forecast after it (shaded, up to the max-UCB).
+    Bottom: which candidate was fine-tuned at each iteration.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    hist = record["history"]
+    names = list(dict.fromkeys(h["candidate"] for h in hist))
+    cmap = plt.get_cmap("tab20")
+    colour = {n: cmap(k % 20) for k, n in enumerate(names)}
+    fig, (ax, ax2) = plt.subplots(
+        2, 1, figsize=(10, 6.5), sharex=True, gridspec_kw={"height_ratios": [3, 1]}
+    )
+    index = {c.name: k for k, c in enumerate(bank.candidates)} if bank is not None else {}
+    for h in hist:
+        it, name = h["iteration"], h["candidate"]
+        ax.plot(it, h["estimate"], "o", color=colour[name], ms=7)
+        if bank is not None and name in index:
+            ax.plot(it, bank.true_value(index[name], h["checkpoint"]), "o", mfc="none",
+                    color=colour[name], ms=11)
+        if h.get("ucb"):
+            xs = [it + 1 + k for k in range(len(h["ucb"]))]
+            ax.fill_between([it, *xs], [h["estimate"], *h["ucb"]], h["estimate"],
+                            color=colour[name], alpha=0.12, lw=0)
+            ax.plot(xs, h["ucb"], "-", color=colour[name], alpha=0.5, lw=1)
+            ax.plot(it, h["max_ucb"], "^", color=colour[name], ms=6, alpha=0.8)
+    vb = getattr(bank, "behavior_value", record.get("behavior_value"))
+    if vb is not None:
+        ax.axhline(vb, ls="--", color="grey", lw=1, label="$\\hat v_B$ (pseudo-observations)")
+    sel = record.get("selected", {})
+    for h in hist:
+        if h["candidate"] == sel.get("candidate") and h["checkpoint"] == sel.get("checkpoint"):
+            ax.plot(h["iteration"], h["estimate"], "*", color="black", ms=16, label="selected")
+            break
+    ax.set_ylabel("value")
+    title = f"{record.get('env', '')} {record.get('dataset', '')}  budget {record.get('budget', '')}"
+    if "score" in record:
+        title += f"  score {record['score']:.1f}"
+    ax.set_title(title.strip() + "\n● estimate  ○ true value  ▲ max-UCB  shaded: 95% UCB fan")
+    ax.legend(loc="best", fontsize=8)
+    rows = {n: k for k, n in enumerate(names)}
+    for h in hist:
+        ax2.barh(rows[h["candidate"]], 0.8, left=h["iteration"] - 0.4, color=colour[h["candidate"]])
+    ax2.set_yticks(range(len(names)), names, fontsize=8)
+    ax2.set_xlabel("online iteration (fine-tune + evaluate)")
+    ax2.set_ylabel("fine-tuned")
+    fig.tight_layout()
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out

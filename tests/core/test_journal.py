@@ -1,0 +1,101 @@
+import json
+import warnings
+
+import numpy as np
+import pytest
+from scripted import ScriptedArena
+
+from o2o_select.core.errors import O2OError
+from o2o_select.core.journal import Journal
+from o2o_select.core.strategies import FT, Ours, run_strategy
+
+VALS = np.cumsum(np.random.default_rng(0).normal(0, 1, (4, 12)), axis=1)
+
+
+class Killed(Exception):
+    pass
+
+
+class Dying(ScriptedArena):
+    """Dies inside the ``die_at``-th hook call, after the ledger charged it."""
+
+    def __init__(self, die_at, **kw):
+        super().__init__(VALS, ope=[3, 1, 2, 0], budget=200, **kw)
+        self.die_at = die_at
+
+    def _tick(self):
+        if len(self.calls) == self.die_at:
+            raise Killed
+    def _finetune(self, i):
+        self._tick()
+        super()._finetune(i)
+    def _evaluate(self, i, j, steps):
+        self._tick()
+        return super()._evaluate(i, j, steps)
+
+
+def run(arena, journal=None):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return run_strategy(Ours(), arena, seed=5, journal=journal)
+
+
+def test_resume_after_kill_between_actions_matches_uninterrupted(tmp_path):
+    ref = run(ScriptedArena(VALS, ope=[3, 1, 2, 0], budget=200))
+    path = tmp_path / "journal.jsonl"
+    # Kill the process *before* the 7th action's hook: the 7th charge is spent.
+    with pytest.raises(Killed):
+        run(Dying(6), Journal(path))
+    lines = [json.loads(x) for x in path.read_text().splitlines()]
+    assert sum(e["event"] == "charge" for e in lines) == 7
+    assert sum(e["event"] == "outcome" for e in lines) == 6
+    arena = ScriptedArena(VALS, ope=[3, 1, 2, 0], budget=200)
+    res = run(arena, Journal(path))
+    # Outcomes 0-5 came from the journal: the arena did no work for them.
+    # 3 iterations replayed, the killed one's 10 transitions lost: 6 fit in 130.
+    assert len(arena.calls) == 2 * 6
+    assert res.spent == 70 + 6 * 20
+    # The killed action's transitions stay spent; the iteration it belonged to
+    # is redone, so one iteration fewer fits into the budget.
+    assert res.spent <= 200
+    assert arena.ledger.spent == res.spent
+    assert [h["candidate"] for h in res.history][:3] == [h["candidate"] for h in ref.history][:3]
+
+
+def test_resume_of_a_finished_run_does_nothing(tmp_path):
+    path = tmp_path / "j.jsonl"
+    ref = run(ScriptedArena(VALS, ope=[3, 1, 2, 0], budget=200), Journal(path))
+    arena = ScriptedArena(VALS, ope=[3, 1, 2, 0], budget=200)
+    res = run(arena, Journal(path))
+    assert arena.calls == []
+    assert res.history == ref.history and res.spent == ref.spent == 200
+
+
+def test_torn_last_line_is_ignored(tmp_path):
+    path = tmp_path / "j.jsonl"
+    run(ScriptedArena(VALS, ope=[3, 1, 2, 0], budget=200), Journal(path))
+    text = path.read_text().splitlines()
+    path.write_text("\n".join(text[:5]) + '\n{"event": "outc')
+    j = Journal(path)
+    assert len(j.charges) + len(j.outcomes) == 5
+    assert path.read_text().endswith("}\n")
+
+
+def test_diverging_strategy_is_refused(tmp_path):
+    path = tmp_path / "j.jsonl"
+    with pytest.raises(Killed):
+        run(Dying(4), Journal(path))
+    with pytest.raises(O2OError, match="resume diverged"):
+        run_strategy(FT(), ScriptedArena(VALS, ope=[0, 1, 2, 3], budget=200), journal=Journal(path))
+
+
+def test_journal_never_lets_total_exceed_budget(tmp_path):
+    path = tmp_path / "j.jsonl"
+    for die_at in (1, 3, 5, 7, 9):
+        try:
+            run(Dying(die_at), Journal(path))
+        except Killed:
+            pass
+    arena = ScriptedArena(VALS, ope=[3, 1, 2, 0], budget=200)
+    res = run(arena, Journal(path))
+    assert Journal(path).spent == res.spent <= 200
