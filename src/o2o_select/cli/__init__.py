@@ -35,7 +35,8 @@ def main(argv: list[str] | None = None) -> int:
 
     args = expand_multi_options(list(sys.argv[1:] if argv is None else argv))
     try:
-        app(args=args, standalone_mode=False, prog_name="o2o")
+        # standalone_mode=False makes click *return* typer.Exit codes.
+        rc = app(args=args, standalone_mode=False, prog_name="o2o")
     except O2OError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -57,7 +58,7 @@ def main(argv: list[str] | None = None) -> int:
             print("aborted", file=sys.stderr)
             return 1
         raise
-    return 0
+    return rc if isinstance(rc, int) else 0
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -1,3 +1,114 @@
-"""`o2o` sub-commands (see module docstring of o2o_select.cli)."""
+"""``o2o bank synth|validate|info`` and ``o2o plot``: make, check, inspect and draw curve banks."""
 
-from o2o_select.cli import app  # noqa: F401
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import numpy as np
+import typer
+
+from o2o_select.cli import app
+from o2o_select.core.bank import BankError, load_bank, read_bank_json, validate_bank, write_bank
+from o2o_select.core.synth import SYNTH_DATASETS, SYNTH_ENVS, synth_bank
+
+bank_app = typer.Typer(help="Curve banks: make, check, inspect.", no_args_is_help=True)
+app.add_typer(bank_app, name="bank")
+
+
+@bank_app.command("synth")
+def synth(
+    out: Annotated[Path, typer.Option("--out", "-o", help="Output file (.json or .json.gz); a directory with --grid.")],
+    env: Annotated[str, typer.Option(help="Environment name.")] = "SynthHopper-v0",
+    dataset: Annotated[str, typer.Option(help="Dataset name (random, medium-replay, medium, medium-expert).")] = "medium",
+    seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
+    candidates: Annotated[int, typer.Option(help="Number of candidates K.")] = 16,
+    checkpoints: Annotated[int, typer.Option(help="Checkpoints per candidate J (j = 0 is pretrained).")] = 33,
+    episodes: Annotated[int, typer.Option(help="Evaluation episodes per checkpoint.")] = 100,
+    grid: Annotated[bool, typer.Option("--grid", help="Write all 4 envs x 4 datasets into the directory OUT.")] = False,
+) -> None:
+    """Write a synthetic curve bank (or, with --grid, 16 of them)."""
+    if grid:
+        out.mkdir(parents=True, exist_ok=True)
+        jobs = [(e, d, out / f"{e}-{d}-s{seed}.json.gz") for e in SYNTH_ENVS for d in SYNTH_DATASETS]
+    else:
+        jobs = [(env, dataset, out)]
+    for e, d, path in jobs:
+        bank = synth_bank(e, d, seed, n_candidates=candidates, n_checkpoints=checkpoints,
+                          episodes_per_checkpoint=episodes)
+        typer.echo(str(write_bank(bank, path)))
+
+
+@bank_app.command("validate")
+def validate(
+    banks: Annotated[list[Path], typer.Argument(help="Curve bank files (.json or .json.gz).")],
+    budget: Annotated[int | None, typer.Option(help="Also require enough checkpoints for this budget.")] = None,
+) -> None:
+    """Check curve banks against o2o-curve-bank/1; exit 1 if any is invalid."""
+    bad = 0
+    for path in banks:
+        try:
+            problems = validate_bank(read_bank_json(path), str(path), budget)
+        except BankError as e:
+            problems = [str(e)]
+        for msg in problems:
+            typer.echo(msg, err=True)
+        if problems:
+            bad += 1
+        else:
+            typer.echo(f"{path}: ok")
+    if bad:
+        # SystemExit, not typer.Exit: the o2o entry point runs click with
+        # standalone_mode=False, where typer.Exit's code is returned, not raised.
+        raise SystemExit(1)
+
+
+@bank_app.command("info")
+def info(
+    bank_path: Annotated[Path, typer.Argument(metavar="BANK", help="Curve bank file.")],
+    budget: Annotated[int | None, typer.Option(help="Also show the oracle v* for this budget.")] = None,
+) -> None:
+    """Summarise a curve bank: sizes, v_B, random value and every candidate."""
+    bank = load_bank(bank_path)
+    v = bank.values()
+    lines = [
+        f"file            {bank_path}",
+        f"env             {bank.env}",
+        f"dataset         {bank.dataset}",
+        f"seed            {bank.seed}",
+        f"candidates K    {bank.n_candidates}",
+        f"checkpoints J   {bank.n_checkpoints} (j = 0 .. {bank.n_checkpoints - 1})",
+        f"finetune_steps  {bank.finetune_steps}",
+        f"eval_steps      {bank.eval_steps}",
+        f"behavior value  {bank.behavior_value:.1f}",
+        f"random value    {bank.random_value:.1f}",
+    ]
+    if budget is not None:
+        i, j, vs = bank.oracle(budget)
+        lines.append(f"oracle v*       {vs:.1f} ({bank.candidates[i].name}, j={j}) at budget {budget}")
+    width = max(len(c.name) for c in bank.candidates)
+    lines.append("")
+    lines.append(f"{'i':>3}  {'name':<{width}}  {'ope':>10}  {'v_0':>8}  {'v_max':>8}  {'j_max':>5}  shape")
+    for i, c in enumerate(bank.candidates):
+        jm = int(np.argmax(v[i]))
+        shape = c.extra.get("shape", "-")
+        lines.append(
+            f"{i:>3}  {c.name:<{width}}  {c.ope:>10.2f}  {v[i, 0]:>8.1f}  {v[i, jm]:>8.1f}  {jm:>5}  {shape}"
+        )
+    typer.echo("\n".join(lines))
+
+
+@app.command("plot")
+def plot(
+    bank_path: Annotated[Path, typer.Argument(metavar="BANK", help="Curve bank file.")],
+    out: Annotated[Path | None, typer.Option("--out", "-o", help="Image file (default: BANK with .png).")] = None,
+    budget: Annotated[int | None, typer.Option(help="Draw only checkpoints reachable within this budget.")] = None,
+) -> None:
+    """Plot a curve bank's value curves (the paper's Figure 2)."""
+    from o2o_select.experiments.plots import plot_bank
+
+    bank = load_bank(bank_path)
+    if out is None:
+        name = bank_path.name.removesuffix(".gz").removesuffix(".json")
+        out = bank_path.with_name(name + ".png")
+    typer.echo(str(plot_bank(bank, out, budget)))

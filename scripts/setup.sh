@@ -1,0 +1,16 @@
+#!/usr/bin/env bash
+# Set up ./.venv with o2o-select and everything it needs (idempotent).
+#   bash scripts/setup.sh          # package + RL backend + Ray + plots + dev tools
+# torch is pinned to the CPU build here, not in pyproject: a plain "torch"
+# requirement would pull a multi-gigabyte CUDA build.  Override with TORCH_SPEC.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+PY=${PYTHON:-python3}
+if [ ! -x .venv/bin/python ]; then
+  "$PY" -m venv .venv
+fi
+. .venv/bin/activate
+python -m pip install -q --upgrade pip >/dev/null
+python -m pip install -q "${TORCH_SPEC:-torch==2.13.0}"
+python -m pip install -q -e ".[all,dev]"
+echo "setup: .venv ready ($(python -c 'import o2o_select, torch, d3rlpy; print("o2o-select", o2o_select.__version__, "torch", torch.__version__, "d3rlpy", d3rlpy.__version__)'))" >&2

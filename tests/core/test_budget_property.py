@@ -1,0 +1,57 @@
+"""Property: no strategy, on any valid bank and budget, ever exceeds the budget."""
+
+import warnings
+
+import numpy as np
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from o2o_select.core.bank import BankArena, BankCandidate, BankCheckpoint, CurveBank, Episodes
+from o2o_select.core.errors import BudgetError
+from o2o_select.core.forecast import Forecaster
+from o2o_select.core.ledger import BudgetLedger
+from o2o_select.core.strategies import STRATEGIES, OursConfig, make_strategy, run_strategy
+
+
+@st.composite
+def banks_and_budgets(draw):
+    k = draw(st.integers(1, 5))
+    ft = draw(st.integers(1, 50))
+    ev = draw(st.integers(1, 50))
+    budget = draw(st.integers(0, 600))
+    n_ckpt = budget // ft + 1 + draw(st.integers(0, 2))
+    seed = draw(st.integers(0, 2**31 - 1))
+    rng = np.random.default_rng(seed)
+    cands = []
+    for i in range(k):
+        ckpts = []
+        for _ in range(n_ckpt):
+            m = int(rng.integers(1, 4))
+            ckpts.append(BankCheckpoint(
+                eval=Episodes(rng.normal(0, 10, m), rng.integers(1, 40, m)), train=None))
+        cands.append(BankCandidate(name=f"c{i}", algo="X", hparams={}, ope=float(rng.normal()),
+                                   checkpoints=ckpts, extra={}))
+    bank = CurveBank(env="E", dataset="d", seed=0, finetune_steps=ft, eval_steps=ev,
+                     behavior_value=float(rng.normal()), random_value=-100.0,
+                     candidates=cands, extra={}, path=None)
+    return bank, budget, seed
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(banks_and_budgets(), st.sampled_from(sorted(STRATEGIES)))
+def test_budget_never_exceeded(bb, name):
+    bank, budget, seed = bb
+    kw = {"config": OursConfig(forecaster=Forecaster(simulations=20))} if name == "ours" else {}
+    arena = BankArena(bank, BudgetLedger(budget), np.random.default_rng(seed))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        try:
+            res = run_strategy(make_strategy(name, **kw), arena, seed)
+        except BudgetError:
+            # OE refuses a budget it cannot split; nothing may have been spent.
+            assert name == "oe" and budget < len(bank.candidates)
+            assert arena.ledger.spent == 0
+            return
+    assert res.spent == arena.ledger.spent <= budget
+    assert sum(c.steps for c in arena.ledger.charges) == res.spent
+    assert 0 <= res.checkpoint < bank.n_checkpoints
