@@ -11,7 +11,8 @@ def plot_ours_timeline(bank: Any, record: dict[str, Any], path: str | Path) -> P
 
     Top: each iteration's estimate (marker coloured by candidate), the
     candidate's true value at that checkpoint when ``bank`` is given (hollow
-    marker), and the UCB fan forecast after it (shaded, up to the max-UCB).
+    marker), and the band from each estimate up to the max-UCB it was re-queued with;
+    dotted lines are the per-step UCB forecasts.
     Bottom: which candidate was fine-tuned at each iteration.
     """
     import matplotlib
@@ -27,18 +28,26 @@ def plot_ours_timeline(bank: Any, record: dict[str, Any], path: str | Path) -> P
         2, 1, figsize=(10, 6.5), sharex=True, gridspec_kw={"height_ratios": [3, 1]}
     )
     index = {c.name: k for k, c in enumerate(bank.candidates)} if bank is not None else {}
-    for h in hist:
-        it, name = h["iteration"], h["candidate"]
-        ax.plot(it, h["estimate"], "o", color=colour[name], ms=7)
+    for name in names:
+        own = [h for h in hist if h["candidate"] == name]
+        its = [h["iteration"] for h in own]
+        est = [h["estimate"] for h in own]
+        ax.plot(its, est, "o-", color=colour[name], ms=7, lw=1, label=name)
         if bank is not None and name in index:
-            ax.plot(it, bank.true_value(index[name], h["checkpoint"]), "o", mfc="none",
-                    color=colour[name], ms=11)
+            ax.plot(its, [bank.true_value(index[name], h["checkpoint"]) for h in own], "o",
+                    mfc="none", color=colour[name], ms=11)
+        banded = [h for h in own if h.get("max_ucb") is not None]
+        if banded:
+            # The band: from the estimate up to the max-UCB it was re-queued with.
+            ax.fill_between([h["iteration"] for h in banded], [h["estimate"] for h in banded],
+                            [h["max_ucb"] for h in banded], color=colour[name], alpha=0.15,
+                            lw=0, step="mid")
+            ax.plot([h["iteration"] for h in banded], [h["max_ucb"] for h in banded], "^",
+                    color=colour[name], ms=6)
+    for h in hist:
         if h.get("ucb"):
-            xs = [it + 1 + k for k in range(len(h["ucb"]))]
-            ax.fill_between([it, *xs], [h["estimate"], *h["ucb"]], h["estimate"],
-                            color=colour[name], alpha=0.12, lw=0)
-            ax.plot(xs, h["ucb"], "-", color=colour[name], alpha=0.5, lw=1)
-            ax.plot(it, h["max_ucb"], "^", color=colour[name], ms=6, alpha=0.8)
+            xs = [h["iteration"] + 1 + k for k in range(len(h["ucb"]))]
+            ax.plot(xs, h["ucb"], ":", color=colour[h["candidate"]], alpha=0.35, lw=1)
     vb = getattr(bank, "behavior_value", record.get("behavior_value"))
     if vb is not None:
         ax.axhline(vb, ls="--", color="grey", lw=1, label="$\\hat v_B$ (pseudo-observations)")
@@ -51,8 +60,8 @@ def plot_ours_timeline(bank: Any, record: dict[str, Any], path: str | Path) -> P
     title = f"{record.get('env', '')} {record.get('dataset', '')}  budget {record.get('budget', '')}"
     if "score" in record:
         title += f"  score {record['score']:.1f}"
-    ax.set_title(title.strip() + "\n● estimate  ○ true value  ▲ max-UCB  shaded: 95% UCB fan")
-    ax.legend(loc="best", fontsize=8)
+    ax.set_title(title.strip() + "\n● estimate  ○ true value  ▲ max-UCB (shaded: band up to it)  dotted: per-step UCB forecasts")
+    ax.legend(loc="upper left", fontsize=7, ncol=2)
     rows = {n: k for k, n in enumerate(names)}
     for h in hist:
         ax2.barh(rows[h["candidate"]], 0.8, left=h["iteration"] - 0.4, color=colour[h["candidate"]])

@@ -1,0 +1,65 @@
+import pytest
+
+from o2o_select.core.bank import write_bank
+from o2o_select.core.errors import BankError, BudgetError, O2OError
+from o2o_select.core.strategies import OursConfig
+from o2o_select.core.synth import synth_bank
+from o2o_select.experiments.replay import ReplaySpec, replay
+
+KEYS = {"bank", "env", "dataset", "strategy", "seed", "score", "value", "selected", "spent",
+        "budget", "history"}
+
+
+@pytest.fixture(scope="module")
+def banks(tmp_path_factory):
+    d = tmp_path_factory.mktemp("banks")
+    out = []
+    for ds in ("random", "medium-expert"):
+        p = d / f"SynthHopper-v0-{ds}-s0.json.gz"
+        write_bank(synth_bank(dataset=ds, n_candidates=6, n_checkpoints=9, episodes_per_checkpoint=20), p)
+        out.append(str(p))
+    return out
+
+
+def test_records_are_flat_complete_and_within_budget(banks):
+    spec = ReplaySpec(budgets=(40_000, 80_000), seeds=(0, 1))
+    recs = replay(banks, spec, workers=2)
+    assert len(recs) == 2 * 2 * 5 * 2
+    for r in recs:
+        assert KEYS <= set(r)
+        assert r["spent"] <= r["budget"]
+        assert set(r["selected"]) == {"candidate", "checkpoint"}
+    ours = [r for r in recs if r["strategy"] == "ours" and r["budget"] == 80_000]
+    assert all(len(r["history"]) == 4 for r in ours)  # 80K / 20K iterations
+    best = [r for r in recs if r["strategy"] == "best"]
+    assert all(r["score"] <= 100.0 + 1e-9 for r in best)
+
+
+def test_deterministic_and_parallel_equals_serial(banks):
+    spec = ReplaySpec(budgets=(40_000,), seeds=(3,), strategies=("oe", "ours"))
+    a = replay(banks, spec, workers=1)
+    b = replay(banks, spec, workers=2)
+    assert a == b
+
+
+def test_seeds_change_evaluation_draws(banks):
+    spec = ReplaySpec(budgets=(80_000,), seeds=(0, 1, 2, 3), strategies=("ours",))
+    recs = replay(banks[:1], spec)
+    assert len({tuple(h["estimate"] for h in r["history"]) for r in recs}) > 1
+
+
+def test_bad_inputs(banks, tmp_path):
+    with pytest.raises(O2OError, match="unknown strategy"):
+        ReplaySpec(budgets=(10,), seeds=(0,), strategies=("nope",))
+    with pytest.raises(BudgetError, match="smaller than one iteration"):
+        replay(banks, ReplaySpec(budgets=(15_000,), seeds=(0,)))
+    with pytest.raises(BankError, match="needs 10 checkpoints, the bank has 9"):
+        replay(banks, ReplaySpec(budgets=(90_000,), seeds=(0,)))
+    with pytest.raises(BankError):
+        replay([str(tmp_path / "missing.json")], ReplaySpec(budgets=(20_000,), seeds=(0,)))
+
+
+def test_ours_config_travels_to_workers(banks):
+    cfg = OursConfig(pseudo_observations=2)
+    spec = ReplaySpec(budgets=(80_000,), seeds=(0,), strategies=("ours",), ours=cfg)
+    assert replay(banks, spec, workers=2)[0]["history"]

@@ -1,0 +1,60 @@
+import pytest
+
+from o2o_select.experiments.tables import format_table, mean_sd, table_rows
+
+
+def rec(env, ds, strat, seed, score, budget=100):
+    return {"env": env, "dataset": ds, "strategy": strat, "seed": seed, "score": score, "budget": budget}
+
+
+RECS = [
+    rec("hop", "medium", "ope", 0, 10), rec("hop", "medium", "ope", 1, 20),
+    rec("hop", "medium", "best", 0, 90), rec("hop", "medium", "best", 1, 90),
+    rec("hop", "medium", "ours", 0, 50), rec("hop", "medium", "ours", 1, 70),
+    rec("hop", "random", "ope", 0, 30), rec("hop", "random", "ope", 1, 30),
+    rec("hop", "random", "best", 0, 40), rec("hop", "random", "best", 1, 40),
+    rec("hop", "random", "ours", 0, 0), rec("hop", "random", "ours", 1, 20),
+    rec("ant", "medium", "ope", 0, 5), rec("ant", "medium", "best", 0, 5),
+    rec("ant", "medium", "ours", 0, 5),
+    rec("hop", "medium", "ours", 0, 99, budget=200),
+]
+
+
+def test_mean_sd_population():
+    assert mean_sd([10, 20]) == (15.0, 5.0)
+
+
+def test_rows_order_and_averages():
+    strategies, rows = table_rows(RECS, 100)
+    assert strategies == ["ope", "best", "ours"]
+    kinds = [(r["env"], r["dataset"], r["kind"]) for r in rows]
+    assert kinds == [("ant", "medium", "cell"), ("ant", None, "env-average"),
+                     ("hop", "random", "cell"), ("hop", "medium", "cell"), ("hop", None, "env-average"),
+                     (None, None, "overall")]
+    hop_avg = rows[4]["cells"]
+    # mean of row means and of row s.d.s (the paper's convention)
+    assert hop_avg["ope"] == pytest.approx(((30 + 15) / 2, (0 + 5) / 2))
+    assert hop_avg["ours"] == pytest.approx(((10 + 60) / 2, (10 + 10) / 2))
+    overall = rows[5]["cells"]["ours"]
+    assert overall == pytest.approx(((5 + 10 + 60) / 3, (0 + 10 + 10) / 3))
+
+
+def test_markdown_bold_excludes_oracle_and_marks_ties():
+    md = format_table(RECS, 100, "markdown")
+    lines = md.splitlines()
+    med = next(line for line in lines if "| hop | medium |" in line)
+    assert "**60.0 ± 10.0**" in med and "**90.0" not in med  # best is a reference, never bold
+    ant = next(line for line in lines if "| ant | medium |" in line)
+    assert ant.count("**") == 4  # ope and ours tie at 5.0: both bold
+    assert "budget 100" in lines[0]
+
+
+def test_latex_layout():
+    tex = format_table(RECS, 100, "latex")
+    assert r"\multicolumn{2}{c|}{Offline}" in tex and r"\multicolumn{1}{c}{Online}" in tex
+    assert r"\textit{Overall Average}" in tex and r"\textbf{60.0 $\pm$ 10.0}" in tex
+
+
+def test_unknown_format():
+    with pytest.raises(ValueError):
+        format_table(RECS, 100, "html")
