@@ -1,3 +1,136 @@
-"""`o2o` sub-commands (see module docstring of o2o_select.cli)."""
+"""``o2o dataset make|info``: make D4RL-style datasets with a behaviour SAC, inspect dataset files."""
 
-from o2o_select.cli import app  # noqa: F401
+from __future__ import annotations
+
+import json
+import sys
+import warnings
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from o2o_select.cli import app
+from o2o_select.core.errors import O2OError
+
+dataset_app = typer.Typer(help="Offline datasets: make (behaviour SAC), inspect.", no_args_is_help=True)
+app.add_typer(dataset_app, name="dataset")
+
+# Kept here (not imported from rl.datasets) so `o2o --help` stays free of numpy/h5py work.
+_KINDS = ("random", "medium", "medium-replay", "medium-expert", "expert")
+
+
+def _parse_hidden(text: str) -> list[int]:
+    try:
+        sizes = [int(s) for s in text.split(",") if s.strip()]
+    except ValueError:
+        sizes = []
+    if not sizes or any(s < 1 for s in sizes):
+        raise O2OError(f"--hidden: expected comma-separated positive integers like 64,64, got {text!r}")
+    return sizes
+
+
+def _parse_kinds(text: str) -> list[str]:
+    kinds = [k.strip() for k in text.split(",") if k.strip()]
+    for k in kinds or [text]:
+        if k not in _KINDS:
+            raise O2OError(f"unknown dataset kind {k!r}; choose from {', '.join(_KINDS)}")
+    return kinds
+
+
+@dataset_app.command("make")
+def make(
+    env: Annotated[str, typer.Argument(help="gymnasium env id, e.g. HopperBulletEnv-v0.")],
+    kind: Annotated[str, typer.Argument(help="random, medium, medium-replay, medium-expert or expert; "
+                                             "several comma-separated share one SAC run.")],
+    n: Annotated[int, typer.Option("-n", "--n-transitions", help="Transitions per dataset.")],
+    out: Annotated[str, typer.Option("--out", "-o", help="Output .hdf5 (D4RL format); with several "
+                                                         "kinds it must contain {kind}.")],
+    seed: Annotated[int, typer.Option(help="Master seed.")] = 0,
+    sac_steps: Annotated[int, typer.Option(help="Behaviour-SAC training env steps.")] = 1_000_000,
+    hidden: Annotated[str, typer.Option(help="SAC hidden sizes, comma-separated.")] = "256,256",
+    batch_size: Annotated[int, typer.Option(help="SAC batch size.")] = 256,
+    snapshots: Annotated[int, typer.Option(help="SAC snapshots taken evenly over training.")] = 10,
+    eval_episodes: Annotated[int, typer.Option(help="Episodes per snapshot evaluation.")] = 5,
+    random_episodes: Annotated[int, typer.Option(help="Episodes for the random policy's value.")] = 10,
+    random_steps: Annotated[int | None, typer.Option(help="SAC uniform warm-up steps "
+                                                          "(default min(10000, sac_steps/10)).")] = None,
+    max_episode_steps: Annotated[int | None, typer.Option(help="Override the env's time limit.")] = None,
+    force: Annotated[bool, typer.Option("--force", help="Overwrite existing output files.")] = False,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress lines on stderr.")] = False,
+) -> None:
+    """Make D4RL-style datasets the D4RL way (uniform random or a behaviour SAC's snapshots)."""
+    kinds = _parse_kinds(kind)
+    sizes = _parse_hidden(hidden)
+    if n < 1:
+        raise O2OError(f"-n: must be >= 1, got {n}")
+    if len(kinds) > 1 and "{kind}" not in out:
+        raise O2OError(f"--out {out!r}: several kinds need a '{{kind}}' placeholder in the file name")
+    paths = {k: Path(out.replace("{kind}", k)) for k in kinds}
+    # Check the outputs before training, which may take hours.
+    for p in paths.values():
+        if p.exists() and not force:
+            raise O2OError(f"{p}: file exists (use --force to replace it)")
+        if not p.parent.exists():
+            raise O2OError(f"{p}: folder {p.parent} does not exist")
+
+    from o2o_select.rl.datasets import make_datasets, save_dataset
+
+    # Warnings (e.g. "SAC never beat random") as one line each, not with source lines.
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", UserWarning)
+        made = make_datasets(
+            env, kinds, n, seed=seed, sac_steps=sac_steps, hidden=sizes, batch_size=batch_size,
+            n_snapshots=snapshots, eval_episodes=eval_episodes, random_episodes=random_episodes,
+            random_steps=random_steps, max_episode_steps=max_episode_steps, progress=not quiet,
+        )  # fmt: skip
+    for w in caught:
+        if issubclass(w.category, UserWarning):
+            print(f"warning: {w.message}", file=sys.stderr)
+    for k, ds in made.items():
+        save_dataset(ds, paths[k], overwrite=force)
+        typer.echo(f"{paths[k]}: {ds.n_transitions} transitions, {ds.n_episodes} episodes, "
+                   f"v_B {ds.behavior_value:.4g}, random {ds.provenance['random_value']:.4g}")
+
+
+def _fmt_value(v: Any) -> str:
+    if isinstance(v, float):
+        return f"{v:.6g}"
+    if isinstance(v, dict | list):
+        return json.dumps(v, sort_keys=True)
+    return str(v)
+
+
+@dataset_app.command("info")
+def info(
+    file: Annotated[Path, typer.Argument(metavar="FILE", help="Dataset file (D4RL, Minari or d3rlpy HDF5).")],
+    env: Annotated[str | None, typer.Option(help="Also check shapes against this env id.")] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
+) -> None:
+    """Summarise a dataset: format, episodes, transitions, returns, v_B, shapes, provenance."""
+    from o2o_select.rl.datasets import load_dataset
+
+    ds = load_dataset(file, env_id=env)
+    d = ds.info()
+    if as_json:
+        typer.echo(json.dumps(d, indent=2, sort_keys=True))
+        return
+    r = d["returns"]
+    lines = [
+        f"file               {file}",
+        f"format             {d['format']}",
+        f"episodes           {d['episodes']} ({d['partial_episodes']} partial, left out of returns)",
+        f"transitions        {d['transitions']}",
+        f"returns            mean {r['mean']:.6g}  std {r['std']:.6g}  "
+        f"min {r['min']:.6g}  max {r['max']:.6g}",
+        f"behavior value     {d['behavior_value']:.6g}",
+        f"observation shape  {tuple(d['observation_shape'])}",
+        f"action shape       {tuple(d['action_shape'])}",
+    ]
+    if env is not None:
+        lines.append(f"env check          shapes match {env}")
+    prov = d["provenance"]
+    lines.append("provenance" + ("" if prov else "         (none)"))
+    for key in sorted(prov):
+        lines.append(f"  {key:<19} {_fmt_value(prov[key])}")
+    typer.echo("\n".join(lines))
