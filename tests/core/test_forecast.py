@@ -5,8 +5,8 @@ import pytest
 
 from o2o_select.core.errors import ForecastFallbackWarning, O2OError
 from o2o_select.core.forecast import (
-    ARCH,
     AR,
+    ARCH,
     GARCH,
     ConstantVariance,
     Forecaster,

@@ -24,7 +24,7 @@ from typing import Any
 from o2o_select.core.arena import Evaluation
 from o2o_select.core.errors import O2OError
 from o2o_select.core.ledger import Charge
-from o2o_select.core.strategies.base import Action, Evaluate, FineTune, FineTuned, Outcome
+from o2o_select.core.strategies.base import Action, FineTune, FineTuned, Outcome
 
 
 def action_to_dict(a: Action) -> dict[str, Any]:

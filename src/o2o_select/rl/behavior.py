@@ -51,9 +51,8 @@ from o2o_select.rl.datasets import (
     action_scaler_for,
     dataset_from_arrays,
     import_d3rlpy,
-    quiet_c_stdout,
 )
-from o2o_select.rl.envs import make_env
+from o2o_select.rl.envs import make_env, quiet_c_stdout
 
 MEDIUM_FRACTION = 0.4
 DATASET_FORMAT = "o2o-dataset/1"

@@ -37,7 +37,6 @@ import json
 import math
 import os
 import re
-import sys
 import tempfile
 import warnings
 from collections.abc import Mapping, Sequence
@@ -75,28 +74,6 @@ def import_d3rlpy() -> Any:
 
     structlog.configure(wrapper_class=structlog.make_filtering_bound_logger(logging.ERROR))
     return d3rlpy
-
-
-@contextlib.contextmanager
-def quiet_c_stdout() -> Any:
-    """Silence writes to file descriptor 1 (pybullet's C code prints ``argv[0]=`` there).
-
-    ``contextlib.redirect_stdout`` only catches Python-level prints; this
-    swaps the descriptor itself so ``--json`` output stays parseable.
-    """
-    sys.stdout.flush()
-    try:
-        saved = os.dup(1)
-    except OSError:  # pragma: no cover - no fd 1 (embedded interpreters)
-        yield
-        return
-    try:
-        with open(os.devnull, "wb") as null:
-            os.dup2(null.fileno(), 1)
-            yield
-    finally:
-        os.dup2(saved, 1)
-        os.close(saved)
 
 
 def action_scaler_for(env_or_space: Any) -> Any:

@@ -5,11 +5,36 @@ from __future__ import annotations
 import contextlib
 import io
 import logging
+import os
+import sys
+from collections.abc import Iterator
 from typing import Any
 
 from o2o_select.core.errors import O2OError
 
 _BULLET_IMPORTED = False
+
+
+@contextlib.contextmanager
+def quiet_c_stdout() -> Iterator[None]:
+    """Silence writes to file descriptor 1 (pybullet's C code prints ``argv[0]=`` there).
+
+    ``contextlib.redirect_stdout`` only catches Python-level prints; this
+    swaps the descriptor itself so ``--json`` output stays parseable.
+    """
+    sys.stdout.flush()
+    try:
+        saved = os.dup(1)
+    except OSError:  # pragma: no cover - no fd 1 (embedded interpreters)
+        yield
+        return
+    try:
+        with open(os.devnull, "wb") as null:
+            os.dup2(null.fileno(), 1)
+            yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
 
 
 def _import_bullet() -> None:
@@ -50,7 +75,8 @@ def make_env(env_id: str, seed: int | None = None, **kwargs: Any) -> Any:
             "o2o-select needs continuous (Box) actions"
         )
     if seed is not None:
-        env.reset(seed=seed)
+        with quiet_c_stdout():  # a bullet env's first reset prints on fd 1
+            env.reset(seed=seed)
         env.action_space.seed(seed)
     return env
 
