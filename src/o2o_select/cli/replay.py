@@ -106,8 +106,8 @@ def replay_cmd(
 
     records = replay([str(b) for b in banks], spec, workers=workers, progress=progress if n > 1 else None)
     print(f"replayed {len(records)} runs in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
-    for b in spec.budgets:
-        print(format_table(records, b, fmt))
+    for n_budget in spec.budgets:
+        print(format_table(records, n_budget, fmt))
         print()
     if json_out is not None:
         json_out.parent.mkdir(parents=True, exist_ok=True)
@@ -122,10 +122,10 @@ def replay_cmd(
         plot.mkdir(parents=True, exist_ok=True)
         for path in banks:
             bank = load_bank(str(path))
-            for b in spec.budgets:
-                recs = [r for r in records if r["bank"] == path.name and r["budget"] == b
+            for n_budget in spec.budgets:
+                recs = [r for r in records if r["bank"] == path.name and r["budget"] == n_budget
                         and r["strategy"] == "ours" and r["seed"] == spec.seeds[0]]
                 if recs:
                     stem = path.name.removesuffix(".gz").removesuffix(".json")
-                    out = plot_ours_timeline(bank, recs[0], plot / f"{stem}-N{b}-ours.png")
+                    out = plot_ours_timeline(bank, recs[0], plot / f"{stem}-N{n_budget}-ours.png")
                     print(f"wrote {out}", file=sys.stderr)
