@@ -1,0 +1,186 @@
+"""Greedy online evaluation of a d3rlpy policy: by transitions or by episodes.
+
+The budget is counted in environment transitions, so :func:`evaluate_transitions`
+performs *exactly* ``n`` ``env.step`` calls.  :class:`StepCounter` counts them
+independently, so tests (and the live arena) can prove the ledger matches the
+interaction that really happened.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from o2o_select.core.errors import O2OError
+
+
+class PartialEpisodeWarning(UserWarning):
+    """No episode completed within an evaluation; the partial return was used."""
+
+
+@dataclass
+class EvalResult:
+    """Outcome of a greedy rollout.
+
+    Attributes
+    ----------
+    returns, lengths
+        Undiscounted return and length of every *completed* episode.
+    estimate
+        Mean of ``returns``; the partial episode's return if none completed.
+    n_episodes
+        ``len(returns)``.
+    partial_return, partial_length
+        The episode cut off by the transition budget (``partial_length == 0``:
+        none).  Its transitions are spent but it is not part of the mean.
+    steps
+        ``env.step`` calls made.
+    """
+
+    returns: list[float]
+    lengths: list[int]
+    estimate: float
+    n_episodes: int
+    partial_return: float = 0.0
+    partial_length: int = 0
+    steps: int = 0
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready form (curve-bank style ``returns``/``lengths`` plus extras)."""
+        return {
+            "returns": list(self.returns),
+            "lengths": list(self.lengths),
+            "estimate": self.estimate,
+            "n_episodes": self.n_episodes,
+            "partial_return": self.partial_return,
+            "partial_length": self.partial_length,
+            "steps": self.steps,
+        }
+
+
+class StepCounter(gym.Wrapper):  # type: ignore[type-arg]
+    """Counts ``step`` calls and records the episodes completed through it.
+
+    Attributes
+    ----------
+    steps
+        Total ``step`` calls since construction.
+    episode_returns, episode_lengths
+        Completed episodes (terminated or truncated) since the last
+        :meth:`clear_episodes`.
+    """
+
+    def __init__(self, env: gym.Env) -> None:  # type: ignore[type-arg]
+        super().__init__(env)
+        self.steps = 0
+        self.episode_returns: list[float] = []
+        self.episode_lengths: list[int] = []
+        self._ret = 0.0
+        self._len = 0
+
+    def reset(self, **kwargs: Any) -> Any:
+        self._ret, self._len = 0.0, 0
+        return self.env.reset(**kwargs)
+
+    def step(self, action: Any) -> Any:
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self.steps += 1
+        self._ret += float(reward)
+        self._len += 1
+        if terminated or truncated:
+            self.episode_returns.append(self._ret)
+            self.episode_lengths.append(self._len)
+            self._ret, self._len = 0.0, 0
+        return obs, reward, terminated, truncated, info
+
+    def clear_episodes(self) -> None:
+        """Forget the recorded episodes (the step count is kept)."""
+        self.episode_returns = []
+        self.episode_lengths = []
+
+
+def _act(algo: Any, obs: Any) -> np.ndarray:
+    return algo.predict(np.asarray(obs, dtype=np.float32)[None])[0]  # type: ignore[no-any-return]
+
+
+def evaluate_transitions(algo: Any, env: Any, n: int, seed: int) -> EvalResult:
+    """Roll the greedy policy out for exactly ``n`` environment transitions.
+
+    The env is reset with ``seed`` first and unseeded afterwards.  The episode
+    still running after ``n`` steps is reported as ``partial_*`` and left out
+    of the mean; if no episode completes, the estimate is that partial return
+    and a :class:`PartialEpisodeWarning` is emitted.
+
+    Raises
+    ------
+    O2OError
+        If ``n`` is not a positive integer.
+    """
+    if isinstance(n, bool) or not isinstance(n, int | np.integer) or n <= 0:
+        raise O2OError(f"evaluation needs a positive number of transitions, got {n!r}")
+    obs, _ = env.reset(seed=int(seed))
+    env.action_space.seed(int(seed))
+    returns: list[float] = []
+    lengths: list[int] = []
+    ret, length = 0.0, 0
+    for _ in range(int(n)):
+        obs, r, term, trunc, _ = env.step(_act(algo, obs))
+        ret += float(r)
+        length += 1
+        if term or trunc:
+            returns.append(ret)
+            lengths.append(length)
+            ret, length = 0.0, 0
+            obs, _ = env.reset()
+    if returns:
+        estimate = float(np.mean(returns))
+    else:
+        warnings.warn(
+            f"no episode completed in {n} evaluation transitions; "
+            f"using the partial return of {length} steps",
+            PartialEpisodeWarning,
+            stacklevel=2,
+        )
+        estimate = ret
+    return EvalResult(returns, lengths, estimate, len(returns), ret, length, int(n))
+
+
+def evaluate_episodes(
+    algo: Any, env: Any, n_episodes: int, seed: int, max_steps: int | None = None
+) -> EvalResult:
+    """Roll the greedy policy out for ``n_episodes`` full episodes (curve banks).
+
+    ``max_steps`` optionally caps the total transitions (for envs without a
+    time limit); an episode cut by it is reported as ``partial_*``.
+
+    Raises
+    ------
+    O2OError
+        If ``n_episodes`` is not a positive integer.
+    """
+    if isinstance(n_episodes, bool) or not isinstance(n_episodes, int | np.integer) or n_episodes <= 0:
+        raise O2OError(f"evaluation needs a positive number of episodes, got {n_episodes!r}")
+    obs, _ = env.reset(seed=int(seed))
+    env.action_space.seed(int(seed))
+    res = EvalResult(returns=[], lengths=[], estimate=float("nan"), n_episodes=0)
+    ret, length = 0.0, 0
+    while len(res.returns) < n_episodes and (max_steps is None or res.steps < max_steps):
+        obs, r, term, trunc, _ = env.step(_act(algo, obs))
+        res.steps += 1
+        ret += float(r)
+        length += 1
+        if term or trunc:
+            res.returns.append(ret)
+            res.lengths.append(length)
+            ret, length = 0.0, 0
+            if len(res.returns) < n_episodes:
+                obs, _ = env.reset()
+    res.partial_return, res.partial_length = ret, length
+    res.n_episodes = len(res.returns)
+    res.estimate = float(np.mean(res.returns)) if res.returns else ret
+    return res
+
