@@ -26,6 +26,10 @@ app = typer.Typer(
 def _register() -> None:
     # Imported for their side effect of adding commands to ``app``.
     from o2o_select.cli import bank, dataset, replay, run  # noqa: F401
+    try:
+        from o2o_select.cli import bankbuild  # noqa: F401
+    except ImportError:  # written in parallel; absent until it lands
+        pass
 
 
 def main(argv: list[str] | None = None) -> int:

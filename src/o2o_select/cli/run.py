@@ -1,3 +1,235 @@
-"""`o2o` sub-commands (see module docstring of o2o_select.cli)."""
+"""``o2o run``, ``o2o demo`` and ``o2o evaluate``: the live pipeline."""
 
-from o2o_select.cli import app  # noqa: F401
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Annotated, Any
+
+import click
+import typer
+
+from o2o_select.cli import app
+from o2o_select.core.errors import O2OError
+
+#: Episodes of the demo's independent check of the exported policy.
+DEMO_VERIFY_EPISODES = 20
+
+
+def demo_config() -> Any:
+    """The demo: small enough to watch finish on 2 CPU cores, the paper's shape otherwise.
+
+    16 candidates (AWAC, IQL, CalQL, ReBRAC x {default, half} batch x {default,
+    half} learning rates) with [64, 64] networks; 5 pseudo-observations,
+    AR(2)-ARCH(1), R = 100, 95th percentile; budget 16 iterations' worth of
+    1K-transition fine-tuning, compared with OE and FT.
+    """
+    from o2o_select.experiments.live_run import OnlineConfig, RunConfig
+    from o2o_select.experiments.offline import OfflineConfig
+
+    off = OfflineConfig(env="Pendulum-v1", dataset="medium", dataset_size=10_000, sac_steps=6_000,
+                        sac_hidden=(64, 64), hidden_units=(64, 64), batch_size=64,
+                        pretrain_steps=1_500, ope_steps=1_000, fqe_hidden=(64, 64))
+    on = OnlineConfig(budget=16_000, strategies=("ours", "oe", "ft"), finetune_steps=1_000,
+                      eval_steps=1_000)
+    return RunConfig(off, on)
+
+
+def _ints(text: str | None, what: str) -> tuple[int, ...] | None:
+    if text is None:
+        return None
+    try:
+        vals = tuple(int(x) for x in text.split(",") if x.strip())
+    except ValueError:
+        raise O2OError(f"{what} must be comma-separated integers like 64,64, got {text!r}") from None
+    if not vals or any(v <= 0 for v in vals):
+        raise O2OError(f"{what} must be positive integers, got {text!r}")
+    return vals
+
+
+def _strategies(values: list[str] | None) -> tuple[str, ...]:
+    out: list[str] = []
+    for v in values or ["ours"]:
+        out.extend(t.strip().lower() for t in v.split(",") if t.strip())
+    return tuple(dict.fromkeys(out))
+
+
+def _scale(workers: int | None, ray_address: str | None, gpus: float) -> Any:
+    from o2o_select.rl.scale import ScaleConfig
+
+    if workers is not None and workers < 1:
+        raise O2OError(f"--workers must be >= 1, got {workers}")
+    return ScaleConfig(workers=workers, ray_address=ray_address, gpus_per_task=gpus)
+
+
+def _quiet() -> None:
+    from o2o_select.rl.datasets import import_d3rlpy
+
+    import_d3rlpy()
+
+
+def _finish(report: dict[str, Any], run_dir: Path) -> None:
+    from o2o_select.experiments.live_run import print_table
+
+    print(print_table(report))
+    print(f"\nrun folder: {run_dir}  (report.json, summary.md, policy.d3, figures/)")
+
+
+@app.command("run")
+def run_cmd(
+    ctx: typer.Context,
+    env: Annotated[str | None, typer.Option("--env", help="Gymnasium env id (e.g. HopperBulletEnv-v0).")] = None,
+    dataset: Annotated[str | None, typer.Option("--dataset", help="Dataset file, or a kind to make: random, medium, medium-replay, medium-expert, expert.")] = None,
+    budget: Annotated[int | None, typer.Option("--budget", help="Online interaction budget N (transitions).")] = None,
+    strategy: Annotated[list[str] | None, typer.Option("--strategy", help="ours, oe, ft or ope; repeat or comma-separate for several (the first is the main one).")] = None,
+    pool: Annotated[str | None, typer.Option("--pool", help="Pool file (JSON/TOML); default: the paper's 16-candidate grid.")] = None,
+    out: Annotated[Path | None, typer.Option("--out", help="Run folder (default runs/<env>-<dataset>-<time>).")] = None,
+    resume: Annotated[Path | None, typer.Option("--resume", help="Continue the run in this folder.")] = None,
+    seed: Annotated[int, typer.Option("--seed")] = 0,
+    pretrain_steps: Annotated[int, typer.Option("--pretrain-steps", help="Offline gradient steps per candidate (paper: 200000).")] = 200_000,
+    ope_steps: Annotated[int, typer.Option("--ope-steps", help="FQE gradient steps per candidate.")] = 100_000,
+    ope_key: Annotated[str, typer.Option("--ope-key", help="Ranking estimate: fqe or critic.")] = "fqe",
+    finetune_steps: Annotated[int, typer.Option("--finetune-steps", help="Transitions per fine-tuning iteration (paper: 10000).")] = 10_000,
+    eval_steps: Annotated[int, typer.Option("--eval-steps", help="Transitions per evaluation (paper: 10000).")] = 10_000,
+    dataset_size: Annotated[int, typer.Option("--dataset-size", help="Transitions of a made dataset.")] = 1_000_000,
+    sac_steps: Annotated[int, typer.Option("--sac-steps", help="Behaviour-SAC steps for a made dataset.")] = 1_000_000,
+    sac_hidden: Annotated[str, typer.Option("--sac-hidden", help="Behaviour-SAC hidden sizes.")] = "256,256",
+    hidden: Annotated[str | None, typer.Option("--hidden", help="Hidden sizes of every candidate network, e.g. 64,64 (default grid only).")] = None,
+    batch_size: Annotated[int | None, typer.Option("--batch-size", help="Default batch size of the grid (halved in its 'half' settings).")] = None,
+    fqe_hidden: Annotated[str, typer.Option("--fqe-hidden", help="FQE hidden sizes.")] = "256,256",
+    model: Annotated[str, typer.Option("--model", help="Forecast model (ar2-arch1, ar2-const, ar2-garch11, ...).")] = "ar2-arch1",
+    simulations: Annotated[int, typer.Option("--simulations", help="R simulated paths.")] = 100,
+    quantile: Annotated[float, typer.Option("--quantile", help="UCB percentile.")] = 95.0,
+    pseudo: Annotated[int, typer.Option("--pseudo-obs", help="Pseudo-observations of v_B.")] = 5,
+    max_root: Annotated[float, typer.Option("--max-root", help="AR spectral radius above which the fallback bound is used.")] = 1.0,
+    workers: Annotated[int | None, typer.Option("--workers", help="Parallel per-candidate tasks (1 = no Ray; default all cores).")] = None,
+    ray_address: Annotated[str | None, typer.Option("--ray-address", help="Existing Ray cluster (e.g. auto).")] = None,
+    gpus_per_task: Annotated[float, typer.Option("--gpus-per-task", help="GPUs per task on a cluster.")] = 0.0,
+) -> None:
+    """Offline stage, then the online stage under a budget; writes a run folder."""
+    from o2o_select.experiments.live_run import OnlineConfig, RunConfig, prepare_run_dir, run
+    from o2o_select.experiments.offline import OfflineConfig
+
+    _quiet()
+    scale = _scale(workers, ray_address, gpus_per_task)
+    if resume is not None:
+        if out is not None and Path(out) != resume:
+            raise O2OError("give either --out or --resume, not both")
+        stored = prepare_run_dir(resume, None, resume=True)
+        _check_resume_options(ctx, stored)
+        report = run(stored, resume, scale, resume=True)
+        _finish(report, resume)
+        return
+    missing = [n for n, v in (("--env", env), ("--dataset", dataset), ("--budget", budget)) if v is None]
+    if missing:
+        raise O2OError(f"missing {', '.join(missing)} (or give --resume DIR)")
+    if env is None or dataset is None or budget is None:  # pragma: no cover - refused above
+        return
+    off = OfflineConfig(
+        env=env, dataset=dataset, seed=seed, dataset_size=dataset_size, sac_steps=sac_steps,
+        sac_hidden=_ints(sac_hidden, "--sac-hidden") or (256, 256), pool=pool,
+        hidden_units=_ints(hidden, "--hidden"), batch_size=batch_size, pretrain_steps=pretrain_steps,
+        ope_steps=ope_steps, fqe_hidden=_ints(fqe_hidden, "--fqe-hidden") or (256, 256), ope_key=ope_key,
+    )
+    on = OnlineConfig(budget=budget, strategies=_strategies(strategy), finetune_steps=finetune_steps,
+                      eval_steps=eval_steps, pseudo_observations=pseudo, model=model,
+                      simulations=simulations, quantile=quantile, max_root=max_root)
+    run_dir = out or Path("runs") / f"{env}-{Path(dataset).stem}-{time.strftime('%Y%m%d-%H%M%S')}"
+    report = run(RunConfig(off, on), run_dir, scale)
+    _finish(report, run_dir)
+
+
+#: CLI option -> (config section, field) checked against config.json on --resume.
+_RESUME_FIELDS = {
+    "env": ("offline", "env"), "dataset": ("offline", "dataset"), "budget": ("online", "budget"),
+    "pool": ("offline", "pool"), "seed": ("offline", "seed"),
+    "pretrain_steps": ("offline", "pretrain_steps"), "ope_steps": ("offline", "ope_steps"),
+    "ope_key": ("offline", "ope_key"), "finetune_steps": ("online", "finetune_steps"),
+    "eval_steps": ("online", "eval_steps"), "dataset_size": ("offline", "dataset_size"),
+    "sac_steps": ("offline", "sac_steps"), "batch_size": ("offline", "batch_size"),
+    "model": ("online", "model"), "simulations": ("online", "simulations"),
+    "quantile": ("online", "quantile"), "pseudo": ("online", "pseudo_observations"),
+    "max_root": ("online", "max_root"),
+}
+
+
+def _check_resume_options(ctx: typer.Context, stored: Any) -> None:
+    """Options given with --resume must agree with the stored configuration."""
+    for opt, (section, name) in _RESUME_FIELDS.items():
+        if ctx.get_parameter_source(opt) != click.core.ParameterSource.COMMANDLINE:
+            continue
+        given, have = ctx.params[opt], getattr(getattr(stored, section), name)
+        if given != have:
+            raise O2OError(f"--resume: the run was made with {name}={have!r}, "
+                           f"not {given!r}; its configuration cannot change")
+    if ctx.get_parameter_source("strategy") == click.core.ParameterSource.COMMANDLINE:
+        if _strategies(ctx.params["strategy"]) != stored.online.strategies:
+            raise O2OError(f"--resume: the run's strategies are {list(stored.online.strategies)}")
+
+
+@app.command("demo")
+def demo_cmd(
+    out: Annotated[Path | None, typer.Option("--out", help="Run folder (default runs/demo-<time>).")] = None,
+    workers: Annotated[int | None, typer.Option("--workers", help="Parallel per-candidate tasks (default all cores).")] = None,
+) -> None:
+    """A small end-to-end run (Pendulum-v1, 16 tiny candidates): ours vs OE and FT."""
+    from o2o_select.experiments.live_run import run
+
+    _quiet()
+    cfg = demo_config()
+    run_dir = out or Path("runs") / f"demo-{time.strftime('%Y%m%d-%H%M%S')}"
+    t0 = time.perf_counter()
+    report = run(cfg, run_dir, _scale(workers, None, 0.0))
+    wall = time.perf_counter() - t0
+    _finish(report, run_dir)
+    n = DEMO_VERIFY_EPISODES
+    v = evaluate_policy(run_dir / "policy.d3", cfg.offline.env, n, seed=12345)
+    sel = report["selected"]
+    print(f"\nindependent check (a simulator only, outside the online budget): policy.d3 scores "
+          f"{v['mean']:.2f} ± {v['sd']:.2f} over {n} fresh episodes; the run estimated "
+          f"{sel['estimate']:.2f} for {sel['candidate']} at checkpoint {sel['checkpoint']}")
+    print(f"demo wall time: {wall:.0f} s")
+    report["independent_check"] = v
+    report["demo_wall_s"] = wall
+    (run_dir / "report.json").write_text(json.dumps(report, indent=1, default=str))
+
+
+def evaluate_policy(path: Path, env_id: str, episodes: int, seed: int) -> dict[str, Any]:
+    """Load a ``.d3`` policy with ``d3rlpy.load_learnable`` and roll it out greedily."""
+    import d3rlpy
+    import numpy as np
+
+    from o2o_select.rl.envs import make_env
+    from o2o_select.rl.evaluate import evaluate_episodes
+
+    if not path.is_file():
+        raise O2OError(f"{path}: no such policy file")
+    try:
+        algo = d3rlpy.load_learnable(str(path), device="cpu:0")
+    except Exception as e:  # d3rlpy raises assorted errors on foreign files
+        raise O2OError(f"{path}: not a d3rlpy policy ({type(e).__name__}: {e})") from None
+    env = make_env(env_id, seed)
+    try:
+        res = evaluate_episodes(algo, env, episodes, seed)
+    finally:
+        env.close()
+    r = np.asarray(res.returns, dtype=float)
+    return {"episodes": int(r.size), "mean": float(r.mean()), "sd": float(r.std()), "returns": r.tolist()}
+
+
+@app.command("evaluate")
+def evaluate_cmd(
+    policy: Annotated[Path, typer.Argument(help="A .d3 file (e.g. a run folder's policy.d3).")],
+    env: Annotated[str, typer.Option("--env", help="Gymnasium env id.")],
+    episodes: Annotated[int, typer.Option("--episodes", help="Full greedy episodes.")] = 10,
+    seed: Annotated[int, typer.Option("--seed")] = 12345,
+) -> None:
+    """Evaluate an exported policy independently (simulator check, no budget involved)."""
+    _quiet()
+    if episodes < 1:
+        raise O2OError(f"--episodes must be >= 1, got {episodes}")
+    v = evaluate_policy(policy, env, episodes, seed)
+    print(f"{policy}: mean return {v['mean']:.2f} ± {v['sd']:.2f} over {v['episodes']} episodes")
+    print(json.dumps(v), file=sys.stderr)

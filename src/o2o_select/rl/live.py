@@ -388,6 +388,17 @@ class LiveArena(Arena):
         if j >= 1:
             self._last_train[i] = self.train_episodes(i, j)
 
+    def _restored(self, i: int, j: int) -> None:
+        """Resume hook: the journal puts candidate ``i`` at ``j``; load it lazily on next use."""
+        latest = self.latest_checkpoint(i)
+        if j > latest:
+            raise O2OError(f"candidate {self.specs[i].name!r}: the journal says checkpoint {j} but "
+                           f"only {latest} are complete in {self._dir(i)}")
+        self._loaded.pop(i, None)
+        self._last_train.pop(i, None)
+        if j >= 1:
+            self._last_train[i] = self.train_episodes(i, j)
+
     def export(self, i: int, j: int, path: str | Path) -> Path:
         """Copy ``pi^i_j``'s checkpoint to ``path`` (loadable by ``d3rlpy.load_learnable``)."""
         src = self.checkpoint_path(i, j)

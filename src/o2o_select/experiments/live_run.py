@@ -1,0 +1,401 @@
+"""``o2o run``: the whole paper, live, in one resumable run folder.
+
+Layout of a run folder::
+
+    config.json             the RunConfig (checked on --resume)
+    dataset.h5, offline.d3buf, offline.json, candidates/<name>/   offline stage
+    online/<strategy>/candidates/<name>/ft_j.*                    fine-tuned states
+    online/<strategy>/journal.jsonl                               every charge and outcome
+    online/<strategy>/result.json, policy.d3                      per strategy
+    policy.d3, report.json, summary.md, figures/*.png             the main strategy
+
+The online stage of each strategy starts from its own copy of the pretrained
+candidates, so strategies never see each other's fine-tuning.  Its journal is
+written as events happen; ``--resume`` replays it (see
+:mod:`o2o_select.core.journal`), so a run killed at any point -- even by
+SIGKILL mid-iteration -- continues with the budget already spent still spent.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import shutil
+import sys
+import time
+import warnings
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from o2o_select.core.errors import BudgetError, ForecastFallbackWarning, O2OError
+from o2o_select.core.forecast import forecaster_from_name
+from o2o_select.core.journal import Journal
+from o2o_select.core.ledger import BudgetLedger
+from o2o_select.core.strategies import (
+    STRATEGIES,
+    Action,
+    Evaluate,
+    FineTune,
+    OursConfig,
+    Outcome,
+    SelectionResult,
+    make_strategy,
+    run_strategy,
+)
+from o2o_select.experiments.offline import (
+    OfflineConfig,
+    OfflineResult,
+    candidate_specs,
+    run_offline,
+)
+from o2o_select.rl.scale import ScaleConfig
+
+CONFIG_FILE = "config.json"
+FORMAT = "o2o-run/1"
+
+
+@dataclass(frozen=True)
+class OnlineConfig:
+    """The online stage: budget, costs and Algorithm 1's constants (paper defaults)."""
+
+    budget: int
+    strategies: tuple[str, ...] = ("ours",)
+    finetune_steps: int = 10_000
+    eval_steps: int = 10_000
+    pseudo_observations: int = 5
+    model: str = "ar2-arch1"
+    simulations: int = 100
+    quantile: float = 95.0
+    max_root: float = 1.0
+
+    def __post_init__(self) -> None:
+        for s in self.strategies:
+            if s not in STRATEGIES:
+                raise O2OError(f"unknown strategy {s!r}; choose from {', '.join(STRATEGIES)}")
+            if STRATEGIES[s].needs_oracle:
+                raise O2OError(f"strategy {s!r} needs true values, which only a curve bank has")
+        if not self.strategies:
+            raise O2OError("give at least one strategy")
+        for name in ("budget", "finetune_steps", "eval_steps"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v <= 0:
+                raise BudgetError(f"{name} must be a positive integer, got {v!r}")
+        forecaster_from_name(self.model)  # validate the name early
+
+    def ours_config(self) -> OursConfig:
+        f = forecaster_from_name(self.model, simulations=self.simulations, quantile=self.quantile,
+                                 max_root=self.max_root)
+        return OursConfig(pseudo_observations=self.pseudo_observations, forecaster=f)
+
+    def check_budget(self, n_candidates: int) -> None:
+        """A budget below one iteration of any chosen strategy is refused."""
+        it = self.finetune_steps + self.eval_steps
+        if "ours" in self.strategies and self.budget < it:
+            raise BudgetError(
+                f"budget {self.budget} is smaller than one iteration ({self.finetune_steps} "
+                f"fine-tuning + {self.eval_steps} evaluation transitions)")
+        if "ft" in self.strategies and self.budget < self.finetune_steps:
+            raise BudgetError(f"budget {self.budget} is smaller than one fine-tuning iteration "
+                              f"({self.finetune_steps} transitions)")
+        if "oe" in self.strategies and self.budget < n_candidates:
+            raise BudgetError(f"budget {self.budget} cannot be split over {n_candidates} candidates")
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Everything that defines a run; written to ``config.json``."""
+
+    offline: OfflineConfig
+    online: OnlineConfig
+    format: str = FORMAT
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @staticmethod
+    def from_dict(d: dict[str, Any], where: str = "config") -> RunConfig:
+        try:
+            off: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v for k, v in d["offline"].items()}
+            on: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v for k, v in d["online"].items()}
+            return RunConfig(OfflineConfig(**off), OnlineConfig(**on), d.get("format", FORMAT))
+        except (KeyError, TypeError) as e:
+            raise O2OError(f"{where}: not an o2o run configuration ({e})") from None
+
+
+def _log(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+def _atomic_json(path: Path, obj: Any) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(obj, indent=1, default=_json_default))
+    os.replace(tmp, path)
+
+
+def _json_default(o: Any) -> Any:
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, Path):
+        return str(o)
+    if dataclasses.is_dataclass(o) and not isinstance(o, type):
+        return asdict(o)
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+def prepare_run_dir(run_dir: Path, cfg: RunConfig | None, resume: bool) -> RunConfig:
+    """Create or re-open a run folder; never overwrites another run.
+
+    ``resume=True`` needs ``run_dir/config.json``; if ``cfg`` is given too it
+    must equal the stored one.
+    """
+    cpath = run_dir / CONFIG_FILE
+    if resume:
+        if not cpath.is_file():
+            raise O2OError(f"{run_dir}: not a run folder (no {CONFIG_FILE})")
+        try:
+            stored = RunConfig.from_dict(json.loads(cpath.read_text()), str(cpath))
+        except ValueError as e:
+            raise O2OError(f"{cpath}: unreadable ({e})") from None
+        if cfg is not None and cfg != stored:
+            diff = _diff(stored.to_dict(), cfg.to_dict())
+            raise O2OError(f"{run_dir}: --resume with a different configuration ({diff})")
+        return stored
+    if cfg is None:  # pragma: no cover - callers pass one
+        raise O2OError("no configuration")
+    if cpath.exists():
+        raise O2OError(f"{run_dir} already holds a run; continue it with --resume {run_dir} "
+                       "or choose another --out")
+    if run_dir.exists() and any(run_dir.iterdir()):
+        raise O2OError(f"{run_dir} exists and is not empty; choose another --out")
+    run_dir.mkdir(parents=True, exist_ok=True)
+    _atomic_json(cpath, cfg.to_dict())
+    return cfg
+
+
+def _diff(a: dict[str, Any], b: dict[str, Any], prefix: str = "") -> str:
+    out = []
+    for k in sorted(set(a) | set(b)):
+        va, vb = a.get(k), b.get(k)
+        if isinstance(va, dict) and isinstance(vb, dict):
+            d = _diff(va, vb, f"{prefix}{k}.")
+            if d:
+                out.append(d)
+        elif va != vb:
+            out.append(f"{prefix}{k}: stored {va!r}, given {vb!r}")
+    return "; ".join(out)
+
+
+def _link_or_copy(src: Path, dst: Path) -> None:
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    if dst.exists():
+        return
+    tmp = dst.with_name(f".{dst.name}.tmp")
+    try:
+        os.link(src, tmp)
+    except OSError:
+        shutil.copyfile(src, tmp)
+    os.replace(tmp, dst)
+
+
+def _stage_candidates(off: OfflineResult, dst: Path) -> None:
+    """Give one strategy its own copy of the pretrained candidates (hard links)."""
+    for s in off.specs:
+        for name in ("pretrained.d3", "meta.json", "ope.json"):
+            src = off.candidates_dir / s.name / name
+            if src.is_file():
+                _link_or_copy(src, dst / s.name / name)
+
+
+def _history_entry(h: dict[str, Any]) -> dict[str, Any]:
+    """The report's per-iteration keys for any strategy's history entry."""
+    return {"candidate": h.get("candidate"), "checkpoint": h.get("checkpoint"),
+            "estimate": h.get("estimate"), "max_ucb": h.get("max_ucb"), "spent": h.get("spent"),
+            **{k: v for k, v in h.items() if k not in ("candidate", "checkpoint", "estimate", "max_ucb", "spent")}}
+
+
+def run_online(cfg: RunConfig, off: OfflineResult, run_dir: Path, strategy: str) -> dict[str, Any]:
+    """One strategy's online stage in ``run_dir/online/<strategy>`` (resumable)."""
+    from o2o_select.rl.live import LiveArena
+
+    on = cfg.online
+    sdir = run_dir / "online" / strategy
+    cdir = sdir / "candidates"
+    _stage_candidates(off, cdir)
+    ledger = BudgetLedger(on.budget)
+    arena = LiveArena(off.specs, str(off.buffer_path), cfg.offline.env, cdir,
+                      finetune_steps=on.finetune_steps, eval_steps=on.eval_steps, ledger=ledger,
+                      seed=cfg.offline.seed, ope=off.ope_scores(cfg.offline.ope_key),
+                      behavior_value=off.behavior_value)
+    journal = Journal(sdir / "journal.jsonl")
+    resumed = len(journal.outcomes)
+    if resumed:
+        _log(f"[{strategy}] resuming: {resumed} recorded steps, {journal.spent} transitions already spent")
+    strat = make_strategy(strategy, config=on.ours_config()) if strategy == "ours" else make_strategy(strategy)
+    t0 = time.perf_counter()
+    step = [0]
+
+    def on_event(action: Action, outcome: Outcome) -> None:
+        step[0] += 1
+        if step[0] <= resumed:
+            return
+        name = off.specs[action.candidate].name
+        what = "fine-tuned" if isinstance(action, FineTune) else "evaluated"
+        extra = ""
+        if isinstance(action, Evaluate):
+            extra = f" estimate {getattr(outcome, 'estimate', float('nan')):.2f}"
+            if strategy == "ours" and strat.history and strat.history[-1].get("max_ucb") is not None:
+                extra += f", max-UCB {strat.history[-1]['max_ucb']:.2f}"
+        _log(f"[{strategy}] {ledger.spent:>8}/{on.budget} {what} {name} -> checkpoint "
+             f"{outcome.checkpoint}{extra} ({time.perf_counter() - t0:.0f} s)")
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ForecastFallbackWarning)  # recorded in the history
+            res: SelectionResult = run_strategy(strat, arena, seed=np.random.default_rng([cfg.offline.seed, 7]),
+                                                on_event=on_event, journal=journal)
+        policy = arena.export(res.candidate, res.checkpoint, sdir / "policy.d3")
+        env_steps = arena.env_steps_by_kind
+    finally:
+        journal.close()
+        arena.close()
+    out = {
+        "strategy": strategy,
+        "budget": on.budget,
+        "spent": res.spent,
+        "selected": {"candidate": res.name, "checkpoint": res.checkpoint, "estimate": res.estimate},
+        "history": [_history_entry(h) for h in res.history],
+        "env_steps_this_session": env_steps,
+        "resumed_steps": resumed,
+        "policy": str(policy.relative_to(run_dir)),
+        "wall_s": time.perf_counter() - t0,
+    }
+    if res.spent > on.budget:  # pragma: no cover - the ledger forbids it
+        raise RuntimeError("budget exceeded")
+    _atomic_json(sdir / "result.json", out)
+    return out
+
+
+def run(cfg: RunConfig | None, run_dir: str | Path, scale: ScaleConfig | None = None,
+        resume: bool = False, progress: bool = True) -> dict[str, Any]:
+    """Offline stage, then each strategy's online stage; writes the report. Resumable."""
+    run_dir = Path(run_dir)
+    if cfg is not None:  # refuse bad input before anything is written
+        cfg.online.check_budget(len(candidate_specs(cfg.offline)))
+        _check_env_and_dataset(cfg.offline)
+    cfg = prepare_run_dir(run_dir, cfg, resume)
+    t0 = time.perf_counter()
+    off = run_offline(cfg.offline, run_dir, scale, progress)
+    cfg.online.check_budget(len(off.specs))
+    results = {s: run_online(cfg, off, run_dir, s) for s in cfg.online.strategies}
+    main = results[cfg.online.strategies[0]]
+    shutil.copyfile(run_dir / main["policy"], run_dir / "policy.d3")
+    ranks = np.argsort(np.argsort([-x for x in off.ope_scores(cfg.offline.ope_key)], kind="stable"), kind="stable") + 1
+    report = {
+        "format": FORMAT,
+        "env": cfg.offline.env,
+        "budget": cfg.online.budget,
+        "strategy": main["strategy"],
+        "spent": main["spent"],
+        "selected": main["selected"],
+        "history": main["history"],
+        "policy": "policy.d3",
+        "behavior_value": off.behavior_value,
+        "random_value": off.random_value,
+        "ope": [{"candidate": s.name, "algo": s.algo, "fqe": o["fqe"], "critic": o["critic"],
+                 "rank": int(r)} for s, o, r in zip(off.specs, off.ope, ranks, strict=True)],
+        "ope_key": cfg.offline.ope_key,
+        "strategies": results,
+        "dataset": off.info.get("dataset"),
+        "config": cfg.to_dict(),
+        "wall_s_this_session": time.perf_counter() - t0,
+    }
+    _atomic_json(run_dir / "report.json", report)
+    (run_dir / "summary.md").write_text(summary_markdown(report))
+    write_figures(report, run_dir / "figures")
+    return report
+
+
+def _check_env_and_dataset(cfg: OfflineConfig) -> None:
+    from o2o_select.rl.datasets import KINDS, load_dataset
+    from o2o_select.rl.envs import make_env
+
+    make_env(cfg.env).close()
+    if not (cfg.dataset in KINDS and not Path(cfg.dataset).exists()):
+        load_dataset(cfg.dataset, cfg.env)  # missing, unreadable, NaN, wrong shapes
+
+
+def summary_markdown(report: dict[str, Any]) -> str:
+    """A human-readable summary of a run's report."""
+    c = report["config"]
+    lines = [
+        f"# o2o run: {report['env']}",
+        "",
+        f"Dataset `{c['offline']['dataset']}`, {len(report['ope'])} candidates, budget "
+        f"{report['budget']:,} online transitions ({c['online']['finetune_steps']:,} per fine-tuning "
+        f"iteration, {c['online']['eval_steps']:,} per evaluation). v_B = {report['behavior_value']:.2f}.",
+        "",
+        "## Selection",
+        "",
+        "| strategy | selected | checkpoint | estimate | spent |",
+        "|---|---|---|---|---|",
+    ]
+    for s, r in report["strategies"].items():
+        est = r["selected"]["estimate"]
+        lines.append(f"| {s} | {r['selected']['candidate']} | {r['selected']['checkpoint']} | "
+                     f"{'–' if est is None else f'{est:.2f}'} | {r['spent']:,} |")
+    lines += ["", f"Deployable policy of `{report['strategy']}`: `policy.d3` "
+              "(`d3rlpy.load_learnable`).", "", "## Off-policy estimates", "",
+              "| rank | candidate | FQE | critic |", "|---|---|---|---|"]
+    for o in sorted(report["ope"], key=lambda o: o["rank"]):
+        lines.append(f"| {o['rank']} | {o['candidate']} | {o['fqe']:.2f} | {o['critic']:.2f} |")
+    lines += ["", f"## History of `{report['strategy']}`", "",
+              "| # | candidate | checkpoint | estimate | max-UCB | spent |", "|---|---|---|---|---|---|"]
+    for k, h in enumerate(report["history"], 1):
+        def f(x: Any) -> str:
+            return "–" if x is None else f"{x:.2f}"
+        lines.append(f"| {k} | {h['candidate']} | {h['checkpoint']} | {f(h['estimate'])} | "
+                     f"{f(h['max_ucb'])} | {h['spent']} |")
+    return "\n".join(lines) + "\n"
+
+
+def write_figures(report: dict[str, Any], fig_dir: Path) -> list[Path]:
+    """Timeline figures (estimates per candidate, UCB bands) for strategies with estimates."""
+    try:
+        from o2o_select.experiments.timeline import plot_ours_timeline
+    except ImportError:  # pragma: no cover - plots extra missing
+        return []
+    out = []
+    for s, r in report["strategies"].items():
+        hist = [h for h in r["history"] if h.get("estimate") is not None]
+        if not hist:
+            continue
+        for k, h in enumerate(hist, 1):
+            h.setdefault("iteration", k)
+        rec = {"env": report["env"], "dataset": report["config"]["offline"]["dataset"],
+               "budget": report["budget"], "history": hist, "selected": r["selected"],
+               "behavior_value": report["behavior_value"]}
+        try:
+            out.append(plot_ours_timeline(None, rec, fig_dir / f"{s}-timeline.png"))
+        except ImportError:  # pragma: no cover - matplotlib missing
+            break
+    return out
+
+
+def print_table(report: dict[str, Any]) -> str:
+    """The short table ``o2o run`` prints at the end."""
+    rows = [("strategy", "selected", "ckpt", "estimate", "spent")]
+    for s, r in report["strategies"].items():
+        est = r["selected"]["estimate"]
+        rows.append((s, str(r["selected"]["candidate"]), str(r["selected"]["checkpoint"]),
+                     "-" if est is None else f"{est:.2f}", f"{r['spent']}/{r['budget']}"))
+    w = [max(len(row[k]) for row in rows) for k in range(5)]
+    return "\n".join("  ".join(c.ljust(w[k]) for k, c in enumerate(row)) for row in rows)
+
+
+__all__ = ["OnlineConfig", "RunConfig", "prepare_run_dir", "print_table", "run"]

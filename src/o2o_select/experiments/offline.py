@@ -1,0 +1,183 @@
+"""The offline stage of Algorithm 1, resumable in a run folder.
+
+1. the dataset ``D`` (loaded from a file, or made the D4RL way for a kind);
+2. ``K`` candidates pretrained on ``D`` (one checkpoint each);
+3. OPE of every candidate (FQE and the candidate's own critic);
+4. ``v_B``, the dataset's mean episode return.
+
+Per-candidate work (2, 3) runs through :func:`o2o_select.rl.scale.map_tasks`:
+in-process, on a local Ray, or on a cluster.  Everything already in the run
+folder is reused, never recomputed.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from o2o_select.core.errors import O2OError
+from o2o_select.rl.scale import ScaleConfig, map_tasks
+
+#: Folder layout inside a run folder.
+CANDIDATES = "candidates"
+DATASET_FILE = "dataset.h5"  # D4RL-format copy of a dataset the run made itself
+BUFFER_FILE = "offline.d3buf"  # d3rlpy dump of D, for tasks on other processes
+
+
+@dataclass(frozen=True)
+class OfflineConfig:
+    """Settings of the offline stage (every field is recorded in ``config.json``).
+
+    ``dataset`` is a file (D4RL/Minari HDF5 or a d3rlpy dump) or a kind
+    (``random``, ``medium``, ``medium-replay``, ``medium-expert``, ``expert``)
+    made with a behaviour SAC of ``sac_steps`` steps and ``dataset_size``
+    transitions.  ``pool`` is a pool file (JSON/TOML) or ``None`` for the
+    paper's 16-candidate grid; ``hidden_units`` / ``batch_size`` override the
+    grid's networks and batch (tiny demos); ``pretrain_steps`` is the paper's
+    200K by default.
+    """
+
+    env: str
+    dataset: str
+    seed: int = 0
+    dataset_size: int = 1_000_000
+    sac_steps: int = 1_000_000
+    sac_hidden: tuple[int, ...] = (256, 256)
+    pool: str | None = None
+    hidden_units: tuple[int, ...] | None = None
+    batch_size: int | None = None
+    pretrain_steps: int = 200_000
+    ope_steps: int = 100_000
+    fqe_hidden: tuple[int, ...] = (256, 256)
+    ope_key: str = "fqe"
+
+    def __post_init__(self) -> None:
+        if self.ope_key not in ("fqe", "critic"):
+            raise O2OError(f"ope_key must be 'fqe' or 'critic', got {self.ope_key!r}")
+        for name in ("dataset_size", "sac_steps", "pretrain_steps", "ope_steps"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v <= 0:
+                raise O2OError(f"{name} must be a positive integer, got {v!r}")
+
+
+@dataclass
+class OfflineResult:
+    """What the online stage needs from the offline one."""
+
+    specs: list[Any]
+    dataset: Any  # LoadedDataset
+    buffer_path: Path
+    candidates_dir: Path
+    ope: list[dict[str, Any]]
+    behavior_value: float
+    random_value: float | None
+    action_bounds: Any
+    info: dict[str, Any] = field(default_factory=dict)
+
+    def ope_scores(self, key: str) -> list[float]:
+        return [float(o[key]) for o in self.ope]
+
+
+def _log(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+def resolve_dataset(cfg: OfflineConfig, run_dir: Path, progress: bool = True) -> Any:
+    """Load ``cfg.dataset`` or make it (once) into ``run_dir/dataset.h5``."""
+    from o2o_select.rl.datasets import KINDS, load_dataset, make_dataset, save_dataset
+
+    p = Path(cfg.dataset)
+    if cfg.dataset in KINDS and not p.exists():
+        made = run_dir / DATASET_FILE
+        if made.is_file():
+            return load_dataset(made, cfg.env)
+        _log(f"[dataset] making {cfg.env} {cfg.dataset} ({cfg.dataset_size} transitions, "
+             f"behaviour SAC {cfg.sac_steps} steps)")
+        ds = make_dataset(cfg.env, cfg.dataset, cfg.dataset_size, seed=cfg.seed,
+                          sac_steps=cfg.sac_steps, hidden=cfg.sac_hidden, progress=progress)
+        save_dataset(ds, made)
+        return load_dataset(made, cfg.env)
+    if not p.exists():
+        raise O2OError(
+            f"dataset {cfg.dataset!r} is neither a file nor a kind ({', '.join(KINDS)})"
+        )
+    return load_dataset(p, cfg.env)
+
+
+def candidate_specs(cfg: OfflineConfig) -> list[Any]:
+    """The pool: a pool file, or the paper's grid (with the size overrides)."""
+    from o2o_select.rl.pool import default_grid, load_pool_file
+
+    if cfg.pool is not None:
+        if cfg.hidden_units is not None or cfg.batch_size is not None:
+            raise O2OError("--hidden/--batch-size apply to the default grid; put them in the pool file")
+        return load_pool_file(cfg.pool)
+    overrides: dict[str, Any] = {}
+    if cfg.hidden_units is not None:
+        overrides["hidden_units"] = list(cfg.hidden_units)
+    if cfg.batch_size is not None:
+        overrides["batch_size"] = cfg.batch_size
+    return default_grid(overrides=overrides)
+
+
+def _pretrain_task(spec: dict[str, Any], buffer_path: str, n_steps: int, out_dir: str, seed: int,
+                   action_bounds: Any) -> dict[str, Any]:
+    from o2o_select.rl.pool import CandidateSpec, pretrain
+
+    res = pretrain(CandidateSpec.from_dict(spec), buffer_path, n_steps, out_dir, seed,
+                   action_bounds=action_bounds)
+    return {"name": res.name, "skipped": res.skipped, "wall_s": res.meta.get("wall_s")}
+
+
+def _ope_task(name: str, out_dir: str, buffer_path: str, n_steps: int, seed: int,
+              fqe_hidden: list[int]) -> dict[str, Any]:
+    from o2o_select.rl.ope import estimate_candidate_ope
+
+    return estimate_candidate_ope(name, out_dir, buffer_path, n_steps, seed,
+                                  fqe_hidden=tuple(fqe_hidden))
+
+
+def run_offline(cfg: OfflineConfig, run_dir: str | Path, scale: ScaleConfig | None = None,
+                progress: bool = True) -> OfflineResult:
+    """Run (or resume) the offline stage in ``run_dir``."""
+    from o2o_select.rl.envs import make_env
+    from o2o_select.rl.pool import env_action_bounds
+
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    env = make_env(cfg.env)
+    bounds = env_action_bounds(env)
+    env.close()
+    ds = resolve_dataset(cfg, run_dir, progress)
+    buf = run_dir / BUFFER_FILE
+    if not buf.is_file():
+        tmp = buf.with_name(buf.name + ".tmp")
+        with open(tmp, "w+b") as f:  # h5py needs a readable handle
+            ds.buffer.dump(f)
+        tmp.replace(buf)
+    specs = candidate_specs(cfg)
+    cdir = run_dir / CANDIDATES
+    _log(f"[offline] {len(specs)} candidates, {cfg.pretrain_steps} pretraining steps each; "
+         f"D: {ds.n_episodes} episodes, {ds.n_transitions} transitions, v_B = {ds.behavior_value:.2f}")
+    map_tasks(
+        _pretrain_task,
+        [dict(spec=s.to_dict(), buffer_path=str(buf), n_steps=cfg.pretrain_steps, out_dir=str(cdir),
+              seed=cfg.seed + k, action_bounds=bounds) for k, s in enumerate(specs)],
+        scale, label="pretrain", progress=progress,
+    )
+    ope = map_tasks(
+        _ope_task,
+        [dict(name=s.name, out_dir=str(cdir), buffer_path=str(buf), n_steps=cfg.ope_steps,
+              seed=cfg.seed + k, fqe_hidden=list(cfg.fqe_hidden)) for k, s in enumerate(specs)],
+        scale, label="ope", progress=progress,
+    )
+    random_value = ds.provenance.get("random_value")
+    info = {"dataset": ds.info(), "config": asdict(cfg)}
+    (run_dir / "offline.json").write_text(json.dumps(
+        {"ope": [{"candidate": s.name, **{k: o[k] for k in ("fqe", "critic")}} for s, o in zip(specs, ope, strict=True)],
+         "behavior_value": ds.behavior_value, "random_value": random_value}, indent=1, default=str))
+    return OfflineResult(specs, ds, buf, cdir, ope, float(ds.behavior_value),
+                         None if random_value is None else float(random_value), bounds, info)
