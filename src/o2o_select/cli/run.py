@@ -8,7 +8,6 @@ import time
 from pathlib import Path
 from typing import Annotated, Any
 
-import click
 import typer
 
 from o2o_select.cli import app
@@ -155,16 +154,22 @@ _RESUME_FIELDS = {
 }
 
 
+def _given(ctx: typer.Context, name: str) -> bool:
+    # By name: typer may vendor its own click, whose enum is not click's.
+    src = ctx.get_parameter_source(name)
+    return src is not None and src.name == "COMMANDLINE"
+
+
 def _check_resume_options(ctx: typer.Context, stored: Any) -> None:
     """Options given with --resume must agree with the stored configuration."""
     for opt, (section, name) in _RESUME_FIELDS.items():
-        if ctx.get_parameter_source(opt) != click.core.ParameterSource.COMMANDLINE:
+        if not _given(ctx, opt):
             continue
         given, have = ctx.params[opt], getattr(getattr(stored, section), name)
         if given != have:
             raise O2OError(f"--resume: the run was made with {name}={have!r}, "
                            f"not {given!r}; its configuration cannot change")
-    if ctx.get_parameter_source("strategy") == click.core.ParameterSource.COMMANDLINE:
+    if _given(ctx, "strategy"):
         if _strategies(ctx.params["strategy"]) != stored.online.strategies:
             raise O2OError(f"--resume: the run's strategies are {list(stored.online.strategies)}")
 

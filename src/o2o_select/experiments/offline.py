@@ -94,8 +94,8 @@ def resolve_dataset(cfg: OfflineConfig, run_dir: Path, progress: bool = True) ->
         made = run_dir / DATASET_FILE
         if made.is_file():
             return load_dataset(made, cfg.env)
-        _log(f"[dataset] making {cfg.env} {cfg.dataset} ({cfg.dataset_size} transitions, "
-             f"behaviour SAC {cfg.sac_steps} steps)")
+        sac = "" if cfg.dataset == "random" else f", behaviour SAC {cfg.sac_steps} steps"
+        _log(f"[dataset] making {cfg.env} {cfg.dataset} ({cfg.dataset_size} transitions{sac})")
         ds = make_dataset(cfg.env, cfg.dataset, cfg.dataset_size, seed=cfg.seed,
                           sac_steps=cfg.sac_steps, hidden=cfg.sac_hidden, progress=progress)
         save_dataset(ds, made)
@@ -140,6 +140,25 @@ def _ope_task(name: str, out_dir: str, buffer_path: str, n_steps: int, seed: int
                                   fqe_hidden=tuple(fqe_hidden))
 
 
+def _cached_or_mapped(fn: Any, kwargs: list[dict[str, Any]], marks: list[Path],
+                      scale: ScaleConfig | None, label: str, progress: bool) -> list[Any]:
+    """Tasks whose output file exists run in-process (a cheap cache check that
+    still refuses mismatched settings); only the rest are dispatched, so a
+    resumed run does not start Ray for nothing."""
+    todo = [k for k, m in enumerate(marks) if not m.is_file()]
+    out: list[Any] = [None] * len(kwargs)
+    for k, m in enumerate(marks):
+        if m.is_file():
+            out[k] = fn(**kwargs[k])
+    if todo:
+        for k, r in zip(todo, map_tasks(fn, [kwargs[k] for k in todo], scale, label, progress),
+                        strict=True):
+            out[k] = r
+    elif progress:
+        _log(f"[{label}] all {len(kwargs)} reused from the run folder")
+    return out
+
+
 def run_offline(cfg: OfflineConfig, run_dir: str | Path, scale: ScaleConfig | None = None,
                 progress: bool = True) -> OfflineResult:
     """Run (or resume) the offline stage in ``run_dir``."""
@@ -162,18 +181,15 @@ def run_offline(cfg: OfflineConfig, run_dir: str | Path, scale: ScaleConfig | No
     cdir = run_dir / CANDIDATES
     _log(f"[offline] {len(specs)} candidates, {cfg.pretrain_steps} pretraining steps each; "
          f"D: {ds.n_episodes} episodes, {ds.n_transitions} transitions, v_B = {ds.behavior_value:.2f}")
-    map_tasks(
-        _pretrain_task,
-        [dict(spec=s.to_dict(), buffer_path=str(buf), n_steps=cfg.pretrain_steps, out_dir=str(cdir),
-              seed=cfg.seed + k, action_bounds=bounds) for k, s in enumerate(specs)],
-        scale, label="pretrain", progress=progress,
-    )
-    ope = map_tasks(
-        _ope_task,
-        [dict(name=s.name, out_dir=str(cdir), buffer_path=str(buf), n_steps=cfg.ope_steps,
-              seed=cfg.seed + k, fqe_hidden=list(cfg.fqe_hidden)) for k, s in enumerate(specs)],
-        scale, label="ope", progress=progress,
-    )
+    pre = [dict(spec=s.to_dict(), buffer_path=str(buf), n_steps=cfg.pretrain_steps,
+                out_dir=str(cdir), seed=cfg.seed + k, action_bounds=bounds)
+           for k, s in enumerate(specs)]
+    _cached_or_mapped(_pretrain_task, pre, [cdir / s.name / "pretrained.d3" for s in specs],
+                      scale, "pretrain", progress)
+    ope_kw = [dict(name=s.name, out_dir=str(cdir), buffer_path=str(buf), n_steps=cfg.ope_steps,
+                   seed=cfg.seed + k, fqe_hidden=list(cfg.fqe_hidden)) for k, s in enumerate(specs)]
+    ope = _cached_or_mapped(_ope_task, ope_kw, [cdir / s.name / "ope.json" for s in specs],
+                            scale, "ope", progress)
     random_value = ds.provenance.get("random_value")
     info = {"dataset": ds.info(), "config": asdict(cfg)}
     (run_dir / "offline.json").write_text(json.dumps(

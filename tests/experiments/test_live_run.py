@@ -1,0 +1,175 @@
+"""End-to-end `o2o run` at tiny sizes: real d3rlpy, real Pendulum-v1."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from o2o_select.cli import main
+
+POOL = [
+    {"name": "iql", "algo": "IQL", "hidden_units": [32, 32], "batch_size": 32},
+    {"name": "rebrac", "algo": "ReBRAC", "hidden_units": [32, 32], "batch_size": 32},
+]
+TINY = ["--pretrain-steps", "40", "--ope-steps", "40", "--fqe-hidden", "32,32",
+        "--finetune-steps", "200", "--eval-steps", "200", "--workers", "1", "--seed", "3"]
+
+
+@pytest.fixture(scope="module")
+def pool(tmp_path_factory):
+    p = tmp_path_factory.mktemp("pool") / "pool.json"
+    p.write_text(json.dumps(POOL))
+    return p
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    """A D4RL-format file: 1000 uniform-random Pendulum transitions."""
+    import gymnasium as gym
+
+    env = gym.make("Pendulum-v1")
+    rng = np.random.default_rng(0)
+    obs, act, rew, term, tout = [], [], [], [], []
+    o, _ = env.reset(seed=0)
+    for t in range(1000):
+        a = rng.uniform(-2, 2, size=1).astype(np.float32)
+        o2, r, te, tr, _ = env.step(a)
+        obs.append(o); act.append(a); rew.append(r); term.append(te); tout.append(tr)
+        o = o2
+        if te or tr:
+            o, _ = env.reset()
+    p = tmp_path_factory.mktemp("data") / "pendulum-random.hdf5"
+    with h5py.File(p, "w") as f:
+        for k, v in (("observations", obs), ("actions", act), ("rewards", rew),
+                     ("terminals", term), ("timeouts", tout)):
+            f[k] = np.asarray(v)
+    return p
+
+
+def run_args(dataset, pool, out, budget=1200, strategy=("ours",)):
+    args = ["run", "--env", "Pendulum-v1", "--dataset", str(dataset), "--budget", str(budget),
+            "--pool", str(pool), "--out", str(out), *TINY]
+    for s in strategy:
+        args += ["--strategy", s]
+    return args
+
+
+@pytest.fixture(scope="module")
+def finished(dataset, pool, tmp_path_factory):
+    out = tmp_path_factory.mktemp("runs") / "r"
+    assert main(run_args(dataset, pool, out, strategy=("ours", "oe", "ft"))) == 0
+    return out
+
+
+def test_report_and_policy(finished):
+    import d3rlpy
+
+    rep = json.loads((finished / "report.json").read_text())
+    for k in ("env", "budget", "spent", "selected", "history", "config", "ope", "behavior_value"):
+        assert k in rep
+    assert rep["env"] == "Pendulum-v1" and rep["budget"] == 1200
+    assert set(rep["selected"]) >= {"candidate", "checkpoint", "estimate"}
+    assert len(rep["history"]) == 3  # 1200 / (200 + 200)
+    for h in rep["history"]:
+        assert set(h) >= {"candidate", "checkpoint", "estimate", "max_ucb", "spent"}
+    assert [h["spent"] for h in rep["history"]] == [400, 800, 1200]
+    for s, r in rep["strategies"].items():
+        assert r["spent"] <= 1200
+        # the ledger equals the environment steps actually taken
+        assert sum(r["env_steps_this_session"].values()) == r["spent"], s
+    assert rep["strategies"]["ft"]["selected"]["checkpoint"] == 6
+    algo = d3rlpy.load_learnable(str(finished / "policy.d3"), device="cpu:0")
+    assert algo.predict(np.zeros((1, 3), np.float32)).shape == (1, 1)
+    assert (finished / "summary.md").read_text().startswith("# o2o run")
+    assert (finished / "figures" / "ours-timeline.png").is_file()
+
+
+def test_resume_of_finished_run_spends_nothing(finished, capsys):
+    before = json.loads((finished / "report.json").read_text())
+    assert main(["run", "--resume", str(finished)]) == 0
+    after = json.loads((finished / "report.json").read_text())
+    assert after["selected"] == before["selected"] and after["spent"] == before["spent"]
+    for r in after["strategies"].values():
+        assert sum(r["env_steps_this_session"].values()) == 0
+
+
+def test_resume_with_other_config_is_refused(finished, capsys):
+    assert main(["run", "--resume", str(finished), "--budget", "2400"]) == 2
+    assert "budget" in capsys.readouterr().err
+
+
+def test_existing_run_is_never_overwritten(finished, dataset, pool, capsys):
+    mtime = (finished / "report.json").stat().st_mtime
+    assert main(run_args(dataset, pool, finished)) == 2
+    assert "already holds a run" in capsys.readouterr().err
+    assert (finished / "report.json").stat().st_mtime == mtime
+
+
+def test_sigkill_mid_run_then_resume_within_budget(dataset, pool, tmp_path):
+    out = tmp_path / "killed"
+    proc = subprocess.Popen([sys.executable, "-m", "o2o_select", *run_args(dataset, pool, out, budget=2000)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    journal = out / "online" / "ours" / "journal.jsonl"
+    deadline = time.time() + 120
+    while time.time() < deadline:
+        if journal.is_file() and len(journal.read_text().splitlines()) >= 5:
+            break  # killed after a charge, before its outcome (or just after)
+        time.sleep(0.05)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    lines = [json.loads(x) for x in journal.read_text().splitlines() if x.strip()]
+    spent_before = sum(e["steps"] for e in lines if e["event"] == "charge")
+    assert 0 < spent_before < 2000
+    assert main(["run", "--resume", str(out)]) == 0
+    rep = json.loads((out / "report.json").read_text())
+    total = sum(json.loads(x)["steps"] for x in journal.read_text().splitlines()
+                if json.loads(x)["event"] == "charge")
+    assert rep["spent"] == total <= 2000
+    assert rep["spent"] >= spent_before
+
+
+@pytest.mark.parametrize("mutate, needle", [
+    (lambda a: a.__setitem__(a.index("--env") + 1, "NoSuchEnv-v9"), "unknown environment"),
+    (lambda a: a.__setitem__(a.index("--env") + 1, "HopperBulletEnv-v0"), "shape"),
+    (lambda a: a.__setitem__(a.index("--dataset") + 1, "/nonexistent/d.hdf5"), "d.hdf5"),
+    (lambda a: a.__setitem__(a.index("--budget") + 1, "300"), "smaller than one iteration"),
+])
+def test_bad_input_writes_nothing(dataset, pool, tmp_path, capsys, mutate, needle):
+    out = tmp_path / "bad"
+    args = run_args(dataset, pool, out)
+    mutate(args)
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("error:") and needle in err[-1]
+    assert not out.exists()
+
+
+def test_bad_pool_and_nan_dataset(dataset, tmp_path, capsys):
+    bad_pool = tmp_path / "pool.json"
+    bad_pool.write_text(json.dumps([{"name": "x", "algo": "NoSuchAlgo"}]))
+    assert main(run_args(dataset, bad_pool, tmp_path / "o1")) == 2
+    assert "NoSuchAlgo" in capsys.readouterr().err
+    nan = tmp_path / "nan.hdf5"
+    with h5py.File(dataset) as src, h5py.File(nan, "w") as dst:
+        for k in src:
+            dst[k] = src[k][:]
+        r = dst["rewards"][:]
+        r[5] = np.nan
+        dst["rewards"][...] = r
+    good_pool = tmp_path / "good.json"
+    good_pool.write_text(json.dumps(POOL))
+    assert main(run_args(nan, good_pool, tmp_path / "o2")) == 2
+    assert "rewards" in capsys.readouterr().err
+
+
+def test_resume_on_a_folder_that_is_not_a_run(tmp_path, capsys):
+    (tmp_path / "x").mkdir()
+    assert main(["run", "--resume", str(tmp_path / "x")]) == 2
+    assert "not a run folder" in capsys.readouterr().err
