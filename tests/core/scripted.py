@@ -26,6 +26,11 @@ class ScriptedArena(Arena):
         super().__init__(cands, behavior_value, finetune_steps, eval_steps, BudgetLedger(budget))
         self.values = np.asarray(values, dtype=float)
         self.calls: list[tuple[str, int]] = []
+        #: (i, j) -> exploration returns of the iteration that produced pi^i_j
+        self.train: dict[tuple[int, int], tuple[float, ...]] = {}
+
+    def train_returns(self, i: int, j: int) -> tuple[float, ...]:
+        return self.train.get((i, j), ())
 
     def true_value(self, i: int, j: int) -> float:
         return float(self.values[i, j])

@@ -25,10 +25,12 @@ def banks_and_budgets(draw):
     cands = []
     for i in range(k):
         ckpts = []
-        for _ in range(n_ckpt):
+        for j in range(n_ckpt):
             m = int(rng.integers(1, 4))
+            t = int(rng.integers(0, 3))  # 0: a fine-tuning iteration that completed no episode
+            train = Episodes(rng.normal(0, 10, t), rng.integers(1, 40, t)) if j and rng.random() < 0.7 else None
             ckpts.append(BankCheckpoint(
-                eval=Episodes(rng.normal(0, 10, m), rng.integers(1, 40, m)), train=None))
+                eval=Episodes(rng.normal(0, 10, m), rng.integers(1, 40, m)), train=train))
         cands.append(BankCandidate(name=f"c{i}", algo="X", hparams={}, ope=float(rng.normal()),
                                    checkpoints=ckpts, extra={}))
     bank = CurveBank(env="E", dataset="d", seed=0, finetune_steps=ft, eval_steps=ev,
@@ -41,7 +43,7 @@ def banks_and_budgets(draw):
 @given(banks_and_budgets(), st.sampled_from(sorted(STRATEGIES)))
 def test_budget_never_exceeded(bb, name):
     bank, budget, seed = bb
-    kw = {"config": OursConfig(forecaster=Forecaster(simulations=20))} if name == "ours" else {}
+    kw = {"config": OursConfig(forecaster=Forecaster(simulations=20))} if name.startswith("ours") else {}
     arena = BankArena(bank, BudgetLedger(budget), np.random.default_rng(seed))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")

@@ -15,6 +15,7 @@ from o2o_select.core.strategies import (
     FineTune,
     Ours,
     OursConfig,
+    OursExplore,
     make_strategy,
     queue_key,
     run_strategy,
@@ -150,3 +151,18 @@ def test_budget_below_one_iteration_falls_back_to_ope_pick():
     a = ScriptedArena(np.zeros((2, 3)), [0, 1], budget=19)
     r = run_strategy(Ours(), a)
     assert (r.candidate, r.checkpoint, r.estimate, r.spent) == (1, 0, None, 0)
+
+
+def test_ours_explore_uses_training_episodes_and_buys_evaluation_only_when_needed():
+    vals = np.array([[0, 3, 4, 5, 6]], dtype=float)
+    arena = ScriptedArena(vals, ope=[0], budget=40, behavior_value=0.0)
+    arena.train[(0, 1)] = (1.0, 3.0)  # mean 2
+    arena.train[(0, 3)] = (7.0,)      # checkpoint 2 completed no exploration episode
+    s = OursExplore(OursConfig(forecaster=StubForecaster([9.0, 9.0, 9.0])))
+    res = run_strategy(s, arena)
+    assert arena.calls == [("finetune", 0), ("finetune", 0), ("evaluate", 0), ("finetune", 0)]
+    assert [(h["checkpoint"], h["estimate"], h["source"]) for h in res.history] == [
+        (1, 2.0, "train"), (2, 4.0, "eval"), (3, 7.0, "train")]
+    assert res.spent == 40 and (res.checkpoint, res.estimate) == (3, 7.0)
+    # horizons count fine-tuning iterations only: 40 - 10 = 30 -> 3, then 40-30 = 10 -> 1
+    assert [h for _, h in s.config.forecaster.seen] == [3, 1]

@@ -25,11 +25,7 @@ app = typer.Typer(
 
 def _register() -> None:
     # Imported for their side effect of adding commands to ``app``.
-    from o2o_select.cli import bank, dataset, replay, run  # noqa: F401
-    try:
-        from o2o_select.cli import bankbuild  # noqa: F401
-    except ImportError:  # written in parallel; absent until it lands
-        pass
+    from o2o_select.cli import bank, bankbuild, dataset, replay, run  # noqa: F401
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -91,6 +91,14 @@ class Arena(ABC):
         estimate, n_episodes = self._evaluate(i, j, steps)
         return Evaluation(i, j, float(estimate), int(n_episodes), steps)
 
+    def train_returns(self, i: int, j: int) -> tuple[float, ...]:
+        """Returns of the exploration episodes completed while fine-tuning ``pi^i_j``.
+
+        They cost no extra budget (they are the fine-tuning rollouts); arenas
+        that do not record them return ``()``.
+        """
+        return ()
+
     def replay_finetune(self, i: int, checkpoint: int) -> None:
         """Put candidate ``i`` at ``checkpoint`` without running or charging (resume)."""
         self._checkpoint[i] = checkpoint

@@ -526,6 +526,11 @@ class BankArena(Arena):
         """True value ``v^i_j`` recorded in the bank."""
         return float(self._values[i, j])
 
+    def train_returns(self, i: int, j: int) -> tuple[float, ...]:
+        """The checkpoint's recorded ``train`` block returns (``()`` if none)."""
+        tr = self.bank.candidates[i].checkpoints[j].train
+        return () if tr is None else tuple(float(x) for x in tr.returns)
+
     def _finetune(self, i: int) -> None:
         nxt = self._checkpoint[i] + 1
         if nxt >= self.bank.n_checkpoints:

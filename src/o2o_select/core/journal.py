@@ -35,14 +35,16 @@ def action_to_dict(a: Action) -> dict[str, Any]:
 
 def outcome_to_dict(o: Outcome) -> dict[str, Any]:
     if isinstance(o, FineTuned):
-        return {"type": "finetuned", "candidate": o.candidate, "checkpoint": o.checkpoint}
+        return {"type": "finetuned", "candidate": o.candidate, "checkpoint": o.checkpoint,
+                "train_returns": list(o.train_returns)}
     return {"type": "evaluation", "candidate": o.candidate, "checkpoint": o.checkpoint,
             "estimate": o.estimate, "n_episodes": o.n_episodes, "steps": o.steps}
 
 
 def outcome_from_dict(d: dict[str, Any]) -> Outcome:
     if d["type"] == "finetuned":
-        return FineTuned(int(d["candidate"]), int(d["checkpoint"]))
+        return FineTuned(int(d["candidate"]), int(d["checkpoint"]),
+                         tuple(float(x) for x in d.get("train_returns", ())))
     return Evaluation(int(d["candidate"]), int(d["checkpoint"]), float(d["estimate"]),
                       int(d["n_episodes"]), int(d["steps"]))
 

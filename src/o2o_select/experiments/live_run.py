@@ -98,7 +98,7 @@ class OnlineConfig:
             raise BudgetError(
                 f"budget {self.budget} is smaller than one iteration ({self.finetune_steps} "
                 f"fine-tuning + {self.eval_steps} evaluation transitions)")
-        if "ft" in self.strategies and self.budget < self.finetune_steps:
+        if ({"ft", "ours-explore"} & set(self.strategies)) and self.budget < self.finetune_steps:
             raise BudgetError(f"budget {self.budget} is smaller than one fine-tuning iteration "
                               f"({self.finetune_steps} transitions)")
         if "oe" in self.strategies and self.budget < n_candidates:
@@ -236,7 +236,7 @@ def run_online(cfg: RunConfig, off: OfflineResult, run_dir: Path, strategy: str)
     resumed = len(journal.outcomes)
     if resumed:
         _log(f"[{strategy}] resuming: {resumed} recorded steps, {journal.spent} transitions already spent")
-    strat = make_strategy(strategy, config=on.ours_config()) if strategy == "ours" else make_strategy(strategy)
+    strat = make_strategy(strategy, config=on.ours_config()) if strategy.startswith("ours") else make_strategy(strategy)
     t0 = time.perf_counter()
     step = [0]
 
@@ -249,7 +249,7 @@ def run_online(cfg: RunConfig, off: OfflineResult, run_dir: Path, strategy: str)
         extra = ""
         if isinstance(action, Evaluate):
             extra = f" estimate {getattr(outcome, 'estimate', float('nan')):.2f}"
-            if strategy == "ours" and strat.history and strat.history[-1].get("max_ucb") is not None:
+            if strategy.startswith("ours") and strat.history and strat.history[-1].get("max_ucb") is not None:
                 extra += f", max-UCB {strat.history[-1]['max_ucb']:.2f}"
         _log(f"[{strategy}] {ledger.spent:>8}/{on.budget} {what} {name} -> checkpoint "
              f"{outcome.checkpoint}{extra} ({time.perf_counter() - t0:.0f} s)")

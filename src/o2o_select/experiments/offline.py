@@ -25,11 +25,12 @@ from o2o_select.rl.scale import ScaleConfig, map_tasks
 CANDIDATES = "candidates"
 DATASET_FILE = "dataset.h5"  # D4RL-format copy of a dataset the run made itself
 BUFFER_FILE = "offline.d3buf"  # d3rlpy dump of D, for tasks on other processes
+IDENTITY_FILE = "dataset-identity.json"  # what D was built from, checked on reuse
 
 
 @dataclass(frozen=True)
 class OfflineConfig:
-    """Settings of the offline stage (every field is recorded in ``config.json``).
+    """Settings of the offline stage (``o2o run`` records them in ``config.json``).
 
     ``dataset`` is a file (D4RL/Minari HDF5 or a d3rlpy dump) or a kind
     (``random``, ``medium``, ``medium-replay``, ``medium-expert``, ``expert``)
@@ -95,7 +96,8 @@ def resolve_dataset(cfg: OfflineConfig, run_dir: Path, progress: bool = True) ->
         if made.is_file():
             return load_dataset(made, cfg.env)
         sac = "" if cfg.dataset == "random" else f", behaviour SAC {cfg.sac_steps} steps"
-        _log(f"[dataset] making {cfg.env} {cfg.dataset} ({cfg.dataset_size} transitions{sac})")
+        if progress:
+            _log(f"[dataset] making {cfg.env} {cfg.dataset} ({cfg.dataset_size} transitions{sac})")
         ds = make_dataset(cfg.env, cfg.dataset, cfg.dataset_size, seed=cfg.seed,
                           sac_steps=cfg.sac_steps, hidden=cfg.sac_hidden, progress=progress)
         save_dataset(ds, made)
@@ -105,6 +107,19 @@ def resolve_dataset(cfg: OfflineConfig, run_dir: Path, progress: bool = True) ->
             f"dataset {cfg.dataset!r} is neither a file nor a kind ({', '.join(KINDS)})"
         )
     return load_dataset(p, cfg.env)
+
+
+def _dataset_identity(cfg: OfflineConfig, ds: Any) -> dict[str, Any]:
+    """What makes ``D`` this dataset: its source, settings if made, and a fingerprint."""
+    from o2o_select.rl.datasets import KINDS
+    from o2o_select.rl.pool import dataset_fingerprint
+
+    ident: dict[str, Any] = {"env": cfg.env, "source": cfg.dataset,
+                             "fingerprint": dataset_fingerprint(ds.buffer)}
+    if cfg.dataset in KINDS and not Path(cfg.dataset).exists():
+        ident.update(dataset_size=cfg.dataset_size, sac_steps=cfg.sac_steps,
+                     sac_hidden=list(cfg.sac_hidden), seed=cfg.seed)
+    return json.loads(json.dumps(ident, default=str))
 
 
 def candidate_specs(cfg: OfflineConfig) -> list[Any]:
@@ -172,15 +187,25 @@ def run_offline(cfg: OfflineConfig, run_dir: str | Path, scale: ScaleConfig | No
     env.close()
     ds = resolve_dataset(cfg, run_dir, progress)
     buf = run_dir / BUFFER_FILE
-    if not buf.is_file():
+    ident = _dataset_identity(cfg, ds)
+    ident_path = run_dir / IDENTITY_FILE
+    if buf.is_file() and ident_path.is_file():
+        stored = json.loads(ident_path.read_text())
+        if stored != ident:
+            diff = ", ".join(f"{k}: {stored.get(k)!r} there, {ident.get(k)!r} now"
+                             for k in sorted(set(stored) | set(ident)) if stored.get(k) != ident.get(k))
+            raise O2OError(f"{run_dir}: was built from another dataset ({diff}); use a new folder")
+    else:
         tmp = buf.with_name(buf.name + ".tmp")
         with open(tmp, "w+b") as f:  # h5py needs a readable handle
             ds.buffer.dump(f)
         tmp.replace(buf)
+        ident_path.write_text(json.dumps(ident, indent=1))
     specs = candidate_specs(cfg)
     cdir = run_dir / CANDIDATES
-    _log(f"[offline] {len(specs)} candidates, {cfg.pretrain_steps} pretraining steps each; "
-         f"D: {ds.n_episodes} episodes, {ds.n_transitions} transitions, v_B = {ds.behavior_value:.2f}")
+    if progress:
+        _log(f"[offline] {len(specs)} candidates, {cfg.pretrain_steps} pretraining steps each; "
+             f"D: {ds.n_episodes} episodes, {ds.n_transitions} transitions, v_B = {ds.behavior_value:.2f}")
     pre = [dict(spec=s.to_dict(), buffer_path=str(buf), n_steps=cfg.pretrain_steps,
                 out_dir=str(cdir), seed=cfg.seed + k, action_bounds=bounds)
            for k, s in enumerate(specs)]

@@ -73,7 +73,7 @@ def check_bank_for(bank: CurveBank, budget: int, strategies: Sequence[str]) -> N
             f"{where}: budget {budget} is smaller than one iteration "
             f"({bank.finetune_steps} fine-tuning + {bank.eval_steps} evaluation transitions)"
         )
-    if "ft" in strategies and budget < bank.finetune_steps:
+    if ({"ft", "ours-explore"} & set(strategies)) and budget < bank.finetune_steps:
         raise BudgetError(
             f"{where}: budget {budget} is smaller than one fine-tuning iteration "
             f"({bank.finetune_steps})"
@@ -85,7 +85,7 @@ def check_bank_for(bank: CurveBank, budget: int, strategies: Sequence[str]) -> N
 
 
 def _strategy(name: str, spec: ReplaySpec) -> Strategy:
-    return make_strategy(name, config=spec.ours) if name == "ours" else make_strategy(name)
+    return make_strategy(name, config=spec.ours) if name.startswith("ours") else make_strategy(name)
 
 
 def replay_bank(bank: CurveBank, spec: ReplaySpec) -> list[dict[str, Any]]:

@@ -56,7 +56,7 @@ def map_tasks(
     Ray runs ``workers`` at a time); otherwise in-process.  A task's
     :class:`O2OError` is re-raised here with its message intact.
     """
-    scale = scale or ScaleConfig()
+    scale = scale or ScaleConfig(workers=1)
     n = len(kwargs_list)
     t0 = time.perf_counter()
     if n == 0:
@@ -80,7 +80,8 @@ def map_tasks(
             init_kw["address"] = scale.ray_address
         else:
             init_kw["num_cpus"] = scale.resolved_workers()
-        # Tasks must import this package: ship the working tree when it is not installed there.
+        # Local workers share this interpreter and import the installed package; a
+        # cluster's nodes need o2o-select installed (or a runtime_env set by the user).
         ray.init(**init_kw)
     remote = ray.remote(num_cpus=1, num_gpus=scale.gpus_per_task, max_retries=0)(_call)
     refs = [remote.remote(fn, kw) for kw in kwargs_list]
@@ -90,7 +91,12 @@ def map_tasks(
     done = 0
     while pending:
         ready, pending = ray.wait(pending, num_returns=1)
-        ok, value = ray.get(ready[0])
+        try:
+            ok, value = ray.get(ready[0])
+        except Exception:
+            for r in pending:  # do not leave the other tasks running
+                ray.cancel(r)
+            raise
         if not ok:
             for r in pending:
                 ray.cancel(r)

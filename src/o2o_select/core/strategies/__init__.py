@@ -18,10 +18,10 @@ from o2o_select.core.strategies.base import (
     run_strategy,
 )
 from o2o_select.core.strategies.baselines import FT, OE, OPE, Best
-from o2o_select.core.strategies.ours import Ours, OursConfig, queue_key
+from o2o_select.core.strategies.ours import Ours, OursConfig, OursExplore, queue_key
 
 #: Registry: name -> class.  ``best`` needs an oracle (curve banks only).
-STRATEGIES: dict[str, type[Strategy]] = {c.name: c for c in (OPE, Best, OE, FT, Ours)}
+STRATEGIES: dict[str, type[Strategy]] = {c.name: c for c in (OPE, Best, OE, FT, Ours, OursExplore)}
 #: The paper's column order.
 PAPER_ORDER = ("ope", "best", "oe", "ft", "ours")
 
@@ -39,6 +39,6 @@ def make_strategy(name: str, **kwargs: Any) -> Strategy:
 
 __all__ = [
     "FT", "OE", "OPE", "STRATEGIES", "PAPER_ORDER", "Action", "Best", "Evaluate",
-    "FineTune", "FineTuned", "Ours", "OursConfig", "Outcome", "Problem",
+    "FineTune", "FineTuned", "Ours", "OursConfig", "OursExplore", "Outcome", "Problem",
     "SelectionResult", "Strategy", "make_strategy", "problem_for", "queue_key", "run_strategy",
 ]

@@ -47,10 +47,15 @@ Action = FineTune | Evaluate
 
 @dataclass(frozen=True)
 class FineTuned:
-    """Outcome of :class:`FineTune`: the candidate's new checkpoint index."""
+    """Outcome of :class:`FineTune`: the candidate's new checkpoint index.
+
+    ``train_returns``: returns of the exploration episodes completed during
+    the iteration (free information; empty where the arena has none).
+    """
 
     candidate: int
     checkpoint: int
+    train_returns: tuple[float, ...] = ()
 
 
 Outcome = FineTuned | Evaluation
@@ -216,7 +221,8 @@ def run_strategy(
             if isinstance(outcome, FineTuned):
                 arena.replay_finetune(outcome.candidate, outcome.checkpoint)
         elif isinstance(action, FineTune):
-            outcome = FineTuned(action.candidate, arena.finetune(action.candidate))
+            j = arena.finetune(action.candidate)
+            outcome = FineTuned(action.candidate, j, arena.train_returns(action.candidate, j))
         else:
             outcome = arena.evaluate(action.candidate, action.steps)
         if outcome is None:  # pragma: no cover - recorded() returns or raises

@@ -25,16 +25,24 @@ class OursConfig:
 
     pseudo_observations: int = 5
     forecaster: Forecaster = field(default_factory=Forecaster)
+    #: ``"eval"``: the paper -- every fine-tuning iteration is followed by an
+    #: online evaluation.  ``"train"``: beyond the paper (its first open
+    #: direction) -- the estimate is the mean return of the exploration
+    #: episodes completed *during* fine-tuning, which cost nothing extra; an
+    #: evaluation is bought only when no episode completed.
+    monitor: str = "eval"
 
     def __post_init__(self) -> None:
         if self.pseudo_observations < 1:
             raise O2OError(
                 f"pseudo_observations must be >= 1, got {self.pseudo_observations}"
             )
+        if self.monitor not in ("eval", "train"):
+            raise O2OError(f"monitor must be 'eval' or 'train', got {self.monitor!r}")
 
     def to_dict(self) -> dict[str, Any]:
         return {"pseudo_observations": self.pseudo_observations,
-                "forecaster": self.forecaster.to_dict()}
+                "forecaster": self.forecaster.to_dict(), "monitor": self.monitor}
 
 
 def queue_key(max_ucb: float, rank: int, ope_rank: int) -> tuple[float, int, int]:
@@ -66,7 +74,8 @@ class Ours(Strategy):
 
     def _start(self) -> None:
         p = self.p
-        self.iteration_cost = p.finetune_steps + p.eval_steps
+        self.monitor = self.config.monitor
+        self.iteration_cost = p.finetune_steps + (p.eval_steps if self.monitor == "eval" else 0)
         self.ranks = self.ope_ranks()
         v_b = p.behavior_value
         self.series: list[list[float]] = [
@@ -80,6 +89,7 @@ class Ours(Strategy):
         self._current: int | None = None
         self._awaiting_eval = False
         self._remaining_at_pop = 0
+        self.history_by: dict[int, list[dict[str, Any]]] = {}
 
     def ask(self, remaining: int) -> Action | None:
         if self._awaiting_eval:
@@ -95,15 +105,37 @@ class Ours(Strategy):
 
     def tell(self, action: Action, outcome: Outcome) -> None:
         if isinstance(outcome, FineTuned):
-            self._awaiting_eval = True
+            after_ft = self._remaining_at_pop - self.p.finetune_steps
+            if self.monitor == "eval":
+                self._awaiting_eval = True
+            elif outcome.train_returns:
+                est = float(np.mean(outcome.train_returns))
+                self._observe(outcome.candidate, outcome.checkpoint, est, len(outcome.train_returns),
+                              after_ft, "train")
+            elif after_ft >= self.p.eval_steps:
+                self._awaiting_eval = True  # no exploration episode completed: buy an evaluation
+            else:
+                self._observe(outcome.candidate, outcome.checkpoint, None, 0, after_ft, "none")
             return
         if not isinstance(outcome, Evaluation):  # pragma: no cover
             raise TypeError(f"unexpected outcome {outcome!r}")
         self._awaiting_eval = False
-        i, j = outcome.candidate, outcome.checkpoint
-        self.policies.append((outcome.estimate, i, j))
-        self.series[i].append(outcome.estimate)
-        remaining_after = self._remaining_at_pop - self.iteration_cost
+        spent_here = self.p.finetune_steps + outcome.steps
+        self._observe(outcome.candidate, outcome.checkpoint, outcome.estimate, outcome.n_episodes,
+                      self._remaining_at_pop - spent_here, "eval")
+
+    def _observe(self, i: int, j: int, estimate: float | None, n_episodes: int,
+                 remaining_after: int, source: str) -> None:
+        """Record ``pi^i_j``'s estimate, refit, and push it back (Algorithm 1, lines 10-17)."""
+        if estimate is None:
+            # Nothing observed and nothing affordable: keep its series and old priority.
+            prev = next((e["max_ucb"] for e in reversed(self.history_by.get(i, []))
+                         if e["max_ucb"] is not None), self.p.behavior_value)
+            heapq.heappush(self.heap, (queue_key(prev, 0, self.ranks[i]), i))
+            self._log(i, j, None, 0, None, [], "no estimate", remaining_after, source)
+            return
+        self.policies.append((estimate, i, j))
+        self.series[i].append(estimate)
         horizon = remaining_after // self.iteration_cost
         ucb: list[float] = []
         m_ucb: float | None = None
@@ -117,21 +149,26 @@ class Ours(Strategy):
                     warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
             ucb, m_ucb, fallback = [float(x) for x in fc.ucb], fc.max_ucb, fc.fallback
             heapq.heappush(self.heap, (queue_key(m_ucb, 0, self.ranks[i]), i))
-        self.history.append(
-            {
-                "iteration": len(self.policies),
-                "candidate": self.p.candidates[i].name,
-                "index": i,
-                "checkpoint": j,
-                "estimate": outcome.estimate,
-                "n_episodes": outcome.n_episodes,
-                "max_ucb": m_ucb,
-                "ucb": ucb,
-                "fallback": fallback,
-                "queue": [self.p.candidates[k].name for _, k in sorted(self.heap)],
-                "spent": self.p.budget - remaining_after,
-            }
-        )
+        self._log(i, j, estimate, n_episodes, m_ucb, ucb, fallback, remaining_after, source)
+
+    def _log(self, i: int, j: int, estimate: float | None, n_episodes: int, m_ucb: float | None,
+             ucb: list[float], fallback: str | None, remaining_after: int, source: str) -> None:
+        entry = {
+            "iteration": len(self.history) + 1,
+            "candidate": self.p.candidates[i].name,
+            "index": i,
+            "checkpoint": j,
+            "estimate": estimate,
+            "n_episodes": n_episodes,
+            "source": source,
+            "max_ucb": m_ucb,
+            "ucb": ucb,
+            "fallback": fallback,
+            "queue": [self.p.candidates[k].name for _, k in sorted(self.heap)],
+            "spent": self.p.budget - remaining_after,
+        }
+        self.history.append(entry)
+        self.history_by.setdefault(i, []).append(entry)
 
     def recommend(self) -> tuple[int, int, float | None]:
         if not self.policies:
@@ -145,4 +182,19 @@ class Ours(Strategy):
         return self.config.to_dict()
 
 
-__all__ = ["Ours", "OursConfig", "queue_key"]
+class OursExplore(Ours):
+    """Algorithm 1 monitored by exploration rollouts (``monitor="train"``).
+
+    The paper's first open direction: each iteration costs only the
+    fine-tuning transitions; the value estimate is the mean return of the
+    exploration episodes completed during fine-tuning.
+    """
+
+    name: ClassVar[str] = "ours-explore"
+
+    def __init__(self, config: OursConfig | None = None) -> None:
+        base = config or OursConfig()
+        super().__init__(OursConfig(base.pseudo_observations, base.forecaster, monitor="train"))
+
+
+__all__ = ["Ours", "OursConfig", "OursExplore", "queue_key"]

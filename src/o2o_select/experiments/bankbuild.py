@@ -1,0 +1,405 @@
+"""Build a curve bank from live runs: every candidate, every checkpoint, full episodes.
+
+After the offline stage (:func:`o2o_select.experiments.offline.run_offline`,
+same run folder, so a bank can reuse a run's pretrained pool), each candidate
+is fine-tuned for ``J`` iterations of ``finetune_steps`` transitions and every
+checkpoint ``j = 0 .. J`` is evaluated for ``M`` full greedy episodes.  One
+task per candidate runs through :func:`o2o_select.rl.scale.map_tasks`.
+
+Resume.  A task writes ``RUN_DIR/bank/<name>.json`` after every checkpoint; a
+candidate with ``J + 1`` recorded checkpoints is never touched again, a partial
+one continues from its last record.  Fine-tuning checkpoints live in
+``RUN_DIR/bank/ft/<name>/`` (a copy of the pretrained policy plus ``ft_j``),
+apart from the candidate folders that live selection runs fine-tune in.
+
+Seeding.  Candidate ``name`` is fine-tuned by a one-candidate
+:class:`~o2o_select.rl.live.LiveArena` seeded with ``(seed, "bank", name)``;
+checkpoint ``j`` is evaluated from ``(seed, "bank-eval", name, j)``.  Results
+depend on neither pool order, worker count nor resuming.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import platform
+import shutil
+import sys
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+from o2o_select.core.bank import BankCandidate, BankCheckpoint, CurveBank, Episodes, write_bank
+from o2o_select.core.errors import O2OError
+from o2o_select.experiments.offline import OfflineConfig, OfflineResult, run_offline
+from o2o_select.rl.scale import ScaleConfig, map_tasks
+
+#: Folder layout inside a run folder.
+BANK_DIR = "bank"
+FT_DIR = "ft"
+RECORD_FORMAT = "o2o-bank-candidate/1"
+
+#: Cap on evaluation transitions per episode for envs without a time limit.
+_NO_LIMIT_CAP = 100_000
+
+
+def _positive_int(name: str, v: Any) -> None:
+    if isinstance(v, bool) or not isinstance(v, int) or v <= 0:
+        raise O2OError(f"{name} must be a positive integer, got {v!r}")
+
+
+@dataclass(frozen=True)
+class BankBuildConfig:
+    """Settings of a bank build (the offline stage's plus the online sweep's).
+
+    ``iterations`` is ``J`` (checkpoints ``0 .. J``), ``eval_episodes`` is
+    ``M`` (full episodes per checkpoint).  ``eval_steps`` is only written to
+    the bank, as the nominal cost a replay charges per evaluation; ``None``
+    means ``finetune_steps`` (the paper's 10K for both).
+    """
+
+    offline: OfflineConfig
+    iterations: int
+    eval_episodes: int
+    finetune_steps: int = 10_000
+    eval_steps: int | None = None
+    explore_std: float = 0.1
+
+    def __post_init__(self) -> None:
+        _positive_int("iterations", self.iterations)
+        _positive_int("eval_episodes", self.eval_episodes)
+        _positive_int("finetune_steps", self.finetune_steps)
+        if self.eval_steps is not None:
+            _positive_int("eval_steps", self.eval_steps)
+        if not (math.isfinite(self.explore_std) and self.explore_std >= 0):
+            raise O2OError(f"explore_std must be a finite number >= 0, got {self.explore_std!r}")
+
+    @property
+    def nominal_eval_steps(self) -> int:
+        """``eval_steps`` with its default applied."""
+        return self.finetune_steps if self.eval_steps is None else self.eval_steps
+
+
+def _log(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with path.open("rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+# -- per-candidate task --------------------------------------------------------------
+def _read_record(path: Path, settings: dict[str, Any]) -> dict[str, Any] | None:
+    """The candidate's record, or None; refuse one made with other settings."""
+    if not path.is_file():
+        return None
+    try:
+        rec = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as e:
+        raise O2OError(f"{path}: unreadable bank record ({e}); delete it to rebuild the candidate") from None
+    if not isinstance(rec, dict) or rec.get("format") != RECORD_FORMAT or not isinstance(rec.get("checkpoints"), list):
+        raise O2OError(f"{path}: not a {RECORD_FORMAT} record; delete it to rebuild the candidate")
+    old = rec.get("settings", {})
+    for k, v in settings.items():
+        if old.get(k) != v:
+            raise O2OError(f"{path}: recorded {k}={old.get(k)!r}, asked {v!r}; "
+                           "delete the record or use another run folder")
+    return rec
+
+
+def _install_pretrained(src: Path, dst: Path) -> None:
+    """Copy ``pretrained.d3`` and ``meta.json`` into the bank's fine-tuning folder."""
+    from o2o_select.rl.pool import META, PRETRAINED
+
+    dst.mkdir(parents=True, exist_ok=True)
+    for fname in (PRETRAINED, META):
+        s, d = src / fname, dst / fname
+        if not s.is_file():
+            if fname == META:
+                continue  # a pretrained .d3 made elsewhere may come without meta.json
+            raise O2OError(f"{s}: no pretrained checkpoint; the offline stage did not finish")
+        if d.is_file() and d.stat().st_size == s.stat().st_size and _sha256(d) == _sha256(s):
+            continue
+        tmp = d.with_name(f".{d.name}.tmp")
+        shutil.copyfile(s, tmp)
+        tmp.replace(d)
+
+
+def _episodes_block(returns: list[float], lengths: list[int]) -> dict[str, Any]:
+    return {"returns": [float(r) for r in returns], "lengths": [int(n) for n in lengths]}
+
+
+def build_candidate(
+    spec: dict[str, Any],
+    candidates_dir: str,
+    bank_dir: str,
+    buffer_path: str,
+    env_id: str,
+    seed: int,
+    iterations: int,
+    eval_episodes: int,
+    finetune_steps: int,
+    explore_std: float,
+    ope: float,
+    behavior_value: float,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Fine-tune one candidate ``iterations`` times, evaluating every checkpoint (resumable).
+
+    A top-level function of picklable arguments (a :func:`map_tasks` task).
+
+    Returns
+    -------
+    dict
+        The candidate's record: ``name``, ``settings`` and ``checkpoints``
+        (``iterations + 1`` entries of ``returns``, ``lengths`` and, for
+        ``j >= 1``, ``train``).
+
+    Raises
+    ------
+    O2OError
+        If the record was made with other settings, its fine-tuning checkpoints
+        are missing, or an evaluation completes no episode.
+    """
+    from o2o_select.core.ledger import BudgetLedger
+    from o2o_select.rl.envs import make_env
+    from o2o_select.rl.evaluate import evaluate_episodes
+    from o2o_select.rl.live import LiveArena, derive_seed
+    from o2o_select.rl.pool import PRETRAINED, CandidateSpec
+
+    name = str(spec["name"])
+    src = Path(candidates_dir) / name
+    pre = src / PRETRAINED
+    if not pre.is_file():
+        raise O2OError(f"{pre}: no pretrained checkpoint; the offline stage did not finish")
+    bdir = Path(bank_dir)
+    rec_path = bdir / f"{name}.json"
+    settings = {
+        "env": env_id,
+        "seed": int(seed),
+        "spec": spec,
+        "finetune_steps": int(finetune_steps),
+        "eval_episodes": int(eval_episodes),
+        "explore_std": float(explore_std),
+        "pretrained_sha256": _sha256(pre),
+    }
+    need = iterations + 1
+    rec = _read_record(rec_path, settings)
+    if rec is not None and len(rec["checkpoints"]) >= need:
+        if progress:
+            _log(f"[bank] {name}: {need} checkpoints already recorded")
+        return dict(rec, checkpoints=rec["checkpoints"][:need])
+    ftdir = bdir / FT_DIR
+    if rec is None:
+        # No record: whatever fine-tuning is on disk is of unknown settings.
+        shutil.rmtree(ftdir / name, ignore_errors=True)
+        rec = {"format": RECORD_FORMAT, "candidate": name, "settings": settings, "checkpoints": []}
+    _install_pretrained(src, ftdir / name)
+
+    from o2o_select.rl.pool import atomic_write_text
+
+    ledger = BudgetLedger(limit=iterations * finetune_steps)
+    arena = LiveArena(
+        [CandidateSpec.from_dict(spec)], buffer_path, env_id, ftdir,
+        finetune_steps=finetune_steps, eval_steps=finetune_steps, ledger=ledger,
+        seed=derive_seed(seed, "bank", name), ope=[float(ope)],
+        behavior_value=float(behavior_value), explore_std=explore_std, max_loaded=1,
+    )
+    eval_env = make_env(env_id)
+    limit = getattr(eval_env.spec, "max_episode_steps", None)
+    max_steps = None if limit else eval_episodes * _NO_LIMIT_CAP
+    try:
+        done = len(rec["checkpoints"])
+        latest = arena.latest_checkpoint(0)
+        if done >= 1 and latest < done - 1:
+            raise O2OError(f"{rec_path}: records checkpoints 0..{done - 1} but fine-tuning "
+                           f"checkpoint {done - 1} is missing in {ftdir / name}; "
+                           "delete the record to rebuild the candidate")
+        for j in range(done, need):
+            t0 = time.perf_counter()
+            if j >= 1:
+                if latest >= j:  # fine-tuned before an interruption, not yet evaluated
+                    arena.restore(0, j)
+                else:
+                    if arena.checkpoint(0) != j - 1:
+                        arena.restore(0, j - 1)
+                    ledger.spent = (j - 1) * finetune_steps  # the ledger tracks the checkpoint
+                    arena.finetune(0)
+            res = evaluate_episodes(arena.algo(0), eval_env, eval_episodes,
+                                    derive_seed(seed, "bank-eval", name, j), max_steps)
+            if res.n_episodes < eval_episodes:
+                raise O2OError(f"{env_id}: candidate {name!r} checkpoint {j}: only {res.n_episodes} "
+                               f"of {eval_episodes} evaluation episodes finished in {res.steps} steps")
+            ckpt = _episodes_block(res.returns, res.lengths)
+            if j >= 1:
+                tr = arena.train_episodes(0, j)
+                ckpt["train"] = _episodes_block(tr["returns"], tr["lengths"])
+            rec["checkpoints"].append(ckpt)
+            atomic_write_text(rec_path, json.dumps(rec, indent=1) + "\n")
+            if progress:
+                _log(f"[bank] {name}: checkpoint {j}/{iterations}: mean return {res.estimate:.2f} "
+                     f"({res.n_episodes} episodes, {time.perf_counter() - t0:.1f} s)")
+    finally:
+        arena.close()
+        eval_env.close()
+    return rec
+
+
+# -- bank assembly -----------------------------------------------------------------------
+def random_policy_value(env_id: str, n_episodes: int, seed: int) -> float:
+    """Mean return of ``n_episodes`` full episodes of the uniform-random policy."""
+    from o2o_select.rl.envs import make_env
+
+    env = make_env(env_id)
+    limit = getattr(env.spec, "max_episode_steps", None)
+    cap = None if limit else n_episodes * _NO_LIMIT_CAP
+    try:
+        env.reset(seed=int(seed))
+        env.action_space.seed(int(seed))
+        returns: list[float] = []
+        ret, steps = 0.0, 0
+        while len(returns) < n_episodes and (cap is None or steps < cap):
+            _, r, term, trunc, _ = env.step(env.action_space.sample())
+            ret += float(r)
+            steps += 1
+            if term or trunc:
+                returns.append(ret)
+                ret = 0.0
+                env.reset()
+    finally:
+        env.close()
+    if not returns:
+        raise O2OError(f"{env_id}: the random policy finished no episode in {steps} steps")
+    return float(sum(returns) / len(returns))
+
+
+def dataset_name(cfg: OfflineConfig, provenance: dict[str, Any]) -> str:
+    """The bank's ``dataset``: the kind asked for, the file's provenance kind, or its stem."""
+    from o2o_select.rl.datasets import KINDS
+
+    p = Path(cfg.dataset)
+    if cfg.dataset in KINDS and not p.exists():
+        return cfg.dataset
+    kind = provenance.get("kind")
+    if isinstance(kind, str) and kind:
+        return kind
+    name = p.name
+    for suffix in (".gz", ".hdf5", ".h5", ".d3buf"):
+        name = name.removesuffix(suffix)
+    return name or str(p)
+
+
+def _versions() -> dict[str, str]:
+    from importlib import metadata
+
+    out = {"python": platform.python_version()}
+    for pkg in ("o2o-select", "d3rlpy", "torch", "gymnasium", "numpy"):
+        try:
+            out[pkg] = metadata.version(pkg)
+        except metadata.PackageNotFoundError:
+            pass
+    return out
+
+
+def _candidate(spec: Any, rec: dict[str, Any], ope: dict[str, Any], ope_key: str) -> BankCandidate:
+    from o2o_select.rl.pool import hparams
+
+    ckpts = []
+    for p in rec["checkpoints"]:
+        tr = p.get("train")
+        ckpts.append(BankCheckpoint(
+            eval=Episodes(p["returns"], p["lengths"]),
+            train=None if tr is None else Episodes(tr["returns"], tr["lengths"]),
+        ))
+    return BankCandidate(
+        name=spec.name,
+        algo=spec.algo,
+        hparams=hparams(spec),
+        ope=float(ope[ope_key]),
+        checkpoints=ckpts,
+        extra={"fqe": float(ope["fqe"]), "critic": float(ope["critic"]), "overrides": spec.overrides},
+    )
+
+
+def build_bank(
+    cfg: BankBuildConfig,
+    out: str | Path,
+    run_dir: str | Path,
+    scale: ScaleConfig | None = None,
+    progress: bool = True,
+) -> CurveBank:
+    """Run (or resume) the offline stage and the online sweep; write the bank to ``out``.
+
+    Raises
+    ------
+    O2OError
+        On any user error of the offline stage or the sweep (see
+        :func:`build_candidate`); the bank is written only when complete.
+    """
+    out = Path(out)
+    if not out.parent.is_dir():
+        raise O2OError(f"{out}: folder {out.parent} does not exist")
+    run_dir = Path(run_dir)
+    off: OfflineResult = run_offline(cfg.offline, run_dir, scale, progress=progress)
+    bdir = run_dir / BANK_DIR
+    bdir.mkdir(parents=True, exist_ok=True)
+    oc = cfg.offline
+    if progress:
+        _log(f"[bank] {len(off.specs)} candidates x {cfg.iterations} iterations of "
+             f"{cfg.finetune_steps} steps, {cfg.eval_episodes} evaluation episodes per checkpoint")
+    records = map_tasks(
+        build_candidate,
+        [dict(spec=s.to_dict(), candidates_dir=str(off.candidates_dir), bank_dir=str(bdir),
+              buffer_path=str(off.buffer_path), env_id=oc.env, seed=oc.seed,
+              iterations=cfg.iterations, eval_episodes=cfg.eval_episodes,
+              finetune_steps=cfg.finetune_steps, explore_std=cfg.explore_std,
+              ope=float(o[oc.ope_key]), behavior_value=off.behavior_value, progress=progress)
+         for s, o in zip(off.specs, off.ope, strict=True)],
+        scale, label="bank", progress=progress,
+    )
+    if off.random_value is not None:
+        random_value, rv_source = off.random_value, "dataset"
+    else:
+        from o2o_select.rl.live import derive_seed
+
+        random_value = random_policy_value(oc.env, cfg.eval_episodes, derive_seed(oc.seed, "bank-random"))
+        rv_source = f"measured ({cfg.eval_episodes} episodes)"
+    ds = off.dataset
+    provenance = {
+        "tool": "o2o bank build",
+        "pool": oc.pool if oc.pool is not None else "default-grid",
+        "iterations": cfg.iterations,
+        "eval_episodes": cfg.eval_episodes,
+        "explore_std": cfg.explore_std,
+        "random_value_source": rv_source,
+        "dataset_source": oc.dataset,
+        "dataset_transitions": ds.n_transitions,
+        "dataset_episodes": ds.n_episodes,
+        "offline": asdict(oc),
+        "versions": _versions(),
+    }
+    bank = CurveBank(
+        env=oc.env,
+        dataset=dataset_name(oc, ds.provenance),
+        seed=oc.seed,
+        finetune_steps=cfg.finetune_steps,
+        eval_steps=cfg.nominal_eval_steps,
+        behavior_value=float(off.behavior_value),
+        random_value=float(random_value),
+        candidates=[_candidate(s, r, o, oc.ope_key)
+                    for s, r, o in zip(off.specs, records, off.ope, strict=True)],
+        extra={"provenance": provenance},
+    )
+    write_bank(bank, out)
+    if progress:
+        for c in bank.candidates:
+            v = [p.value for p in c.checkpoints]
+            _log(f"[bank] {c.name}: v_0 {v[0]:.2f}, v_{len(v) - 1} {v[-1]:.2f}, best {max(v):.2f}")
+        _log(f"[bank] wrote {out}")
+    return bank

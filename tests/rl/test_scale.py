@@ -1,0 +1,93 @@
+"""map_tasks: Ray and in-process give identical results; errors and the no-Ray path."""
+
+from __future__ import annotations
+
+import pytest
+
+pytest.importorskip("d3rlpy")
+
+import json
+import subprocess
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import d3rlpy
+import numpy as np
+
+from o2o_select.core.errors import O2OError
+from o2o_select.rl.envs import make_env
+from o2o_select.rl.pool import META, PRETRAINED, env_action_bounds, pretrain
+from o2o_select.rl.scale import ScaleConfig, map_tasks
+
+
+@pytest.fixture(scope="module")
+def ray_scale() -> Iterator[ScaleConfig]:
+    """Two local Ray workers (started by the first map_tasks), shut down afterwards."""
+    pytest.importorskip("ray")
+    yield ScaleConfig(workers=2)
+    import ray
+
+    if ray.is_initialized():
+        ray.shutdown()
+
+
+@pytest.fixture(scope="module")
+def buffer_path(tmp_path_factory: pytest.TempPathFactory, pendulum_ds: Any) -> str:
+    p = tmp_path_factory.mktemp("scale") / "d.d3buf"
+    with p.open("w+b") as f:
+        pendulum_ds.dump(f)
+    return str(p)
+
+
+def _tasks(tiny_spec: Any, buffer_path: str, out_dir: Path, steps: tuple[int, int] = (20, 20)) -> list[dict[str, Any]]:
+    bounds = env_action_bounds(make_env("Pendulum-v1"))
+    specs = [tiny_spec("iql", "IQL"), tiny_spec("rebrac", "ReBRAC")]
+    return [dict(spec=s, dataset=buffer_path, n_steps=n, out_dir=str(out_dir), seed=k,
+                 action_bounds=bounds) for k, (s, n) in enumerate(zip(specs, steps, strict=True))]
+
+
+@pytest.mark.slow
+def test_ray_matches_in_process(ray_scale: ScaleConfig, tiny_spec: Any, buffer_path: str,
+                                tmp_path: Path, pendulum_ds: Any) -> None:
+    here = map_tasks(pretrain, _tasks(tiny_spec, buffer_path, tmp_path / "a"), ScaleConfig(workers=1),
+                     progress=False)
+    there = map_tasks(pretrain, _tasks(tiny_spec, buffer_path, tmp_path / "b"), ray_scale,
+                      progress=False)
+    assert [r.name for r in here] == [r.name for r in there] == ["iql", "rebrac"]
+    assert not any(r.skipped for r in here + there)
+    obs = np.stack([np.asarray(e.observations[0], np.float32) for e in pendulum_ds.episodes])
+    for name in ("iql", "rebrac"):
+        a = d3rlpy.load_learnable(str(tmp_path / "a" / name / PRETRAINED), device="cpu:0")
+        b = d3rlpy.load_learnable(str(tmp_path / "b" / name / PRETRAINED), device="cpu:0")
+        act = a.predict(obs)
+        np.testing.assert_array_equal(act, b.predict(obs))
+        np.testing.assert_array_equal(a.predict_value(obs, act), b.predict_value(obs, act))
+        ma, mb = (json.loads((tmp_path / d / name / META).read_text()) for d in ("a", "b"))
+        ma.pop("wall_s"), mb.pop("wall_s")
+        assert ma == mb
+
+
+@pytest.mark.slow
+def test_user_error_in_task_is_reraised(ray_scale: ScaleConfig, tiny_spec: Any, buffer_path: str,
+                                        tmp_path: Path) -> None:
+    msg = "pretraining steps must be a positive integer, got 0"
+    for scale in (ScaleConfig(workers=1), ray_scale):
+        with pytest.raises(O2OError, match=msg):
+            map_tasks(pretrain, _tasks(tiny_spec, buffer_path, tmp_path, steps=(0, 0)), scale,
+                      progress=False)
+
+
+def test_one_worker_never_imports_ray() -> None:
+    code = (
+        "import sys\n"
+        "from o2o_select.rl.scale import ScaleConfig, map_tasks\n"
+        "kw = [{'a': 1}, {'b': 2}]\n"
+        "assert map_tasks(dict, kw, ScaleConfig(workers=1), progress=False) == kw\n"
+        "assert map_tasks(dict, kw[:1], ScaleConfig(workers=4), progress=False) == kw[:1]\n"
+        "assert map_tasks(dict, [], ScaleConfig(workers=4)) == []\n"
+        "assert 'ray' not in sys.modules, 'ray was imported'\n"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
