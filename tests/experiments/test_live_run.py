@@ -6,7 +6,6 @@ import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import h5py
 import numpy as np
@@ -38,10 +37,11 @@ def dataset(tmp_path_factory):
     rng = np.random.default_rng(0)
     obs, act, rew, term, tout = [], [], [], [], []
     o, _ = env.reset(seed=0)
-    for t in range(1000):
+    for _ in range(1000):
         a = rng.uniform(-2, 2, size=1).astype(np.float32)
         o2, r, te, tr, _ = env.step(a)
-        obs.append(o); act.append(a); rew.append(r); term.append(te); tout.append(tr)
+        for lst, v in ((obs, o), (act, a), (rew, r), (term, te), (tout, tr)):
+            lst.append(v)
         o = o2
         if te or tr:
             o, _ = env.reset()
