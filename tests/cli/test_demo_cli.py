@@ -1,0 +1,51 @@
+"""`o2o demo` and `o2o evaluate`, with the demo shrunk to test size."""
+
+import json
+
+import pytest
+
+import o2o_select.cli.run as run_cli
+from o2o_select.cli import main
+from o2o_select.experiments.live_run import OnlineConfig, RunConfig
+from o2o_select.experiments.offline import OfflineConfig
+
+
+def test_demo_config_is_the_paper_grid_at_small_scale():
+    cfg = run_cli.demo_config()
+    assert cfg.offline.pool is None  # the 16-candidate grid
+    assert cfg.online.strategies == ("ours", "oe", "ft")
+    assert cfg.online.pseudo_observations == 5 and cfg.online.simulations == 100
+    assert cfg.online.budget // (cfg.online.finetune_steps + cfg.online.eval_steps) >= 8
+
+
+def test_demo_end_to_end_tiny(tmp_path, monkeypatch, capsys):
+    pool = tmp_path / "pool.toml"
+    pool.write_text('[[candidates]]\nname = "iql"\nalgo = "IQL"\nhidden_units = [16, 16]\nbatch_size = 16\n'
+                    '[[candidates]]\nname = "awac"\nalgo = "AWAC"\nhidden_units = [16, 16]\nbatch_size = 16\n')
+    tiny = RunConfig(
+        OfflineConfig(env="Pendulum-v1", dataset="random", dataset_size=800, pool=str(pool),
+                      pretrain_steps=20, ope_steps=20, fqe_hidden=(16, 16)),
+        OnlineConfig(budget=800, strategies=("ours", "oe", "ft"), finetune_steps=200, eval_steps=200),
+    )
+    monkeypatch.setattr(run_cli, "demo_config", lambda: tiny)
+    monkeypatch.setattr(run_cli, "DEMO_VERIFY_EPISODES", 2)
+    out = tmp_path / "demo"
+    assert main(["demo", "--out", str(out), "--workers", "1"]) == 0
+    text = capsys.readouterr().out
+    assert "independent check" in text and "demo wall time" in text
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["independent_check"]["episodes"] == 2
+    assert set(rep["strategies"]) == {"ours", "oe", "ft"}
+    # a demo folder resumes like any run
+    assert main(["run", "--resume", str(out)]) == 0
+    # and its policy evaluates independently
+    assert main(["evaluate", str(out / "policy.d3"), "--env", "Pendulum-v1", "--episodes", "1"]) == 0
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["evaluate", "/nonexistent/policy.d3", "--env", "Pendulum-v1"], "no such policy file"),
+    (["evaluate", __file__, "--env", "Pendulum-v1"], "not a d3rlpy policy"),
+])
+def test_evaluate_bad_input(capsys, args, needle):
+    assert main(args) == 2
+    assert needle in capsys.readouterr().err
