@@ -34,7 +34,7 @@ def test_demo_end_to_end_tiny(tmp_path, monkeypatch, capsys):
     text = capsys.readouterr().out
     assert "independent check" in text and "demo wall time" in text
     rep = json.loads((out / "report.json").read_text())
-    assert rep["independent_check"]["episodes"] == 2
+    assert {k: v["episodes"] for k, v in rep["independent_check"].items()} == {"ours": 2, "oe": 2, "ft": 2}
     assert set(rep["strategies"]) == {"ours", "oe", "ft"}
     # a demo folder resumes like any run
     assert main(["run", "--resume", str(out)]) == 0

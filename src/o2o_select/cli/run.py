@@ -190,13 +190,19 @@ def demo_cmd(
     wall = time.perf_counter() - t0
     _finish(report, run_dir)
     n = DEMO_VERIFY_EPISODES
-    v = evaluate_policy(run_dir / "policy.d3", cfg.offline.env, n, seed=12345)
-    sel = report["selected"]
-    print(f"\nindependent check (a simulator only, outside the online budget): policy.d3 scores "
-          f"{v['mean']:.2f} ± {v['sd']:.2f} over {n} fresh episodes; the run estimated "
-          f"{sel['estimate']:.2f} for {sel['candidate']} at checkpoint {sel['checkpoint']}")
+    print(f"\nindependent check of each strategy's pick ({n} fresh greedy episodes each, same seeds; "
+          "a simulator check outside the online budget):")
+    checks = {}
+    for s, r in report["strategies"].items():
+        v = evaluate_policy(run_dir / r["policy"], cfg.offline.env, n, seed=12345)
+        checks[s] = v
+        est = r["selected"]["estimate"]
+        est_txt = "no online estimate" if est is None else f"run's estimate {est:.2f}"
+        print(f"  {s:<6} {r['selected']['candidate']} @ {r['selected']['checkpoint']:>2}: "
+              f"{v['mean']:9.2f} ± {v['sd'] / max(1, v['episodes']) ** 0.5:6.2f} (s.e.)   [{est_txt}]")
+    print("  (a run's estimate is the best of several short noisy evaluations, so it is biased upward)")
     print(f"demo wall time: {wall:.0f} s")
-    report["independent_check"] = v
+    report["independent_check"] = checks
     report["demo_wall_s"] = wall
     (run_dir / "report.json").write_text(json.dumps(report, indent=1, default=str))
 

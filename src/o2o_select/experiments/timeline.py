@@ -60,7 +60,8 @@ def plot_ours_timeline(bank: Any, record: dict[str, Any], path: str | Path) -> P
     title = f"{record.get('env', '')} {record.get('dataset', '')}  budget {record.get('budget', '')}"
     if "score" in record:
         title += f"  score {record['score']:.1f}"
-    ax.set_title(title.strip() + "\n● estimate  ○ true value  ▲ max-UCB (shaded: band up to it)  dotted: per-step UCB forecasts")
+    legend = "● estimate  " + ("○ true value  " if bank is not None else "")
+    ax.set_title(title.strip() + "\n" + legend + "▲ max-UCB (shaded: band up to it)  dotted: per-step UCB forecasts")
     ax.legend(loc="upper left", fontsize=7, ncol=2)
     rows = {n: k for k, n in enumerate(names)}
     for h in hist:
