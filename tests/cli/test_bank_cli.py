@@ -82,3 +82,13 @@ def test_plot(bank_file: Path, tmp_path: Path) -> None:
     assert main(["plot", str(bank_file), "-o", str(out), "--budget", "80000"]) == 0
     assert out.exists()
     assert main(["plot", str(bank_file), "--budget", "999999"]) == 2
+
+
+def test_synth_grid_bank_seeds(tmp_path):
+    from o2o_select.cli import main
+
+    assert main(["bank", "synth", "--grid", "--bank-seeds", "2", "--seed", "5", "--candidates", "3",
+                 "--checkpoints", "3", "--episodes", "2", "-o", str(tmp_path / "g")]) == 0
+    names = sorted(p.name for p in (tmp_path / "g").iterdir())
+    assert len(names) == 32 and "SynthAnt-v0-medium-s5.json.gz" in names and "SynthAnt-v0-medium-s6.json.gz" in names
+    assert main(["bank", "synth", "--grid", "--bank-seeds", "0", "-o", str(tmp_path / "h")]) == 2

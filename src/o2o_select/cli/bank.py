@@ -10,6 +10,7 @@ import typer
 
 from o2o_select.cli import app
 from o2o_select.core.bank import BankError, load_bank, read_bank_json, validate_bank, write_bank
+from o2o_select.core.errors import O2OError
 from o2o_select.core.synth import SYNTH_DATASETS, SYNTH_ENVS, synth_bank
 
 bank_app = typer.Typer(help="Curve banks: make, check, inspect.", no_args_is_help=True)
@@ -26,15 +27,19 @@ def synth(
     checkpoints: Annotated[int, typer.Option(help="Checkpoints per candidate J (j = 0 is pretrained).")] = 33,
     episodes: Annotated[int, typer.Option(help="Evaluation episodes per checkpoint.")] = 100,
     grid: Annotated[bool, typer.Option("--grid", help="Write all 4 envs x 4 datasets into the directory OUT.")] = False,
+    bank_seeds: Annotated[int, typer.Option("--bank-seeds", help="With --grid: seeds seed..seed+n-1 per (env, dataset), like the paper's 4 training seeds.")] = 1,
 ) -> None:
-    """Write a synthetic curve bank (or, with --grid, 16 of them)."""
+    """Write a synthetic curve bank (or, with --grid, 16 of them per seed)."""
+    if bank_seeds < 1:
+        raise O2OError(f"--bank-seeds must be >= 1, got {bank_seeds}")
     if grid:
         out.mkdir(parents=True, exist_ok=True)
-        jobs = [(e, d, out / f"{e}-{d}-s{seed}.json.gz") for e in SYNTH_ENVS for d in SYNTH_DATASETS]
+        jobs = [(e, d, s, out / f"{e}-{d}-s{s}.json.gz") for e in SYNTH_ENVS for d in SYNTH_DATASETS
+                for s in range(seed, seed + bank_seeds)]
     else:
-        jobs = [(env, dataset, out)]
-    for e, d, path in jobs:
-        bank = synth_bank(e, d, seed, n_candidates=candidates, n_checkpoints=checkpoints,
+        jobs = [(env, dataset, seed, out)]
+    for e, d, sd, path in jobs:
+        bank = synth_bank(e, d, sd, n_candidates=candidates, n_checkpoints=checkpoints,
                           episodes_per_checkpoint=episodes)
         typer.echo(str(write_bank(bank, path)))
 
