@@ -55,12 +55,14 @@ def _strategies(values: list[str] | None) -> tuple[str, ...]:
     return tuple(dict.fromkeys(out))
 
 
-def _scale(workers: int | None, ray_address: str | None, gpus: float) -> Any:
+def _scale(workers: int | None, ray_address: str | None, gpus: float, device: str | None = None) -> Any:
     from o2o_select.rl.scale import ScaleConfig
 
     if workers is not None and workers < 1:
         raise O2OError(f"--workers must be >= 1, got {workers}")
-    return ScaleConfig(workers=workers, ray_address=ray_address, gpus_per_task=gpus)
+    if gpus < 0:
+        raise O2OError(f"--gpus-per-task must be >= 0, got {gpus}")
+    return ScaleConfig(workers=workers, ray_address=ray_address, gpus_per_task=gpus, device=device)
 
 
 def _quiet() -> None:
@@ -106,13 +108,14 @@ def run_cmd(
     workers: Annotated[int | None, typer.Option("--workers", help="Parallel per-candidate tasks (1 = no Ray; default all cores).")] = None,
     ray_address: Annotated[str | None, typer.Option("--ray-address", help="Existing Ray cluster (e.g. auto).")] = None,
     gpus_per_task: Annotated[float, typer.Option("--gpus-per-task", help="GPUs per task on a cluster.")] = 0.0,
+    device: Annotated[str | None, typer.Option("--device", help="torch device (default cuda:0 with --gpus-per-task, else cpu:0).")] = None,
 ) -> None:
     """Offline stage, then the online stage under a budget; writes a run folder."""
     from o2o_select.experiments.live_run import OnlineConfig, RunConfig, prepare_run_dir, run
     from o2o_select.experiments.offline import OfflineConfig
 
     _quiet()
-    scale = _scale(workers, ray_address, gpus_per_task)
+    scale = _scale(workers, ray_address, gpus_per_task, device)
     if resume is not None:
         if out is not None and Path(out) != resume:
             raise O2OError("give either --out or --resume, not both")

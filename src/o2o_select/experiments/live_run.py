@@ -219,7 +219,8 @@ def _history_entry(h: dict[str, Any]) -> dict[str, Any]:
             **{k: v for k, v in h.items() if k not in ("candidate", "checkpoint", "estimate", "max_ucb", "spent")}}
 
 
-def run_online(cfg: RunConfig, off: OfflineResult, run_dir: Path, strategy: str) -> dict[str, Any]:
+def run_online(cfg: RunConfig, off: OfflineResult, run_dir: Path, strategy: str,
+               device: str = "cpu:0") -> dict[str, Any]:
     """One strategy's online stage in ``run_dir/online/<strategy>`` (resumable)."""
     from o2o_select.rl.live import LiveArena
 
@@ -231,7 +232,7 @@ def run_online(cfg: RunConfig, off: OfflineResult, run_dir: Path, strategy: str)
     arena = LiveArena(off.specs, str(off.buffer_path), cfg.offline.env, cdir,
                       finetune_steps=on.finetune_steps, eval_steps=on.eval_steps, ledger=ledger,
                       seed=cfg.offline.seed, ope=off.ope_scores(cfg.offline.ope_key),
-                      behavior_value=off.behavior_value)
+                      behavior_value=off.behavior_value, device=device)
     journal = Journal(sdir / "journal.jsonl")
     resumed = len(journal.outcomes)
     if resumed:
@@ -292,7 +293,8 @@ def run(cfg: RunConfig | None, run_dir: str | Path, scale: ScaleConfig | None = 
     t0 = time.perf_counter()
     off = run_offline(cfg.offline, run_dir, scale, progress)
     cfg.online.check_budget(len(off.specs))
-    results = {s: run_online(cfg, off, run_dir, s) for s in cfg.online.strategies}
+    device = (scale or ScaleConfig(workers=1)).resolved_device()
+    results = {s: run_online(cfg, off, run_dir, s, device) for s in cfg.online.strategies}
     main = results[cfg.online.strategies[0]]
     shutil.copyfile(run_dir / main["policy"], run_dir / "policy.d3")
     ranks = np.argsort(np.argsort([-x for x in off.ope_scores(cfg.offline.ope_key)], kind="stable"), kind="stable") + 1

@@ -139,20 +139,20 @@ def candidate_specs(cfg: OfflineConfig) -> list[Any]:
 
 
 def _pretrain_task(spec: dict[str, Any], buffer_path: str, n_steps: int, out_dir: str, seed: int,
-                   action_bounds: Any) -> dict[str, Any]:
+                   action_bounds: Any, device: str = "cpu:0") -> dict[str, Any]:
     from o2o_select.rl.pool import CandidateSpec, pretrain
 
     res = pretrain(CandidateSpec.from_dict(spec), buffer_path, n_steps, out_dir, seed,
-                   action_bounds=action_bounds)
+                   action_bounds=action_bounds, device=device)
     return {"name": res.name, "skipped": res.skipped, "wall_s": res.meta.get("wall_s")}
 
 
 def _ope_task(name: str, out_dir: str, buffer_path: str, n_steps: int, seed: int,
-              fqe_hidden: list[int]) -> dict[str, Any]:
+              fqe_hidden: list[int], device: str = "cpu:0") -> dict[str, Any]:
     from o2o_select.rl.ope import estimate_candidate_ope
 
     return estimate_candidate_ope(name, out_dir, buffer_path, n_steps, seed,
-                                  fqe_hidden=tuple(fqe_hidden))
+                                  fqe_hidden=tuple(fqe_hidden), device=device)
 
 
 def _cached_or_mapped(fn: Any, kwargs: list[dict[str, Any]], marks: list[Path],
@@ -203,16 +203,18 @@ def run_offline(cfg: OfflineConfig, run_dir: str | Path, scale: ScaleConfig | No
         ident_path.write_text(json.dumps(ident, indent=1))
     specs = candidate_specs(cfg)
     cdir = run_dir / CANDIDATES
+    device = (scale or ScaleConfig(workers=1)).resolved_device()
     if progress:
         _log(f"[offline] {len(specs)} candidates, {cfg.pretrain_steps} pretraining steps each; "
              f"D: {ds.n_episodes} episodes, {ds.n_transitions} transitions, v_B = {ds.behavior_value:.2f}")
     pre = [dict(spec=s.to_dict(), buffer_path=str(buf), n_steps=cfg.pretrain_steps,
-                out_dir=str(cdir), seed=cfg.seed + k, action_bounds=bounds)
+                out_dir=str(cdir), seed=cfg.seed + k, action_bounds=bounds, device=device)
            for k, s in enumerate(specs)]
     _cached_or_mapped(_pretrain_task, pre, [cdir / s.name / "pretrained.d3" for s in specs],
                       scale, "pretrain", progress)
     ope_kw = [dict(name=s.name, out_dir=str(cdir), buffer_path=str(buf), n_steps=cfg.ope_steps,
-                   seed=cfg.seed + k, fqe_hidden=list(cfg.fqe_hidden)) for k, s in enumerate(specs)]
+                   seed=cfg.seed + k, fqe_hidden=list(cfg.fqe_hidden), device=device)
+              for k, s in enumerate(specs)]
     ope = _cached_or_mapped(_ope_task, ope_kw, [cdir / s.name / "ope.json" for s in specs],
                             scale, "ope", progress)
     random_value = ds.provenance.get("random_value")

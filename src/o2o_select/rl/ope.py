@@ -22,8 +22,8 @@ from o2o_select.rl.pool import (
     atomic_write_text,
     candidate_dir,
     dataset_fingerprint,
+    fit_exactly,
     load_dataset_arg,
-    progress_bar,
     quiet_d3rlpy,
 )
 
@@ -101,7 +101,6 @@ def estimate_ope(
     """
     quiet_d3rlpy()
     import d3rlpy
-    from d3rlpy.logging import NoopAdapterFactory
     from d3rlpy.models import VectorEncoderFactory
     from d3rlpy.ope import FQE, FQEConfig
 
@@ -152,17 +151,7 @@ def estimate_ope(
     )
     d3rlpy.seed(int(seed))
     fqe = FQE(algo=algo, config=cfg, device=device)
-    bar = progress_bar(n_steps, "FQE", progress)
-    fqe.fit(
-        ds,
-        n_steps=n_steps,
-        n_steps_per_epoch=n_steps,
-        logger_adapter=NoopAdapterFactory(),
-        show_progress=False,
-        callback=(lambda _a, _e, _s: bar.update(1)) if bar is not None else None,
-    )
-    if bar is not None:
-        bar.close()
+    fit_exactly(fqe, ds, n_steps, "FQE", progress)
     fqe_v = float(np.mean(fqe.predict_value(s0, algo.predict(s0))))
     result = {
         "fqe": fqe_v,

@@ -602,6 +602,27 @@ def _bounds_json(action_bounds: ActionBounds | None) -> Any:
     return [[float(x) for x in np.ravel(action_bounds[0])], [float(x) for x in np.ravel(action_bounds[1])]]
 
 
+def fit_exactly(learner: Any, dataset: Any, n_steps: int, label: str, progress: bool) -> None:
+    """``learner.fit`` for exactly ``n_steps`` updates, without log files, with a progress bar.
+
+    One epoch of ``n_steps``: d3rlpy runs ``n_steps // n_steps_per_epoch``
+    epochs and drops any remainder.
+    """
+    from d3rlpy.logging import NoopAdapterFactory
+
+    bar = progress_bar(n_steps, label, progress)
+    learner.fit(
+        dataset,
+        n_steps=n_steps,
+        n_steps_per_epoch=n_steps,
+        logger_adapter=NoopAdapterFactory(),
+        show_progress=False,
+        callback=(lambda _a, _e, _s: bar.update(1)) if bar is not None else None,
+    )
+    if bar is not None:
+        bar.close()
+
+
 def pretrain(
     spec: CandidateSpec,
     dataset: Any,
@@ -636,7 +657,6 @@ def pretrain(
     """
     quiet_d3rlpy()
     import d3rlpy
-    from d3rlpy.logging import NoopAdapterFactory
 
     if isinstance(n_steps, bool) or not isinstance(n_steps, int) or n_steps <= 0:
         raise O2OError(f"pretraining steps must be a positive integer, got {n_steps!r}")
@@ -677,18 +697,7 @@ def pretrain(
     t0 = time.perf_counter()
     algo = build_algo(spec, ds, seed, device=device, action_bounds=action_bounds)
     d3rlpy.seed(int(seed))  # batch sampling draws from numpy's global RNG
-    bar = progress_bar(n_steps, spec.name, progress)
-    # one epoch of n_steps: fit runs n_steps // n_steps_per_epoch epochs, dropping any remainder
-    algo.fit(
-        ds,
-        n_steps=n_steps,
-        n_steps_per_epoch=n_steps,
-        logger_adapter=NoopAdapterFactory(),
-        show_progress=False,
-        callback=(lambda _a, _e, _s: bar.update(1)) if bar is not None else None,
-    )
-    if bar is not None:
-        bar.close()
+    fit_exactly(algo, ds, n_steps, spec.name, progress)
     if algo.grad_step != n_steps:  # pragma: no cover - guards a d3rlpy behaviour change
         raise O2OError(f"candidate {spec.name!r}: fit ran {algo.grad_step} steps, asked {n_steps}")
     atomic_save_algo(algo, ckpt)

@@ -25,12 +25,20 @@ class ScaleConfig:
     ``workers``: parallel tasks (1 = in-process, no Ray); ``None`` = all local
     cores.  ``ray_address``: an existing Ray cluster (``auto`` or
     ``ray://host:port``); then ``workers`` only caps concurrency.
-    ``gpus_per_task``: GPUs requested per task on a cluster.
+    ``gpus_per_task``: GPUs requested per task on a cluster.  ``device``:
+    the torch device of every learner (default ``cuda:0`` when GPUs are
+    requested, else ``cpu:0``); not part of a run's identity.
     """
 
     workers: int | None = None
     ray_address: str | None = None
     gpus_per_task: float = 0.0
+    device: str | None = None
+
+    def resolved_device(self) -> str:
+        if self.device is not None:
+            return self.device
+        return "cuda:0" if self.gpus_per_task > 0 else "cpu:0"
 
     def resolved_workers(self) -> int:
         return self.workers if self.workers is not None else (os.cpu_count() or 1)
