@@ -40,6 +40,18 @@ def test_demo_end_to_end_tiny(tmp_path, monkeypatch, capsys):
     assert main(["run", "--resume", str(out)]) == 0
     # and its policy evaluates independently
     assert main(["evaluate", str(out / "policy.d3"), "--env", "Pendulum-v1", "--episodes", "1"]) == 0
+    # any policy in Pi can be exported afterwards
+    h = rep["history"][0]
+    dst = tmp_path / "pi.d3"
+    assert main(["export", str(out), "--candidate", h["candidate"], "--checkpoint",
+                 str(h["checkpoint"]), "-o", str(dst)]) == 0
+    import d3rlpy
+
+    assert d3rlpy.load_learnable(str(dst), device="cpu:0") is not None
+    assert main(["export", str(out), "--candidate", h["candidate"], "--checkpoint", "99",
+                 "-o", str(tmp_path / "x.d3")]) == 2
+    assert main(["export", str(out), "--candidate", h["candidate"], "--checkpoint", "1",
+                 "-o", str(dst)]) == 2  # never overwrites
 
 
 @pytest.mark.parametrize("args, needle", [

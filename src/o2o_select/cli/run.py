@@ -247,3 +247,33 @@ def evaluate_cmd(
     v = evaluate_policy(policy, env, episodes, seed)
     print(f"{policy}: mean return {v['mean']:.2f} ± {v['sd']:.2f} over {v['episodes']} episodes")
     print(json.dumps(v), file=sys.stderr)
+
+
+@app.command("export")
+def export_cmd(
+    run_dir: Annotated[Path, typer.Argument(help="A run folder.")],
+    candidate: Annotated[str, typer.Option("--candidate", help="Candidate name (see report.json's ope table).")],
+    checkpoint: Annotated[int, typer.Option("--checkpoint", help="Fine-tuning iterations j (0 = pretrained).")],
+    out: Annotated[Path, typer.Option("--out", "-o", help="Destination .d3 file.")],
+    strategy: Annotated[str, typer.Option("--strategy", help="Whose fine-tuning (online/<strategy>).")] = "ours",
+) -> None:
+    """Export any policy pi^i_j a run produced (every fine-tuned state is checkpointed)."""
+    import shutil
+
+    if not (run_dir / "config.json").is_file():
+        raise O2OError(f"{run_dir}: not a run folder (no config.json)")
+    if checkpoint < 0:
+        raise O2OError(f"--checkpoint must be >= 0, got {checkpoint}")
+    cdir = run_dir / "online" / strategy / "candidates" / candidate
+    if not cdir.is_dir():
+        cdir = run_dir / "candidates" / candidate
+        if checkpoint > 0 or not cdir.is_dir():
+            raise O2OError(f"{run_dir}: no candidate {candidate!r} fine-tuned by {strategy!r}")
+    src = cdir / ("pretrained.d3" if checkpoint == 0 else f"ft_{checkpoint}.d3")
+    if not src.is_file() or (checkpoint > 0 and not (cdir / f"ft_{checkpoint}.json").is_file()):
+        raise O2OError(f"{run_dir}: {candidate!r} has no complete checkpoint {checkpoint} under {cdir}")
+    if out.exists():
+        raise O2OError(f"{out} exists; not overwriting it")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(src, out)
+    print(f"exported {candidate} checkpoint {checkpoint} ({strategy}) to {out}")
