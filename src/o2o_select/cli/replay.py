@@ -11,6 +11,7 @@ from typing import Annotated
 import typer
 
 from o2o_select.cli import app
+from o2o_select.cli.options import MaxRootOpt, ModelOpt, PseudoOpt, QuantileOpt, SimulationsOpt
 from o2o_select.core.errors import O2OError
 
 #: Options that take several space-separated values (``--budget 160000 320000``).
@@ -68,11 +69,11 @@ def replay_cmd(
     json_out: Annotated[Path | None, typer.Option("--json", help="Write one flat record per (bank, strategy, seed).")] = None,
     fmt: Annotated[str, typer.Option("--format", help="Table format: markdown or latex.")] = "markdown",
     plot: Annotated[Path | None, typer.Option("--plot", help="Draw the ours timeline (first seed) per bank into DIR.")] = None,
-    model: Annotated[str, typer.Option("--model", help="Forecast model, e.g. ar2-arch1, ar2-const, ar2-garch11.")] = "ar2-arch1",
-    simulations: Annotated[int, typer.Option("--simulations", help="R, simulated paths per forecast.")] = 100,
-    quantile: Annotated[float, typer.Option("--quantile", help="UCB percentile.")] = 95.0,
-    pseudo: Annotated[int, typer.Option("--pseudo-obs", help="Pseudo-observations of v_B.")] = 5,
-    max_root: Annotated[float, typer.Option("--max-root", help="AR spectral radius above which the fallback bound is used (inf: never).")] = 1.0,
+    model: ModelOpt = "ar2-arch1",
+    simulations: SimulationsOpt = 100,
+    quantile: QuantileOpt = 95.0,
+    pseudo: PseudoOpt = 5,
+    max_root: MaxRootOpt = 1.0,
     workers: Annotated[int | None, typer.Option("--workers", help="Processes (default: all cores).")] = None,
 ) -> None:
     """Replay strategies on curve banks and print the paper's tables (one per budget)."""

@@ -11,6 +11,7 @@ from typing import Annotated, Any
 import typer
 
 from o2o_select.cli import app
+from o2o_select.cli.options import MaxRootOpt, ModelOpt, PseudoOpt, QuantileOpt, SimulationsOpt
 from o2o_select.core.errors import O2OError
 
 #: Episodes of the demo's independent check of the exported policy.
@@ -100,11 +101,11 @@ def run_cmd(
     hidden: Annotated[str | None, typer.Option("--hidden", help="Hidden sizes of every candidate network, e.g. 64,64 (default grid only).")] = None,
     batch_size: Annotated[int | None, typer.Option("--batch-size", help="Default batch size of the grid (halved in its 'half' settings).")] = None,
     fqe_hidden: Annotated[str, typer.Option("--fqe-hidden", help="FQE hidden sizes.")] = "256,256",
-    model: Annotated[str, typer.Option("--model", help="Forecast model (ar2-arch1, ar2-const, ar2-garch11, ...).")] = "ar2-arch1",
-    simulations: Annotated[int, typer.Option("--simulations", help="R simulated paths.")] = 100,
-    quantile: Annotated[float, typer.Option("--quantile", help="UCB percentile.")] = 95.0,
-    pseudo: Annotated[int, typer.Option("--pseudo-obs", help="Pseudo-observations of v_B.")] = 5,
-    max_root: Annotated[float, typer.Option("--max-root", help="AR spectral radius above which the fallback bound is used.")] = 1.0,
+    model: ModelOpt = "ar2-arch1",
+    simulations: SimulationsOpt = 100,
+    quantile: QuantileOpt = 95.0,
+    pseudo: PseudoOpt = 5,
+    max_root: MaxRootOpt = 1.0,
     workers: Annotated[int | None, typer.Option("--workers", help="Parallel per-candidate tasks (1 = no Ray; default all cores).")] = None,
     ray_address: Annotated[str | None, typer.Option("--ray-address", help="Existing Ray cluster (e.g. auto).")] = None,
     gpus_per_task: Annotated[float, typer.Option("--gpus-per-task", help="GPUs per task on a cluster.")] = 0.0,

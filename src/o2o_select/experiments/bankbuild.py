@@ -20,7 +20,6 @@ depend on neither pool order, worker count nor resuming.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import platform
@@ -34,6 +33,7 @@ from typing import Any
 from o2o_select.core.bank import BankCandidate, BankCheckpoint, CurveBank, Episodes, write_bank
 from o2o_select.core.errors import O2OError
 from o2o_select.experiments.offline import OfflineConfig, OfflineResult, run_offline
+from o2o_select.rl.ope import file_sha256
 from o2o_select.rl.scale import ScaleConfig, map_tasks
 
 #: Folder layout inside a run folder.
@@ -86,14 +86,6 @@ def _log(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
 
 
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with path.open("rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
 # -- per-candidate task --------------------------------------------------------------
 def _read_record(path: Path, settings: dict[str, Any]) -> dict[str, Any] | None:
     """The candidate's record, or None; refuse one made with other settings."""
@@ -124,7 +116,7 @@ def _install_pretrained(src: Path, dst: Path) -> None:
             if fname == META:
                 continue  # a pretrained .d3 made elsewhere may come without meta.json
             raise O2OError(f"{s}: no pretrained checkpoint; the offline stage did not finish")
-        if d.is_file() and d.stat().st_size == s.stat().st_size and _sha256(d) == _sha256(s):
+        if d.is_file() and d.stat().st_size == s.stat().st_size and file_sha256(d) == file_sha256(s):
             continue
         tmp = d.with_name(f".{d.name}.tmp")
         shutil.copyfile(s, tmp)
@@ -187,7 +179,7 @@ def build_candidate(
         "finetune_steps": int(finetune_steps),
         "eval_episodes": int(eval_episodes),
         "explore_std": float(explore_std),
-        "pretrained_sha256": _sha256(pre),
+        "pretrained_sha256": file_sha256(pre),
     }
     need = iterations + 1
     rec = _read_record(rec_path, settings)

@@ -55,7 +55,8 @@ def critic_estimate(algo: Any, s0: np.ndarray) -> float:
     return float(np.mean(algo.predict_value(s0, algo.predict(s0))))
 
 
-def _sha256(path: Path) -> str:
+def file_sha256(path: Path) -> str:
+    """Hex SHA-256 of a file (identifies a checkpoint in caches)."""
     h = hashlib.sha256()
     with path.open("rb") as f:
         for chunk in iter(lambda: f.read(1 << 20), b""):
@@ -122,7 +123,7 @@ def estimate_ope(
         "batch_size": int(batch_size),
         "learning_rate": float(learning_rate),
         "dataset": dataset_fingerprint(ds),
-        "checkpoint_sha256": _sha256(ckpt) if ckpt is not None else None,
+        "checkpoint_sha256": file_sha256(ckpt) if ckpt is not None else None,
     }
     out = Path(ope_path) if ope_path is not None else None
     if cache and out is not None and out.is_file():
