@@ -139,11 +139,11 @@ def candidate_specs(cfg: OfflineConfig) -> list[Any]:
 
 
 def _pretrain_task(spec: dict[str, Any], buffer_path: str, n_steps: int, out_dir: str, seed: int,
-                   action_bounds: Any, device: str = "cpu:0") -> dict[str, Any]:
+                   action_bounds: Any, device: str = "cpu:0", progress: bool = False) -> dict[str, Any]:
     from o2o_select.rl.pool import CandidateSpec, pretrain
 
     res = pretrain(CandidateSpec.from_dict(spec), buffer_path, n_steps, out_dir, seed,
-                   action_bounds=action_bounds, device=device)
+                   progress=progress, action_bounds=action_bounds, device=device)
     return {"name": res.name, "skipped": res.skipped, "wall_s": res.meta.get("wall_s")}
 
 
@@ -208,7 +208,8 @@ def run_offline(cfg: OfflineConfig, run_dir: str | Path, scale: ScaleConfig | No
         _log(f"[offline] {len(specs)} candidates, {cfg.pretrain_steps} pretraining steps each; "
              f"D: {ds.n_episodes} episodes, {ds.n_transitions} transitions, v_B = {ds.behavior_value:.2f}")
     pre = [dict(spec=s.to_dict(), buffer_path=str(buf), n_steps=cfg.pretrain_steps,
-                out_dir=str(cdir), seed=cfg.seed + k, action_bounds=bounds, device=device)
+                out_dir=str(cdir), seed=cfg.seed + k, action_bounds=bounds, device=device,
+                progress=progress)
            for k, s in enumerate(specs)]
     _cached_or_mapped(_pretrain_task, pre, [cdir / s.name / "pretrained.d3" for s in specs],
                       scale, "pretrain", progress)

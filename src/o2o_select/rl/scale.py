@@ -82,7 +82,8 @@ def map_tasks(
         raise O2OError("parallel workers need Ray: pip install 'o2o-select[ray]' "
                        "(or pass --workers 1)") from None
     if not ray.is_initialized():
-        init_kw: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False,
+        # log_to_driver: workers' status lines (stderr) reach this terminal.
+        init_kw: dict[str, Any] = {"include_dashboard": False, "log_to_driver": True,
                                    "configure_logging": False}
         if scale.ray_address is not None:
             init_kw["address"] = scale.ray_address
