@@ -173,3 +173,40 @@ def test_resume_on_a_folder_that_is_not_a_run(tmp_path, capsys):
     (tmp_path / "x").mkdir()
     assert main(["run", "--resume", str(tmp_path / "x")]) == 2
     assert "not a run folder" in capsys.readouterr().err
+
+
+def test_interrupted_then_resumed_equals_uninterrupted(dataset, pool, tmp_path, monkeypatch):
+    """Stopped between two actions (mid-iteration), a resumed run is the same run."""
+    from o2o_select.core.journal import Journal
+
+    ref = tmp_path / "ref"
+    assert main(run_args(dataset, pool, ref, budget=2000)) == 0
+    out = tmp_path / "cut"
+    original = Journal.record_outcome
+
+    def cut_after_five(self, seq, action, outcome):
+        original(self, seq, action, outcome)
+        if seq == 4:  # the 5th outcome: iteration 3's fine-tuning, before its evaluation
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(Journal, "record_outcome", cut_after_five)
+    assert main(run_args(dataset, pool, out, budget=2000)) == 130
+    monkeypatch.setattr(Journal, "record_outcome", original)
+    assert main(["run", "--resume", str(out)]) == 0
+    a = json.loads((ref / "report.json").read_text())
+    b = json.loads((out / "report.json").read_text())
+    assert b["selected"] == a["selected"] and b["spent"] == a["spent"] == 2000
+    strip = lambda hs: [{k: h[k] for k in ("candidate", "checkpoint", "estimate", "max_ucb", "spent")} for h in hs]  # noqa: E731
+    assert strip(b["history"]) == strip(a["history"])
+    assert b["strategies"]["ours"]["resumed_steps"] == 5
+
+
+def test_live_ours_explore_monitors_with_exploration_episodes(dataset, pool, tmp_path):
+    out = tmp_path / "x"
+    assert main(run_args(dataset, pool, out, budget=1000, strategy=("ours-explore",))) == 0
+    rep = json.loads((out / "report.json").read_text())
+    hist = rep["history"]
+    # 200-step Pendulum episodes: every 200-step fine-tuning iteration completes one
+    assert len(hist) == 5 and {h["source"] for h in hist} == {"train"}
+    assert rep["spent"] == 1000 == sum(rep["strategies"]["ours-explore"]["env_steps_this_session"].values())
+    assert rep["strategies"]["ours-explore"]["env_steps_this_session"]["evaluate"] == 0

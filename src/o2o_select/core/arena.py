@@ -104,6 +104,14 @@ class Arena(ABC):
         self._checkpoint[i] = checkpoint
         self._restored(i, checkpoint)
 
+    def replay_evaluate(self, i: int, j: int, steps: int) -> None:  # noqa: B027 - optional hook
+        """Resume hook: an evaluation of ``pi^i_j`` was answered from the journal.
+
+        Arenas that derive evaluation seeds from how often a policy was
+        evaluated count it here, so a resumed run draws what an uninterrupted
+        one would.
+        """
+
     def _restored(self, i: int, j: int) -> None:  # noqa: B027 - optional hook
         """Hook: candidate ``i`` now stands at checkpoint ``j`` (live arenas reload it)."""
 

@@ -347,6 +347,16 @@ class LiveArena(Arena):
         self._last_eval[i] = res
         return res.estimate, res.n_episodes
 
+    def replay_evaluate(self, i: int, j: int, steps: int) -> None:
+        """Resume: count a journaled evaluation so later ones get the seeds they would have."""
+        self._eval_count[(i, j)] = self._eval_count.get((i, j), 0) + 1
+
+    def train_returns(self, i: int, j: int) -> tuple[float, ...]:
+        """Returns of the exploration episodes completed while fine-tuning ``pi^i_j``."""
+        if j < 1:
+            return ()
+        return tuple(float(x) for x in self.train_episodes(i, j).get("returns", ()))
+
     # -- results, resume, export ---------------------------------------------------------
     def last_train_episodes(self, i: int) -> dict[str, list[Any]] | None:
         """Exploration episodes completed in candidate ``i``'s latest fine-tuning

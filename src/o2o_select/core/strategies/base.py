@@ -220,6 +220,8 @@ def run_strategy(
             arena.ledger.restore(base + journal.spent_through(seq))
             if isinstance(outcome, FineTuned):
                 arena.replay_finetune(outcome.candidate, outcome.checkpoint)
+            elif isinstance(outcome, Evaluation):
+                arena.replay_evaluate(outcome.candidate, outcome.checkpoint, outcome.steps)
         elif isinstance(action, FineTune):
             j = arena.finetune(action.candidate)
             outcome = FineTuned(action.candidate, j, arena.train_returns(action.candidate, j))
