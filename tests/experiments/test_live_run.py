@@ -210,3 +210,14 @@ def test_live_ours_explore_monitors_with_exploration_episodes(dataset, pool, tmp
     assert len(hist) == 5 and {h["source"] for h in hist} == {"train"}
     assert rep["spent"] == 1000 == sum(rep["strategies"]["ours-explore"]["env_steps_this_session"].values())
     assert rep["strategies"]["ours-explore"]["env_steps_this_session"]["evaluate"] == 0
+
+
+def test_paper_bullet_env_runs_end_to_end(pool, tmp_path):
+    """HopperBulletEnv-v0 (the paper's), a dataset the run makes itself, tiny sizes."""
+    out = tmp_path / "hopper"
+    args = ["run", "--env", "HopperBulletEnv-v0", "--dataset", "random", "--dataset-size", "600",
+            "--budget", "800", "--pool", str(pool), "--out", str(out), *TINY]
+    assert main(args) == 0
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["env"] == "HopperBulletEnv-v0" and rep["spent"] == 800
+    assert rep["dataset"]["provenance"]["kind"] == "random"
