@@ -10,7 +10,7 @@ import h5py
 import numpy as np
 import pytest
 
-from o2o_select.core.errors import O2OError
+from o2o_select.core.errors import DataWarning, O2OError
 from o2o_select.rl.behavior import MEDIUM_FRACTION, pick_snapshots
 from o2o_select.rl.datasets import (
     PROVENANCE_ATTR,
@@ -294,7 +294,7 @@ def test_shape_mismatch_vs_env(tmp_path: Path) -> None:
 def test_out_of_bounds_actions_warn(tmp_path: Path) -> None:
     d = _flat()
     d["actions"][0, 0] = 5.0  # Pendulum's bound is 2
-    with pytest.warns(UserWarning, match="action bounds"):
+    with pytest.warns(DataWarning, match="action bounds"):
         load_dataset(_write_d4rl(tmp_path / "a.hdf5", d), env_id="Pendulum-v1")
 
 

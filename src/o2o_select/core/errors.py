@@ -39,3 +39,11 @@ class ForecastFallbackWarning(ForecastWarning):
     flat, the fitted AR part is explosive, or simulation produced non-finite
     values.  See :func:`o2o_select.core.forecast.fallback_ucb`.
     """
+
+
+class DataWarning(UserWarning):
+    """A dataset is usable but suspicious (actions outside the env's bounds, ...)."""
+
+
+class BehaviorPolicyWarning(UserWarning):
+    """The behaviour SAC that makes a dataset never beat the random policy."""

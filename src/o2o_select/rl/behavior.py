@@ -44,7 +44,7 @@ from typing import Any
 
 import numpy as np
 
-from o2o_select.core.errors import O2OError
+from o2o_select.core.errors import BehaviorPolicyWarning, O2OError
 from o2o_select.rl.datasets import (
     KINDS,
     LoadedDataset,
@@ -387,7 +387,7 @@ def make_datasets(
                 f"behaviour SAC on {env_id} never beat the random policy "
                 f"(best {snaps[ei].value:.4g} <= random {random_value:.4g}); "
                 "medium/expert data are no better than random; raise sac_steps",
-                UserWarning,
+                BehaviorPolicyWarning,
                 stacklevel=2,
             )
         sac_info.update(

@@ -46,7 +46,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from o2o_select.core.errors import O2OError
+from o2o_select.core.errors import DataWarning, O2OError
 
 if TYPE_CHECKING:  # pragma: no cover
     from d3rlpy.dataset import ReplayBuffer
@@ -232,7 +232,7 @@ class LoadedDataset:
             warnings.warn(
                 f"{where}: actions in [{acts.min():.3g}, {acts.max():.3g}] leave "
                 f"{env_id}'s action bounds [{low.min():.3g}, {high.max():.3g}]",
-                UserWarning,
+                DataWarning,
                 stacklevel=2,
             )
 
