@@ -63,3 +63,24 @@ def test_ours_config_travels_to_workers(banks):
     cfg = OursConfig(pseudo_observations=2)
     spec = ReplaySpec(budgets=(80_000,), seeds=(0,), strategies=("ours",), ours=cfg)
     assert replay(banks, spec, workers=2)[0]["history"]
+
+
+def test_rank_by_another_field(tmp_path):
+    from o2o_select.core.bank import load_bank
+    from o2o_select.experiments.replay import rank_by
+
+    bank = synth_bank(n_candidates=4, n_checkpoints=5, episodes_per_checkpoint=5)
+    for c in bank.candidates:
+        c.extra["critic"] = -c.ope  # the critic reverses the OPE ranking
+    p = tmp_path / "b.json"
+    write_bank(bank, p)
+    by_ope = replay([str(p)], ReplaySpec(budgets=(20_000,), seeds=(0,), strategies=("ope",)))
+    by_critic = replay([str(p)], ReplaySpec(budgets=(20_000,), seeds=(0,), strategies=("ope",),
+                                            ope_field="critic"))
+    top_ope = max(bank.candidates, key=lambda c: c.ope).name
+    bottom_ope = min(bank.candidates, key=lambda c: c.ope).name
+    assert by_ope[0]["selected"]["candidate"] == top_ope != bottom_ope
+    assert by_critic[0]["selected"]["candidate"] == bottom_ope
+    assert rank_by(load_bank(p), "ope").candidates[0].ope == bank.candidates[0].ope
+    with pytest.raises(BankError, match="field 'fqe'"):
+        replay([str(p)], ReplaySpec(budgets=(20_000,), seeds=(0,), ope_field="fqe"))

@@ -75,6 +75,7 @@ def replay_cmd(
     pseudo: PseudoOpt = 5,
     max_root: MaxRootOpt = 1.0,
     workers: Annotated[int | None, typer.Option("--workers", help="Processes (default: all cores).")] = None,
+    ope_field: Annotated[str, typer.Option("--ope-field", help="Candidate field that ranks the pool: ope, or an extra field such as fqe or critic.")] = "ope",
 ) -> None:
     """Replay strategies on curve banks and print the paper's tables (one per budget)."""
     from o2o_select.core.forecast import forecaster_from_name
@@ -93,6 +94,7 @@ def replay_cmd(
         seeds=tuple(range(seeds)),
         strategies=tuple(dict.fromkeys(strats)),
         ours=OursConfig(pseudo_observations=pseudo, forecaster=forecaster),
+        ope_field=ope_field,
     )
     for b in banks:
         if not b.exists():

@@ -8,6 +8,8 @@ are not blurred by evaluation-draw noise.
 
 from __future__ import annotations
 
+import copy
+import math
 import os
 import warnings
 import zlib
@@ -19,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from o2o_select.core.bank import BankArena, CurveBank, load_bank
+from o2o_select.core.bank import BankArena, BankError, CurveBank, load_bank
 from o2o_select.core.errors import BudgetError, ForecastFallbackWarning, O2OError
 from o2o_select.core.ledger import BudgetLedger
 from o2o_select.core.strategies import (
@@ -39,6 +41,10 @@ class ReplaySpec:
     seeds: tuple[int, ...]
     strategies: tuple[str, ...] = ("ope", "best", "oe", "ft", "ours")
     ours: OursConfig = field(default_factory=OursConfig)
+    #: Candidate field that ranks the pool: ``ope`` (the format's field) or an
+    #: extra numeric field such as ``fqe`` or ``critic`` (banks built by
+    #: ``o2o bank build`` store both).
+    ope_field: str = "ope"
 
     def __post_init__(self) -> None:
         for s in self.strategies:
@@ -88,9 +94,27 @@ def _strategy(name: str, spec: ReplaySpec) -> Strategy:
     return make_strategy(name, config=spec.ours) if name.startswith("ours") else make_strategy(name)
 
 
+def rank_by(bank: CurveBank, field_name: str) -> CurveBank:
+    """``bank`` with each candidate's ``ope`` taken from the extra field ``field_name``."""
+    if field_name == "ope":
+        return bank
+    ranked = copy.copy(bank)
+    ranked.candidates = []
+    for i, c in enumerate(bank.candidates):
+        v = c.extra.get(field_name)
+        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+            raise BankError(f"{bank.where}: candidate {i} ({c.name}): no finite number in field "
+                            f"{field_name!r} to rank by (got {v!r})")
+        cc = copy.copy(c)
+        cc.ope = float(v)
+        ranked.candidates.append(cc)
+    return ranked
+
+
 def replay_bank(bank: CurveBank, spec: ReplaySpec) -> list[dict[str, Any]]:
     """Replay every (budget, strategy, seed) of ``spec`` on one bank."""
     name = Path(bank.path).name if bank.path else f"{bank.env}-{bank.dataset}"
+    bank = rank_by(bank, spec.ope_field)
     records = []
     for budget in spec.budgets:
         check_bank_for(bank, budget, spec.strategies)
@@ -144,7 +168,7 @@ def replay(
     if not paths:
         raise O2OError("give at least one curve bank")
     for p in paths:
-        bank = load_bank(p)
+        bank = rank_by(load_bank(p), spec.ope_field)
         for b in spec.budgets:
             check_bank_for(bank, b, spec.strategies)
     workers = workers or min(len(paths), os.cpu_count() or 1)
