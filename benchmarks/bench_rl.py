@@ -26,6 +26,10 @@ from typing import Any
 
 import numpy as np
 
+from o2o_select.rl.datasets import import_d3rlpy
+
+import_d3rlpy()  # quietly: d3rlpy's legacy gym import prints a banner
+
 from o2o_select.core.ledger import BudgetLedger
 from o2o_select.rl.envs import make_env
 from o2o_select.rl.live import LiveArena

@@ -13,4 +13,4 @@ fi
 python -m pip install -q --upgrade pip >/dev/null
 python -m pip install -q "${TORCH_SPEC:-torch==2.13.0}"
 python -m pip install -q -e ".[all,dev]"
-echo "setup: .venv ready ($(python -c 'import o2o_select, torch, d3rlpy; print("o2o-select", o2o_select.__version__, "torch", torch.__version__, "d3rlpy", d3rlpy.__version__)'))" >&2
+echo "setup: .venv ready ($(python -c 'import o2o_select, torch; from o2o_select.rl.datasets import import_d3rlpy; d3rlpy = import_d3rlpy(); print("o2o-select", o2o_select.__version__, "torch", torch.__version__, "d3rlpy", d3rlpy.__version__)'))" >&2
