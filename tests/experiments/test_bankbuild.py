@@ -31,7 +31,7 @@ def _args(tmp: Path, *extra: str) -> list[str]:
     return ["bank", "build", "--env", "Pendulum-v1", "--dataset", "random", "--dataset-size", "600",
             "-J", str(J), "-M", str(M), "-o", str(tmp / "bank.json.gz"), "--out", str(tmp / "run"),
             "--pool", str(tmp / "pool.json"), "--pretrain-steps", "50", "--ope-steps", "50",
-            "--finetune-steps", str(K), "-q", *extra]
+            "--finetune-steps", str(K), "--workers", "1", "-q", *extra]
 
 
 class _Counts:

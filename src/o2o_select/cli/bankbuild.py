@@ -54,7 +54,7 @@ def build(
     dataset_size: Annotated[int, typer.Option(help="Transitions of a dataset made from a kind.")] = 1_000_000,
     sac_steps: Annotated[int, typer.Option(help="Behaviour-SAC steps for a made dataset.")] = 1_000_000,
     seed: Annotated[int, typer.Option(help="Master seed.")] = 0,
-    workers: Annotated[int, typer.Option(help="Parallel candidate tasks (1 = in-process, >1 = Ray).")] = 1,
+    workers: Annotated[int | None, typer.Option(help="Parallel candidate tasks (1 = in-process, >1 = Ray; default: all cores).")] = None,
     ray_address: Annotated[str | None, typer.Option(help="Existing Ray cluster (auto, ray://host:port).")] = None,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress lines on stderr.")] = False,
 ) -> None:
@@ -62,10 +62,10 @@ def build(
     for opt, v in (("--iterations", iterations), ("--eval-episodes", eval_episodes),
                    ("--pretrain-steps", pretrain_steps), ("--ope-steps", ope_steps),
                    ("--finetune-steps", finetune_steps), ("--dataset-size", dataset_size),
-                   ("--sac-steps", sac_steps), ("--workers", workers)):
+                   ("--sac-steps", sac_steps)):
         if v < 1:
             raise O2OError(f"{opt}: must be >= 1, got {v}")
-    for opt, w in (("--eval-steps", eval_steps), ("--batch-size", batch_size)):
+    for opt, w in (("--eval-steps", eval_steps), ("--batch-size", batch_size), ("--workers", workers)):
         if w is not None and w < 1:
             raise O2OError(f"{opt}: must be >= 1, got {w}")
     if dataset not in _KINDS and not Path(dataset).exists():
