@@ -286,12 +286,13 @@ def run(cfg: RunConfig | None, run_dir: str | Path, scale: ScaleConfig | None = 
         resume: bool = False, progress: bool = True) -> dict[str, Any]:
     """Offline stage, then each strategy's online stage; writes the report. Resumable."""
     run_dir = Path(run_dir)
+    preloaded = None
     if cfg is not None:  # refuse bad input before anything is written
         cfg.online.check_budget(len(candidate_specs(cfg.offline)))
-        _check_env_and_dataset(cfg.offline)
+        preloaded = _check_env_and_dataset(cfg.offline)
     cfg = prepare_run_dir(run_dir, cfg, resume)
     t0 = time.perf_counter()
-    off = run_offline(cfg.offline, run_dir, scale, progress)
+    off = run_offline(cfg.offline, run_dir, scale, progress, dataset=preloaded)
     cfg.online.check_budget(len(off.specs))
     device = (scale or ScaleConfig(workers=1)).resolved_device()
     results = {s: run_online(cfg, off, run_dir, s, device) for s in cfg.online.strategies}
@@ -323,13 +324,15 @@ def run(cfg: RunConfig | None, run_dir: str | Path, scale: ScaleConfig | None = 
     return report
 
 
-def _check_env_and_dataset(cfg: OfflineConfig) -> None:
+def _check_env_and_dataset(cfg: OfflineConfig) -> Any:
+    """Refuse an unknown env or a bad dataset file; return the loaded file (or None for a kind)."""
     from o2o_select.rl.datasets import KINDS, load_dataset
     from o2o_select.rl.envs import make_env
 
     make_env(cfg.env).close()
-    if not (cfg.dataset in KINDS and not Path(cfg.dataset).exists()):
-        load_dataset(cfg.dataset, cfg.env)  # missing, unreadable, NaN, wrong shapes
+    if cfg.dataset in KINDS and not Path(cfg.dataset).exists():
+        return None
+    return load_dataset(cfg.dataset, cfg.env)  # missing, unreadable, NaN, wrong shapes
 
 
 def summary_markdown(report: dict[str, Any]) -> str:

@@ -175,8 +175,11 @@ def _cached_or_mapped(fn: Any, kwargs: list[dict[str, Any]], marks: list[Path],
 
 
 def run_offline(cfg: OfflineConfig, run_dir: str | Path, scale: ScaleConfig | None = None,
-                progress: bool = True) -> OfflineResult:
-    """Run (or resume) the offline stage in ``run_dir``."""
+                progress: bool = True, dataset: Any = None) -> OfflineResult:
+    """Run (or resume) the offline stage in ``run_dir``.
+
+    ``dataset``: ``cfg.dataset`` already loaded (and checked) by the caller.
+    """
     from o2o_select.rl.envs import make_env
     from o2o_select.rl.pool import env_action_bounds
 
@@ -185,7 +188,7 @@ def run_offline(cfg: OfflineConfig, run_dir: str | Path, scale: ScaleConfig | No
     env = make_env(cfg.env)
     bounds = env_action_bounds(env)
     env.close()
-    ds = resolve_dataset(cfg, run_dir, progress)
+    ds = dataset if dataset is not None else resolve_dataset(cfg, run_dir, progress)
     buf = run_dir / BUFFER_FILE
     ident = _dataset_identity(cfg, ds)
     ident_path = run_dir / IDENTITY_FILE
