@@ -175,7 +175,7 @@ def test_resume_on_a_folder_that_is_not_a_run(tmp_path, capsys):
     assert "not a run folder" in capsys.readouterr().err
 
 
-def test_interrupted_then_resumed_equals_uninterrupted(dataset, pool, tmp_path, monkeypatch):
+def test_interrupted_then_resumed_equals_uninterrupted(dataset, pool, tmp_path, monkeypatch, capsys):
     """Stopped between two actions (mid-iteration), a resumed run is the same run."""
     from o2o_select.core.journal import Journal
 
@@ -191,6 +191,7 @@ def test_interrupted_then_resumed_equals_uninterrupted(dataset, pool, tmp_path, 
 
     monkeypatch.setattr(Journal, "record_outcome", cut_after_five)
     assert main(run_args(dataset, pool, out, budget=2000)) == 130
+    assert f"continue with: o2o run --resume {out}" in capsys.readouterr().err
     monkeypatch.setattr(Journal, "record_outcome", original)
     assert main(["run", "--resume", str(out)]) == 0
     a = json.loads((ref / "report.json").read_text())

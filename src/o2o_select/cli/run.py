@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -122,7 +124,8 @@ def run_cmd(
             raise O2OError("give either --out or --resume, not both")
         stored = prepare_run_dir(resume, None, resume=True)
         _check_resume_options(ctx, stored)
-        report = run(stored, resume, scale, resume=True)
+        with _resume_hint(resume):
+            report = run(stored, resume, scale, resume=True)
         _finish(report, resume)
         return
     missing = [n for n, v in (("--env", env), ("--dataset", dataset), ("--budget", budget)) if v is None]
@@ -140,8 +143,20 @@ def run_cmd(
                       eval_steps=eval_steps, pseudo_observations=pseudo, model=model,
                       simulations=simulations, quantile=quantile, max_root=max_root)
     run_dir = out or Path("runs") / f"{env}-{Path(dataset).stem}-{time.strftime('%Y%m%d-%H%M%S')}"
-    report = run(RunConfig(off, on), run_dir, scale)
+    with _resume_hint(run_dir):
+        report = run(RunConfig(off, on), run_dir, scale)
     _finish(report, run_dir)
+
+
+@contextlib.contextmanager
+def _resume_hint(run_dir: Path) -> Iterator[None]:
+    """On Ctrl-C, say how to continue (the journal keeps everything done so far)."""
+    try:
+        yield
+    except KeyboardInterrupt:
+        if (run_dir / "config.json").is_file():
+            print(f"\nstopped; continue with: o2o run --resume {run_dir}", file=sys.stderr)
+        raise
 
 
 #: CLI option -> (config section, field) checked against config.json on --resume.
@@ -190,7 +205,8 @@ def demo_cmd(
     cfg = demo_config()
     run_dir = out or Path("runs") / f"demo-{time.strftime('%Y%m%d-%H%M%S')}"
     t0 = time.perf_counter()
-    report = run(cfg, run_dir, _scale(workers, None, 0.0))
+    with _resume_hint(run_dir):
+        report = run(cfg, run_dir, _scale(workers, None, 0.0))
     wall = time.perf_counter() - t0
     _finish(report, run_dir)
     n = DEMO_VERIFY_EPISODES
