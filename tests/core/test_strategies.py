@@ -166,3 +166,11 @@ def test_ours_explore_uses_training_episodes_and_buys_evaluation_only_when_neede
     assert res.spent == 40 and (res.checkpoint, res.estimate) == (3, 7.0)
     # horizons count fine-tuning iterations only: 40 - 10 = 30 -> 3, then 40-30 = 10 -> 1
     assert [h for _, h in s.config.forecaster.seen] == [3, 1]
+
+
+def test_deployments_count_runs_of_one_candidate():
+    from o2o_select.core.strategies import deployments
+
+    hist = [{"candidate": c} for c in ("a", "a", "b", "a", "a", "c")]
+    assert deployments(hist) == 4
+    assert deployments([]) == 0

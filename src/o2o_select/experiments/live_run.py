@@ -43,6 +43,7 @@ from o2o_select.core.strategies import (
     OursConfig,
     Outcome,
     SelectionResult,
+    deployments,
     make_strategy,
     run_strategy,
 )
@@ -271,6 +272,7 @@ def run_online(cfg: RunConfig, off: OfflineResult, run_dir: Path, strategy: str,
         "spent": res.spent,
         "selected": {"candidate": res.name, "checkpoint": res.checkpoint, "estimate": res.estimate},
         "history": [_history_entry(h) for h in res.history],
+        "deployments": deployments(res.history),
         "env_steps_this_session": env_steps,
         "resumed_steps": resumed,
         "policy": str(policy.relative_to(run_dir)),
@@ -347,13 +349,13 @@ def summary_markdown(report: dict[str, Any]) -> str:
         "",
         "## Selection",
         "",
-        "| strategy | selected | checkpoint | estimate | spent |",
-        "|---|---|---|---|---|",
+        "| strategy | selected | checkpoint | estimate | spent | deployments |",
+        "|---|---|---|---|---|---|",
     ]
     for s, r in report["strategies"].items():
         est = r["selected"]["estimate"]
         lines.append(f"| {s} | {r['selected']['candidate']} | {r['selected']['checkpoint']} | "
-                     f"{'–' if est is None else f'{est:.2f}'} | {r['spent']:,} |")
+                     f"{'–' if est is None else f'{est:.2f}'} | {r['spent']:,} | {r.get('deployments', '–')} |")
     lines += ["", f"Deployable policy of `{report['strategy']}`: `policy.d3` "
               "(`d3rlpy.load_learnable`).", "", "## Off-policy estimates", "",
               "| rank | candidate | FQE | critic |", "|---|---|---|---|"]

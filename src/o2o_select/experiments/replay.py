@@ -28,6 +28,7 @@ from o2o_select.core.strategies import (
     STRATEGIES,
     OursConfig,
     Strategy,
+    deployments,
     make_strategy,
     run_strategy,
 )
@@ -144,6 +145,7 @@ def replay_bank(bank: CurveBank, spec: ReplaySpec) -> list[dict[str, Any]]:
                         "estimate": res.estimate,
                         "selected": {"candidate": res.name, "checkpoint": res.checkpoint},
                         "spent": res.spent,
+                        "deployments": deployments(res.history),
                         "history": res.history,
                     }
                 )

@@ -14,6 +14,7 @@ from o2o_select.core.strategies.base import (
     Problem,
     SelectionResult,
     Strategy,
+    deployments,
     problem_for,
     run_strategy,
 )
@@ -40,5 +41,5 @@ def make_strategy(name: str, **kwargs: Any) -> Strategy:
 __all__ = [
     "FT", "OE", "OPE", "STRATEGIES", "PAPER_ORDER", "Action", "Best", "Evaluate",
     "FineTune", "FineTuned", "Ours", "OursConfig", "OursExplore", "Outcome", "Problem",
-    "SelectionResult", "Strategy", "make_strategy", "problem_for", "queue_key", "run_strategy",
+    "SelectionResult", "Strategy", "deployments", "make_strategy", "problem_for", "queue_key", "run_strategy",
 ]

@@ -156,6 +156,19 @@ class Strategy(ABC):
         return ranks
 
 
+def deployments(history: Sequence[dict[str, Any]]) -> int:
+    """How many times a different policy went online (the paper's "deployment
+    complexity" direction): each run of consecutive iterations on one
+    candidate is one deployment."""
+    count, last = 0, None
+    for h in history:
+        c = h.get("candidate")
+        if c is not None and c != last:
+            count += 1
+        last = c
+    return count
+
+
 def problem_for(arena: Arena) -> Problem:
     """The :class:`Problem` a strategy sees for ``arena``."""
     oracle: Callable[[int, int], float] | None = None
