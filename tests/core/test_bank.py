@@ -399,3 +399,20 @@ def test_finetune_past_the_last_checkpoint() -> None:
     a._checkpoint[0] = 2  # as if the bank had been exhausted
     with pytest.raises(BankError, match=r"candidate 0 \(X\) checkpoint 3: not recorded"):
         a._finetune(0)
+
+
+def test_replay_evaluation_reports_sd_of_the_drawn_episodes():
+    import numpy as np
+
+    from o2o_select.core.bank import BankArena, BankCandidate, BankCheckpoint, CurveBank, Episodes
+    from o2o_select.core.ledger import BudgetLedger
+
+    ck = BankCheckpoint(Episodes([1.0, 3.0, 7.0], [600, 600, 600]))
+    bank = CurveBank(env="E", dataset="d", seed=0, finetune_steps=10, eval_steps=1000,
+                     behavior_value=0.0, random_value=-1.0,
+                     candidates=[BankCandidate("c", "X", {}, 0.0, [ck, ck])])
+    ev = BankArena(bank, BudgetLedger(1000), np.random.default_rng(0)).evaluate(0)
+    assert ev.n_episodes == 2  # 600 + 600 >= 1000
+    drawn = {1.0, 3.0, 7.0}
+    pairs = [(a, b) for a in drawn for b in drawn if a < b and (a + b) / 2 == ev.estimate]
+    assert len(pairs) == 1 and ev.sd == abs(pairs[0][1] - pairs[0][0]) / 2

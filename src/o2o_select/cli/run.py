@@ -218,6 +218,10 @@ def demo_cmd(
         checks[s] = v
         est = r["selected"]["estimate"]
         est_txt = "no online estimate" if est is None else f"run's estimate {est:.2f}"
+        h = next((h for h in r["history"] if h["candidate"] == r["selected"]["candidate"]
+                  and h["checkpoint"] == r["selected"]["checkpoint"] and h.get("sd") is not None), None)
+        if est is not None and h is not None and h.get("n_episodes"):
+            est_txt += f" ± {h['sd'] / h['n_episodes'] ** 0.5:.2f} (s.e., {h['n_episodes']} episodes)"
         print(f"  {s:<6} {r['selected']['candidate']} @ {r['selected']['checkpoint']:>2}: "
               f"{v['mean']:9.2f} ± {v['sd'] / max(1, v['episodes']) ** 0.5:6.2f} (s.e.)   [{est_txt}]")
     print("  (a run's estimate is the best of several short noisy evaluations, so it is biased upward)")

@@ -34,7 +34,9 @@ class CandidateInfo:
 class Evaluation:
     """Result of one online evaluation of ``pi^i_j``.
 
-    ``estimate`` is the mean return of the episodes used; ``n_episodes`` how many.
+    ``estimate`` is the mean return of the episodes used; ``n_episodes`` how
+    many; ``sd`` their standard deviation when the arena reports it (so the
+    estimate's standard error is ``sd / sqrt(n_episodes)``).
     """
 
     candidate: int
@@ -42,6 +44,7 @@ class Evaluation:
     estimate: float
     n_episodes: int
     steps: int
+    sd: float | None = None
 
 
 class Arena(ABC):
@@ -88,8 +91,9 @@ class Arena(ABC):
         c = self.candidates[i]
         j = self._checkpoint[i]
         self.ledger.charge("evaluate", steps, c.name, j)
-        estimate, n_episodes = self._evaluate(i, j, steps)
-        return Evaluation(i, j, float(estimate), int(n_episodes), steps)
+        out = self._evaluate(i, j, steps)
+        sd = float(out[2]) if len(out) > 2 else None
+        return Evaluation(i, j, float(out[0]), int(out[1]), steps, sd)
 
     def train_returns(self, i: int, j: int) -> tuple[float, ...]:
         """Returns of the exploration episodes completed while fine-tuning ``pi^i_j``.
@@ -128,8 +132,8 @@ class Arena(ABC):
         """Run one fine-tuning iteration of candidate ``i`` (already charged)."""
 
     @abstractmethod
-    def _evaluate(self, i: int, j: int, steps: int) -> tuple[float, int]:
+    def _evaluate(self, i: int, j: int, steps: int) -> tuple[float, ...]:
         """Evaluate ``pi^i_j`` for ``steps`` transitions (already charged).
 
-        Returns ``(estimate, n_episodes)``.
+        Returns ``(estimate, n_episodes)`` or ``(estimate, n_episodes, sd)``.
         """

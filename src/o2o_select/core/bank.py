@@ -539,10 +539,11 @@ class BankArena(Arena):
                 f"not recorded, the bank has {self.bank.n_checkpoints} checkpoints"
             )
 
-    def _evaluate(self, i: int, j: int, steps: int) -> tuple[float, int]:
+    def _evaluate(self, i: int, j: int, steps: int) -> tuple[float, ...]:
         ep = self.bank.candidates[i].checkpoints[j].eval
         order = self.rng.permutation(len(ep))
         reached = np.cumsum(ep.lengths[order])
         # First prefix whose lengths reach ``steps``; all episodes if none does.
         n = min(int(np.searchsorted(reached, steps, side="left")) + 1, len(ep))
-        return float(ep.returns[order[:n]].mean()), n
+        drawn = ep.returns[order[:n]]
+        return float(drawn.mean()), n, float(drawn.std())

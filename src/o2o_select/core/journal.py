@@ -38,15 +38,16 @@ def outcome_to_dict(o: Outcome) -> dict[str, Any]:
         return {"type": "finetuned", "candidate": o.candidate, "checkpoint": o.checkpoint,
                 "train_returns": list(o.train_returns)}
     return {"type": "evaluation", "candidate": o.candidate, "checkpoint": o.checkpoint,
-            "estimate": o.estimate, "n_episodes": o.n_episodes, "steps": o.steps}
+            "estimate": o.estimate, "n_episodes": o.n_episodes, "steps": o.steps, "sd": o.sd}
 
 
 def outcome_from_dict(d: dict[str, Any]) -> Outcome:
     if d["type"] == "finetuned":
         return FineTuned(int(d["candidate"]), int(d["checkpoint"]),
                          tuple(float(x) for x in d.get("train_returns", ())))
+    sd = d.get("sd")
     return Evaluation(int(d["candidate"]), int(d["checkpoint"]), float(d["estimate"]),
-                      int(d["n_episodes"]), int(d["steps"]))
+                      int(d["n_episodes"]), int(d["steps"]), None if sd is None else float(sd))
 
 
 class Journal:

@@ -339,13 +339,14 @@ class LiveArena(Arena):
         st.j = j
         self._last_train[i] = train
 
-    def _evaluate(self, i: int, j: int, steps: int) -> tuple[float, int]:
+    def _evaluate(self, i: int, j: int, steps: int) -> tuple[float, ...]:
         st = self._state(i)
         k = self._eval_count.get((i, j), 0)
         self._eval_count[(i, j)] = k + 1
         res = evaluate_transitions(st.algo, self._eval_env, steps, derive_seed(self.seed, "eval", k))
         self._last_eval[i] = res
-        return res.estimate, res.n_episodes
+        sd = float(np.std(res.returns)) if res.returns else 0.0
+        return res.estimate, res.n_episodes, sd
 
     def replay_evaluate(self, i: int, j: int, steps: int) -> None:
         """Resume: count a journaled evaluation so later ones get the seeds they would have."""

@@ -82,6 +82,7 @@ class OE(Strategy):
                 "checkpoint": outcome.checkpoint,
                 "estimate": outcome.estimate,
                 "n_episodes": outcome.n_episodes,
+                "sd": outcome.sd,
                 "spent": self.p.budget - (self._remaining - outcome.steps),
             }
         )

@@ -111,7 +111,7 @@ class Ours(Strategy):
             elif outcome.train_returns:
                 est = float(np.mean(outcome.train_returns))
                 self._observe(outcome.candidate, outcome.checkpoint, est, len(outcome.train_returns),
-                              after_ft, "train")
+                              after_ft, "train", float(np.std(outcome.train_returns)))
             elif after_ft >= self.p.eval_steps:
                 self._awaiting_eval = True  # no exploration episode completed: buy an evaluation
             else:
@@ -122,10 +122,10 @@ class Ours(Strategy):
         self._awaiting_eval = False
         spent_here = self.p.finetune_steps + outcome.steps
         self._observe(outcome.candidate, outcome.checkpoint, outcome.estimate, outcome.n_episodes,
-                      self._remaining_at_pop - spent_here, "eval")
+                      self._remaining_at_pop - spent_here, "eval", outcome.sd)
 
     def _observe(self, i: int, j: int, estimate: float | None, n_episodes: int,
-                 remaining_after: int, source: str) -> None:
+                 remaining_after: int, source: str, sd: float | None = None) -> None:
         """Record ``pi^i_j``'s estimate, refit, and push it back (Algorithm 1, lines 10-17)."""
         if estimate is None:
             # Nothing observed and nothing affordable: keep its series and old priority.
@@ -149,10 +149,11 @@ class Ours(Strategy):
                     warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
             ucb, m_ucb, fallback = [float(x) for x in fc.ucb], fc.max_ucb, fc.fallback
             heapq.heappush(self.heap, (queue_key(m_ucb, 0, self.ranks[i]), i))
-        self._log(i, j, estimate, n_episodes, m_ucb, ucb, fallback, remaining_after, source)
+        self._log(i, j, estimate, n_episodes, m_ucb, ucb, fallback, remaining_after, source, sd)
 
     def _log(self, i: int, j: int, estimate: float | None, n_episodes: int, m_ucb: float | None,
-             ucb: list[float], fallback: str | None, remaining_after: int, source: str) -> None:
+             ucb: list[float], fallback: str | None, remaining_after: int, source: str,
+             sd: float | None = None) -> None:
         entry = {
             "iteration": len(self.history) + 1,
             "candidate": self.p.candidates[i].name,
@@ -160,6 +161,7 @@ class Ours(Strategy):
             "checkpoint": j,
             "estimate": estimate,
             "n_episodes": n_episodes,
+            "sd": sd,
             "source": source,
             "max_ucb": m_ucb,
             "ucb": ucb,
