@@ -408,7 +408,7 @@ def test_replay_evaluation_reports_sd_of_the_drawn_episodes():
     from o2o_select.core.ledger import BudgetLedger
 
     ck = BankCheckpoint(Episodes([1.0, 3.0, 7.0], [600, 600, 600]))
-    bank = CurveBank(env="E", dataset="d", seed=0, finetune_steps=10, eval_steps=1000,
+    bank = CurveBank(env="E", dataset="d", seed=0, finetune_steps=1000, eval_steps=1000,
                      behavior_value=0.0, random_value=-1.0,
                      candidates=[BankCandidate("c", "X", {}, 0.0, [ck, ck])])
     ev = BankArena(bank, BudgetLedger(1000), np.random.default_rng(0)).evaluate(0)
