@@ -89,7 +89,6 @@ class Ours(Strategy):
         self._current: int | None = None
         self._awaiting_eval = False
         self._remaining_at_pop = 0
-        self.history_by: dict[int, list[dict[str, Any]]] = {}
 
     def ask(self, remaining: int) -> Action | None:
         if self._awaiting_eval:
@@ -129,8 +128,8 @@ class Ours(Strategy):
         """Record ``pi^i_j``'s estimate, refit, and push it back (Algorithm 1, lines 10-17)."""
         if estimate is None:
             # Nothing observed and nothing affordable: keep its series and old priority.
-            prev = next((e["max_ucb"] for e in reversed(self.history_by.get(i, []))
-                         if e["max_ucb"] is not None), self.p.behavior_value)
+            prev = next((e["max_ucb"] for e in reversed(self.history)
+                         if e["index"] == i and e["max_ucb"] is not None), self.p.behavior_value)
             heapq.heappush(self.heap, (queue_key(prev, 0, self.ranks[i]), i))
             self._log(i, j, None, 0, None, [], "no estimate", remaining_after, source)
             return
@@ -170,7 +169,6 @@ class Ours(Strategy):
             "spent": self.p.budget - remaining_after,
         }
         self.history.append(entry)
-        self.history_by.setdefault(i, []).append(entry)
 
     def recommend(self) -> tuple[int, int, float | None]:
         if not self.policies:
@@ -179,10 +177,6 @@ class Ours(Strategy):
         best = max(range(len(self.policies)), key=lambda k: (self.policies[k][0], -k))
         est, i, j = self.policies[best]
         return i, j, est
-
-    def config_dict(self) -> dict[str, Any]:
-        return self.config.to_dict()
-
 
 class OursExplore(Ours):
     """Algorithm 1 monitored by exploration rollouts (``monitor="train"``).
