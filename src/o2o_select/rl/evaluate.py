@@ -9,6 +9,7 @@ interaction that really happened.
 from __future__ import annotations
 
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -107,6 +108,33 @@ def _act(algo: Any, obs: Any) -> np.ndarray:
     return algo.predict(np.asarray(obs, dtype=np.float32)[None])[0]  # type: ignore[no-any-return]
 
 
+def _rollout(
+    algo: Any, env: Any, seed: int, done: Callable[[int, int], bool]
+) -> tuple[list[float], list[int], float, int, int]:
+    """Greedy rollout from a ``seed``-ed reset until ``done(steps, episodes)``.
+
+    Returns ``(returns, lengths, partial_return, partial_length, steps)``; the
+    env is reset (unseeded) after each completed episode unless done.
+    """
+    obs, _ = env.reset(seed=int(seed))
+    env.action_space.seed(int(seed))
+    returns: list[float] = []
+    lengths: list[int] = []
+    ret, length, steps = 0.0, 0, 0
+    while not done(steps, len(returns)):
+        obs, r, term, trunc, _ = env.step(_act(algo, obs))
+        steps += 1
+        ret += float(r)
+        length += 1
+        if term or trunc:
+            returns.append(ret)
+            lengths.append(length)
+            ret, length = 0.0, 0
+            if not done(steps, len(returns)):
+                obs, _ = env.reset()
+    return returns, lengths, ret, length, steps
+
+
 def evaluate_transitions(algo: Any, env: Any, n: int, seed: int) -> EvalResult:
     """Roll the greedy policy out for exactly ``n`` environment transitions.
 
@@ -122,20 +150,7 @@ def evaluate_transitions(algo: Any, env: Any, n: int, seed: int) -> EvalResult:
     """
     if isinstance(n, bool) or not isinstance(n, int | np.integer) or n <= 0:
         raise O2OError(f"evaluation needs a positive number of transitions, got {n!r}")
-    obs, _ = env.reset(seed=int(seed))
-    env.action_space.seed(int(seed))
-    returns: list[float] = []
-    lengths: list[int] = []
-    ret, length = 0.0, 0
-    for _ in range(int(n)):
-        obs, r, term, trunc, _ = env.step(_act(algo, obs))
-        ret += float(r)
-        length += 1
-        if term or trunc:
-            returns.append(ret)
-            lengths.append(length)
-            ret, length = 0.0, 0
-            obs, _ = env.reset()
+    returns, lengths, ret, length, _ = _rollout(algo, env, seed, lambda steps, _eps: steps >= n)
     if returns:
         estimate = float(np.mean(returns))
     else:
@@ -164,21 +179,11 @@ def evaluate_episodes(
     """
     if isinstance(n_episodes, bool) or not isinstance(n_episodes, int | np.integer) or n_episodes <= 0:
         raise O2OError(f"evaluation needs a positive number of episodes, got {n_episodes!r}")
-    obs, _ = env.reset(seed=int(seed))
-    env.action_space.seed(int(seed))
-    res = EvalResult(returns=[], lengths=[], estimate=float("nan"), n_episodes=0)
-    ret, length = 0.0, 0
-    while len(res.returns) < n_episodes and (max_steps is None or res.steps < max_steps):
-        obs, r, term, trunc, _ = env.step(_act(algo, obs))
-        res.steps += 1
-        ret += float(r)
-        length += 1
-        if term or trunc:
-            res.returns.append(ret)
-            res.lengths.append(length)
-            ret, length = 0.0, 0
-            if len(res.returns) < n_episodes:
-                obs, _ = env.reset()
+    returns, lengths, ret, length, steps = _rollout(
+        algo, env, seed,
+        lambda steps, eps: eps >= n_episodes or (max_steps is not None and steps >= max_steps),
+    )
+    res = EvalResult(returns=returns, lengths=lengths, estimate=float("nan"), n_episodes=0, steps=steps)
     res.partial_return, res.partial_length = ret, length
     res.n_episodes = len(res.returns)
     res.estimate = float(np.mean(res.returns)) if res.returns else ret

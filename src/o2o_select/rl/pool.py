@@ -743,22 +743,3 @@ def progress_bar(total: int, desc: str, enabled: bool) -> Any:
     from tqdm import tqdm
 
     return tqdm(total=total, desc=desc, file=sys.stderr, mininterval=1.0, leave=True)
-
-
-def pretrain_pool(
-    specs: Sequence[CandidateSpec],
-    dataset: Any,
-    n_steps: int,
-    out_dir: str | Path,
-    seed: int,
-    progress: bool = False,
-    *,
-    action_bounds: ActionBounds | None = None,
-    device: str = "cpu:0",
-) -> list[PretrainResult]:
-    """:func:`pretrain` every spec in turn (the dataset is loaded once)."""
-    ds = load_dataset_arg(dataset)
-    return [
-        pretrain(s, ds, n_steps, out_dir, seed, progress, action_bounds=action_bounds, device=device)
-        for s in specs
-    ]
