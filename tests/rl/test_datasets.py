@@ -393,7 +393,9 @@ def test_make_rejects_bad_arguments() -> None:
 
 
 @pytest.mark.slow
-def test_medium_replay_needs_enough_sac_steps() -> None:
+def test_medium_replay_short_of_sac_steps_keeps_what_sac_saw() -> None:
     kw = dict(TINY, sac_steps=60, n_snapshots=1, random_steps=40)
-    with pytest.raises(O2OError, match="medium-replay: the medium snapshot is at SAC step 60"):
-        make_dataset("Pendulum-v1", "medium-replay", 100, **kw)
+    with pytest.warns(DataWarning, match="medium-replay: the medium snapshot is at SAC step 60"):
+        ds = make_dataset("Pendulum-v1", "medium-replay", 100, **kw)
+    assert ds.n_transitions == 60
+    assert ds.provenance["sac"]["replay_window"] == [0, 60]

@@ -25,7 +25,7 @@ app = typer.Typer(
 
 def _register() -> None:
     # Imported for their side effect of adding commands to ``app``.
-    from o2o_select.cli import bank, bankbuild, dataset, replay, run  # noqa: F401
+    from o2o_select.cli import bank, bankbuild, dataset, experiment, replay, run  # noqa: F401
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -141,10 +141,13 @@ def build_candidate(
     ope: float,
     behavior_value: float,
     progress: bool = True,
+    env_kwargs: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Fine-tune one candidate ``iterations`` times, evaluating every checkpoint (resumable).
 
     A top-level function of picklable arguments (a :func:`map_tasks` task).
+    ``env_kwargs`` go to ``gym.make`` for the fine-tuning and evaluation envs
+    (e.g. ``max_episode_steps``).
 
     Returns
     -------
@@ -181,6 +184,8 @@ def build_candidate(
         "explore_std": float(explore_std),
         "pretrained_sha256": file_sha256(pre),
     }
+    if env_kwargs:
+        settings["env_kwargs"] = dict(env_kwargs)
     need = iterations + 1
     rec = _read_record(rec_path, settings)
     if rec is not None and len(rec["checkpoints"]) >= need:
@@ -202,8 +207,9 @@ def build_candidate(
         finetune_steps=finetune_steps, eval_steps=finetune_steps, ledger=ledger,
         seed=derive_seed(seed, "bank", name), ope=[float(ope)],
         behavior_value=float(behavior_value), explore_std=explore_std, max_loaded=1,
+        env_kwargs=env_kwargs,
     )
-    eval_env = make_env(env_id)
+    eval_env = make_env(env_id, **(env_kwargs or {}))
     limit = getattr(eval_env.spec, "max_episode_steps", None)
     max_steps = None if limit else eval_episodes * _NO_LIMIT_CAP
     try:
@@ -299,11 +305,25 @@ def _versions() -> dict[str, str]:
     return out
 
 
-def _candidate(spec: Any, rec: dict[str, Any], ope: dict[str, Any], ope_key: str) -> BankCandidate:
+def read_record(path: Path) -> dict[str, Any]:
+    """A finished candidate record written by :func:`build_candidate`."""
+    rec = _read_record(path, {})
+    if rec is None:
+        raise O2OError(f"{path}: no bank record; the sweep did not finish")
+    return rec
+
+
+def bank_candidate(spec: Any, rec: dict[str, Any], ope: dict[str, Any], ope_key: str,
+                   n_checkpoints: int | None = None) -> BankCandidate:
+    """The bank entry of one candidate from its sweep record and OPE estimates."""
     from o2o_select.rl.pool import hparams
 
     ckpts = []
-    for p in rec["checkpoints"]:
+    points = rec["checkpoints"] if n_checkpoints is None else rec["checkpoints"][:n_checkpoints]
+    if n_checkpoints is not None and len(points) < n_checkpoints:
+        raise O2OError(f"candidate {spec.name!r}: record has {len(points)} checkpoints, "
+                       f"need {n_checkpoints}")
+    for p in points:
         tr = p.get("train")
         ckpts.append(BankCheckpoint(
             eval=Episodes(p["returns"], p["lengths"]),
@@ -384,7 +404,7 @@ def build_bank(
         eval_steps=cfg.nominal_eval_steps,
         behavior_value=float(off.behavior_value),
         random_value=float(random_value),
-        candidates=[_candidate(s, r, o, oc.ope_key)
+        candidates=[bank_candidate(s, r, o, oc.ope_key)
                     for s, r, o in zip(off.specs, records, off.ope, strict=True)],
         extra={"provenance": provenance},
     )

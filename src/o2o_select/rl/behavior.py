@@ -23,7 +23,8 @@ Recipe (as D4RL did, with d3rlpy's SAC trained online by ``fit_online``):
    - ``medium-expert``: ``n // 2`` medium steps then ``n - n // 2`` expert steps.
    - ``medium-replay``: SAC's own experience up to the medium snapshot's step
      ``m``: the last ``n`` steps before it (the content of a FIFO replay buffer
-     of capacity ``n`` at that moment).  Needs ``m >= n``.
+     of capacity ``n`` at that moment); all ``m`` of them, with a
+     :class:`DataWarning`, when ``m < n`` (D4RL's medium-replay sizes vary too).
 
 Seeds: ``d3rlpy.seed(seed)``; the SAC training env uses ``seed``, snapshot
 evaluation ``seed + 1``, the random-value episodes ``seed + 2``, and the
@@ -44,7 +45,7 @@ from typing import Any
 
 import numpy as np
 
-from o2o_select.core.errors import BehaviorPolicyWarning, O2OError
+from o2o_select.core.errors import BehaviorPolicyWarning, DataWarning, O2OError
 from o2o_select.rl.datasets import (
     KINDS,
     LoadedDataset,
@@ -426,14 +427,17 @@ def make_datasets(
             elif kind == "medium-replay":
                 m = snaps[mi].step
                 if m < n_transitions:
-                    raise O2OError(
+                    # D4RL's medium-replay holds everything SAC saw before the medium
+                    # level, so its size varies by env; here it is capped at n.
+                    warnings.warn(
                         f"medium-replay: the medium snapshot is at SAC step {m} < "
-                        f"n_transitions {n_transitions}; raise sac_steps or lower n"
+                        f"n_transitions {n_transitions}; the dataset has the {m} transitions "
+                        "SAC collected before it", DataWarning, stacklevel=2,
                     )
                 if recorder is None:  # pragma: no cover - recorded whenever medium-replay is asked
                     raise O2OError("internal: SAC experience was not recorded")
-                rollouts[kind] = recorder.window(m - n_transitions, m)
-                sac_info["replay_window"] = [m - n_transitions, m]
+                rollouts[kind] = recorder.window(max(0, m - n_transitions), m)
+                sac_info["replay_window"] = [max(0, m - n_transitions), m]
     out: dict[str, LoadedDataset] = {}
     for kind in kinds:
         ro = rollouts[kind]
@@ -447,8 +451,9 @@ def make_datasets(
             source=f"{env_id}-{kind}", fmt="generated",
         )  # fmt: skip
         n_got = out[kind].n_transitions
-        if n_got != n_transitions:  # pragma: no cover - guards the counting invariant
-            raise O2OError(f"internal: {kind} has {n_got} transitions, wanted {n_transitions}")
+        n_want = min(n_transitions, sac_info["replay_window"][1]) if kind == "medium-replay" else n_transitions
+        if n_got != n_want:  # pragma: no cover - guards the counting invariant
+            raise O2OError(f"internal: {kind} has {n_got} transitions, wanted {n_want}")
         out[kind].provenance["behavior_value"] = out[kind].behavior_value
     return out
 

@@ -76,22 +76,9 @@ def map_tasks(
             if progress:
                 _status(label, k + 1, n, t0)
         return out
-    try:
-        import ray
-    except ImportError:
-        raise O2OError("parallel workers need Ray: pip install 'o2o-select[ray]' "
-                       "(or pass --workers 1)") from None
-    if not ray.is_initialized():
-        # log_to_driver: workers' status lines (stderr) reach this terminal.
-        init_kw: dict[str, Any] = {"include_dashboard": False, "log_to_driver": True,
-                                   "configure_logging": False}
-        if scale.ray_address is not None:
-            init_kw["address"] = scale.ray_address
-        else:
-            init_kw["num_cpus"] = scale.resolved_workers()
-        # Local workers share this interpreter and import the installed package; a
-        # cluster's nodes need o2o-select installed (or a runtime_env set by the user).
-        ray.init(**init_kw)
+    _ray_init(scale)
+    import ray
+
     remote = ray.remote(num_cpus=1, num_gpus=scale.gpus_per_task, max_retries=0)(_call)
     refs = [remote.remote(fn, kw) for kw in kwargs_list]
     index = {ref: k for k, ref in enumerate(refs)}
@@ -130,3 +117,129 @@ def _call(fn: Callable[..., Any], kw: dict[str, Any]) -> tuple[bool, Any]:
         return True, fn(**kw)
     except O2OError as e:
         return False, str(e)
+
+
+# -- task graphs ------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class GraphTask:
+    """One node of a task graph: ``fn(**kwargs)`` after every task in ``deps`` succeeded.
+
+    ``stage`` groups tasks in progress lines and plans.
+    """
+
+    key: str
+    stage: str
+    fn: Callable[..., Any]
+    kwargs: dict[str, Any]
+    deps: tuple[str, ...] = ()
+
+
+@dataclass
+class GraphResult:
+    """Results by task key; ``failed`` maps a key to its one-line error."""
+
+    results: dict[str, Any]
+    failed: dict[str, str]
+
+
+def _call_after(fn: Callable[..., Any], kw: dict[str, Any], *deps: tuple[bool, Any]) -> tuple[bool, Any]:
+    # Ray passes finished dependencies' results here; a failed one fails its dependents.
+    for ok, value in deps:
+        if not ok:
+            return False, f"skipped: an earlier stage failed ({value})"
+    return _call(fn, kw)
+
+
+def _progress_line(done: dict[str, int], total: dict[str, int], t0: float) -> str:
+    parts = ", ".join(f"{s} {done.get(s, 0)}/{n}" for s, n in total.items())
+    return f"[experiment] {parts} ({time.perf_counter() - t0:.0f} s)"
+
+
+def run_graph(
+    tasks: Sequence[GraphTask],
+    scale: ScaleConfig | None = None,
+    progress: bool = True,
+    max_retries: int = 3,
+) -> GraphResult:
+    """Run a task graph; independent tasks of every stage share one schedule.
+
+    ``tasks`` must list every task after its dependencies.  With Ray, all
+    tasks are submitted at once and each starts as soon as its dependencies
+    finish (so a cluster builds many pairs at the same time); a task whose
+    worker or node dies is retried (``max_retries``) -- the tasks are
+    idempotent and resume from what they wrote.  A failed task (a user error)
+    fails its dependents only; the others run on.
+    """
+    scale = scale or ScaleConfig(workers=1)
+    known: set[str] = set()
+    for t in tasks:
+        for d in t.deps:
+            if d not in known:
+                raise O2OError(f"internal: task {t.key!r} listed before its dependency {d!r}")
+        known.add(t.key)
+    total: dict[str, int] = {}
+    for t in tasks:
+        total[t.stage] = total.get(t.stage, 0) + 1
+    done: dict[str, int] = {}
+    results: dict[str, Any] = {}
+    failed: dict[str, str] = {}
+    t0 = time.perf_counter()
+    if not tasks:
+        return GraphResult(results, failed)
+    if not scale.uses_ray():
+        for t in tasks:
+            bad = [d for d in t.deps if d in failed]
+            if bad:
+                failed[t.key] = f"skipped: {bad[0]} failed"
+            else:
+                try:
+                    results[t.key] = t.fn(**t.kwargs)
+                except O2OError as e:
+                    failed[t.key] = str(e)
+            done[t.stage] = done.get(t.stage, 0) + 1
+            if progress:
+                print(_progress_line(done, total, t0), file=sys.stderr, flush=True)
+        return GraphResult(results, failed)
+    _ray_init(scale)
+    import ray
+
+    remote = ray.remote(num_cpus=1, num_gpus=scale.gpus_per_task, max_retries=max_retries)(_call_after)
+    refs: dict[str, Any] = {}
+    for t in tasks:
+        refs[t.key] = remote.remote(t.fn, t.kwargs, *[refs[d] for d in t.deps])
+    by_ref = {r: k for k, r in refs.items()}
+    stage_of = {t.key: t.stage for t in tasks}
+    pending = list(refs.values())
+    while pending:
+        ready, pending = ray.wait(pending, num_returns=1)
+        key = by_ref[ready[0]]
+        try:
+            ok, value = ray.get(ready[0])
+        except Exception as e:  # a task that died max_retries + 1 times
+            ok, value = False, f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}"
+        (results if ok else failed)[key] = value
+        done[stage_of[key]] = done.get(stage_of[key], 0) + 1
+        if progress:
+            print(_progress_line(done, total, t0), file=sys.stderr, flush=True)
+    return GraphResult(results, failed)
+
+
+def _ray_init(scale: ScaleConfig) -> None:
+    """Connect to ``scale.ray_address`` or start a local Ray of ``workers`` CPUs (once)."""
+    try:
+        import ray
+    except ImportError:
+        raise O2OError("parallel workers need Ray: pip install 'o2o-select[ray]' "
+                       "(or pass --workers 1)") from None
+    if ray.is_initialized():
+        return
+    # log_to_driver: workers' status lines (stderr) reach this terminal.
+    init_kw: dict[str, Any] = {"include_dashboard": False, "log_to_driver": True,
+                               "configure_logging": False}
+    if scale.ray_address is not None:
+        init_kw["address"] = scale.ray_address
+    else:
+        init_kw["num_cpus"] = scale.resolved_workers()
+    # Local workers share this interpreter and import the installed package; a
+    # cluster's nodes need o2o-select installed (or a runtime_env set by the user).
+    ray.init(**init_kw)

@@ -1,0 +1,76 @@
+"""``o2o experiment CONFIG.toml``: datasets, pools, curve banks, tables and a results page."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from o2o_select.cli import app
+from o2o_select.core.errors import O2OError
+
+
+def _only(values: list[str] | None) -> list[str] | None:
+    if not values:
+        return None
+    return [t.strip() for v in values for t in v.split(",") if t.strip()]
+
+
+@app.command("experiment")
+def experiment_cmd(
+    config: Annotated[Path, typer.Argument(metavar="CONFIG.toml", help="Experiment config "
+                                                                      "(configs/tiny.toml, small.toml, paper.toml).")],
+    out: Annotated[Path | None, typer.Option("--out", help="Experiment folder (resumable); "
+                                                            "default runs/<name>.")] = None,
+    plan: Annotated[bool, typer.Option("--plan", help="Print what exists and what would run, "
+                                                      "with an estimate of CPU-hours; run nothing.")] = False,
+    only: Annotated[list[str] | None, typer.Option("--only", help="Build only these pairs, ENV:KIND "
+                                                                  "or ENV:KIND:SEED (repeatable).")] = None,
+    workers: Annotated[int | None, typer.Option(help="Parallel tasks (1 = in-process, >1 = local Ray; "
+                                                     "default: all cores).")] = None,
+    ray_address: Annotated[str | None, typer.Option(help="Existing Ray cluster (auto, host:port).")] = None,
+    report: Annotated[Path | None, typer.Option("--report", help="Results folder (banks, tables, "
+                                                                 "figures, results.md); default OUT/report.")] = None,
+    report_only: Annotated[bool, typer.Option("--report-only", help="Build nothing; report on the "
+                                                                     "banks finished so far.")] = False,
+    until: Annotated[str | None, typer.Option("--until", help="Stop after this stage (dataset, pretrain, "
+                                                              "ope, sweep, assemble).")] = None,
+    list_pairs: Annotated[bool, typer.Option("--list-pairs", help="Print the config's pairs "
+                                                                   "(ENV:KIND:SEED) and exit.")] = False,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress lines on stderr.")] = False,
+) -> None:
+    """The paper's Section 4 as one resumable pipeline, each stage keyed by its settings."""
+    if workers is not None and workers < 1:
+        raise O2OError(f"--workers: must be >= 1, got {workers}")
+    from o2o_select.experiments.expconfig import load_config
+    from o2o_select.experiments.pipeline import (
+        build_graph,
+        format_plan,
+        run_experiment,
+        select_pairs,
+    )
+    from o2o_select.rl.scale import ScaleConfig
+
+    cfg = load_config(config)
+    root = out if out is not None else Path("runs") / cfg.name
+    pairs = select_pairs(cfg, _only(only))
+    if list_pairs:
+        typer.echo("\n".join(f"{p.env}:{p.kind}:{p.seed}" for p in pairs))
+        return
+    scale = ScaleConfig(workers=workers, ray_address=ray_address)
+    if plan:
+        g = build_graph(cfg, root, pairs, scale, progress=False)
+        typer.echo(format_plan(cfg, g, scale.resolved_workers()))
+        return
+    failed: dict[str, str] = {}
+    if not report_only:
+        failed = run_experiment(cfg, root, pairs, scale, progress=not quiet, until=until)
+    from o2o_select.experiments.results_page import write_report
+
+    page = write_report(cfg, root, select_pairs(cfg, None), report or root / "report", progress=not quiet)
+    typer.echo(str(page))
+    if failed:
+        first = next(iter(failed.items()))
+        raise O2OError(f"{len(failed)} task(s) failed; first: {first[0]}: {first[1]} "
+                       "(finished stages are kept; rerun the same command to resume)")

@@ -1,0 +1,339 @@
+"""Typed configuration of ``o2o experiment`` (the paper's Section 4 as one pipeline).
+
+A config is a TOML file with one table per stage::
+
+    [suite]    envs, kinds, seeds, extra seeds for some pairs
+    [dataset]  how each env's datasets are made (one behaviour SAC per env and seed)
+    [pool]     the candidate grid and its offline pretraining and OPE
+    [bank]     the online sweep: J iterations, M evaluation episodes per checkpoint
+    [replay]   budgets, replay seeds and strategies of Tables 1 and 2
+
+Every table is a frozen dataclass; unknown keys and bad values are refused
+with one line naming the key (``[bank] iterations: ...``).  A stage's output
+is keyed by the hash of the config slice that determines it
+(:func:`slice_key`), so a changed replay setting reruns only the replay and a
+changed fine-tuning setting reruns banks, not pretraining.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import tomllib
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+from o2o_select.core.errors import O2OError
+
+#: Dataset kinds of the paper's tables, in their row order.
+PAPER_KINDS = ("random", "medium-replay", "medium", "medium-expert")
+_KINDS = ("random", "medium", "medium-replay", "medium-expert", "expert")
+
+
+def _where(table: str, key: str) -> str:
+    return f"[{table}] {key}"
+
+
+def _pos_int(table: str, key: str, v: Any) -> int:
+    if isinstance(v, bool) or not isinstance(v, int) or v <= 0:
+        raise O2OError(f"{_where(table, key)}: must be a positive integer, got {v!r}")
+    return v
+
+
+def _int_list(table: str, key: str, v: Any, positive: bool = True) -> tuple[int, ...]:
+    if not isinstance(v, list | tuple) or not v:
+        raise O2OError(f"{_where(table, key)}: must be a non-empty list of integers, got {v!r}")
+    out = []
+    for x in v:
+        if isinstance(x, bool) or not isinstance(x, int) or (x <= 0 if positive else x < 0):
+            sign = "positive" if positive else "non-negative"
+            raise O2OError(f"{_where(table, key)}: entries must be {sign} integers, got {x!r}")
+        out.append(x)
+    return tuple(out)
+
+
+def _str_list(table: str, key: str, v: Any) -> tuple[str, ...]:
+    if not isinstance(v, list | tuple) or not v or not all(isinstance(x, str) and x for x in v):
+        raise O2OError(f"{_where(table, key)}: must be a non-empty list of strings, got {v!r}")
+    if len(set(v)) != len(v):
+        raise O2OError(f"{_where(table, key)}: has duplicates: {list(v)!r}")
+    return tuple(v)
+
+
+@dataclass(frozen=True)
+class ExtraSeeds:
+    """More seeds for some pairs (``[[suite.extra]]``): ``pairs`` are ``ENV:KIND``."""
+
+    pairs: tuple[str, ...]
+    seeds: tuple[int, ...]
+
+
+@dataclass(frozen=True)
+class SuiteConfig:
+    """Which (env, dataset kind, seed) triples the experiment builds."""
+
+    envs: tuple[str, ...]
+    kinds: tuple[str, ...] = PAPER_KINDS
+    seeds: tuple[int, ...] = (0,)
+    extra: tuple[ExtraSeeds, ...] = ()
+
+    def __post_init__(self) -> None:
+        for k in self.kinds:
+            if k not in _KINDS:
+                raise O2OError(f"[suite] kinds: unknown kind {k!r}; choose from {', '.join(_KINDS)}")
+        known = {f"{e}:{k}" for e in self.envs for k in self.kinds}
+        for x in self.extra:
+            for p in x.pairs:
+                if p not in known:
+                    raise O2OError(f"[suite.extra] pairs: {p!r} is not an ENV:KIND of [suite] "
+                                   f"(e.g. {self.envs[0]}:{self.kinds[0]})")
+
+
+@dataclass(frozen=True)
+class DatasetConfig:
+    """How datasets are made: one behaviour-SAC run per (env, seed) serves every kind.
+
+    ``max_episode_steps`` overrides the env's time limit everywhere (dataset,
+    fine-tuning, evaluation); ``None`` keeps the env's (1000 for the bullet envs).
+    """
+
+    n_transitions: int = 1_000_000
+    sac_steps: int = 1_000_000
+    sac_hidden: tuple[int, ...] = (256, 256)
+    sac_batch_size: int = 256
+    snapshots: int = 10
+    eval_episodes: int = 5
+    random_episodes: int = 10
+    max_episode_steps: int | None = None
+
+
+@dataclass(frozen=True)
+class PoolConfig:
+    """The paper's 16-candidate grid and its offline stage.
+
+    ``hidden_units`` / ``batch_size`` replace d3rlpy's defaults for every
+    candidate (the grid's "half" batch halves ``batch_size``); ``None`` keeps
+    d3rlpy's defaults, as the paper does.
+    """
+
+    hidden_units: tuple[int, ...] | None = None
+    batch_size: int | None = None
+    pretrain_steps: int = 200_000
+    ope_steps: int = 100_000
+    fqe_hidden: tuple[int, ...] = (256, 256)
+    ope_key: str = "fqe"
+
+    def __post_init__(self) -> None:
+        if self.ope_key not in ("fqe", "critic"):
+            raise O2OError(f"[pool] ope_key: must be 'fqe' or 'critic', got {self.ope_key!r}")
+
+
+@dataclass(frozen=True)
+class BankConfig:
+    """The online sweep that makes each curve bank.
+
+    Every candidate is fine-tuned ``iterations`` (J) times for
+    ``finetune_steps`` transitions; each checkpoint ``j = 0..J`` is evaluated
+    for ``eval_episodes`` (M) full greedy episodes.  ``eval_steps`` is the
+    nominal cost of one replayed evaluation (default ``finetune_steps``, the
+    paper's 10K + 10K).  ``probe_states`` dataset states are sampled once per
+    pair and every candidate's greedy actions on them recorded (A-OPS kernels).
+    """
+
+    iterations: int = 32
+    eval_episodes: int = 10
+    finetune_steps: int = 10_000
+    eval_steps: int | None = None
+    explore_std: float = 0.1
+    probe_states: int = 256
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.explore_std, int | float) and not isinstance(self.explore_std, bool)
+                and math.isfinite(self.explore_std) and self.explore_std >= 0):
+            raise O2OError(f"[bank] explore_std: must be a finite number >= 0, got {self.explore_std!r}")
+        if self.probe_states > 1024:
+            raise O2OError(f"[bank] probe_states: at most 1024 (curve-bank format), got {self.probe_states}")
+
+    @property
+    def nominal_eval_steps(self) -> int:
+        """``eval_steps`` with its default applied."""
+        return self.finetune_steps if self.eval_steps is None else self.eval_steps
+
+
+@dataclass(frozen=True)
+class ReplayConfig:
+    """Tables 1 and 2: budgets, replay seeds per bank, strategies."""
+
+    budgets: tuple[int, ...] = (160_000, 320_000)
+    seeds: int = 4
+    strategies: tuple[str, ...] = ("ope", "best", "oe", "ft", "ours", "ours-explore")
+
+    def __post_init__(self) -> None:
+        from o2o_select.core.strategies import STRATEGIES
+
+        for s in self.strategies:
+            if s not in STRATEGIES:
+                raise O2OError(f"[replay] strategies: unknown strategy {s!r}; "
+                               f"choose from {', '.join(sorted(STRATEGIES))}")
+
+
+@dataclass(frozen=True)
+class ExperimentConfig:
+    """A whole experiment; ``name`` labels its results page."""
+
+    name: str
+    suite: SuiteConfig
+    dataset: DatasetConfig = field(default_factory=DatasetConfig)
+    pool: PoolConfig = field(default_factory=PoolConfig)
+    bank: BankConfig = field(default_factory=BankConfig)
+    replay: ReplayConfig = field(default_factory=ReplayConfig)
+    source: str = ""
+
+    def __post_init__(self) -> None:
+        b = self.bank
+        need = max(self.replay.budgets) // b.finetune_steps
+        if need > b.iterations:
+            raise O2OError(
+                f"[replay] budgets: {max(self.replay.budgets)} needs "
+                f"{need} fine-tuning iterations of {b.finetune_steps}, [bank] iterations is {b.iterations}")
+        one = b.finetune_steps + b.nominal_eval_steps
+        if min(self.replay.budgets) < one:
+            raise O2OError(f"[replay] budgets: {min(self.replay.budgets)} cannot pay one iteration "
+                           f"of Algorithm 1 ({b.finetune_steps} + {b.nominal_eval_steps})")
+
+    def triples(self) -> list[tuple[str, str, int]]:
+        """Every (env, kind, seed) built, in table order, extra seeds included."""
+        out = [(e, k, s) for s in self.suite.seeds for e in self.suite.envs for k in self.suite.kinds]
+        for x in self.suite.extra:
+            for p in x.pairs:
+                e, k = p.rsplit(":", 1)
+                out.extend((e, k, s) for s in x.seeds)
+        return list(dict.fromkeys(out))
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain JSON/TOML-ready dict (``source`` left out)."""
+        d = asdict(self)
+        d.pop("source", None)
+        return json.loads(json.dumps(d))
+
+
+# -- loading ---------------------------------------------------------------------------
+_TABLES: dict[str, type] = {"dataset": DatasetConfig, "pool": PoolConfig, "bank": BankConfig,
+                            "replay": ReplayConfig}
+
+
+def _typed(table: str, cls: type, raw: Any) -> Any:
+    """``cls(**raw)`` with every key checked against the dataclass's fields and types."""
+    if not isinstance(raw, dict):
+        raise O2OError(f"[{table}]: must be a table, got {type(raw).__name__}")
+    flds = {f.name: f for f in fields(cls)}
+    kw: dict[str, Any] = {}
+    for key, v in raw.items():
+        if key not in flds:
+            raise O2OError(f"{_where(table, key)}: unknown key; known: {', '.join(flds)}")
+        t = str(flds[key].type)
+        if "tuple[int" in t:
+            if v is None and "None" in t:
+                kw[key] = None
+            else:
+                kw[key] = _int_list(table, key, v)
+        elif "tuple[str" in t:
+            kw[key] = _str_list(table, key, v)
+        elif t.startswith("int"):
+            if v is None and "None" in t:
+                kw[key] = None
+            else:
+                kw[key] = _pos_int(table, key, v)
+        elif t == "float":
+            if isinstance(v, bool) or not isinstance(v, int | float):
+                raise O2OError(f"{_where(table, key)}: must be a number, got {v!r}")
+            kw[key] = float(v)
+        elif t == "str":
+            if not isinstance(v, str):
+                raise O2OError(f"{_where(table, key)}: must be a string, got {v!r}")
+            kw[key] = v
+        else:  # pragma: no cover - a field type this loader does not know
+            raise O2OError(f"{_where(table, key)}: internal: unsupported type {t}")
+    return cls(**kw)
+
+
+def _suite(raw: Any) -> SuiteConfig:
+    if not isinstance(raw, dict):
+        raise O2OError("[suite]: missing; it lists envs (and kinds, seeds)")
+    known = ("envs", "kinds", "seeds", "extra")
+    for key in raw:
+        if key not in known:
+            raise O2OError(f"[suite] {key}: unknown key; known: {', '.join(known)}")
+    if "envs" not in raw:
+        raise O2OError("[suite] envs: missing (a list of gymnasium env ids)")
+    extra = []
+    for k, x in enumerate(raw.get("extra", [])):
+        if not isinstance(x, dict) or set(x) - {"pairs", "seeds"} or not {"pairs", "seeds"} <= set(x):
+            raise O2OError(f"[[suite.extra]] entry {k}: needs exactly 'pairs' and 'seeds', got {x!r}")
+        extra.append(ExtraSeeds(_str_list("suite.extra", "pairs", x["pairs"]),
+                                _int_list("suite.extra", "seeds", x["seeds"], positive=False)))
+    return SuiteConfig(
+        envs=_str_list("suite", "envs", raw["envs"]),
+        kinds=_str_list("suite", "kinds", raw.get("kinds", list(PAPER_KINDS))),
+        seeds=_int_list("suite", "seeds", raw.get("seeds", [0]), positive=False),
+        extra=tuple(extra),
+    )
+
+
+def config_from_dict(raw: dict[str, Any], source: str = "<config>") -> ExperimentConfig:
+    """Validate a parsed TOML document into an :class:`ExperimentConfig`."""
+    known = ("name", "suite", *_TABLES)
+    for key in raw:
+        if key not in known:
+            raise O2OError(f"{source}: unknown table or key {key!r}; known: {', '.join(known)}")
+    name = raw.get("name", Path(source).stem)
+    if not isinstance(name, str) or not name:
+        raise O2OError(f"{source}: name must be a non-empty string, got {name!r}")
+    kw = {t: _typed(t, cls, raw[t]) for t, cls in _TABLES.items() if t in raw}
+    return ExperimentConfig(name=name, suite=_suite(raw.get("suite")), source=source, **kw)
+
+
+def load_config(path: str | Path) -> ExperimentConfig:
+    """Read and validate an experiment TOML file.
+
+    Raises
+    ------
+    O2OError
+        One line naming the file and the key at fault.
+    """
+    p = Path(path)
+    try:
+        raw = tomllib.loads(p.read_text())
+    except OSError as e:
+        raise O2OError(f"{p}: cannot read ({e.strerror or e})") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
+        raise O2OError(f"{p}: not valid TOML ({e})") from None
+    try:
+        return config_from_dict(raw, str(p))
+    except O2OError as e:
+        msg = str(e)
+        raise O2OError(msg if msg.startswith(str(p)) else f"{p}: {msg}") from None
+
+
+# -- stage keys --------------------------------------------------------------------------
+def slice_key(*parts: Any) -> str:
+    """sha256 of the canonical JSON of ``parts``: the identity of a stage's output."""
+    blob = json.dumps(parts, sort_keys=True, separators=(",", ":"), default=str)
+    return hashlib.sha256(blob.encode()).hexdigest()
+
+
+def dataset_key(cfg: ExperimentConfig, env: str, seed: int) -> str:
+    """Key of the datasets of ``(env, seed)``: every kind comes from one SAC run."""
+    return slice_key("dataset/1", env, int(seed), sorted(cfg.suite.kinds), asdict(cfg.dataset))
+
+
+def offline_key(cfg: ExperimentConfig, env: str, kind: str, seed: int) -> str:
+    """Key of a pair's pretrained pool and OPE: the dataset's key plus ``[pool]``."""
+    return slice_key("offline/1", dataset_key(cfg, env, seed), kind, asdict(cfg.pool))
+
+
+def bank_key(cfg: ExperimentConfig, env: str, kind: str, seed: int) -> str:
+    """Key of a pair's curve bank: the offline key plus ``[bank]``."""
+    return slice_key("bank/1", offline_key(cfg, env, kind, seed), asdict(cfg.bank))

@@ -1,0 +1,289 @@
+"""``o2o experiment``: the paper's Section 4 as one resumable, content-keyed pipeline.
+
+For each (env, dataset kind, seed) of a config: dataset -> pool pretraining ->
+OPE -> curve bank (every candidate fine-tuned J iterations, M evaluation
+episodes per checkpoint, ``train`` blocks and probe actions recorded); then
+the replay of every strategy at every budget, Tables 1 and 2, Figure-2 plots
+and one results page (:mod:`o2o_select.experiments.results_page`).
+
+Every task of every pair goes into one schedule (:func:`o2o_select.rl.scale.run_graph`):
+a cluster builds many pairs at once, a 2-core machine runs two tasks at a
+time.  Stage outputs live in folders named by the hash of the config slice
+that determines them (:mod:`o2o_select.experiments.expconfig`), so a killed
+experiment resumes where it stopped and a changed setting reruns only the
+stages downstream of it.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from o2o_select.core.errors import O2OError
+from o2o_select.experiments import stages
+from o2o_select.experiments.expconfig import (
+    ExperimentConfig,
+    bank_key,
+    dataset_key,
+    offline_key,
+)
+from o2o_select.experiments.stages import Pair
+from o2o_select.rl.scale import GraphTask, ScaleConfig, run_graph
+
+STAGES = ("dataset", "pretrain", "ope", "sweep", "assemble")
+_SHORT = 12
+
+
+def _log(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+# -- layout -----------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Layout:
+    """Where each stage of an experiment folder keeps its output."""
+
+    root: Path
+    cfg: ExperimentConfig
+
+    def dataset_dir(self, env: str, seed: int) -> Path:
+        return self.root / "datasets" / f"{env}-s{seed}-{dataset_key(self.cfg, env, seed)[:_SHORT]}"
+
+    def offline_dir(self, p: Pair) -> Path:
+        return self.root / "offline" / f"{p.label}-{offline_key(self.cfg, p.env, p.kind, p.seed)[:_SHORT]}"
+
+    def candidates_dir(self, p: Pair) -> Path:
+        return self.offline_dir(p) / "candidates"
+
+    def bank_dir(self, p: Pair) -> Path:
+        return self.root / "banks" / f"{p.label}-{bank_key(self.cfg, p.env, p.kind, p.seed)[:_SHORT]}"
+
+    def bank_file(self, p: Pair) -> Path:
+        return self.bank_dir(p) / "bank.json.gz"
+
+    def buffer(self, p: Pair) -> Path:
+        return self.dataset_dir(p.env, p.seed) / f"{p.kind}.d3buf"
+
+
+# -- the graph ----------------------------------------------------------------------------------
+@dataclass
+class StagePlan:
+    """What one stage has and will do."""
+
+    total: int = 0
+    done: int = 0
+    grad_steps: int = 0
+    env_steps: int = 0
+    cpu_s: float = 0.0
+
+    @property
+    def todo(self) -> int:
+        return self.total - self.done
+
+
+@dataclass
+class Graph:
+    """The tasks still to run, and the plan of every stage (done ones included)."""
+
+    tasks: list[GraphTask]
+    plan: dict[str, StagePlan] = field(default_factory=lambda: {s: StagePlan() for s in STAGES})
+    pairs: list[Pair] = field(default_factory=list)
+
+
+def select_pairs(cfg: ExperimentConfig, only: list[str] | None) -> list[Pair]:
+    """The config's pairs, or those matching ``--only`` (``ENV:KIND`` or ``ENV:KIND:SEED``)."""
+    pairs = [Pair(e, k, s) for e, k, s in cfg.triples()]
+    if not only:
+        return pairs
+    keep = []
+    for sel in only:
+        parts = sel.split(":")
+        if len(parts) not in (2, 3):
+            raise O2OError(f"--only {sel!r}: expected ENV:KIND or ENV:KIND:SEED")
+        match = [p for p in pairs if p.env == parts[0] and p.kind == parts[1]
+                 and (len(parts) == 2 or str(p.seed) == parts[2])]
+        if not match:
+            raise O2OError(f"--only {sel!r}: no such pair in {cfg.source or cfg.name} "
+                           f"(pairs look like {pairs[0].env}:{pairs[0].kind})")
+        keep.extend(match)
+    return list(dict.fromkeys(keep))
+
+
+def _specs(cfg: ExperimentConfig) -> list[Any]:
+    from o2o_select.rl.pool import default_grid
+
+    ov: dict[str, Any] = {}
+    if cfg.pool.hidden_units is not None:
+        ov["hidden_units"] = list(cfg.pool.hidden_units)
+    if cfg.pool.batch_size is not None:
+        ov["batch_size"] = cfg.pool.batch_size
+    return default_grid(overrides=ov)
+
+
+def _env_facts(envs: list[str], max_episode_steps: int | None) -> dict[str, dict[str, Any]]:
+    """Action bounds and time limit of each env (an unknown env fails here, before any work)."""
+    from o2o_select.rl.envs import make_env
+    from o2o_select.rl.pool import env_action_bounds
+
+    out = {}
+    for e in envs:
+        env = make_env(e, **stages.env_kwargs(max_episode_steps))
+        try:
+            limit = getattr(env.spec, "max_episode_steps", None)
+            if limit is None:
+                raise O2OError(f"[suite] envs: {e!r} has no time limit; set [dataset] max_episode_steps")
+            out[e] = {"bounds": env_action_bounds(env), "limit": int(limit)}
+        finally:
+            env.close()
+    return out
+
+
+def build_graph(cfg: ExperimentConfig, root: Path, pairs: list[Pair],
+                scale: ScaleConfig | None = None, progress: bool = True) -> Graph:
+    """Every task the pairs still need, after their dependencies, with the plan of each stage."""
+    from o2o_select.experiments import costs
+
+    scale = scale or ScaleConfig(workers=1)
+    lay = Layout(root, cfg)
+    facts = _env_facts(sorted({p.env for p in pairs}), cfg.dataset.max_episode_steps)
+    specs = _specs(cfg)
+    g = Graph(tasks=[], pairs=pairs)
+    device = scale.resolved_device()
+    d, pc, b = cfg.dataset, cfg.pool, cfg.bank
+
+    def add(stage: str, key: str, done: bool, fn: Any, kw: dict[str, Any], deps: list[str],
+            grad: int, env_steps: int, cpu_s: float) -> None:
+        sp = g.plan[stage]
+        sp.total += 1
+        if done:
+            sp.done += 1
+            return
+        sp.grad_steps += grad
+        sp.env_steps += env_steps
+        sp.cpu_s += cpu_s
+        live = {t.key for t in g.tasks}
+        g.tasks.append(GraphTask(key, stage, fn, kw, tuple(x for x in deps if x in live)))
+
+    for env, seed in dict.fromkeys((p.env, p.seed) for p in pairs):
+        dk = dataset_key(cfg, env, seed)
+        folder = lay.dataset_dir(env, seed)
+        kinds = list(cfg.suite.kinds)
+        needs_sac = any(k != "random" for k in kinds)
+        sac = d.sac_steps if needs_sac else 0
+        env_steps = sac + d.n_transitions * len(kinds)
+        add("dataset", f"dataset:{env}:{seed}", stages.is_done(folder, dk), stages.dataset_task,
+            dict(env=env, seed=seed, kinds=kinds, settings=asdict(d), folder=str(folder), key=dk,
+                 progress=progress),
+            [], sac, env_steps, costs.dataset_seconds(d, len(kinds), env))
+    for p in pairs:
+        ok = offline_key(cfg, p.env, p.kind, p.seed)
+        bk = bank_key(cfg, p.env, p.kind, p.seed)
+        cdir = lay.candidates_dir(p)
+        bdir = lay.bank_dir(p)
+        dtask = f"dataset:{p.env}:{p.seed}"
+        limit = facts[p.env]["limit"]
+        sweep_keys = []
+        for k, s in enumerate(specs):
+            pk = f"pretrain:{p.label}:{s.name}"
+            add("pretrain", pk, stages.is_done(cdir / s.name, ok, "pretrain"), stages.pretrain_task,
+                dict(spec=s.to_dict(), buffer_path=str(lay.buffer(p)), n_steps=pc.pretrain_steps,
+                     candidates=str(cdir), seed=p.seed + k, action_bounds=facts[p.env]["bounds"],
+                     key=ok, device=device),
+                [dtask], pc.pretrain_steps, 0, costs.fit_seconds(s, pc.pretrain_steps, "offline"))
+            qk = f"ope:{p.label}:{s.name}"
+            add("ope", qk, stages.is_done(cdir / s.name, ok, "ope"), stages.ope_task,
+                dict(name=s.name, buffer_path=str(lay.buffer(p)), n_steps=pc.ope_steps,
+                     candidates=str(cdir), seed=p.seed + k, fqe_hidden=list(pc.fqe_hidden), key=ok,
+                     device=device),
+                [pk], pc.ope_steps, 0, costs.fqe_seconds(pc, pc.ope_steps))
+            wk = f"sweep:{p.label}:{s.name}"
+            ft = b.iterations * b.finetune_steps
+            ev = (b.iterations + 1) * b.eval_episodes * limit
+            add("sweep", wk, stages.is_done(bdir / "records", bk, s.name), stages.sweep_task,
+                dict(spec=s.to_dict(), candidates=str(cdir), bank_folder=str(bdir),
+                     buffer_path=str(lay.buffer(p)), env=p.env, kind=p.kind, seed=p.seed,
+                     bank=asdict(b), ope_key=pc.ope_key, dataset_folder=str(lay.dataset_dir(p.env, p.seed)),
+                     max_episode_steps=d.max_episode_steps, key=bk, progress=progress),
+                [qk], ft, ft + ev, costs.fit_seconds(s, ft, "online") + costs.eval_seconds(ev))
+            sweep_keys.append(wk)
+        provenance = {
+            "tool": "o2o experiment",
+            "experiment": cfg.name,
+            "config": cfg.to_dict(),
+            "stage_keys": {"dataset": dataset_key(cfg, p.env, p.seed), "offline": ok, "bank": bk},
+            "versions": _versions(),
+        }
+        add("assemble", f"assemble:{p.label}", stages.is_done(bdir, bk), stages.assemble_task,
+            dict(pair={"env": p.env, "kind": p.kind, "seed": p.seed}, specs=[s.to_dict() for s in specs],
+                 candidates=str(cdir), bank_folder=str(bdir), buffer_path=str(lay.buffer(p)),
+                 dataset_folder=str(lay.dataset_dir(p.env, p.seed)), provenance=provenance,
+                 bank=asdict(b), ope_key=pc.ope_key, key=bk),
+            sweep_keys, 0, 0, len(specs) * 0.5)
+    return g
+
+
+def _versions() -> dict[str, str]:
+    from o2o_select.experiments.bankbuild import _versions as v
+
+    return v()
+
+
+# -- plan ------------------------------------------------------------------------------------
+def format_plan(cfg: ExperimentConfig, g: Graph, workers: int) -> str:
+    """Per stage: what exists, what will run, its tasks, gradient and env steps, CPU-hours."""
+    lines = [f"experiment {cfg.name}: {len(g.pairs)} pairs, "
+             f"{len(_specs(cfg))} candidates each, J = {cfg.bank.iterations}",
+             f"{'stage':<10} {'exist':>6} {'to run':>7} {'grad steps':>12} {'env steps':>12} {'CPU-h':>8}"]
+    tot = StagePlan()
+    for s in STAGES:
+        sp = g.plan[s]
+        lines.append(f"{s:<10} {sp.done:>6} {sp.todo:>7} {sp.grad_steps:>12,} {sp.env_steps:>12,} "
+                     f"{sp.cpu_s / 3600:>8.1f}")
+        tot.total += sp.total
+        tot.done += sp.done
+        tot.grad_steps += sp.grad_steps
+        tot.env_steps += sp.env_steps
+        tot.cpu_s += sp.cpu_s
+    lines.append(f"{'total':<10} {tot.done:>6} {tot.todo:>7} {tot.grad_steps:>12,} {tot.env_steps:>12,} "
+                 f"{tot.cpu_s / 3600:>8.1f}")
+    lines.append(f"estimate: {tot.cpu_s / 3600:.1f} CPU-hours, about {tot.cpu_s / 3600 / max(1, workers):.1f} h "
+                 f"of wall time on {workers} workers (CPU throughput measured on a 2-core machine, "
+                 "see o2o_select/experiments/costs.py; +-30 %)")
+    return "\n".join(lines)
+
+
+# -- run ---------------------------------------------------------------------------------------
+def run_experiment(cfg: ExperimentConfig, root: Path, pairs: list[Pair],
+                   scale: ScaleConfig | None = None, progress: bool = True,
+                   until: str | None = None) -> dict[str, str]:
+    """Run every task the pairs still need (up to stage ``until``); returns the failures.
+
+    Failures map a task key to its one-line error; the other tasks ran on.
+    """
+    root.mkdir(parents=True, exist_ok=True)
+    from o2o_select.rl.pool import atomic_write_text
+
+    atomic_write_text(root / "config.json", json.dumps(cfg.to_dict(), indent=1) + "\n")
+    g = build_graph(cfg, root, pairs, scale, progress)
+    if until is not None:
+        if until not in STAGES:
+            raise O2OError(f"--until {until!r}: choose from {', '.join(STAGES)}")
+        g.tasks = [t for t in g.tasks if STAGES.index(t.stage) <= STAGES.index(until)]
+    if progress:
+        _log(f"[experiment] {len(g.tasks)} tasks to run "
+             f"({', '.join(f'{s} {g.plan[s].todo}' for s in STAGES)})")
+    res = run_graph(g.tasks, scale, progress)
+    return res.failed
+
+
+def finished_banks(cfg: ExperimentConfig, root: Path, pairs: list[Pair]) -> dict[Pair, Path]:
+    """The pairs whose bank is complete and intact, with its file."""
+    lay = Layout(root, cfg)
+    out = {}
+    for p in pairs:
+        if stages.is_done(lay.bank_dir(p), bank_key(cfg, p.env, p.kind, p.seed)):
+            out[p] = lay.bank_file(p)
+    return out

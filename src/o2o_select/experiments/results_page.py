@@ -1,0 +1,283 @@
+"""The experiment's report: banks, replay, Tables 1-2, Figure-2 plots and ``results.md``.
+
+Everything here is recomputed from the finished banks (cheap); the replay
+records are cached under ``OUT/replay/<key>.json``, keyed by the banks'
+sha256 and the ``[replay]`` settings, so a new strategy or budget reruns the
+replay only.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import sys
+from collections import defaultdict
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from o2o_select.core.bank import CurveBank, load_bank
+from o2o_select.experiments.expconfig import ExperimentConfig, slice_key
+from o2o_select.experiments.stages import Pair
+
+#: Short names of the paper's environments.
+SHORT = {"HopperBulletEnv-v0": "hopper", "HalfCheetahBulletEnv-v0": "cheetah",
+         "Walker2DBulletEnv-v0": "walker", "AntBulletEnv-v0": "ant"}
+#: Relative change of a curve (last 4 checkpoints vs j = 0, in units of v* - random)
+#: beyond which a candidate counts as improving or collapsing.
+TREND_BAND = 0.05
+
+
+def kfmt(n: int) -> str:
+    """A budget as the paper writes it: ``160K``; small ones in full."""
+    return f"{n / 1000:g}K" if n >= 1000 else str(n)
+
+
+def _log(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+def paper_tables() -> dict[str, Any]:
+    """The paper's reported Tables 1 and 2 (``paper_tables.json``, transcribed from its source)."""
+    text = resources.files("o2o_select.experiments").joinpath("paper_tables.json").read_text()
+    return dict(json.loads(text)["tables"])
+
+
+# -- bank statistics ----------------------------------------------------------------------------
+def _spearman(a: np.ndarray, b: np.ndarray) -> float:
+    from scipy.stats import spearmanr
+
+    if np.ptp(a) == 0 or np.ptp(b) == 0:
+        return float("nan")
+    return float(spearmanr(a, b).statistic)
+
+
+def bank_stats(bank: CurveBank) -> dict[str, Any]:
+    """What makes a bank meaningful: v_B vs random, spread of the true curves, oracle vs Best."""
+    v = bank.values()
+    scale = float(v.max() - bank.random_value) or 1.0
+    tail = v[:, -min(4, v.shape[1]):].mean(axis=1)
+    delta = (tail - v[:, 0]) / scale
+    ope = np.array([c.ope for c in bank.candidates])
+    pick = int(np.argmax(ope))
+    return {
+        "behavior_value": bank.behavior_value,
+        "random_value": bank.random_value,
+        "best_v0": float(v[:, 0].max()),
+        "oracle": float(v.max()),
+        "best_final": float(v[:, -1].max()),
+        "ope_pick_v0": float(v[pick, 0]),
+        "ope_pick_final": float(v[pick, -1]),
+        "improve": int((delta > TREND_BAND).sum()),
+        "stagnate": int((np.abs(delta) <= TREND_BAND).sum()),
+        "collapse": int((delta < -TREND_BAND).sum()),
+        "rank_corr_v0": _spearman(ope, v[:, 0]),
+        "rank_corr_final": _spearman(ope, v[:, -1]),
+        "candidates": bank.n_candidates,
+        "checkpoints": bank.n_checkpoints,
+    }
+
+
+def _f(x: float) -> str:
+    return "–" if x != x else f"{x:.1f}"
+
+
+def stats_table(stats: dict[str, dict[str, Any]]) -> str:
+    """Markdown: one row per bank."""
+    head = ("| bank | v_B | random | Best v_0 | oracle v* | best v_J | OPE pick v_0 → v_J "
+            "| improve / stagnate / collapse | ρ(OPE, v_0) | ρ(OPE, v_J) |\n|" + "---|" * 10)
+    rows = [head]
+    for name, s in stats.items():
+        rows.append(
+            f"| {name} | {_f(s['behavior_value'])} | {_f(s['random_value'])} | {_f(s['best_v0'])} "
+            f"| {_f(s['oracle'])} | {_f(s['best_final'])} | {_f(s['ope_pick_v0'])} → "
+            f"{_f(s['ope_pick_final'])} | {s['improve']} / {s['stagnate']} / {s['collapse']} "
+            f"| {s['rank_corr_v0']:+.2f} | {s['rank_corr_final']:+.2f} |")
+    return "\n".join(rows)
+
+
+# -- replay ---------------------------------------------------------------------------------------
+def replay_records(cfg: ExperimentConfig, root: Path, banks: list[Path],
+                   progress: bool = True) -> list[dict[str, Any]]:
+    """Replay records of every strategy at every budget (cached by banks and ``[replay]``)."""
+    from o2o_select.experiments.replay import ReplaySpec, replay
+    from o2o_select.rl.ope import file_sha256
+    from o2o_select.rl.pool import atomic_write_text
+
+    r = cfg.replay
+    key = slice_key("replay/1", sorted(file_sha256(b) for b in banks), r.budgets, r.seeds, r.strategies)
+    cache = root / "replay" / f"{key[:16]}.json"
+    if cache.is_file():
+        try:
+            doc = json.loads(cache.read_text())
+            if doc.get("key") == key:
+                return list(doc["records"])
+        except (OSError, json.JSONDecodeError, KeyError):
+            pass
+    spec = ReplaySpec(budgets=tuple(r.budgets), seeds=tuple(range(r.seeds)), strategies=tuple(r.strategies))
+    if progress:
+        _log(f"[replay] {len(banks)} banks x {len(r.strategies)} strategies x {len(r.budgets)} budgets "
+             f"x {r.seeds} seeds")
+    recs = replay([str(b) for b in banks], spec)
+    for rec in recs:
+        rec.pop("history", None)  # the page needs scores; histories stay reproducible by replay
+    cache.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(cache, json.dumps({"key": key, "records": recs}) + "\n")
+    return recs
+
+
+# -- comparison with the paper ---------------------------------------------------------------------
+def _cells(records: list[dict[str, Any]], budget: int) -> dict[str, dict[str, tuple[float, float]]]:
+    from o2o_select.experiments.tables import table_rows
+
+    _, rows = table_rows(records, budget)
+    out = {}
+    for row in rows:
+        if row["kind"] == "cell":
+            out[f"{row['env']}:{row['dataset']}"] = row["cells"]
+        elif row["kind"] == "env-average":
+            out[f"{row['env']}:average"] = row["cells"]
+        else:
+            out["overall"] = row["cells"]
+    return out
+
+
+def _winner(cells: dict[str, Any]) -> str:
+    from o2o_select.core.strategies import STRATEGIES
+
+    ok = {s: m[0] for s, m in cells.items() if not STRATEGIES[s].needs_oracle}
+    return max(ok, key=lambda s: ok[s]) if ok else "–"
+
+
+def paper_comparison(records: list[dict[str, Any]], budget: int) -> str:
+    """Markdown: ours vs the paper's numbers, for the rows we have."""
+    from o2o_select.experiments.tables import LABELS
+
+    ours = _cells(records, budget)
+    paper = paper_tables().get(str(budget), {})
+    cols = ("ope", "best", "oe", "ft", "ours")
+    head = ("| row | " + " | ".join(f"{LABELS[c]} (here / paper)" for c in cols)
+            + " | winner here / paper |\n|" + "---|" * (len(cols) + 2))
+    lines = [head]
+    for row, cells in ours.items():
+        p = paper.get(row)
+        parts = []
+        for c in cols:
+            here = f"{cells[c][0]:.1f}" if c in cells else "–"
+            there = f"{p[c][0]:.1f}" if p else "–"
+            parts.append(f"{here} / {there}")
+        name = row if row == "overall" else f"{SHORT.get(row.split(':')[0], row.split(':')[0])} {row.split(':')[1]}"
+        pw = _winner({c: v for c, v in p.items()}) if p else "–"
+        lines.append(f"| {name} | " + " | ".join(parts) + f" | {LABELS.get(_winner(cells), '–')} / "
+                     f"{LABELS.get(pw, '–')} |")
+    return "\n".join(lines)
+
+
+def env_findings(records: list[dict[str, Any]], stats: dict[str, dict[str, Any]],
+                 budgets: tuple[int, ...]) -> str:
+    """Per env: who wins here and in the paper, and the bank facts that explain the difference."""
+    from o2o_select.experiments.tables import LABELS
+
+    paper = paper_tables()
+    by_env: dict[str, list[dict[str, Any]]] = defaultdict(list)
+    for s in stats.values():
+        by_env[s["env"]].append(s)
+    deploy: dict[tuple[str, int], list[int]] = defaultdict(list)
+    for r in records:
+        if r["strategy"] == "ours":
+            deploy[(r["env"], r["budget"])].append(int(r["deployments"]))
+    out = []
+    for env, ss in by_env.items():
+        short = SHORT.get(env, env)
+        wins = []
+        for b in budgets:
+            here = _cells(records, b).get(f"{env}:average", {})
+            there = paper.get(str(b), {}).get(f"{env}:average")
+            w = _winner(here)
+            txt = (f"{kfmt(b)}: {LABELS.get(w, w)} wins here ({here[w][0]:.1f}; Ours "
+                   f"{here['ours'][0]:.1f}, OE {here['oe'][0]:.1f}, FT {here['ft'][0]:.1f})"
+                   if w in here and {"ours", "oe", "ft"} <= set(here) else f"{kfmt(b)}: –")
+            if there:
+                txt += f", {LABELS.get(_winner(there), '–')} in the paper ({there[_winner(there)][0]:.1f})"
+            d = deploy.get((env, b))
+            if d:
+                txt += f"; Ours deploys {np.mean(d):.1f} policies on average"
+            wins.append(txt)
+        imp = sum(s["improve"] for s in ss)
+        col = sum(s["collapse"] for s in ss)
+        tot = sum(s["candidates"] for s in ss)
+        rho = [s["rank_corr_v0"] for s in ss if s["rank_corr_v0"] == s["rank_corr_v0"]]
+        gain = [(s["ope_pick_final"] - s["ope_pick_v0"]) / ((s["oracle"] - s["random_value"]) or 1.0)
+                for s in ss]
+        facts = (f"{imp} of {tot} candidates improve with fine-tuning, {col} collapse; "
+                 f"the OPE pick gains {100 * float(np.mean(gain)):+.0f} points of the normaliser "
+                 f"over J iterations; ρ(OPE, v_0) averages {np.mean(rho):+.2f}" if rho else "")
+        out.append(f"- **{short}** ({len(ss)} banks). " + "; ".join(wins) + ". " + facts + ".")
+    return "\n".join(out)
+
+
+# -- the page --------------------------------------------------------------------------------------
+def write_report(cfg: ExperimentConfig, root: Path, pairs: list[Pair], report: Path,
+                 progress: bool = True) -> Path:
+    """Copy the finished banks into ``report/banks``, replay them, write tables, figures, results.md."""
+    from o2o_select.experiments.pipeline import finished_banks
+    from o2o_select.experiments.tables import format_table
+    from o2o_select.rl.ope import file_sha256
+
+    done = finished_banks(cfg, root, pairs)
+    report.mkdir(parents=True, exist_ok=True)
+    (report / "banks").mkdir(exist_ok=True)
+    (report / "figures").mkdir(exist_ok=True)
+    banks: list[Path] = []
+    stats: dict[str, dict[str, Any]] = {}
+    for p, src in done.items():
+        dst = report / "banks" / f"{p.label}.json.gz"
+        if not dst.is_file() or file_sha256(dst) != file_sha256(src):
+            shutil.copyfile(src, dst)
+        banks.append(dst)
+        bank = load_bank(dst)
+        stats[p.label] = dict(bank_stats(bank), env=p.env)
+        fig = report / "figures" / f"{p.label}.png"
+        if not fig.is_file() or fig.stat().st_mtime < dst.stat().st_mtime:
+            from o2o_select.experiments.plots import plot_bank
+
+            plot_bank(bank, fig)
+    lines = [f"# Results: `{cfg.name}`", "",
+             f"{len(done)} of {len(pairs)} (env, dataset, seed) banks built "
+             f"({cfg.bank.iterations} iterations of {cfg.bank.finetune_steps} fine-tuning transitions, "
+             f"{cfg.bank.eval_episodes} evaluation episodes per checkpoint, "
+             f"{_n_specs(cfg)} candidates).",
+             "Remake: `o2o experiment " + (cfg.source or "CONFIG") + f" --report {report}` "
+             "(builds what is missing; `--report-only` reports on what exists).", ""]
+    if banks:
+        recs = replay_records(cfg, root, banks, progress)
+        for b in cfg.replay.budgets:
+            md = format_table(recs, b, "markdown")
+            (report / f"table-{kfmt(b).lower()}.md").write_text(md + "\n")
+            (report / f"table-{kfmt(b).lower()}.tex").write_text(format_table(recs, b, "latex") + "\n")
+            lines += [f"## Budget {kfmt(b)} ({b // (cfg.bank.finetune_steps + cfg.bank.nominal_eval_steps)} "
+                      f"iterations of fine-tune + evaluate)", "",
+                      f"Normalised scores, mean ± s.d. over {cfg.replay.seeds} replay seeds "
+                      "and the banks of a row (the paper's protocol).", "", md, "",
+                      "Beside the paper's numbers (mean only; the paper's scale is 1M-transition datasets, "
+                      "200K pretraining steps and 10K + 10K per iteration):", "",
+                      paper_comparison(recs, b), ""]
+        lines += ["## Per environment", "", env_findings(recs, stats, cfg.replay.budgets), ""]
+    lines += ["## The banks", "",
+              "Improve / stagnate / collapse: the mean of the last 4 checkpoints against j = 0, "
+              f"beyond ±{TREND_BAND:.0%} of (v* − random). ρ: Spearman rank correlation of the "
+              "OPE estimate with the true value.", "", stats_table(stats) if stats else "(none yet)", "",
+              "Figures (value curves, as in the paper's Figure 2): `figures/`.", ""]
+    page = report / "results.md"
+    page.write_text("\n".join(lines))
+    if progress:
+        _log(f"[report] {page}")
+    return page
+
+
+def _n_specs(cfg: ExperimentConfig) -> int:
+    from o2o_select.experiments.pipeline import _specs
+
+    return len(_specs(cfg))
