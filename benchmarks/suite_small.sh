@@ -17,9 +17,11 @@ CFG=configs/small.toml
 # (every env early), then the second seeds.
 for kind in medium medium-expert medium-replay random; do
   for env in HopperBulletEnv-v0 HalfCheetahBulletEnv-v0 Walker2DBulletEnv-v0 AntBulletEnv-v0; do
-    "$O2O" experiment "$CFG" --out "$RUN" --workers 2 --only "$env:$kind:0" --report "$REPORT"
+    "$O2O" experiment "$CFG" --out "$RUN" --workers 2 --only "$env:$kind:0" --report "$REPORT" \
+      || echo "[suite] $env:$kind:0 failed; going on" >&2
   done
 done
 for env in HopperBulletEnv-v0 HalfCheetahBulletEnv-v0 Walker2DBulletEnv-v0 AntBulletEnv-v0; do
-  "$O2O" experiment "$CFG" --out "$RUN" --workers 2 --only "$env:medium:1" --report "$REPORT"
+  "$O2O" experiment "$CFG" --out "$RUN" --workers 2 --only "$env:medium:1" --report "$REPORT" \
+    || echo "[suite] $env:medium:1 failed; going on" >&2
 done
