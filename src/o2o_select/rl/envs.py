@@ -44,7 +44,7 @@ def _import_bullet() -> None:
         return
     try:
         # pybullet prints its build banner on import; keep stdout clean.
-        with contextlib.redirect_stdout(io.StringIO()):
+        with contextlib.redirect_stdout(io.StringIO()), quiet_c_stdout():
             import pybullet_envs_gymnasium  # noqa: F401
     except ImportError:  # pragma: no cover - optional at import time
         logging.getLogger(__name__).debug("pybullet_envs_gymnasium not installed")
