@@ -21,7 +21,7 @@ import hashlib
 import json
 import math
 import tomllib
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import MISSING, asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -113,11 +113,14 @@ class DatasetConfig:
 class PoolConfig:
     """The paper's 16-candidate grid and its offline stage.
 
-    ``hidden_units`` / ``batch_size`` replace d3rlpy's defaults for every
-    candidate (the grid's "half" batch halves ``batch_size``); ``None`` keeps
-    d3rlpy's defaults, as the paper does.
+    ``algos`` x {default, half} batch x {default, half} learning rates is the
+    grid (the paper's four algorithms by default).  ``hidden_units`` /
+    ``batch_size`` replace d3rlpy's defaults for every candidate (the grid's
+    "half" batch halves ``batch_size``); ``None`` keeps d3rlpy's defaults, as
+    the paper does.
     """
 
+    algos: tuple[str, ...] = ("AWAC", "IQL", "CalQL", "ReBRAC")
     hidden_units: tuple[int, ...] | None = None
     batch_size: int | None = None
     pretrain_steps: int = 200_000
@@ -126,6 +129,11 @@ class PoolConfig:
     ope_key: str = "fqe"
 
     def __post_init__(self) -> None:
+        from o2o_select.rl.pool import PAPER_ALGOS
+
+        for a in self.algos:
+            if a not in PAPER_ALGOS:
+                raise O2OError(f"[pool] algos: unknown algorithm {a!r}; choose from {', '.join(PAPER_ALGOS)}")
         if self.ope_key not in ("fqe", "critic"):
             raise O2OError(f"[pool] ope_key: must be 'fqe' or 'critic', got {self.ope_key!r}")
 
@@ -324,16 +332,32 @@ def slice_key(*parts: Any) -> str:
     return hashlib.sha256(blob.encode()).hexdigest()
 
 
+def settings(section: Any) -> dict[str, Any]:
+    """The fields of a config table that differ from their defaults (what a key hashes).
+
+    Leaving defaults out means a setting added later, whose default keeps the
+    old behaviour, does not invalidate finished stages; changing a default's
+    *value* must bump the stage's version tag in the key instead.
+    """
+    out = {}
+    for f in fields(section):
+        v = getattr(section, f.name)
+        default = f.default_factory() if f.default_factory is not MISSING else f.default
+        if f.default is MISSING and f.default_factory is MISSING or v != default:
+            out[f.name] = v
+    return json.loads(json.dumps(out))
+
+
 def dataset_key(cfg: ExperimentConfig, env: str, seed: int) -> str:
     """Key of the datasets of ``(env, seed)``: every kind comes from one SAC run."""
-    return slice_key("dataset/1", env, int(seed), sorted(cfg.suite.kinds), asdict(cfg.dataset))
+    return slice_key("dataset/1", env, int(seed), sorted(cfg.suite.kinds), settings(cfg.dataset))
 
 
 def offline_key(cfg: ExperimentConfig, env: str, kind: str, seed: int) -> str:
     """Key of a pair's pretrained pool and OPE: the dataset's key plus ``[pool]``."""
-    return slice_key("offline/1", dataset_key(cfg, env, seed), kind, asdict(cfg.pool))
+    return slice_key("offline/1", dataset_key(cfg, env, seed), kind, settings(cfg.pool))
 
 
 def bank_key(cfg: ExperimentConfig, env: str, kind: str, seed: int) -> str:
     """Key of a pair's curve bank: the offline key plus ``[bank]``."""
-    return slice_key("bank/1", offline_key(cfg, env, kind, seed), asdict(cfg.bank))
+    return slice_key("bank/1", offline_key(cfg, env, kind, seed), settings(cfg.bank))

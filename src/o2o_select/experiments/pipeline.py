@@ -120,7 +120,7 @@ def _specs(cfg: ExperimentConfig) -> list[Any]:
         ov["hidden_units"] = list(cfg.pool.hidden_units)
     if cfg.pool.batch_size is not None:
         ov["batch_size"] = cfg.pool.batch_size
-    return default_grid(overrides=ov)
+    return default_grid(cfg.pool.algos, overrides=ov)
 
 
 def _env_facts(envs: list[str], max_episode_steps: int | None) -> dict[str, dict[str, Any]]:
