@@ -282,10 +282,54 @@ def validate_bank(obj: Any, path: str | os.PathLike[str], budget: int | None = N
                 out.append(f"{label} train: train is only allowed for j >= 1")
                 continue
             out.extend(_episode_problems(f"{label} train", train, required=False))
+    out.extend(_probe_problems(path, obj, cands))
     if budget is not None and n_ckpt is not None and _is_pos_int(obj.get("finetune_steps")):
         need = budget // obj["finetune_steps"] + 1
         if n_ckpt < need:
             out.append(f"{path}: budget {budget} needs {need} checkpoints, the bank has {n_ckpt}")
+    return out
+
+
+def _vectors(x: Any, what: str) -> tuple[str | None, int | None]:
+    """A non-empty list of equally long, non-empty lists of finite numbers? (problem, width)."""
+    if not isinstance(x, list) or not x:
+        return f"{what} must be a non-empty list", None
+    width = None
+    for k, v in enumerate(x):
+        if not isinstance(v, list) or not v or not all(_is_number(e) for e in v):
+            return f"{what}[{k}] is not a non-empty list of finite numbers", None
+        if width is None:
+            width = len(v)
+        elif len(v) != width:
+            return f"{what}[{k}] has length {len(v)}, {what}[0] has {width}", None
+    return None, width
+
+
+def _probe_problems(path: str, obj: dict[str, Any], cands: list[Any]) -> list[str]:
+    """The optional ``probe_states`` / ``probe_actions`` rules of the format."""
+    ps = obj.get("probe_states")
+    has_actions = [i for i, c in enumerate(cands) if isinstance(c, dict) and "probe_actions" in c]
+    if ps is None:
+        return [f"{path}: candidate {i}: probe_actions without probe_states" for i in has_actions]
+    bad, _ = _vectors(ps, "probe_states")
+    if bad:
+        return [f"{path}: {bad}"]
+    out = []
+    if len(ps) > 1024:
+        out.append(f"{path}: probe_states has {len(ps)} states, at most 1024")
+    width = None
+    for i in has_actions:
+        a = cands[i]["probe_actions"]
+        bad, w = _vectors(a, "probe_actions")
+        if bad:
+            out.append(f"{path}: candidate {i}: {bad}")
+            continue
+        if len(a) != len(ps):
+            out.append(f"{path}: candidate {i}: {len(a)} probe_actions for {len(ps)} probe_states")
+        if width is None:
+            width = w
+        elif w != width:
+            out.append(f"{path}: candidate {i}: probe_actions of length {w}, others {width}")
     return out
 
 

@@ -1,0 +1,307 @@
+"""``o2o experiment``: typed configs, content keys, markers, and configs/tiny.toml end to end."""
+
+from __future__ import annotations
+
+import gzip
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from o2o_select.cli import main
+from o2o_select.core.errors import O2OError
+from o2o_select.experiments import stages
+from o2o_select.experiments.expconfig import (
+    bank_key,
+    config_from_dict,
+    dataset_key,
+    load_config,
+    offline_key,
+)
+
+ROOT = Path(__file__).resolve().parents[2]
+TINY = ROOT / "configs" / "tiny.toml"
+CHECKER = Path("/work/shared/tools/validate_bank.py")
+O2O = [sys.executable, "-m", "o2o_select.cli"]
+
+
+def _raw() -> dict[str, Any]:
+    import tomllib
+
+    return tomllib.loads(TINY.read_text())
+
+
+def _bad(tmp_path: Path, text: str) -> str:
+    p = tmp_path / "bad.toml"
+    p.write_text(text)
+    with pytest.raises(O2OError) as e:
+        load_config(p)
+    msg = str(e.value)
+    assert "\n" not in msg and msg.startswith(str(p))
+    return msg
+
+
+# -- configs ---------------------------------------------------------------------------------
+def test_shipped_configs_load() -> None:
+    for name in ("tiny", "small", "paper"):
+        cfg = load_config(ROOT / "configs" / f"{name}.toml")
+        assert cfg.name == name
+    small = load_config(ROOT / "configs" / "small.toml")
+    assert len(small.suite.envs) * len(small.suite.kinds) == 16
+    assert len(small.triples()) == 20  # + a second seed for four pairs
+    assert small.bank.iterations == 32
+    # two budgets worth 8 and 16 iterations of fine-tune + evaluate (the paper's ratio)
+    one = small.bank.finetune_steps + small.bank.nominal_eval_steps
+    assert [b // one for b in small.replay.budgets] == [8, 16]
+    paper = load_config(ROOT / "configs" / "paper.toml")
+    assert paper.replay.budgets == (160_000, 320_000) and paper.bank.finetune_steps == 10_000
+    assert paper.pool.pretrain_steps == 200_000 and paper.dataset.n_transitions == 1_000_000
+
+
+@pytest.mark.parametrize(("text", "fragment"), [
+    ('name = "x"\n[suite]\nenvs = ["Pendulum-v1"]\n[bank]\niterationz = 3\n', "[bank] iterationz: unknown key"),
+    ('name = "x"\n[suite]\nenvs = ["Pendulum-v1"]\n[bank]\niterations = -3\n',
+     "[bank] iterations: must be a positive integer, got -3"),
+    ('name = "x"\n[suite]\nenvs = ["Pendulum-v1"]\n[bank]\nexplore_std = "a"\n', "[bank] explore_std: must be a number"),
+    ('name = "x"\n[suite]\nenvs = ["Pendulum-v1"]\nkinds = ["medium", "expertish"]\n', "[suite] kinds: unknown kind 'expertish'"),
+    ('name = "x"\n[suite]\nenvs = ["Pendulum-v1"]\n[replay]\nstrategies = ["ours", "magic"]\n',
+     "[replay] strategies: unknown strategy 'magic'"),
+    ('name = "x"\n[suite]\nenvs = ["Pendulum-v1"]\n[pool]\nalgos = ["SAC"]\n', "[pool] algos: unknown algorithm 'SAC'"),
+    ('name = "x"\n[suite]\nenvs = ["Pendulum-v1"]\n[[suite.extra]]\npairs = ["Hopper:medium"]\nseeds = [1]\n',
+     "[suite.extra] pairs: 'Hopper:medium' is not an ENV:KIND"),
+    ('name = "x"\n[suite]\nenvs = ["Pendulum-v1"]\n[bank]\niterations = 4\nfinetune_steps = 100\n'
+     '[replay]\nbudgets = [200, 800]\n', "[replay] budgets: 800 needs 8 fine-tuning iterations"),
+    ('name = "x"\n[suite]\nenvs = ["Pendulum-v1"]\n[bank]\nfinetune_steps = 100\n[replay]\nbudgets = [150]\n',
+     "cannot pay one iteration"),
+    ('name = "x"\n[sweet]\nenvs = ["Pendulum-v1"]\n', "unknown table or key 'sweet'"),
+    ('name = "x"\n[suite]\nenvs = "Pendulum-v1"\n', "[suite] envs: must be a non-empty list of strings"),
+    ('name = "x"\n[suite\n', "not valid TOML"),
+])
+def test_bad_config_is_one_line_naming_the_key(tmp_path: Path, text: str, fragment: str) -> None:
+    assert fragment in _bad(tmp_path, text)
+
+
+def test_cli_refuses_bad_config_and_env_before_work(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    p = tmp_path / "bad.toml"
+    p.write_text('name = "x"\n[suite]\nenvs = ["NoSuchEnv-v9"]\n[bank]\niterations = 32\n')
+    assert main(["experiment", str(p), "--out", str(tmp_path / "o"), "--plan"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "NoSuchEnv-v9" in err[0]
+    assert main(["experiment", str(tmp_path / "missing.toml")]) == 2
+    assert "cannot read" in capsys.readouterr().err
+    assert main(["experiment", str(TINY), "--only", "Pendulum-v1:expert"]) == 2
+    assert "no such pair" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
+
+
+# -- keys --------------------------------------------------------------------------------------
+def test_keys_follow_the_config_slice_that_determines_each_stage() -> None:
+    cfg = config_from_dict(_raw(), "tiny")
+    env, kind = "Pendulum-v1", "medium"
+    d, o, b = dataset_key(cfg, env, 0), offline_key(cfg, env, kind, 0), bank_key(cfg, env, kind, 0)
+    more_replay = replace(cfg, replay=replace(cfg.replay, seeds=7, strategies=("ours", "oe")))
+    assert (dataset_key(more_replay, env, 0), bank_key(more_replay, env, kind, 0)) == (d, b)
+    ft = replace(cfg, bank=replace(cfg.bank, finetune_steps=40))
+    assert offline_key(ft, env, kind, 0) == o and bank_key(ft, env, kind, 0) != b
+    pool = replace(cfg, pool=replace(cfg.pool, pretrain_steps=70))
+    assert dataset_key(pool, env, 0) == d and offline_key(pool, env, kind, 0) != o
+    ds = replace(cfg, dataset=replace(cfg.dataset, sac_steps=1200))
+    assert dataset_key(ds, env, 0) != d and bank_key(ds, env, kind, 0) != b
+    assert dataset_key(cfg, env, 1) != d and offline_key(cfg, env, "random", 0) != o
+    # A setting left at its default is not part of the key: spelling it out changes nothing.
+    raw = _raw()
+    raw["bank"]["explore_std"] = 0.1
+    assert bank_key(config_from_dict(raw, "tiny"), env, kind, 0) == b
+
+
+def test_marker_detects_truncated_or_edited_output(tmp_path: Path) -> None:
+    (tmp_path / "a.bin").write_bytes(b"x" * 100)
+    stages.write_marker(tmp_path, "k1", ["a.bin"], {"n": 1})
+    assert stages.read_marker(tmp_path, "k1") == {"n": 1}
+    assert stages.read_marker(tmp_path, "k2") is None  # another key proves nothing
+    (tmp_path / "a.bin").write_bytes(b"x" * 50)
+    assert stages.read_marker(tmp_path, "k1") is None
+    stages.marker_path(tmp_path).write_text("{trunc")
+    assert stages.read_marker(tmp_path, "k1") is None
+
+
+# -- end to end -----------------------------------------------------------------------------------
+def _run(args: list[str], timeout: float = 600) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([*O2O, *args], capture_output=True, text=True, timeout=timeout, cwd=ROOT)
+
+
+def _bank_values(folder: Path) -> dict[str, Any]:
+    """Every bank's candidates (names, OPE, episodes, probes) without provenance."""
+    out = {}
+    for p in sorted((folder / "report" / "banks").glob("*.json.gz")):
+        d = json.loads(gzip.decompress(p.read_bytes()))
+        out[p.name] = {"candidates": d["candidates"], "probe_states": d["probe_states"],
+                       "behavior_value": d["behavior_value"], "random_value": d["random_value"]}
+    return out
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
+    """configs/tiny.toml built once, in-process (the reference for the other runs)."""
+    pytest.importorskip("d3rlpy")
+    out = tmp_path_factory.mktemp("tiny") / "exp"
+    r = _run(["experiment", str(TINY), "--out", str(out), "--workers", "1", "-q"])
+    assert r.returncode == 0, r.stderr[-3000:]
+    yield out
+
+
+@pytest.mark.slow
+def test_tiny_experiment_end_to_end(tiny_run: Path) -> None:
+    rep = tiny_run / "report"
+    banks = sorted((rep / "banks").glob("*.json.gz"))
+    assert [b.name for b in banks] == ["Pendulum-v1-medium-s0.json.gz", "Pendulum-v1-random-s0.json.gz"]
+    for budget in ("100", "150"):
+        r = subprocess.run([sys.executable, str(CHECKER), *map(str, banks), "--budget", budget],
+                           capture_output=True, text=True)
+        assert r.returncode == 0, r.stdout + r.stderr
+    d = json.loads(gzip.decompress(banks[0].read_bytes()))
+    assert len(d["candidates"]) == 8 and len(d["probe_states"]) == 16
+    assert all(len(c["checkpoints"]) == 4 and len(c["probe_actions"]) == 16 for c in d["candidates"])
+    assert all("train" in p for c in d["candidates"] for p in c["checkpoints"][1:])
+    assert all(max(p["lengths"]) <= 50 for c in d["candidates"] for p in c["checkpoints"])  # time limit
+    assert d["provenance"]["stage_keys"]["bank"] == bank_key(load_config(TINY), "Pendulum-v1", "medium", 0)
+    page = (rep / "results.md").read_text()
+    assert "## Budget 100" in page and "| Pendulum-v1 | medium |" in page and "## The banks" in page
+    for f in ("table-100.md", "table-150.tex", "figures/Pendulum-v1-medium-s0.png"):
+        assert (rep / f).is_file()
+    # Everything is reused: the plan has nothing to run, and a rerun rebuilds nothing.
+    r = _run(["experiment", str(TINY), "--out", str(tiny_run), "--plan"])
+    assert r.returncode == 0, r.stderr
+    total = [ln for ln in r.stdout.splitlines() if ln.startswith("total")][0].split()
+    assert total[2] == "0", r.stdout
+
+
+@pytest.mark.slow
+def test_new_replay_setting_reruns_only_replay_and_corrupt_bank_is_rebuilt(tiny_run: Path, tmp_path: Path) -> None:
+    raw = TINY.read_text().replace("seeds = 2\n", "seeds = 3\n")
+    cfg = tmp_path / "tiny.toml"
+    cfg.write_text(raw)
+    before = {p: p.stat().st_mtime_ns for p in (tiny_run / "banks").rglob("bank.json.gz")}
+    r = _run(["experiment", str(cfg), "--out", str(tiny_run), "--report", str(tmp_path / "rep"), "-q"])
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert {p: p.stat().st_mtime_ns for p in before} == before
+    assert "over 3 replay seeds" in (tmp_path / "rep" / "results.md").read_text()
+    # Truncate one bank: its marker no longer proves it, only the assembly reruns.
+    bank = next(iter(before))
+    good = bank.read_bytes()
+    bank.write_bytes(good[: len(good) // 2])
+    r = _run(["experiment", str(cfg), "--out", str(tiny_run), "--plan"])
+    plan = {ln.split()[0]: ln.split() for ln in r.stdout.splitlines()[2:]}
+    assert plan["assemble"][2] == "1" and plan["sweep"][2] == "0" and plan["pretrain"][2] == "0", r.stdout
+    r = _run(["experiment", str(cfg), "--out", str(tiny_run), "--report", str(tmp_path / "rep"), "-q"])
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert json.loads(gzip.decompress(bank.read_bytes()))["candidates"] == json.loads(gzip.decompress(good))["candidates"]
+
+
+@pytest.mark.slow
+def test_killed_experiment_resumes_to_the_same_banks(tiny_run: Path, tmp_path: Path) -> None:
+    out = tmp_path / "exp"
+    proc = subprocess.Popen([*O2O, "experiment", str(TINY), "--out", str(out), "--workers", "1", "-q"],
+                            cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 300
+    # Kill once the sweep has recorded some checkpoints (mid-stage), not at a stage boundary.
+    while time.monotonic() < deadline and proc.poll() is None:
+        if len(list(out.glob("banks/*/records/*.json"))) >= 3:
+            break
+        time.sleep(0.2)
+    assert proc.poll() is None, "the run ended before it could be killed"
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert not list(out.glob("banks/*/bank.json.gz"))
+    r = _run(["experiment", str(TINY), "--out", str(out), "--workers", "1", "-q"])
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert _bank_values(out) == _bank_values(tiny_run)
+
+
+# -- two-node Ray -------------------------------------------------------------------------------
+def _procs() -> dict[int, tuple[int, str]]:
+    """pid -> (parent pid, command line) of every process (Linux /proc)."""
+    out = {}
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            cmd = (d / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+            ppid = int((d / "stat").read_text().rsplit(")", 1)[1].split()[1])
+        except (OSError, ValueError, IndexError):
+            continue
+        out[int(d.name)] = (ppid, cmd)
+    return out
+
+
+def _tree(roots: set[int]) -> set[int]:
+    procs = _procs()
+    found = set(r for r in roots if r in procs)
+    grew = True
+    while grew:
+        kids = {p for p, (pp, _) in procs.items() if pp in found} - found
+        found |= kids
+        grew = bool(kids)
+    return found
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@pytest.mark.slow
+def test_two_node_ray_cluster_survives_a_lost_node(tiny_run: Path, tmp_path: Path) -> None:
+    pytest.importorskip("ray")
+    ray_bin = str(Path(sys.executable).with_name("ray"))
+    temp = Path("/tmp") / f"o2o-ray-{os.getpid()}"  # short: Ray's socket paths have a length limit
+    port = _free_port()
+    env = dict(os.environ, RAY_USAGE_STATS_ENABLED="0")
+    ours: set[int] = set()
+
+    def start(args: list[str]) -> set[int]:
+        before = set(_procs())
+        subprocess.run([ray_bin, "start", *args, "--num-cpus", "1", "--disable-usage-stats"],
+                       check=True, capture_output=True, timeout=120, env=env)
+        return {p for p, (_, cmd) in _procs().items() if p not in before and str(temp) in cmd}
+
+    try:
+        ours |= start(["--head", "--node-ip-address", "127.0.0.1", "--port", str(port),
+                       "--temp-dir", str(temp), "--include-dashboard", "false"])
+        second = start(["--address", f"127.0.0.1:{port}", "--node-ip-address", "127.0.0.1"])
+        ours |= second
+        raylet = [p for p in second if "raylet" in _procs().get(p, (0, ""))[1].split(" ")[0]]
+        assert len(raylet) == 1, second
+        out = tmp_path / "exp"
+        proc = subprocess.Popen([*O2O, "experiment", str(TINY), "--out", str(out),
+                                 "--ray-address", f"127.0.0.1:{port}", "-q"],
+                                cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        deadline = time.monotonic() + 300
+        while time.monotonic() < deadline and proc.poll() is None:
+            if len(list(out.glob("offline/*/candidates/*/.pretrain.done.json"))) >= 4:
+                break
+            time.sleep(0.2)
+        assert proc.poll() is None, "the run ended before the node could be killed"
+        ours |= _tree(set(raylet))
+        os.kill(raylet[0], signal.SIGKILL)  # the second node is gone, with its workers
+        _, err = proc.communicate(timeout=900)
+        assert proc.returncode == 0, err[-3000:]
+        assert _bank_values(out) == _bank_values(tiny_run)
+    finally:
+        # Stop exactly what we started (`ray stop` would end every Ray on the machine).
+        for p in _tree(ours | {p for p, (_, cmd) in _procs().items() if str(temp) in cmd}):
+            try:
+                os.kill(p, signal.SIGKILL)
+            except (ProcessLookupError, PermissionError):
+                pass
