@@ -7,9 +7,9 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from tests.core.test_bank import dump, load_checker, make_dict
 
 from o2o_select.core.bank import bank_from_dict, bank_to_dict, validate_bank
-from tests.core.test_bank import dump, load_checker, make_dict
 
 
 def with_probes() -> dict[str, Any]:
