@@ -10,7 +10,7 @@ from o2o_select.core.bank import BankArena, BankCandidate, BankCheckpoint, Curve
 from o2o_select.core.errors import BudgetError
 from o2o_select.core.forecast import Forecaster
 from o2o_select.core.ledger import BudgetLedger
-from o2o_select.core.strategies import STRATEGIES, OursConfig, make_strategy, run_strategy
+from o2o_select.core.strategies import STRATEGIES, OursConfig, make_strategy, minimum_budget, run_strategy
 
 
 @st.composite
@@ -50,8 +50,8 @@ def test_budget_never_exceeded(bb, name):
         try:
             res = run_strategy(make_strategy(name, **kw), arena, seed)
         except BudgetError:
-            # OE refuses a budget it cannot split; nothing may have been spent.
-            assert name == "oe" and budget < len(bank.candidates)
+            # Only a budget below the strategy's declared minimum is refused, before spending.
+            assert budget < minimum_budget(name, bank.finetune_steps, bank.eval_steps, len(bank.candidates))
             assert arena.ledger.spent == 0
             return
     assert res.spent == arena.ledger.spent <= budget

@@ -46,10 +46,17 @@ class ReplaySpec:
     #: extra numeric field such as ``fqe`` or ``critic`` (banks built by
     #: ``o2o bank build`` store both).
     ope_field: str = "ope"
+    #: Named variants: label -> (registry name, config), usable in ``strategies``
+    #: (e.g. ``"halving/s4": ("halving", HalvingConfig(shortlist=4))``).
+    variants: dict[str, tuple[str, Any]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
+        for label, (name, _) in self.variants.items():
+            if name not in STRATEGIES:
+                raise O2OError(f"variant {label!r}: unknown strategy {name!r}; "
+                               f"choose from {', '.join(STRATEGIES)}")
         for s in self.strategies:
-            if s not in STRATEGIES:
+            if s not in STRATEGIES and s not in self.variants:
                 raise O2OError(
                     f"unknown strategy {s!r}; choose from {', '.join(STRATEGIES)}"
                 )
@@ -71,10 +78,16 @@ def replay_seed(seed: int, bank_name: str, stream: int = 0) -> np.random.Generat
     return np.random.default_rng([int(seed), zlib.crc32(bank_name.encode()), stream])
 
 
-def check_bank_for(bank: CurveBank, budget: int, strategies: Sequence[str]) -> None:
+def check_bank_for(bank: CurveBank, budget: int, strategies: Sequence[str],
+                   variants: dict[str, tuple[str, Any]] | None = None) -> None:
     """Refuse a (bank, budget) pair that the format or a strategy cannot use."""
     where = bank.path or bank.env
     bank.check_budget(budget)
+    for s in strategies:
+        name = (variants or {}).get(s, (s, None))[0]
+        need = STRATEGIES[name].minimum_budget(bank.finetune_steps, bank.eval_steps, len(bank.candidates))
+        if budget < need:
+            raise BudgetError(f"{where}: strategy {s!r} needs a budget of at least {need}, got {budget}")
     if "ours" in strategies and budget < bank.finetune_steps + bank.eval_steps:
         raise BudgetError(
             f"{where}: budget {budget} is smaller than one iteration "
@@ -91,8 +104,11 @@ def check_bank_for(bank: CurveBank, budget: int, strategies: Sequence[str]) -> N
         )
 
 
-def _strategy(name: str, spec: ReplaySpec) -> Strategy:
-    return make_strategy(name, config=spec.ours) if name.startswith("ours") else make_strategy(name)
+def _strategy(label: str, spec: ReplaySpec) -> Strategy:
+    if label in spec.variants:
+        name, config = spec.variants[label]
+        return make_strategy(name, config=config)
+    return make_strategy(label, config=spec.ours) if label.startswith("ours") else make_strategy(label)
 
 
 def rank_by(bank: CurveBank, field_name: str) -> CurveBank:
@@ -118,7 +134,7 @@ def replay_bank(bank: CurveBank, spec: ReplaySpec) -> list[dict[str, Any]]:
     bank = rank_by(bank, spec.ope_field)
     records = []
     for budget in spec.budgets:
-        check_bank_for(bank, budget, spec.strategies)
+        check_bank_for(bank, budget, spec.strategies, spec.variants)
         oracle = bank.oracle_value(budget)
         for strat in spec.strategies:
             for seed in spec.seeds:
@@ -172,7 +188,7 @@ def replay(
     for p in paths:
         bank = rank_by(load_bank(p), spec.ope_field)
         for b in spec.budgets:
-            check_bank_for(bank, b, spec.strategies)
+            check_bank_for(bank, b, spec.strategies, spec.variants)
     workers = workers or min(len(paths), os.cpu_count() or 1)
     out: list[dict[str, Any]] = []
     if workers <= 1 or len(paths) == 1:

@@ -147,7 +147,7 @@ def _cells(records: list[dict[str, Any]], budget: int) -> dict[str, dict[str, tu
 def _winner(cells: dict[str, Any]) -> str:
     from o2o_select.core.strategies import STRATEGIES
 
-    ok = {s: m[0] for s, m in cells.items() if not STRATEGIES[s].needs_oracle}
+    ok = {s: m[0] for s, m in cells.items() if not (s in STRATEGIES and STRATEGIES[s].needs_oracle)}
     return max(ok, key=lambda s: ok[s]) if ok else "–"
 
 

@@ -21,7 +21,8 @@ from o2o_select.core.strategies import PAPER_ORDER, STRATEGIES
 #: The paper's dataset order; other datasets follow alphabetically.
 DATASET_ORDER = ("random", "medium-replay", "medium", "medium-expert", "expert")
 
-LABELS = {"ope": "OPE", "best": "Best", "oe": "OE", "ft": "FT", "ours": "Ours",
+LABELS = {"ope": "OPE", "best": "Best", "oe": "OE", "ft": "FT", "ours": "Ours", "etc": "ETC",
+          "halving": "SH", "rucbe": "R-UCBE", "recommended": "Rec.",
           "ours-explore": "Ours-X"}
 
 

@@ -18,28 +18,56 @@ from o2o_select.core.strategies.base import (
     problem_for,
     run_strategy,
 )
+from o2o_select.core.strategies.adaptive import (
+    RUCBE,
+    ETCConfig,
+    ExploreThenCommit,
+    HalvingConfig,
+    RUCBEConfig,
+    SuccessiveHalving,
+)
 from o2o_select.core.strategies.baselines import FT, OE, OPE, Best
 from o2o_select.core.strategies.ours import Ours, OursConfig, OursExplore, queue_key
+from o2o_select.core.strategies.recommended import RECOMMENDED, RECOMMENDED_CONFIG
 
 #: Registry: name -> class.  ``best`` needs an oracle (curve banks only).
-STRATEGIES: dict[str, type[Strategy]] = {c.name: c for c in (OPE, Best, OE, FT, Ours, OursExplore)}
+STRATEGIES: dict[str, type[Strategy]] = {
+    c.name: c for c in (OPE, Best, OE, FT, Ours, OursExplore, ExploreThenCommit, SuccessiveHalving, RUCBE)
+}
+#: ``recommended`` always names the strategy (and settings) the evidence favours;
+#: scripts that use it keep working when a better one replaces it.
+STRATEGIES["recommended"] = STRATEGIES[RECOMMENDED]
 #: The paper's column order.
 PAPER_ORDER = ("ope", "best", "oe", "ft", "ours")
 
 
 def make_strategy(name: str, **kwargs: Any) -> Strategy:
-    """Instantiate a strategy by registry name (``ours`` takes ``config=OursConfig(...)``)."""
+    """Instantiate a strategy by registry name (``ours`` takes ``config=OursConfig(...)``).
+
+    ``recommended`` builds :data:`RECOMMENDED` with :data:`RECOMMENDED_CONFIG`
+    unless a ``config`` is given.
+    """
     try:
         cls = STRATEGIES[name.lower()]
     except KeyError:
         raise O2OError(
             f"unknown strategy {name!r}; choose from {', '.join(STRATEGIES)}"
         ) from None
+    if name.lower() == "recommended" and "config" not in kwargs:
+        kwargs["config"] = RECOMMENDED_CONFIG
     return cls(**kwargs)
 
 
+def minimum_budget(name: str, finetune_steps: int, eval_steps: int, n_candidates: int) -> int:
+    """The smallest budget strategy ``name`` can use."""
+    make_strategy(name)  # unknown names fail here
+    return STRATEGIES[name.lower()].minimum_budget(finetune_steps, eval_steps, n_candidates)
+
+
 __all__ = [
-    "FT", "OE", "OPE", "STRATEGIES", "PAPER_ORDER", "Action", "Best", "Evaluate",
+    "FT", "OE", "OPE", "RECOMMENDED", "RECOMMENDED_CONFIG", "RUCBE", "STRATEGIES", "PAPER_ORDER", "Action",
+    "Best", "ETCConfig", "Evaluate", "ExploreThenCommit", "HalvingConfig", "RUCBEConfig", "SuccessiveHalving",
+    "minimum_budget",
     "FineTune", "FineTuned", "Ours", "OursConfig", "OursExplore", "Outcome", "Problem",
     "SelectionResult", "Strategy", "deployments", "make_strategy", "problem_for", "queue_key", "run_strategy",
 ]

@@ -133,6 +133,11 @@ class Strategy(ABC):
     def tell(self, action: Action, outcome: Outcome) -> None:  # noqa: B027 - optional hook
         """Receive the outcome of the last action."""
 
+    @classmethod
+    def minimum_budget(cls, finetune_steps: int, eval_steps: int, n_candidates: int) -> int:
+        """The smallest budget this strategy can use (0: any budget, even none)."""
+        return 0
+
     @abstractmethod
     def recommend(self) -> tuple[int, int, float | None]:
         """``(candidate, checkpoint, estimate)`` of the policy to deploy."""

@@ -54,6 +54,10 @@ class OE(Strategy):
 
     name: ClassVar[str] = "oe"
 
+    @classmethod
+    def minimum_budget(cls, finetune_steps: int, eval_steps: int, n_candidates: int) -> int:
+        return n_candidates
+
     def _start(self) -> None:
         self.per_candidate = self.p.budget // self.p.n_candidates
         if self.per_candidate < 1:
@@ -100,6 +104,10 @@ class FT(Strategy):
     """Fine-tune the OPE pick with the whole budget; deploy its last checkpoint."""
 
     name: ClassVar[str] = "ft"
+
+    @classmethod
+    def minimum_budget(cls, finetune_steps: int, eval_steps: int, n_candidates: int) -> int:
+        return finetune_steps
 
     def _start(self) -> None:
         self.candidate = self.ope_order()[0]

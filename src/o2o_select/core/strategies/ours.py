@@ -72,6 +72,10 @@ class Ours(Strategy):
         super().__init__()
         self.config = config or OursConfig()
 
+    @classmethod
+    def minimum_budget(cls, finetune_steps: int, eval_steps: int, n_candidates: int) -> int:
+        return finetune_steps + eval_steps
+
     def _start(self) -> None:
         p = self.p
         self.monitor = self.config.monitor
@@ -187,6 +191,10 @@ class OursExplore(Ours):
     """
 
     name: ClassVar[str] = "ours-explore"
+
+    @classmethod
+    def minimum_budget(cls, finetune_steps: int, eval_steps: int, n_candidates: int) -> int:
+        return finetune_steps
 
     def __init__(self, config: OursConfig | None = None) -> None:
         base = config or OursConfig()

@@ -1,0 +1,124 @@
+"""Which strategy wins on real banks, with settings chosen by leave-one-env-out cross-validation.
+
+    python benchmarks/strategy_cv.py BANK... [--seeds 10] [--out benchmarks/results/strategy-cv]
+
+Each bank is replayed at the paper's two budget ratios: J/2 and J fine-tuning
+iterations' worth (8 and 16 iterations of fine-tune + evaluate when both cost
+the same), with ``--seeds`` replay seeds.  Every variant of every family in
+``o2o_select.experiments.strategy_cv.GRIDS`` is replayed; a family's score on
+an env uses the setting chosen on the other envs' banks (``auto`` chooses the
+family too).  Writes ``cv.md`` and ``cv.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+from o2o_select.core.bank import load_bank
+from o2o_select.experiments.replay import ReplaySpec, replay
+from o2o_select.experiments.strategy_cv import FIXED, GRIDS, config_of, fit_all, leave_one_env_out, variants
+
+COLUMNS = ("oe", "ft", "ours", "ours-explore", "etc", "halving", "rucbe", "auto")
+LABEL = {"oe": "OE", "ft": "FT", "ours": "Ours", "ours-explore": "Ours-X", "etc": "ETC (CV)",
+         "halving": "SH (CV)", "rucbe": "R-UCBE (CV)", "auto": "auto (CV)"}
+
+
+def budgets_of(path: str) -> tuple[int, int]:
+    b = load_bank(path)
+    j = b.n_checkpoints - 1
+    return (j // 2) * b.finetune_steps, j * b.finetune_steps
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("banks", nargs="+")
+    ap.add_argument("--seeds", type=int, default=10)
+    ap.add_argument("--out", default="benchmarks/results/strategy-cv")
+    a = ap.parse_args()
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    groups: dict[tuple[int, int], list[str]] = defaultdict(list)
+    for p in a.banks:
+        groups[budgets_of(p)].append(p)
+    var = variants()
+    labels = (*FIXED, *var)
+    t0 = time.perf_counter()
+    records = []
+    for budgets, paths in groups.items():
+        spec = ReplaySpec(budgets=budgets, seeds=tuple(range(a.seeds)), strategies=labels, variants=var)
+        for r in replay(paths, spec):
+            r.pop("history", None)
+            r["tier"] = "low" if r["budget"] == budgets[0] else "high"
+            records.append(r)
+    wall = time.perf_counter() - t0
+    bank_env = {r["bank"]: r["env"] for r in records}
+    per_tier = {}
+    for tier in ("low", "high", "both"):
+        recs = [r for r in records if tier == "both" or r["tier"] == tier]
+        acc: dict[str, dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
+        for r in recs:
+            acc[r["strategy"]][r["bank"]].append(float(r["score"]))
+        per_tier[tier] = {s: {b: float(np.mean(v)) for b, v in by.items()} for s, by in acc.items()}
+    # Settings are chosen on both budgets together (one setting per strategy), scored per tier.
+    cv = leave_one_env_out(per_tier["both"], bank_env)
+    banks = sorted(bank_env)
+    envs = sorted(set(bank_env.values()))
+
+    def cell(col: str, tier: str, bank: str) -> float:
+        if col in FIXED:
+            return per_tier[tier][col][bank]
+        return per_tier[tier][cv[col]["chosen"][bank_env[bank]]][bank]
+
+    lines = [f"# Strategies on real banks, settings by leave-one-env-out CV ({len(banks)} banks, "
+             f"{len(envs)} envs, {a.seeds} replay seeds)", "",
+             f"`python benchmarks/strategy_cv.py {' '.join(a.banks)} --seeds {a.seeds}` "
+             f"({len(records)} replays in {wall:.0f} s).", "",
+             "Cells: normalised score, mean over replay seeds. A CV column's setting for a bank "
+             "was chosen on the banks of the *other* envs (both budgets), never on the bank's own env.", ""]
+    summary = {}
+    for tier, name in (("low", "low budget (J/2 fine-tuning iterations' worth)"),
+                       ("high", "high budget (J)")):
+        lines += [f"## {name}", "", "| bank | " + " | ".join(LABEL[c] for c in COLUMNS) + " |",
+                  "|---|" + "---|" * len(COLUMNS)]
+        for b in banks:
+            lines.append(f"| {b} | " + " | ".join(f"{cell(c, tier, b):.1f}" for c in COLUMNS) + " |")
+        means = {c: float(np.mean([cell(c, tier, b) for b in banks])) for c in COLUMNS}
+        lines.append("| **mean** | " + " | ".join(f"**{means[c]:.1f}**" for c in COLUMNS) + " |")
+        summary[tier] = means
+        lines.append("")
+    lines += ["## Settings chosen", "", "| family | held-out env | chosen setting |", "|---|---|---|"]
+    for fam in (*GRIDS, "auto"):
+        for e in envs:
+            lines.append(f"| {fam} | {e} | `{cv[fam]['chosen'][e]}` |")
+    fits = {fam: fit_all(per_tier["both"], bank_env, fam) for fam in (*GRIDS, "auto")}
+    lines += ["", "Fitted on every bank (what `recommended` uses; in-sample, not the headline):", ""]
+    for fam, lab in fits.items():
+        ins = float(np.mean([per_tier["both"][lab][b] for b in banks]))
+        lines.append(f"- {fam}: `{lab}` (in-sample mean {ins:.1f})")
+    best_base = {t: max(summary[t][c] for c in ("oe", "ft", "ours")) for t in ("low", "high")}
+    lines += ["", "## Against the target", ""]
+    for fam in (*GRIDS, "auto"):
+        gaps = [summary[t][fam] - best_base[t] for t in ("low", "high")]
+        worst = min(cell(fam, t, b) - max(cell("oe", t, b), cell("ft", t, b)) for t in ("low", "high") for b in banks)
+        lines.append(f"- {fam}: {gaps[0]:+.1f} / {gaps[1]:+.1f} points over the best of OE, FT, Ours "
+                     f"(low / high; target +10); worst bank {worst:+.1f} against the better of OE and FT "
+                     "(target > -5)")
+    (out / "cv.md").write_text("\n".join(lines) + "\n")
+    (out / "cv.json").write_text(json.dumps({
+        "banks": banks, "envs": envs, "seeds": a.seeds, "summary": summary, "cv": cv,
+        "fitted": {f: {"label": lab, "strategy": config_of(lab)[0], "config": config_of(lab)[1]}
+                   for f, lab in fits.items()},
+        "scores": per_tier}, indent=1) + "\n")
+    print("\n".join(lines))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
