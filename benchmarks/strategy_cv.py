@@ -23,7 +23,14 @@ import numpy as np
 
 from o2o_select.core.bank import load_bank
 from o2o_select.experiments.replay import ReplaySpec, replay
-from o2o_select.experiments.strategy_cv import FIXED, GRIDS, config_of, fit_all, leave_one_env_out, variants
+from o2o_select.experiments.strategy_cv import (
+    FIXED,
+    GRIDS,
+    config_of,
+    fit_all,
+    leave_one_env_out,
+    variants,
+)
 
 COLUMNS = ("oe", "ft", "ours", "ours-explore", "etc", "halving", "rucbe", "auto")
 LABEL = {"oe": "OE", "ft": "FT", "ours": "Ours", "ours-explore": "Ours-X", "etc": "ETC (CV)",

@@ -10,7 +10,13 @@ from o2o_select.core.bank import BankArena, BankCandidate, BankCheckpoint, Curve
 from o2o_select.core.errors import BudgetError
 from o2o_select.core.forecast import Forecaster
 from o2o_select.core.ledger import BudgetLedger
-from o2o_select.core.strategies import STRATEGIES, OursConfig, make_strategy, minimum_budget, run_strategy
+from o2o_select.core.strategies import (
+    STRATEGIES,
+    OursConfig,
+    make_strategy,
+    minimum_budget,
+    run_strategy,
+)
 
 
 @st.composite

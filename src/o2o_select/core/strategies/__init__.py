@@ -5,6 +5,14 @@ from __future__ import annotations
 from typing import Any
 
 from o2o_select.core.errors import O2OError
+from o2o_select.core.strategies.adaptive import (
+    RUCBE,
+    ETCConfig,
+    ExploreThenCommit,
+    HalvingConfig,
+    RUCBEConfig,
+    SuccessiveHalving,
+)
 from o2o_select.core.strategies.base import (
     Action,
     Evaluate,
@@ -17,14 +25,6 @@ from o2o_select.core.strategies.base import (
     deployments,
     problem_for,
     run_strategy,
-)
-from o2o_select.core.strategies.adaptive import (
-    RUCBE,
-    ETCConfig,
-    ExploreThenCommit,
-    HalvingConfig,
-    RUCBEConfig,
-    SuccessiveHalving,
 )
 from o2o_select.core.strategies.baselines import FT, OE, OPE, Best
 from o2o_select.core.strategies.ours import Ours, OursConfig, OursExplore, queue_key
