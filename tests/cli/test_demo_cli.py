@@ -13,7 +13,7 @@ from o2o_select.experiments.offline import OfflineConfig
 def test_demo_config_is_the_paper_grid_at_small_scale():
     cfg = run_cli.demo_config()
     assert cfg.offline.pool is None  # the 16-candidate grid
-    assert cfg.online.strategies == ("ours", "oe", "ft")
+    assert cfg.online.strategies == ("recommended", "ours", "oe", "ft")
     assert cfg.online.pseudo_observations == 5 and cfg.online.simulations == 100
     assert cfg.online.budget // (cfg.online.finetune_steps + cfg.online.eval_steps) >= 8
 
@@ -25,7 +25,8 @@ def test_demo_end_to_end_tiny(tmp_path, monkeypatch, capsys):
     tiny = RunConfig(
         OfflineConfig(env="Pendulum-v1", dataset="random", dataset_size=800, pool=str(pool),
                       pretrain_steps=20, ope_steps=20, fqe_hidden=(16, 16)),
-        OnlineConfig(budget=800, strategies=("ours", "oe", "ft"), finetune_steps=200, eval_steps=200),
+        OnlineConfig(budget=800, strategies=("recommended", "ours", "oe", "ft"), finetune_steps=200,
+                     eval_steps=200),
     )
     monkeypatch.setattr(run_cli, "demo_config", lambda: tiny)
     monkeypatch.setattr(run_cli, "DEMO_VERIFY_EPISODES", 2)
@@ -34,8 +35,10 @@ def test_demo_end_to_end_tiny(tmp_path, monkeypatch, capsys):
     text = capsys.readouterr().out
     assert "independent check" in text and "demo wall time" in text
     rep = json.loads((out / "report.json").read_text())
-    assert {k: v["episodes"] for k, v in rep["independent_check"].items()} == {"ours": 2, "oe": 2, "ft": 2}
-    assert set(rep["strategies"]) == {"ours", "oe", "ft"}
+    assert {k: v["episodes"] for k, v in rep["independent_check"].items()} == {
+        "recommended": 2, "ours": 2, "oe": 2, "ft": 2}
+    assert set(rep["strategies"]) == {"recommended", "ours", "oe", "ft"}
+    assert rep["strategy"] == "recommended" and rep["spent"] <= 800
     # a demo folder resumes like any run
     assert main(["run", "--resume", str(out)]) == 0
     # and its policy evaluates independently

@@ -34,7 +34,7 @@ def demo_config() -> Any:
     off = OfflineConfig(env="Pendulum-v1", dataset="medium", dataset_size=10_000, sac_steps=6_000,
                         sac_hidden=(64, 64), hidden_units=(64, 64), batch_size=64,
                         pretrain_steps=1_500, ope_steps=1_000, fqe_hidden=(64, 64))
-    on = OnlineConfig(budget=16_000, strategies=("ours", "oe", "ft"), finetune_steps=1_000,
+    on = OnlineConfig(budget=16_000, strategies=("recommended", "ours", "oe", "ft"), finetune_steps=1_000,
                       eval_steps=1_000)
     return RunConfig(off, on)
 
@@ -53,7 +53,7 @@ def _ints(text: str | None, what: str) -> tuple[int, ...] | None:
 
 def _strategies(values: list[str] | None) -> tuple[str, ...]:
     out: list[str] = []
-    for v in values or ["ours"]:
+    for v in values or ["recommended"]:
         out.extend(t.strip().lower() for t in v.split(",") if t.strip())
     return tuple(dict.fromkeys(out))
 
@@ -87,7 +87,7 @@ def run_cmd(
     env: Annotated[str | None, typer.Option("--env", help="Gymnasium env id (e.g. HopperBulletEnv-v0).")] = None,
     dataset: Annotated[str | None, typer.Option("--dataset", help="Dataset file, or a kind to make: random, medium, medium-replay, medium-expert, expert.")] = None,
     budget: Annotated[int | None, typer.Option("--budget", help="Online interaction budget N (transitions).")] = None,
-    strategy: Annotated[list[str] | None, typer.Option("--strategy", help="ours, ours-explore, oe, ft or ope; repeat or comma-separate for several (the first is the main one).")] = None,
+    strategy: Annotated[list[str] | None, typer.Option("--strategy", help="recommended (default), ours, ours-explore, etc, halving, rucbe, oe, ft or ope; repeat or comma-separate for several (the first is the main one).")] = None,
     pool: Annotated[str | None, typer.Option("--pool", help="Pool file (JSON/TOML); default: the paper's 16-candidate grid.")] = None,
     out: Annotated[Path | None, typer.Option("--out", help="Run folder (default runs/<env>-<dataset>-<time>).")] = None,
     resume: Annotated[Path | None, typer.Option("--resume", help="Continue the run in this folder.")] = None,

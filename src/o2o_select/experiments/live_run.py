@@ -45,6 +45,7 @@ from o2o_select.core.strategies import (
     SelectionResult,
     deployments,
     make_strategy,
+    minimum_budget,
     run_strategy,
 )
 from o2o_select.experiments.offline import (
@@ -64,7 +65,7 @@ class OnlineConfig:
     """The online stage: budget, costs and Algorithm 1's constants (paper defaults)."""
 
     budget: int
-    strategies: tuple[str, ...] = ("ours",)
+    strategies: tuple[str, ...] = ("recommended",)
     finetune_steps: int = 10_000
     eval_steps: int = 10_000
     pseudo_observations: int = 5
@@ -104,6 +105,10 @@ class OnlineConfig:
                               f"({self.finetune_steps} transitions)")
         if "oe" in self.strategies and self.budget < n_candidates:
             raise BudgetError(f"budget {self.budget} cannot be split over {n_candidates} candidates")
+        for s in self.strategies:
+            need = minimum_budget(s, self.finetune_steps, self.eval_steps, n_candidates)
+            if self.budget < need:
+                raise BudgetError(f"strategy {s!r} needs a budget of at least {need}, got {self.budget}")
 
 
 @dataclass(frozen=True)
