@@ -32,9 +32,8 @@ from o2o_select.experiments.strategy_cv import (
     variants,
 )
 
-COLUMNS = ("oe", "ft", "ours", "ours-explore", "etc", "halving", "rucbe", "auto")
 LABEL = {"oe": "OE", "ft": "FT", "ours": "Ours", "ours-explore": "Ours-X", "etc": "ETC (CV)",
-         "halving": "SH (CV)", "rucbe": "R-UCBE (CV)", "auto": "auto (CV)"}
+         "halving": "SH (CV)", "rucbe": "R-UCBE (CV)", "aops": "A-OPS (CV)", "auto": "auto (CV)"}
 
 
 def budgets_of(path: str) -> tuple[int, int]:
@@ -54,7 +53,9 @@ def main() -> int:
     groups: dict[tuple[int, int], list[str]] = defaultdict(list)
     for p in a.banks:
         groups[budgets_of(p)].append(p)
-    var = variants()
+    probes = all("probe_actions" in c.extra for p in a.banks for c in load_bank(p).candidates)
+    fams = [f for f in GRIDS if probes or f != "aops"]
+    var = variants(fams)
     labels = (*FIXED, *var)
     t0 = time.perf_counter()
     records = []
@@ -75,6 +76,7 @@ def main() -> int:
         per_tier[tier] = {s: {b: float(np.mean(v)) for b, v in by.items()} for s, by in acc.items()}
     # Settings are chosen on both budgets together (one setting per strategy), scored per tier.
     cv = leave_one_env_out(per_tier["both"], bank_env)
+    COLUMNS = ("oe", "ft", "ours", "ours-explore", *fams, "auto")
     banks = sorted(bank_env)
     envs = sorted(set(bank_env.values()))
 
@@ -101,17 +103,19 @@ def main() -> int:
         summary[tier] = means
         lines.append("")
     lines += ["## Settings chosen", "", "| family | held-out env | chosen setting |", "|---|---|---|"]
-    for fam in (*GRIDS, "auto"):
+    for fam in (*fams, "auto"):
         for e in envs:
             lines.append(f"| {fam} | {e} | `{cv[fam]['chosen'][e]}` |")
-    fits = {fam: fit_all(per_tier["both"], bank_env, fam) for fam in (*GRIDS, "auto")}
+    fits = {fam: fit_all(per_tier["both"], bank_env, fam) for fam in (*fams, "auto")}
     lines += ["", "Fitted on every bank (what `recommended` uses; in-sample, not the headline):", ""]
     for fam, lab in fits.items():
         ins = float(np.mean([per_tier["both"][lab][b] for b in banks]))
         lines.append(f"- {fam}: `{lab}` (in-sample mean {ins:.1f})")
     best_base = {t: max(summary[t][c] for c in ("oe", "ft", "ours")) for t in ("low", "high")}
     lines += ["", "## Against the target", ""]
-    for fam in (*GRIDS, "auto"):
+    if not probes:
+        lines.append("A-OPS is left out: not every bank records probe_actions.\n")
+    for fam in (*fams, "auto"):
         gaps = [summary[t][fam] - best_base[t] for t in ("low", "high")]
         worst = min(cell(fam, t, b) - max(cell("oe", t, b), cell("ft", t, b)) for t in ("low", "high") for b in banks)
         lines.append(f"- {fam}: {gaps[0]:+.1f} / {gaps[1]:+.1f} points over the best of OE, FT, Ours "

@@ -110,3 +110,32 @@ def test_recommended_alias():
     assert minimum_budget("recommended", 10, 10, 4) == STRATEGIES[RECOMMENDED].minimum_budget(10, 10, 4)
     with pytest.raises(O2OError, match="unknown strategy 'nope'"):
         minimum_budget("nope", 10, 10, 4)
+
+
+def test_aops_shares_evaluations_across_similar_policies():
+    from o2o_select.core.strategies.aops import gp_posterior
+
+    feats = np.array([[0.0, 0.0], [0.0, 0.01], [5.0, 5.0], [5.0, 5.01]])
+    mean, sd = gp_posterior(feats, [2, 0], [0.0, 10.0])
+    assert mean[1] > 5.0 > mean[3]  # c1 acts like c0 (10), c3 like c2 (0)
+    m1, s1 = gp_posterior(feats, [2], [3.0])  # one observation: flat mean, certain only there
+    assert np.all(m1 == 3.0) and s1[2] == 0.0 and np.all(s1[[0, 1, 3]] > 0)
+
+
+def test_aops_run_and_refusal_without_probes():
+    from o2o_select.core.arena import CandidateInfo
+    from o2o_select.core.strategies import AOPS, AOPSConfig
+
+    vals = [list(range(10, 18)), list(range(10, 18)), [0] * 8, [0] * 8]
+    arena = ScriptedArena(vals, ope=[3, 1, 4, 2], budget=100)
+    with pytest.raises(O2OError, match="strategy 'aops' needs each candidate's probe_actions"):
+        run_strategy(AOPS(), arena)
+    feats = [(0.0, 0.0), (0.0, 0.01), (5.0, 5.0), (5.0, 5.01)]
+    arena = ScriptedArena(vals, ope=[3, 1, 4, 2], budget=100)
+    arena.candidates = [CandidateInfo(c.index, c.name, c.ope, probe_actions=f)
+                        for c, f in zip(arena.candidates, feats, strict=True)]
+    res = run_strategy(AOPS(AOPSConfig(explore_fraction=0.2, check_every=0, lcb=0.0)), arena)
+    # two evaluations: the best OPE (c2: 0), then GP-UCB's pick among the untried (OPE order: c0);
+    # the posterior then favours c0 and its look-alike c1 over c2 and c3; 7 iterations and a final check.
+    assert arena.calls[:2] == [("evaluate", 2), ("evaluate", 0)]
+    assert res.candidate in (0, 1) and res.checkpoint == 7 and res.estimate == 17 and res.spent == 100

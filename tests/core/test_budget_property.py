@@ -38,7 +38,8 @@ def banks_and_budgets(draw):
             ckpts.append(BankCheckpoint(
                 eval=Episodes(rng.normal(0, 10, m), rng.integers(1, 40, m)), train=train))
         cands.append(BankCandidate(name=f"c{i}", algo="X", hparams={}, ope=float(rng.normal()),
-                                   checkpoints=ckpts, extra={}))
+                                   checkpoints=ckpts,
+                                   extra={"probe_actions": rng.normal(size=(3, 2)).tolist()}))
     bank = CurveBank(env="E", dataset="d", seed=0, finetune_steps=ft, eval_steps=ev,
                      behavior_value=float(rng.normal()), random_value=-100.0,
                      candidates=cands, extra={}, path=None)

@@ -28,6 +28,9 @@ class CandidateInfo:
     ope: float
     algo: str = ""
     hparams: dict[str, Any] = field(default_factory=dict)
+    #: The pretrained policy's greedy actions on a fixed sample of dataset
+    #: states, flattened (a bank's ``probe_actions``); ``None`` where unknown.
+    probe_actions: tuple[float, ...] | None = None
 
 
 @dataclass(frozen=True)

@@ -530,6 +530,13 @@ def write_bank(bank: CurveBank, path: str | os.PathLike[str]) -> Path:
 
 
 # -- replay ---------------------------------------------------------------------
+def _probe(actions: Any) -> tuple[float, ...] | None:
+    """A candidate's ``probe_actions`` flattened (validated by :func:`validate_bank`)."""
+    if actions is None:
+        return None
+    return tuple(float(x) for row in actions for x in row)
+
+
 class BankArena(Arena):
     """An :class:`~o2o_select.core.arena.Arena` that replays a curve bank.
 
@@ -558,7 +565,7 @@ class BankArena(Arena):
     ) -> None:
         bank.check_budget(ledger.limit)
         infos = [
-            CandidateInfo(i, c.name, c.ope, c.algo, dict(c.hparams))
+            CandidateInfo(i, c.name, c.ope, c.algo, dict(c.hparams), _probe(c.extra.get("probe_actions")))
             for i, c in enumerate(bank.candidates)
         ]
         super().__init__(infos, bank.behavior_value, bank.finetune_steps, bank.eval_steps, ledger)

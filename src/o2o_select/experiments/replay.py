@@ -88,6 +88,10 @@ def check_bank_for(bank: CurveBank, budget: int, strategies: Sequence[str],
         need = STRATEGIES[name].minimum_budget(bank.finetune_steps, bank.eval_steps, len(bank.candidates))
         if budget < need:
             raise BudgetError(f"{where}: strategy {s!r} needs a budget of at least {need}, got {budget}")
+        if "probe_actions" in STRATEGIES[name].needs and any(
+                "probe_actions" not in c.extra for c in bank.candidates):
+            raise BankError(f"{where}: strategy {s!r} needs probe_actions (greedy actions on dataset "
+                            "states), which this bank does not record")
     if "ours" in strategies and budget < bank.finetune_steps + bank.eval_steps:
         raise BudgetError(
             f"{where}: budget {budget} is smaller than one iteration "

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from o2o_select.core.errors import O2OError
-from o2o_select.core.strategies import ETCConfig, HalvingConfig, RUCBEConfig
+from o2o_select.core.strategies import AOPSConfig, ETCConfig, HalvingConfig, RUCBEConfig
 
 #: Baselines replayed as they are.
 FIXED = ("ope", "oe", "ft", "ours", "ours-explore")
@@ -44,14 +44,18 @@ GRIDS: dict[str, dict[str, tuple[str, Any]]] = {
                                                 "window": [0.25, 0.5, 1.0], "lcb": [0.0, 1.0]}),
     "rucbe": _grid("rucbe", RUCBEConfig, {"shortlist": [4, 8, 16], "monitor": ["train", "eval"],
                                           "window": [0.25, 0.5], "exploration": [0.1, 1.0]}),
+    # Needs probe actions: used only where every bank records them.
+    "aops": _grid("aops", AOPSConfig, {"explore_fraction": [0.125, 0.25, 0.5], "beta": [0.5, 2.0],
+                                       "check_every": [0, 4], "lcb": [0.0, 1.0]}),
 }
 
 
-def variants() -> dict[str, tuple[str, Any]]:
-    """Every (label -> (strategy, config)) of every family's grid."""
+def variants(families: Sequence[str] | None = None) -> dict[str, tuple[str, Any]]:
+    """Every (label -> (strategy, config)) of every family's grid (or of ``families``)."""
     out: dict[str, tuple[str, Any]] = {}
-    for g in GRIDS.values():
-        out.update(g)
+    for f, g in GRIDS.items():
+        if families is None or f in families:
+            out.update(g)
     return out
 
 
@@ -78,7 +82,8 @@ def leave_one_env_out(scores: dict[str, dict[str, float]], bank_env: dict[str, s
     if len(envs) < 2:
         raise O2OError(f"leave-one-env-out needs banks of at least 2 envs, got {envs}")
     banks_of = {e: [b for b, x in bank_env.items() if x == e] for e in envs}
-    families: dict[str, list[str]] = {f: [lab for lab in g if lab in scores] for f, g in GRIDS.items()}
+    families: dict[str, list[str]] = {f: [lab for lab in g if lab in scores and set(bank_env) <= set(scores[lab])]
+                                      for f, g in GRIDS.items()}
     families["auto"] = [lab for labs in families.values() for lab in labs]
     out: dict[str, dict[str, Any]] = {}
     for fam, labels in families.items():
@@ -101,7 +106,8 @@ def leave_one_env_out(scores: dict[str, dict[str, float]], bank_env: dict[str, s
 def fit_all(scores: dict[str, dict[str, float]], bank_env: dict[str, str], family: str) -> str:
     """The label a family chooses when every bank is training data (env-balanced mean)."""
     envs = sorted(set(bank_env.values()))
-    labels = [lab for lab in (variants() if family == "auto" else GRIDS[family]) if lab in scores]
+    labels = [lab for lab in (variants() if family == "auto" else GRIDS[family])
+              if lab in scores and set(bank_env) <= set(scores[lab])]
 
     def balanced(lab: str) -> float:
         return float(np.mean([_mean_over(scores[lab], [b for b, x in bank_env.items() if x == e])

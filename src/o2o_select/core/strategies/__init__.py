@@ -13,6 +13,7 @@ from o2o_select.core.strategies.adaptive import (
     RUCBEConfig,
     SuccessiveHalving,
 )
+from o2o_select.core.strategies.aops import AOPS, AOPSConfig
 from o2o_select.core.strategies.base import (
     Action,
     Evaluate,
@@ -32,7 +33,7 @@ from o2o_select.core.strategies.recommended import RECOMMENDED, RECOMMENDED_CONF
 
 #: Registry: name -> class.  ``best`` needs an oracle (curve banks only).
 STRATEGIES: dict[str, type[Strategy]] = {
-    c.name: c for c in (OPE, Best, OE, FT, Ours, OursExplore, ExploreThenCommit, SuccessiveHalving, RUCBE)
+    c.name: c for c in (OPE, Best, OE, FT, Ours, OursExplore, ExploreThenCommit, SuccessiveHalving, RUCBE, AOPS)
 }
 #: ``recommended`` always names the strategy (and settings) the evidence favours;
 #: scripts that use it keep working when a better one replaces it.
@@ -65,7 +66,7 @@ def minimum_budget(name: str, finetune_steps: int, eval_steps: int, n_candidates
 
 
 __all__ = [
-    "FT", "OE", "OPE", "RECOMMENDED", "RECOMMENDED_CONFIG", "RUCBE", "STRATEGIES", "PAPER_ORDER", "Action",
+    "AOPS", "AOPSConfig", "FT", "OE", "OPE", "RECOMMENDED", "RECOMMENDED_CONFIG", "RUCBE", "STRATEGIES", "PAPER_ORDER", "Action",
     "Best", "ETCConfig", "Evaluate", "ExploreThenCommit", "HalvingConfig", "RUCBEConfig", "SuccessiveHalving",
     "minimum_budget",
     "FineTune", "FineTuned", "Ours", "OursConfig", "OursExplore", "Outcome", "Problem",

@@ -268,10 +268,6 @@ class ExploreThenCommit(Tracked):
         self.config = config or ETCConfig()
         self.lcb = self.config.lcb
 
-    @classmethod
-    def minimum_budget(cls, finetune_steps: int, eval_steps: int, n_candidates: int) -> int:
-        return finetune_steps + eval_steps + 1
-
     def _start(self) -> None:
         self._check_budget()
         self._reset()

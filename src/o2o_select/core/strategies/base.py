@@ -106,6 +106,8 @@ class Strategy(ABC):
     name: ClassVar[str]
     #: Whether the strategy needs ``Problem.true_value`` (oracle).
     needs_oracle: ClassVar[bool] = False
+    #: What else it needs to know of the candidates (``"probe_actions"``).
+    needs: ClassVar[tuple[str, ...]] = ()
 
     def __init__(self) -> None:
         self.problem: Problem | None = None
