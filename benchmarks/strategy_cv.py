@@ -33,7 +33,8 @@ from o2o_select.experiments.strategy_cv import (
 )
 
 LABEL = {"oe": "OE", "ft": "FT", "ours": "Ours", "ours-explore": "Ours-X", "etc": "ETC (CV)",
-         "halving": "SH (CV)", "rucbe": "R-UCBE (CV)", "aops": "A-OPS (CV)", "auto": "auto (CV)"}
+         "halving": "SH (CV)", "rucbe": "R-UCBE (CV)", "aops": "A-OPS (CV)", "ours-repaired": "Ours-R (CV)",
+         "auto": "auto (CV)"}
 
 
 def budgets_of(path: str) -> tuple[int, int]:

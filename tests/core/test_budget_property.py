@@ -50,7 +50,10 @@ def banks_and_budgets(draw):
 @given(banks_and_budgets(), st.sampled_from(sorted(STRATEGIES)))
 def test_budget_never_exceeded(bb, name):
     bank, budget, seed = bb
-    kw = {"config": OursConfig(forecaster=Forecaster(simulations=20))} if name.startswith("ours") else {}
+    fast = Forecaster(simulations=20)
+    kw: dict = {"config": OursConfig(forecaster=fast)} if name in ("ours", "ours-explore") else {}
+    if name == "ours-repaired":
+        kw = {"config": RepairedConfig(forecaster=fast)}
     arena = BankArena(bank, BudgetLedger(budget), np.random.default_rng(seed))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")

@@ -174,3 +174,22 @@ def test_deployments_count_runs_of_one_candidate():
     hist = [{"candidate": c} for c in ("a", "a", "b", "a", "a", "c")]
     assert deployments(hist) == 4
     assert deployments([]) == 0
+
+
+def test_ours_repaired_priors_from_ope_and_capped_ucb():
+    from o2o_select.core.strategies import OursRepaired, RepairedConfig
+
+    vals = np.zeros((3, 5))
+    arena = ScriptedArena(vals, ope=[1, 9, 8], budget=40, behavior_value=0.0)
+    # No random value known: the scale s is |v_B| = 0 -> 1.  Priors v_B + 1.0 * z * s with
+    # z = (ope - 6) / sd(ope): c1 0.84, c2 0.56, c0 -1.40.
+    cfg = RepairedConfig(pseudo_observations=2, prior_scale=1.0, clip=0.25,
+                         forecaster=StubForecaster([100.0, 100.0]))
+    s = OursRepaired(cfg)
+    res = run_strategy(s, arena)
+    z = (np.array([1, 9, 8]) - 6) / np.std([1, 9, 8])
+    assert s.series[0] == pytest.approx([z[0]] * 2)
+    # c1 goes first; its forecast UCB of 100 is capped at best (0) + 0.25 * s = 0.25, below
+    # c2's prior 0.56, so the second iteration switches to c2 (the paper's version would not).
+    assert [h["candidate"] for h in res.history] == ["c1", "c2"]
+    assert res.history[0]["max_ucb"] == 0.25 and res.spent == 40

@@ -570,6 +570,7 @@ class BankArena(Arena):
         ]
         super().__init__(infos, bank.behavior_value, bank.finetune_steps, bank.eval_steps, ledger)
         self.bank = bank
+        self.random_value = float(bank.random_value)
         self.rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
         self._values = bank.values()
 

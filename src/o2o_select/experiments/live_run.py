@@ -243,7 +243,8 @@ def run_online(cfg: RunConfig, off: OfflineResult, run_dir: Path, strategy: str,
     resumed = len(journal.outcomes)
     if resumed:
         _log(f"[{strategy}] resuming: {resumed} recorded steps, {journal.spent} transitions already spent")
-    strat = make_strategy(strategy, config=on.ours_config()) if strategy.startswith("ours") else make_strategy(strategy)
+    strat = (make_strategy(strategy, config=on.ours_config()) if strategy in ("ours", "ours-explore")
+             else make_strategy(strategy))
     t0 = time.perf_counter()
     step = [0]
 

@@ -112,7 +112,7 @@ def _strategy(label: str, spec: ReplaySpec) -> Strategy:
     if label in spec.variants:
         name, config = spec.variants[label]
         return make_strategy(name, config=config)
-    return make_strategy(label, config=spec.ours) if label.startswith("ours") else make_strategy(label)
+    return make_strategy(label, config=spec.ours) if label in ("ours", "ours-explore") else make_strategy(label)
 
 
 def rank_by(bank: CurveBank, field_name: str) -> CurveBank:

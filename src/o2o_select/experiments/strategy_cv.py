@@ -20,7 +20,13 @@ from typing import Any
 import numpy as np
 
 from o2o_select.core.errors import O2OError
-from o2o_select.core.strategies import AOPSConfig, ETCConfig, HalvingConfig, RUCBEConfig
+from o2o_select.core.strategies import (
+    AOPSConfig,
+    ETCConfig,
+    HalvingConfig,
+    RepairedConfig,
+    RUCBEConfig,
+)
 
 #: Baselines replayed as they are.
 FIXED = ("ope", "oe", "ft", "ours", "ours-explore")
@@ -44,6 +50,9 @@ GRIDS: dict[str, dict[str, tuple[str, Any]]] = {
                                                 "window": [0.25, 0.5, 1.0], "lcb": [0.0, 1.0]}),
     "rucbe": _grid("rucbe", RUCBEConfig, {"shortlist": [4, 8, 16], "monitor": ["train", "eval"],
                                           "window": [0.25, 0.5], "exploration": [0.1, 1.0]}),
+    "ours-repaired": _grid("ours-repaired", RepairedConfig, {
+        "pseudo_observations": [1, 5], "prior_scale": [0.0, 0.5, 1.0], "clip": [None, 0.25, 1.0],
+        "monitor": ["eval", "train"]}),
     # Needs probe actions: used only where every bank records them.
     "aops": _grid("aops", AOPSConfig, {"explore_fraction": [0.125, 0.25, 0.5], "beta": [0.5, 2.0],
                                        "check_every": [0, 4], "lcb": [0.0, 1.0]}),

@@ -22,7 +22,7 @@ from o2o_select.core.strategies import PAPER_ORDER, STRATEGIES
 DATASET_ORDER = ("random", "medium-replay", "medium", "medium-expert", "expert")
 
 LABELS = {"ope": "OPE", "best": "Best", "oe": "OE", "ft": "FT", "ours": "Ours", "etc": "ETC",
-          "halving": "SH", "rucbe": "R-UCBE", "aops": "A-OPS", "recommended": "Rec.",
+          "halving": "SH", "rucbe": "R-UCBE", "aops": "A-OPS", "ours-repaired": "Ours-R", "recommended": "Rec.",
           "ours-explore": "Ours-X"}
 
 

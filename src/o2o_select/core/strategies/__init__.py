@@ -28,12 +28,20 @@ from o2o_select.core.strategies.base import (
     run_strategy,
 )
 from o2o_select.core.strategies.baselines import FT, OE, OPE, Best
-from o2o_select.core.strategies.ours import Ours, OursConfig, OursExplore, queue_key
+from o2o_select.core.strategies.ours import (
+    Ours,
+    OursConfig,
+    OursExplore,
+    OursRepaired,
+    RepairedConfig,
+    queue_key,
+)
 from o2o_select.core.strategies.recommended import RECOMMENDED, RECOMMENDED_CONFIG
 
 #: Registry: name -> class.  ``best`` needs an oracle (curve banks only).
 STRATEGIES: dict[str, type[Strategy]] = {
-    c.name: c for c in (OPE, Best, OE, FT, Ours, OursExplore, ExploreThenCommit, SuccessiveHalving, RUCBE, AOPS)
+    c.name: c for c in (OPE, Best, OE, FT, Ours, OursExplore, OursRepaired, ExploreThenCommit,
+                        SuccessiveHalving, RUCBE, AOPS)
 }
 #: ``recommended`` always names the strategy (and settings) the evidence favours;
 #: scripts that use it keep working when a better one replaces it.
@@ -68,7 +76,7 @@ def minimum_budget(name: str, finetune_steps: int, eval_steps: int, n_candidates
 __all__ = [
     "AOPS", "AOPSConfig", "FT", "OE", "OPE", "RECOMMENDED", "RECOMMENDED_CONFIG", "RUCBE", "STRATEGIES", "PAPER_ORDER", "Action",
     "Best", "ETCConfig", "Evaluate", "ExploreThenCommit", "HalvingConfig", "RUCBEConfig", "SuccessiveHalving",
-    "minimum_budget",
+    "minimum_budget", "OursRepaired", "RepairedConfig",
     "FineTune", "FineTuned", "Ours", "OursConfig", "OursExplore", "Outcome", "Problem",
     "SelectionResult", "Strategy", "deployments", "make_strategy", "problem_for", "queue_key", "run_strategy",
 ]

@@ -72,6 +72,8 @@ class Problem:
     budget: int
     #: ``true_value(i, j)`` where the arena has an oracle (curve banks), else ``None``.
     true_value: Callable[[int, int], float] | None = None
+    #: Mean return of a uniform-random policy, where the arena knows it.
+    random_value: float | None = None
 
     @property
     def n_candidates(self) -> int:
@@ -188,6 +190,7 @@ def problem_for(arena: Arena) -> Problem:
         eval_steps=arena.eval_steps,
         budget=arena.ledger.limit,
         true_value=oracle,
+        random_value=getattr(arena, "random_value", None),
     )
 
 

@@ -81,12 +81,12 @@ class Ours(Strategy):
         self.monitor = self.config.monitor
         self.iteration_cost = p.finetune_steps + (p.eval_steps if self.monitor == "eval" else 0)
         self.ranks = self.ope_ranks()
-        v_b = p.behavior_value
+        priors = self._priors()
         self.series: list[list[float]] = [
-            [v_b] * self.config.pseudo_observations for _ in range(p.n_candidates)
+            [priors[i]] * self.config.pseudo_observations for i in range(p.n_candidates)
         ]
         self.heap: list[tuple[tuple[float, int, int], int]] = [
-            (queue_key(v_b, self.ranks[i], self.ranks[i]), i) for i in range(p.n_candidates)
+            (queue_key(priors[i], self.ranks[i], self.ranks[i]), i) for i in range(p.n_candidates)
         ]
         heapq.heapify(self.heap)
         self.policies: list[tuple[float, int, int]] = []  # Π: (estimate, candidate, checkpoint)
@@ -151,8 +151,17 @@ class Ours(Strategy):
                 if not issubclass(w.category, ForecastFallbackWarning):
                     warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
             ucb, m_ucb, fallback = [float(x) for x in fc.ucb], fc.max_ucb, fc.fallback
+            ucb, m_ucb = self._bound(ucb, m_ucb)
             heapq.heappush(self.heap, (queue_key(m_ucb, 0, self.ranks[i]), i))
         self._log(i, j, estimate, n_episodes, m_ucb, ucb, fallback, remaining_after, source, sd)
+
+    def _priors(self) -> list[float]:
+        """Pseudo-observations and initial heap values: ``v_B`` for every candidate (the paper)."""
+        return [self.p.behavior_value] * self.p.n_candidates
+
+    def _bound(self, ucb: list[float], m_ucb: float) -> tuple[list[float], float]:
+        """The forecast's UCB path and max-UCB, unchanged (the paper); a hook for variants."""
+        return ucb, m_ucb
 
     def _log(self, i: int, j: int, estimate: float | None, n_episodes: int, m_ucb: float | None,
              ucb: list[float], fallback: str | None, remaining_after: int, source: str,
@@ -201,4 +210,68 @@ class OursExplore(Ours):
         super().__init__(OursConfig(base.pseudo_observations, base.forecaster, monitor="train"))
 
 
-__all__ = ["Ours", "OursConfig", "OursExplore", "queue_key"]
+@dataclass(frozen=True)
+class RepairedConfig:
+    """Algorithm 1 with the repairs the real banks call for (each can be switched off).
+
+    ``prior_scale``: untried candidates start at ``v_B + prior_scale * z_i * s``
+    instead of ``v_B`` for all, with ``z_i`` the candidate's standardised OPE
+    score and ``s = |v_B - random_value|`` (so the OPE ranking shapes the queue,
+    not only its ties); 0 is the paper's ``v_B``.  ``clip``: UCBs are capped at
+    ``best + clip * s``, ``best`` the highest estimate (or prior) so far, so a
+    noisy first jump cannot make a max-UCB far above any attainable return;
+    ``None`` disables the cap.  ``monitor``: ``"eval"`` (the paper) or
+    ``"train"`` (exploration episodes, as ``ours-explore``).
+    """
+
+    pseudo_observations: int = 1
+    prior_scale: float = 0.5
+    clip: float | None = 0.25
+    monitor: str = "eval"
+    forecaster: Forecaster = field(default_factory=Forecaster)
+
+    def __post_init__(self) -> None:
+        OursConfig(self.pseudo_observations, self.forecaster, self.monitor)  # same checks
+        for name in ("prior_scale", "clip"):
+            v = getattr(self, name)
+            if v is None and name == "clip":
+                continue
+            if isinstance(v, bool) or not isinstance(v, int | float) or not np.isfinite(v) or v < 0:
+                raise O2OError(f"{name} must be a finite number >= 0, got {v!r}")
+
+
+class OursRepaired(Ours):
+    """Algorithm 1 with OPE-shaped priors and UCBs capped to an attainable range."""
+
+    name: ClassVar[str] = "ours-repaired"
+
+    def __init__(self, config: RepairedConfig | None = None) -> None:
+        self.repair = config or RepairedConfig()
+        r = self.repair
+        super().__init__(OursConfig(r.pseudo_observations, r.forecaster, monitor=r.monitor))
+
+    @classmethod
+    def minimum_budget(cls, finetune_steps: int, eval_steps: int, n_candidates: int) -> int:
+        return finetune_steps + eval_steps
+
+    def _scale(self) -> float:
+        rv = self.p.random_value
+        s = abs(self.p.behavior_value - rv) if rv is not None else abs(self.p.behavior_value)
+        return s if s > 0 else 1.0
+
+    def _priors(self) -> list[float]:
+        ope = np.array([c.ope for c in self.p.candidates], dtype=float)
+        sd = float(ope.std())
+        z = (ope - ope.mean()) / sd if sd > 0 else np.zeros_like(ope)
+        return [float(self.p.behavior_value + self.repair.prior_scale * zi * self._scale()) for zi in z]
+
+    def _bound(self, ucb: list[float], m_ucb: float) -> tuple[list[float], float]:
+        if self.repair.clip is None:
+            return ucb, m_ucb
+        seen = [e for e, _, _ in self.policies] + [self.p.behavior_value]
+        cap = max(seen) + self.repair.clip * self._scale()
+        ucb = [min(u, cap) for u in ucb]
+        return ucb, min(m_ucb, cap)
+
+
+__all__ = ["Ours", "OursConfig", "OursExplore", "OursRepaired", "RepairedConfig", "queue_key"]
