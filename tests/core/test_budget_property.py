@@ -13,6 +13,7 @@ from o2o_select.core.ledger import BudgetLedger
 from o2o_select.core.strategies import (
     STRATEGIES,
     OursConfig,
+    RepairedConfig,
     make_strategy,
     minimum_budget,
     run_strategy,
