@@ -222,3 +222,17 @@ def test_paper_bullet_env_runs_end_to_end(pool, tmp_path):
     rep = json.loads((out / "report.json").read_text())
     assert rep["env"] == "HopperBulletEnv-v0" and rep["spent"] == 800
     assert rep["dataset"]["provenance"]["kind"] == "random"
+
+
+def test_strategies_beyond_the_paper_run_live(dataset, pool, tmp_path):
+    """Every new strategy on live d3rlpy candidates: within budget, a deployable pick; A-OPS
+    gets probe actions computed from the pretrained policies."""
+    out = tmp_path / "r"
+    names = ("recommended", "etc", "halving", "rucbe", "aops", "ours-repaired")
+    assert main(run_args(dataset, pool, out, strategy=names)) == 0
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["strategy"] == "recommended"
+    for s in names:
+        r = rep["strategies"][s]
+        assert r["spent"] <= 1200 and (out / "online" / s / "policy.d3").is_file(), s
+        assert r["selected"]["candidate"] in ("iql", "rebrac")

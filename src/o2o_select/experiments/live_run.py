@@ -57,6 +57,8 @@ from o2o_select.experiments.offline import (
 from o2o_select.rl.scale import ScaleConfig
 
 CONFIG_FILE = "config.json"
+#: Dataset states on which live runs compare candidates' actions (strategies that need it).
+PROBE_STATES = 256
 FORMAT = "o2o-run/1"
 
 
@@ -235,7 +237,9 @@ def run_online(cfg: RunConfig, off: OfflineResult, run_dir: Path, strategy: str,
     cdir = sdir / "candidates"
     _stage_candidates(off, cdir)
     ledger = BudgetLedger(on.budget)
+    needs = STRATEGIES[strategy].needs
     arena = LiveArena(off.specs, str(off.buffer_path), cfg.offline.env, cdir,
+                      probe_states=PROBE_STATES if "probe_actions" in needs else 0,
                       finetune_steps=on.finetune_steps, eval_steps=on.eval_steps, ledger=ledger,
                       seed=cfg.offline.seed, ope=off.ope_scores(cfg.offline.ope_key),
                       behavior_value=off.behavior_value, device=device)

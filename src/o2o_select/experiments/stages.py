@@ -240,34 +240,6 @@ def sweep_task(spec: dict[str, Any], candidates: str, bank_folder: str, buffer_p
 
 
 # -- stage 5: assembly ------------------------------------------------------------------------
-def probe_actions(pretrained: Path, states: Any) -> list[list[float]]:
-    """Greedy actions of a saved candidate on ``states`` (``predict``), as plain lists."""
-    import numpy as np
-
-    from o2o_select.rl.pool import quiet_d3rlpy
-
-    quiet_d3rlpy()
-    import d3rlpy
-
-    algo = d3rlpy.load_learnable(str(pretrained), device="cpu:0")
-    acts = algo.predict(np.asarray(states, dtype=np.float32))
-    return np.asarray(acts, dtype=np.float64).reshape(len(states), -1).tolist()
-
-
-def probe_sample(buffer_path: str, n: int, seed: int) -> list[list[float]]:
-    """``n`` dataset observations drawn without replacement (seeded), as plain lists."""
-    import numpy as np
-
-    from o2o_select.rl.pool import load_dataset_arg
-
-    ds = load_dataset_arg(buffer_path)
-    obs = np.concatenate([np.asarray(e.observations, dtype=np.float64).reshape(len(e.observations), -1)
-                          for e in ds.episodes])
-    rng = np.random.default_rng([int(seed), 0x9B0BE])
-    idx = np.sort(rng.choice(len(obs), size=min(n, len(obs)), replace=False))
-    return obs[idx].tolist()
-
-
 def assemble_task(pair: dict[str, Any], specs: list[dict[str, Any]], candidates: str,
                   bank_folder: str, buffer_path: str, dataset_folder: str,
                   provenance: dict[str, Any], bank: dict[str, Any], ope_key: str,
@@ -276,6 +248,7 @@ def assemble_task(pair: dict[str, Any], specs: list[dict[str, Any]], candidates:
     from o2o_select.core.bank import CurveBank, write_bank
     from o2o_select.experiments.bankbuild import bank_candidate, read_record
     from o2o_select.rl.pool import PRETRAINED, CandidateSpec
+    from o2o_select.rl.probes import probe_actions, probe_sample
 
     folder = Path(bank_folder)
     done = read_marker(folder, key)

@@ -108,6 +108,10 @@ class LiveArena(Arena):
         is deterministic (ReBRAC, TD3+BC...), relative to the half action range.
     max_loaded
         Candidates kept in memory at once; others are reloaded from checkpoints.
+    probe_states
+        If > 0, sample that many dataset states and give every candidate its
+        pretrained greedy actions on them (``CandidateInfo.probe_actions``),
+        for strategies that compare policies by behaviour.
     """
 
     def __init__(
@@ -128,6 +132,7 @@ class LiveArena(Arena):
         explore_std: float = 0.1,
         max_loaded: int = 2,
         env_kwargs: dict[str, Any] | None = None,
+        probe_states: int = 0,
     ) -> None:
         quiet_d3rlpy()
         for what, v in (("finetune_steps", finetune_steps), ("eval_steps", eval_steps),
@@ -146,8 +151,15 @@ class LiveArena(Arena):
                 raise O2OError(f"candidate {s.name!r}: no pretrained checkpoint at {p}; pretrain first")
         self.dataset = load_dataset_arg(dataset)
         scores = list(ope) if ope is not None else [load_ope(self.out_dir, s.name, ope_key) for s in self.specs]
+        probes: list[tuple[float, ...] | None] = [None] * len(self.specs)
+        if probe_states:
+            from o2o_select.rl.probes import probe_actions, probe_sample
+
+            states = probe_sample(self.dataset, probe_states, int(seed))
+            probes = [tuple(x for row in probe_actions(candidate_dir(self.out_dir, s.name) / PRETRAINED, states)
+                            for x in row) for s in self.specs]
         infos = [
-            CandidateInfo(i, s.name, float(scores[i]), s.algo, hparams(s))
+            CandidateInfo(i, s.name, float(scores[i]), s.algo, hparams(s), probes[i])
             for i, s in enumerate(self.specs)
         ]
         vb = _behavior_value(self.dataset) if behavior_value is None else float(behavior_value)
