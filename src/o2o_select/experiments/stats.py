@@ -1,0 +1,350 @@
+"""Aggregate statistics for comparing strategies, in the style of rliable.
+
+Agarwal et al., "Deep Reinforcement Learning at the Edge of the Statistical
+Precipice" (NeurIPS 2021) recommend interval estimates over point estimates:
+the interquartile mean (IQM), stratified-bootstrap confidence intervals,
+probability of improvement and performance profiles.  These are small
+hand-written numpy/scipy versions of those functions -- deliberately not a
+dependency on the ``rliable`` package -- following its conventions:
+
+* scores are a ``(n_tasks, n_runs)`` array; here tasks are curve banks and
+  runs are replay seeds;
+* the stratified bootstrap resamples runs with replacement *within* each
+  task, keeping every task's weight fixed, and reports percentile intervals;
+* aggregate statistics are taken over the flattened ``n_tasks * n_runs``
+  scores (the IQM trims the middle 50 % of all runs, not of task means).
+
+Every random choice takes an explicit ``rng`` (a Generator or a seed).
+"""
+
+from __future__ import annotations
+
+import inspect
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+from scipy import stats as _sps
+
+from o2o_select.core.errors import O2OError
+
+__all__ = [
+    "iqm",
+    "percentile_interval",
+    "performance_profile",
+    "performance_profile_ci",
+    "probability_of_improvement",
+    "probability_of_improvement_ci",
+    "stratified_bootstrap_ci",
+    "stratified_resample",
+]
+
+Statistic = Callable[..., Any]
+
+
+def iqm(x: Any, axis: int | None = None) -> Any:
+    """Interquartile mean: the mean of the middle 50 % of the values.
+
+    ``scipy.stats.trim_mean(x, 0.25)``: ``floor(n / 4)`` values are cut from
+    each end of the sorted sample before averaging (rliable's definition).
+
+    Parameters
+    ----------
+    x
+        Scores, any shape.
+    axis
+        Axis along which to compute; ``None`` (default) flattens ``x`` first.
+
+    Returns
+    -------
+    float or numpy.ndarray
+        The IQM (a float when ``axis`` is ``None``).
+
+    Examples
+    --------
+    >>> float(iqm([1, 2, 3, 4, 5, 6, 7, 8]))  # mean of 3, 4, 5, 6
+    4.5
+    """
+    a = np.asarray(x, dtype=float)
+    if axis is None:
+        return float(_sps.trim_mean(a.ravel(), 0.25))
+    return _sps.trim_mean(a, 0.25, axis=axis)
+
+
+def _as_scores(scores: Any, what: str = "scores") -> np.ndarray:
+    a = np.asarray(scores, dtype=float)
+    if a.ndim != 2 or a.shape[0] < 1 or a.shape[1] < 1:
+        raise O2OError(f"{what} must be a non-empty (n_tasks, n_runs) array, got shape {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise O2OError(f"{what} contain non-finite values")
+    return a
+
+
+def _generator(rng: np.random.Generator | int) -> np.random.Generator:
+    return rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
+
+
+def _check_alpha(alpha: float, reps: int) -> None:
+    if not 0.0 < alpha < 1.0:
+        raise O2OError(f"alpha must be in (0, 1), got {alpha}")
+    if reps < 1:
+        raise O2OError(f"reps must be >= 1, got {reps}")
+
+
+def stratified_resample(scores: Any, reps: int, rng: np.random.Generator | int) -> np.ndarray:
+    """Stratified bootstrap samples: runs drawn with replacement within each task.
+
+    Parameters
+    ----------
+    scores
+        ``(n_tasks, n_runs)`` array.
+    reps
+        Number of bootstrap replications.
+    rng
+        Generator or seed.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(reps, n_tasks, n_runs)``: replication ``r`` holds, for each task,
+        ``n_runs`` of that task's scores drawn with replacement.
+    """
+    a = _as_scores(scores)
+    n_tasks, n_runs = a.shape
+    idx = _generator(rng).integers(0, n_runs, size=(reps, n_tasks, n_runs))
+    return a[np.arange(n_tasks)[None, :, None], idx]
+
+
+def percentile_interval(samples: Any, alpha: float = 0.05) -> tuple[Any, Any]:
+    """Percentile interval ``(q_{alpha/2}, q_{1-alpha/2})`` of bootstrap samples along axis 0.
+
+    Parameters
+    ----------
+    samples
+        Bootstrap replications of a statistic, replications on axis 0.
+    alpha
+        One minus the coverage (0.05: a 95 % interval).
+
+    Returns
+    -------
+    tuple
+        ``(lo, hi)``, floats for scalar statistics, arrays otherwise.
+    """
+    s = np.asarray(samples, dtype=float)
+    lo, hi = np.percentile(s, [100 * alpha / 2, 100 * (1 - alpha / 2)], axis=0)
+    if s.ndim == 1:
+        return float(lo), float(hi)
+    return lo, hi
+
+
+def _vectorized(statistic: Statistic) -> bool:
+    # As scipy.stats.bootstrap: a statistic with an ``axis`` parameter is
+    # called once on all replications.
+    try:
+        return "axis" in inspect.signature(statistic).parameters
+    except (TypeError, ValueError):
+        return False
+
+
+def _apply(statistic: Statistic, flat: np.ndarray, vectorized: bool) -> np.ndarray:
+    """``statistic`` of each row of ``flat`` (``(reps, n)``)."""
+    if vectorized:
+        return np.asarray(statistic(flat, axis=-1), dtype=float)
+    return np.array([float(statistic(row)) for row in flat])
+
+
+def stratified_bootstrap_ci(
+    scores: Any,
+    statistic: Statistic,
+    reps: int = 2000,
+    alpha: float = 0.05,
+    *,
+    rng: np.random.Generator | int,
+    vectorized: bool | None = None,
+) -> tuple[float, float, float]:
+    """Point estimate and stratified-bootstrap percentile CI of an aggregate statistic.
+
+    Parameters
+    ----------
+    scores
+        ``(n_tasks, n_runs)`` array (tasks: banks, runs: replay seeds).
+    statistic
+        Aggregate of a 1-D array of scores (e.g. ``np.mean``, :func:`iqm`,
+        ``np.median``), applied to the flattened ``n_tasks * n_runs`` scores.
+    reps
+        Bootstrap replications.
+    alpha
+        One minus the coverage (0.05: a 95 % interval).
+    rng
+        Generator or seed (keyword only, required).
+    vectorized
+        Whether ``statistic`` accepts ``axis=-1`` to handle all replications
+        at once; by default, whether its signature has an ``axis`` parameter.
+
+    Returns
+    -------
+    tuple of float
+        ``(point, lo, hi)``: ``statistic`` of the observed scores and the
+        ``alpha/2`` and ``1 - alpha/2`` percentiles of its bootstrap replications.
+
+    Raises
+    ------
+    O2OError
+        If ``scores`` is not a finite non-empty 2-D array, or ``alpha``/``reps``
+        are out of range.
+    """
+    a = _as_scores(scores)
+    _check_alpha(alpha, reps)
+    vec = _vectorized(statistic) if vectorized is None else vectorized
+    point = float(statistic(a.ravel()))
+    boot = stratified_resample(a, reps, rng).reshape(reps, -1)
+    lo, hi = percentile_interval(_apply(statistic, boot, vec), alpha)
+    return point, lo, hi
+
+
+def _pairwise_gt(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Mann-Whitney ``U / (n m)`` on the last axis: P(X > Y) with ties counting 1/2."""
+    d = x[..., :, None] - y[..., None, :]
+    return ((d > 0).sum(axis=(-2, -1)) + 0.5 * (d == 0).sum(axis=(-2, -1))) / (
+        x.shape[-1] * y.shape[-1]
+    )
+
+
+def _pair(x: Any, y: Any) -> tuple[np.ndarray, np.ndarray]:
+    a, b = _as_scores(x, "x"), _as_scores(y, "y")
+    if a.shape[0] != b.shape[0]:
+        raise O2OError(f"x and y must have the same tasks (rows), got {a.shape[0]} and {b.shape[0]}")
+    return a, b
+
+
+def probability_of_improvement(x: Any, y: Any) -> float:
+    """Average probability that a run of X scores higher than a run of Y.
+
+    For each task ``t``: ``P_t(X > Y) = U_t / (n m)``, the Mann-Whitney U
+    statistic counting each pair ``(x_i, y_j)`` with ``x_i > y_j`` as 1 and a tie as
+    1/2, over the ``n * m`` pairs; the result is the mean over tasks.
+
+    Parameters
+    ----------
+    x, y
+        ``(n_tasks, n)`` and ``(n_tasks, m)`` score arrays over the same tasks.
+
+    Returns
+    -------
+    float
+        ``P(X > Y)`` in ``[0, 1]``; 0.5 means no difference.
+
+    Examples
+    --------
+    >>> probability_of_improvement([[1, 2]], [[2, 0]])  # (0 + 1 + 0.5 + 1) / 4
+    0.625
+    """
+    a, b = _pair(x, y)
+    return float(np.mean(_pairwise_gt(a, b)))
+
+
+def probability_of_improvement_ci(
+    x: Any,
+    y: Any,
+    reps: int = 2000,
+    alpha: float = 0.05,
+    *,
+    rng: np.random.Generator | int,
+) -> tuple[float, float, float]:
+    """:func:`probability_of_improvement` with a stratified-bootstrap percentile CI.
+
+    Each replication resamples the runs of ``x`` and of ``y`` independently
+    with replacement within every task (as rliable does; any pairing of runs
+    by seed is ignored).
+
+    Parameters
+    ----------
+    x, y
+        ``(n_tasks, n)`` and ``(n_tasks, m)`` score arrays over the same tasks.
+    reps
+        Bootstrap replications.
+    alpha
+        One minus the coverage.
+    rng
+        Generator or seed (keyword only, required).
+
+    Returns
+    -------
+    tuple of float
+        ``(point, lo, hi)``.
+    """
+    a, b = _pair(x, y)
+    _check_alpha(alpha, reps)
+    g = _generator(rng)
+    bx, by = stratified_resample(a, reps, g), stratified_resample(b, reps, g)
+    # One task at a time keeps the (reps, n, m) comparison array small.
+    per_task = np.stack([_pairwise_gt(bx[:, t], by[:, t]) for t in range(a.shape[0])], axis=1)
+    lo, hi = percentile_interval(per_task.mean(axis=1), alpha)
+    return probability_of_improvement(a, b), lo, hi
+
+
+def performance_profile(scores: Any, taus: Sequence[float] | np.ndarray) -> np.ndarray:
+    """Score distribution: the fraction of runs with score strictly above each ``tau``.
+
+    Parameters
+    ----------
+    scores
+        Scores, any shape (all runs of all tasks count equally).
+    taus
+        Thresholds.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``len(taus)`` fractions in ``[0, 1]``, non-increasing in ``tau``.
+
+    Examples
+    --------
+    >>> performance_profile([10, 20, 30, 40], [0, 20, 40]).tolist()
+    [1.0, 0.5, 0.0]
+    """
+    s = np.asarray(scores, dtype=float).ravel()
+    t = np.asarray(taus, dtype=float).ravel()
+    if s.size == 0 or t.size == 0:
+        raise O2OError("performance_profile needs at least one score and one threshold")
+    return (s[None, :] > t.reshape(-1, 1)).mean(axis=1)
+
+
+def performance_profile_ci(
+    scores: Any,
+    taus: Sequence[float] | np.ndarray,
+    reps: int = 2000,
+    alpha: float = 0.05,
+    *,
+    rng: np.random.Generator | int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`performance_profile` with pointwise stratified-bootstrap percentile CIs.
+
+    Parameters
+    ----------
+    scores
+        ``(n_tasks, n_runs)`` array.
+    taus
+        Thresholds.
+    reps
+        Bootstrap replications.
+    alpha
+        One minus the coverage.
+    rng
+        Generator or seed (keyword only, required).
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        ``(profile, lo, hi)``, each of length ``len(taus)``.
+    """
+    a = _as_scores(scores)
+    _check_alpha(alpha, reps)
+    t = np.asarray(taus, dtype=float).ravel()
+    if t.size == 0:
+        raise O2OError("performance_profile_ci needs at least one threshold")
+    boot = stratified_resample(a, reps, rng).reshape(reps, -1)
+    # One threshold at a time keeps memory at (reps, n_tasks * n_runs).
+    frac = np.stack([(boot > tau).mean(axis=1) for tau in t], axis=1)  # (reps, n_taus)
+    lo, hi = percentile_interval(frac, alpha)
+    return performance_profile(a, t), np.asarray(lo), np.asarray(hi)

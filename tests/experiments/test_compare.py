@@ -1,0 +1,129 @@
+import numpy as np
+import pytest
+from scipy.stats import mannwhitneyu
+
+from o2o_select.core.errors import O2OError
+from o2o_select.experiments.stats import (
+    iqm,
+    percentile_interval,
+    performance_profile,
+    performance_profile_ci,
+    probability_of_improvement,
+    probability_of_improvement_ci,
+    stratified_bootstrap_ci,
+    stratified_resample,
+)
+
+# -- stats: hand-computed values ----------------------------------------------
+
+
+def test_iqm_is_the_mean_of_the_middle_half():
+    assert iqm(range(1, 9)) == pytest.approx(np.mean([3, 4, 5, 6]))
+    assert iqm([[1, 2, 3, 4], [5, 6, 7, 8]]) == pytest.approx(4.5)  # flattened over tasks
+    assert iqm([1, 2, 3, 4, 100]) == pytest.approx(3.0)  # floor(5/4) = 1 cut from each end
+    assert iqm([7.0]) == 7.0
+    np.testing.assert_allclose(iqm([[1, 2, 3, 4], [10, 20, 30, 40]], axis=1), [2.5, 25.0])
+
+
+def test_percentile_interval():
+    assert percentile_interval(np.arange(101), alpha=0.1) == (5.0, 95.0)
+    lo, hi = percentile_interval(np.tile(np.arange(101), (2, 1)).T, alpha=0.1)
+    np.testing.assert_allclose(lo, [5, 5])
+    np.testing.assert_allclose(hi, [95, 95])
+
+
+def test_stratified_resample_stays_within_each_task():
+    scores = np.array([[0.0, 1.0, 2.0], [10.0, 11.0, 12.0]])
+    boot = stratified_resample(scores, 500, rng=0)
+    assert boot.shape == (500, 2, 3)
+    assert set(np.unique(boot[:, 0])) <= {0.0, 1.0, 2.0}
+    assert set(np.unique(boot[:, 1])) <= {10.0, 11.0, 12.0}
+    # Each task keeps its weight: every replication has 3 draws of each task.
+    assert (boot[:, 1] >= 10).all()
+
+
+def test_bootstrap_ci_contains_the_point_and_is_reproducible():
+    scores = np.random.default_rng(1).normal(50, 10, size=(4, 10))
+    for stat in (np.mean, iqm, np.median):
+        point, lo, hi = stratified_bootstrap_ci(scores, stat, reps=1000, rng=7)
+        assert lo < point < hi
+        assert point == pytest.approx(float(stat(scores.ravel())))
+        assert stratified_bootstrap_ci(scores, stat, reps=1000, rng=np.random.default_rng(7)) == (
+            point, lo, hi)
+
+
+def test_bootstrap_vectorised_and_row_by_row_agree():
+    scores = np.random.default_rng(2).normal(size=(3, 5))
+    a = stratified_bootstrap_ci(scores, iqm, reps=300, rng=3)  # has ``axis``: vectorised
+    b = stratified_bootstrap_ci(scores, lambda x: iqm(x), reps=300, rng=3)
+    assert a == pytest.approx(b)
+
+
+def test_bootstrap_ci_of_two_runs_by_hand():
+    # Resampling {0, 1} twice: mean 0 (p 1/4), 1/2 (p 1/2), 1 (p 1/4).
+    point, lo, hi = stratified_bootstrap_ci([[0.0, 1.0]], np.mean, reps=4000, rng=0)
+    assert (point, lo, hi) == (0.5, 0.0, 1.0)
+    # The 30th and 70th percentiles both fall in the middle atom.
+    assert stratified_bootstrap_ci([[0.0, 1.0]], np.mean, reps=4000, alpha=0.6, rng=0) == (
+        0.5, 0.5, 0.5)
+
+
+def test_identical_runs_give_a_degenerate_interval():
+    scores = [[1.0, 1.0, 1.0], [5.0, 5.0, 5.0]]
+    for stat in (np.mean, iqm, np.median):
+        point, lo, hi = stratified_bootstrap_ci(scores, stat, reps=200, rng=0)
+        assert lo == hi == point == 3.0
+    prof, plo, phi = performance_profile_ci(scores, [0, 2, 5], reps=200, rng=0)
+    np.testing.assert_array_equal(prof, [1.0, 0.5, 0.0])
+    np.testing.assert_array_equal(plo, prof)
+    np.testing.assert_array_equal(phi, prof)
+
+
+def test_probability_of_improvement_with_ties_by_hand():
+    # pairs (1,2)=0, (1,0)=1, (2,2)=1/2, (2,0)=1
+    assert probability_of_improvement([[1, 2]], [[2, 0]]) == 0.625
+    # second task: a tie only -> 1/2; average over tasks
+    assert probability_of_improvement([[1, 2], [3, 3]], [[2, 0], [3, 3]]) == pytest.approx(0.5625)
+    assert probability_of_improvement([[1, 1]], [[1, 1]]) == 0.5
+    assert probability_of_improvement([[2, 3, 4]], [[0, 1]]) == 1.0
+    # different run counts per strategy
+    assert probability_of_improvement([[1, 2, 3]], [[2]]) == pytest.approx((0 + 0.5 + 1) / 3)
+
+
+def test_probability_of_improvement_is_mann_whitney_and_antisymmetric():
+    rng = np.random.default_rng(4)
+    x = rng.integers(0, 5, size=(3, 6)).astype(float)  # many ties
+    y = rng.integers(0, 5, size=(3, 4)).astype(float)
+    want = np.mean([mannwhitneyu(x[t], y[t]).statistic / (6 * 4) for t in range(3)])
+    assert probability_of_improvement(x, y) == pytest.approx(want)
+    assert probability_of_improvement(x, y) + probability_of_improvement(y, x) == pytest.approx(1.0)
+
+
+def test_probability_of_improvement_ci():
+    rng = np.random.default_rng(5)
+    x, y = rng.normal(1, 1, size=(2, 8)), rng.normal(0, 1, size=(2, 8))
+    point, lo, hi = probability_of_improvement_ci(x, y, reps=500, rng=0)
+    assert point == probability_of_improvement(x, y)
+    assert 0 <= lo < point < hi <= 1
+    assert probability_of_improvement_ci([[1, 1]], [[0, 0]], reps=50, rng=0) == (1.0, 1.0, 1.0)
+
+
+def test_performance_profile_by_hand():
+    np.testing.assert_array_equal(performance_profile([10, 20, 30, 40], [0, 20, 40]), [1, 0.5, 0])
+    np.testing.assert_array_equal(performance_profile([[10, 20], [30, 40]], [25]), [0.5])
+    prof, lo, hi = performance_profile_ci(np.random.default_rng(6).uniform(0, 100, (3, 6)),
+                                          np.linspace(0, 100, 11), reps=300, rng=0)
+    assert (lo <= prof + 1e-12).all() and (prof <= hi + 1e-12).all()
+    assert (np.diff(prof) <= 0).all()
+
+
+@pytest.mark.parametrize("call", [
+    lambda: stratified_bootstrap_ci([1, 2, 3], np.mean, rng=0),
+    lambda: stratified_bootstrap_ci([[1, 2]], np.mean, alpha=1.5, rng=0),
+    lambda: stratified_bootstrap_ci([[1, np.nan]], np.mean, rng=0),
+    lambda: probability_of_improvement([[1, 2]], [[1], [2]]),
+    lambda: performance_profile([], [0]),
+])
+def test_bad_stats_input_is_an_o2o_error(call):
+    with pytest.raises(O2OError):
+        call()
