@@ -25,7 +25,15 @@ app = typer.Typer(
 
 def _register() -> None:
     # Imported for their side effect of adding commands to ``app``.
-    from o2o_select.cli import bank, bankbuild, dataset, experiment, replay, run  # noqa: F401
+    from o2o_select.cli import (  # noqa: F401
+        bank,
+        bankbuild,
+        compare,
+        dataset,
+        experiment,
+        replay,
+        run,
+    )
 
 
 def main(argv: list[str] | None = None) -> int:

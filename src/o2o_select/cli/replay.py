@@ -14,10 +14,11 @@ from o2o_select.cli import app
 from o2o_select.cli.options import MaxRootOpt, ModelOpt, PseudoOpt, QuantileOpt, SimulationsOpt
 from o2o_select.core.errors import O2OError
 
-#: Options that take several space-separated values (``--budget 160000 320000``).
+#: Options that take several space-separated values (``--budget 160000 320000``;
+#: ``--baselines`` is ``o2o compare``'s).
 #: click options have a fixed arity, so these are expanded to repeated options
 #: before click parses them (see :func:`expand_multi_options`).
-MULTI_VALUE_OPTIONS = ("--budget", "--strategies")
+MULTI_VALUE_OPTIONS = ("--budget", "--strategies", "--baselines")
 
 
 def expand_multi_options(argv: list[str], options: tuple[str, ...] = MULTI_VALUE_OPTIONS) -> list[str]:
@@ -25,7 +26,7 @@ def expand_multi_options(argv: list[str], options: tuple[str, ...] = MULTI_VALUE
 
     Values are taken greedily while they look like values of that option:
     integers for ``--budget``, known strategy names (or comma lists) for
-    ``--strategies``; anything else (a bank path, another option) ends the run.
+    ``--strategies`` and ``--baselines``; anything else (a bank path, another option) ends the run.
     """
     from o2o_select.core.strategies import STRATEGIES
 

@@ -1,0 +1,180 @@
+"""``o2o compare``: an rliable-style report page comparing strategies on curve banks."""
+
+from __future__ import annotations
+
+import json
+import shlex
+import sys
+import time
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from o2o_select.cli import app
+from o2o_select.cli.options import MaxRootOpt, ModelOpt, PseudoOpt, QuantileOpt, SimulationsOpt
+from o2o_select.cli.replay import _split_strategies
+from o2o_select.core.errors import O2OError
+
+DEFAULT_STRATEGIES = ("ope", "best", "oe", "ft", "ours")
+DEFAULT_BASELINES = ("oe", "ft", "ours")
+
+
+def _known(names: list[str], what: str) -> list[str]:
+    from o2o_select.core.strategies import STRATEGIES
+
+    for s in names:
+        if s not in STRATEGIES:
+            raise O2OError(f"unknown strategy {s!r} in {what}; choose from {', '.join(STRATEGIES)}")
+    return list(dict.fromkeys(names))
+
+
+def _load_records(path: Path) -> list[dict[str, Any]]:
+    from o2o_select.experiments.compare import check_records
+
+    if not path.exists():
+        raise O2OError(f"--from-json {path}: no such file")
+    try:
+        obj = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise O2OError(f"--from-json {path}: not a JSON file of replay records ({e})") from e
+    return check_records(obj, str(path))
+
+
+@app.command("compare")
+def compare_cmd(
+    banks: Annotated[list[Path] | None, typer.Argument(help="Curve bank files (.json or .json.gz).")] = None,
+    budget: Annotated[list[int] | None, typer.Option("--budget", "-b", help="Online budget(s) N of the tables (with --from-json: default, every budget of the records).")] = None,
+    seeds: Annotated[int, typer.Option("--seeds", "-s", help="Number of replay seeds (0..S-1); with --from-json the records' seeds are used.")] = 4,
+    strategies: Annotated[list[str] | None, typer.Option("--strategies", help="Strategies (default: ope best oe ft ours; with --from-json: all in the records).")] = None,
+    baselines: Annotated[list[str] | None, typer.Option("--baselines", help="Baselines of the probability of improvement (default: oe,ft,ours, those replayed).")] = None,
+    out: Annotated[Path | None, typer.Option("--out", "-o", help="Report folder (default runs/compare-<time>).")] = None,
+    from_json: Annotated[Path | None, typer.Option("--from-json", help="Records of `o2o replay --json` (or a report's records.json) instead of replaying; BANKs, if given, are replayed only for the score-versus-budget sweep.")] = None,
+    reps: Annotated[int, typer.Option("--reps", help="Bootstrap replications.")] = 2000,
+    bootstrap_seed: Annotated[int, typer.Option("--bootstrap-seed", help="Seed of the bootstrap.")] = 0,
+    model: ModelOpt = "ar2-arch1",
+    simulations: SimulationsOpt = 100,
+    quantile: QuantileOpt = 95.0,
+    pseudo: PseudoOpt = 5,
+    max_root: MaxRootOpt = 1.0,
+    workers: Annotated[int | None, typer.Option("--workers", help="Processes (default: all cores).")] = None,
+    ope_field: Annotated[str, typer.Option("--ope-field", help="Candidate field that ranks the pool: ope, or an extra field such as fqe or critic.")] = "ope",
+) -> None:
+    """Compare strategies with IQM, bootstrap CIs, probability of improvement and profiles."""
+    from o2o_select.core.bank import load_bank
+    from o2o_select.core.forecast import forecaster_from_name
+    from o2o_select.core.strategies import OursConfig
+    from o2o_select.experiments.compare import compare_report, replay_with_sweep
+    from o2o_select.experiments.replay import ReplaySpec, check_bank_for, rank_by
+
+    bank_paths = list(banks or [])
+    if seeds < 1:
+        raise O2OError(f"--seeds must be >= 1, got {seeds}")
+    if reps < 1:
+        raise O2OError(f"--reps must be >= 1, got {reps}")
+    if bootstrap_seed < 0:
+        raise O2OError(f"--bootstrap-seed must be >= 0, got {bootstrap_seed}")
+    if from_json is None and not bank_paths:
+        raise O2OError("give at least one curve bank (or --from-json RECORDS)")
+    if from_json is None and not budget:
+        raise O2OError("give at least one --budget")
+    for b in budget or []:
+        if b <= 0:
+            raise O2OError(f"--budget must be a positive integer, got {b}")
+    for p in bank_paths:
+        if not p.exists():
+            raise O2OError(f"{p}: no such curve bank")
+    strats = _known(_split_strategies(strategies), "--strategies") if strategies else None
+    base = _known(_split_strategies(baselines), "--baselines") if baselines else None
+
+    records: list[dict[str, Any]] = []
+    if from_json is not None:
+        records = _load_records(from_json)
+        if strats is not None:
+            records = [r for r in records if r["strategy"] in strats]
+            missing = [s for s in strats if s not in {r["strategy"] for r in records}]
+            if missing:
+                raise O2OError(f"--from-json {from_json}: no records of {', '.join(missing)}")
+        strats = list(dict.fromkeys(r["strategy"] for r in records))
+        _known(strats, str(from_json))
+        seed_list = tuple(sorted({int(r["seed"]) for r in records}))
+        present = sorted({int(r["budget"]) for r in records})
+        for b in budget or []:
+            if b not in present:
+                raise O2OError(f"--from-json {from_json}: no records at budget {b}; "
+                               f"they have {', '.join(map(str, present))}")
+        table_budgets = tuple(budget) if budget else tuple(present)
+    else:
+        strats = strats or list(DEFAULT_STRATEGIES)
+        seed_list = tuple(range(seeds))
+        table_budgets = tuple(budget or ())
+    if base is None:
+        base = [b for b in DEFAULT_BASELINES if b in strats]
+    for y in base:
+        if y not in strats:
+            raise O2OError(f"baseline {y!r} is not among the strategies ({', '.join(strats)}); "
+                           "add it to --strategies or change --baselines")
+
+    forecaster = forecaster_from_name(model, simulations=simulations, quantile=quantile, max_root=max_root)
+    spec = ReplaySpec(
+        budgets=table_budgets,
+        seeds=seed_list,
+        strategies=tuple(strats),
+        ours=OursConfig(pseudo_observations=pseudo, forecaster=forecaster),
+        ope_field=ope_field,
+    )
+    loaded = [load_bank(str(p)) for p in bank_paths]
+    for bank in loaded:  # fail before any work
+        ranked = rank_by(bank, ope_field)
+        if from_json is None:
+            for n_budget in spec.budgets:
+                check_bank_for(ranked, n_budget, spec.strategies)
+    if from_json is not None and loaded:
+        have = {r["bank"] for r in records}
+        given = {p.name for p in bank_paths}
+        if have != given:
+            raise O2OError(f"--from-json {from_json}: its records are of {', '.join(sorted(have))}, "
+                           f"the banks given are {', '.join(sorted(given))}")
+
+    sweep = None
+    if loaded:
+        t0 = time.perf_counter()
+        n = len(loaded)
+        done = [0]
+
+        def progress(path: str) -> None:
+            done[0] += 1
+            print(f"[{done[0]}/{n}] replayed {path}", file=sys.stderr)
+
+        main_recs, sweep = replay_with_sweep(loaded, spec, workers=workers,
+                                             progress=progress if n > 1 else None,
+                                             include_main=from_json is None)
+        if from_json is None:
+            records = main_recs
+        runs = {(r["bank"], r["budget"], r["strategy"], r["seed"]) for r in [*main_recs, *sweep]}
+        print(f"replayed {len(runs)} runs in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
+
+    out_dir = out or Path("runs") / f"compare-{time.strftime('%Y%m%d-%H%M%S')}"
+    argv = ["o2o", "compare", *map(str, bank_paths)]
+    if budget:
+        argv += ["--budget", *map(str, budget)]
+    if from_json is not None:
+        argv += ["--from-json", str(from_json)]
+    else:
+        argv += ["--seeds", str(seeds)]
+    argv += ["--strategies", *strats]
+    if base:
+        argv += ["--baselines", ",".join(base)]
+    argv += ["--reps", str(reps), "--bootstrap-seed", str(bootstrap_seed)]
+    defaults = {"--model": (model, "ar2-arch1"), "--simulations": (simulations, 100),
+                "--quantile": (quantile, 95.0), "--pseudo-obs": (pseudo, 5),
+                "--max-root": (max_root, 1.0), "--ope-field": (ope_field, "ope")}
+    for opt, (v, d) in defaults.items():
+        if v != d:
+            argv += [opt, str(v)]
+    argv += ["--out", str(out_dir)]
+    report = compare_report(records, out_dir, baselines=base, budgets=spec.budgets,
+                            seed=bootstrap_seed, sweep=sweep, reps=reps, command=shlex.join(argv))
+    print(f"wrote {report} (+ compare.json, records.json, score_vs_budget.png, "
+          f"performance_profile.png)", file=sys.stderr)
+    print(report)
