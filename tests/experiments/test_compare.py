@@ -1,8 +1,20 @@
+import json
+
 import numpy as np
 import pytest
 from scipy.stats import mannwhitneyu
 
+from o2o_select.core.bank import load_bank, write_bank
 from o2o_select.core.errors import O2OError
+from o2o_select.core.synth import synth_bank
+from o2o_select.experiments.compare import (
+    compare_report,
+    max_budget,
+    replay_with_sweep,
+    score_grid,
+    sweep_iterations,
+)
+from o2o_select.experiments.replay import ReplaySpec
 from o2o_select.experiments.stats import (
     iqm,
     percentile_interval,
@@ -127,3 +139,100 @@ def test_performance_profile_by_hand():
 def test_bad_stats_input_is_an_o2o_error(call):
     with pytest.raises(O2OError):
         call()
+
+
+# -- the report -----------------------------------------------------------------
+
+
+def _records(scores: dict[str, list[list[float]]], budget: int = 1000) -> list[dict]:
+    """Hand-made records: scores[strategy][bank][seed]."""
+    out = []
+    for s, rows in scores.items():
+        for t, row in enumerate(rows):
+            for seed, v in enumerate(row):
+                out.append({"bank": f"b{t}.json", "env": "E-v0", "dataset": "medium",
+                            "strategy": s, "seed": seed, "budget": budget, "score": v})
+    return out
+
+
+HAND = {"best": [[100, 100, 100], [100, 100, 100]],
+        "oe": [[10, 20, 30], [40, 50, 60]],
+        "ours": [[30, 30, 30], [60, 60, 60]]}
+
+
+def test_report_numbers_are_the_stats_of_the_records(tmp_path):
+    recs = _records(HAND)
+    report = compare_report(recs, tmp_path, baselines=("oe",), reps=300, seed=3, command="o2o x")
+    text = report.read_text()
+    nums = json.loads((tmp_path / "compare.json").read_text())
+    agg = nums["aggregates"]["1000"]
+    assert agg["oe"]["mean"]["point"] == pytest.approx(35.0)
+    assert agg["oe"]["iqm"]["point"] == pytest.approx(iqm([10, 20, 30, 40, 50, 60]))
+    assert agg["oe"]["median"]["point"] == pytest.approx(35.0)
+    # identical runs within each bank: degenerate interval
+    assert agg["ours"]["mean"] == {"point": 45.0, "lo": 45.0, "hi": 45.0}
+    assert agg["best"]["oracle"] and not agg["ours"]["oracle"]
+    # ours beats oe's 10, 20 and ties 30 in bank 0 (2.5 / 3); same in bank 1
+    poi = nums["probability_of_improvement"]["1000"]
+    assert poi["ours"]["oe"]["point"] == pytest.approx(2.5 / 3)
+    assert "oe" not in poi["oe"]
+    assert nums["oracle_strategies"] == ["best"]
+    assert nums["performance_profile"]["1000"]["oe"]["point"][0] == 1.0  # all > 0
+    assert nums["performance_profile"]["1000"]["oe"]["point"][35] == 0.5  # 40, 50, 60 > 35
+    assert "Made by `o2o x`." in text and "| Best† | 6 | 100.0 [100.0, 100.0]" in text
+    assert "| Ours | 0.83 [" in text and "P(X > OE)" in text
+    assert {p.name for p in tmp_path.iterdir()} == {
+        "report.md", "compare.json", "records.json", "score_vs_budget.png",
+        "performance_profile.png"}
+    # same seed, same numbers
+    compare_report(recs, tmp_path / "again", baselines=("oe",), reps=300, seed=3, command="o2o x")
+    assert (tmp_path / "again" / "compare.json").read_text() == (tmp_path / "compare.json").read_text()
+
+
+def test_report_refuses_bad_records(tmp_path):
+    recs = _records(HAND)
+    with pytest.raises(O2OError, match="baseline 'ft'"):
+        compare_report(recs, tmp_path, baselines=("ft",))
+    with pytest.raises(O2OError, match="no records at budget 5"):
+        compare_report(recs, tmp_path, budgets=(5,))
+    with pytest.raises(O2OError, match="oe has no record for b1.json, seed 2"):
+        compare_report([r for r in recs if not (r["strategy"] == "oe" and r["seed"] == 2
+                                                and r["bank"] == "b1.json")], tmp_path, baselines=())
+    with pytest.raises(O2OError, match="two records"):
+        compare_report(recs + recs[:1], tmp_path, baselines=())
+    with pytest.raises(O2OError, match="lacks score"):
+        compare_report([{k: v for k, v in recs[0].items() if k != "score"}], tmp_path)
+    with pytest.raises(O2OError, match="seed"):
+        compare_report(recs, tmp_path, baselines=(), seed=-1)
+
+
+def test_score_grid_rows_are_banks_and_columns_seeds():
+    banks, seeds, grid = score_grid(_records(HAND), "budget", 1000)
+    assert banks == ["b0.json", "b1.json"] and seeds == [0, 1, 2]
+    np.testing.assert_array_equal(grid["oe"], HAND["oe"])
+    assert list(grid) == ["best", "oe", "ours"]  # the paper's order
+
+
+def test_sweep_budgets(tmp_path):
+    bank = synth_bank(n_candidates=3, n_checkpoints=9, episodes_per_checkpoint=5)
+    # floor(N / 10000) + 1 <= 9  <=>  N <= 89999;  89999 // 20000 = 4
+    assert max_budget(bank) == 89_999
+    assert sweep_iterations(bank, ["ope", "oe", "ft", "ours"]) == [2, 3, 4]
+
+
+def test_sweep_over_banks_with_different_steps_uses_iterations(tmp_path):
+    paths = []
+    for ft, ck in ((10_000, 9), (5_000, 13)):  # k <= 4 and k <= (13*5000-1)//15000 = 4
+        p = tmp_path / f"SynthHopper-v0-medium-ft{ft}.json.gz"
+        write_bank(synth_bank(n_candidates=3, n_checkpoints=ck, finetune_steps=ft,
+                              episodes_per_checkpoint=5), p)
+        paths.append(p)
+    banks = [load_bank(p) for p in paths]
+    spec = ReplaySpec(budgets=(40_000,), seeds=(0,), strategies=("ope", "oe"))
+    recs, sweep = replay_with_sweep(banks, spec, workers=1)
+    assert {r["budget"] for r in recs} == {40_000}
+    assert sorted({(r["iterations"], r["budget"]) for r in sweep}) == [
+        (2, 30_000), (2, 40_000), (3, 45_000), (3, 60_000), (4, 60_000), (4, 80_000)]
+    compare_report(recs, tmp_path / "r", baselines=("oe",), sweep=sweep, reps=50)
+    curve = json.loads((tmp_path / "r" / "compare.json").read_text())["score_vs_budget"]
+    assert curve["x"] == "iterations" and [p["iterations"] for p in curve["points"]] == [2, 3, 4]
