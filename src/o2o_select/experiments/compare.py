@@ -107,10 +107,12 @@ def check_records(records: Any, where: str = "records") -> list[dict[str, Any]]:
 
 
 def strategy_order(records: Sequence[dict[str, Any]]) -> list[str]:
-    """Strategies present in ``records``: the paper's order, then the rest alphabetically."""
+    """Strategies present in ``records``: the paper's order, then the rest alphabetically.
+
+    The order of :func:`o2o_select.experiments.tables.table_rows`.
+    """
     present = {r["strategy"] for r in records}
-    return [s for s in (*PAPER_ORDER, "ours-explore") if s in present] + sorted(
-        present - set(PAPER_ORDER) - {"ours-explore"})
+    return [s for s in PAPER_ORDER if s in present] + sorted(present - set(PAPER_ORDER))
 
 
 def score_grid(
@@ -165,7 +167,8 @@ def max_budget(bank: CurveBank) -> int:
     return bank.n_checkpoints * bank.finetune_steps - 1
 
 
-def sweep_iterations(bank: CurveBank, strategies: Sequence[str]) -> list[int]:
+def sweep_iterations(bank: CurveBank, strategies: Sequence[str],
+                     variants: dict[str, tuple[str, Any]] | None = None) -> list[int]:
     """Iteration counts ``k`` of the score-versus-budget sweep on ``bank``.
 
     Budgets are ``k * (finetune_steps + eval_steps)`` for ``k = 2 ..
@@ -179,6 +182,8 @@ def sweep_iterations(bank: CurveBank, strategies: Sequence[str]) -> list[int]:
         The curve bank.
     strategies
         Strategies to be replayed.
+    variants
+        Named variants among ``strategies`` (:attr:`ReplaySpec.variants`).
 
     Returns
     -------
@@ -189,7 +194,7 @@ def sweep_iterations(bank: CurveBank, strategies: Sequence[str]) -> list[int]:
     out = []
     for k in range(2, max_budget(bank) // step + 1):
         try:
-            check_bank_for(bank, k * step, strategies)
+            check_bank_for(bank, k * step, strategies, variants)
         except O2OError:
             continue
         if bank.oracle_value(k * step) > bank.random_value:
@@ -228,7 +233,7 @@ def replay_with_sweep(
         ``(records, sweep)``: the records at ``spec.budgets``, and the sweep's
         records, each with an extra ``iterations`` key (``k``).
     """
-    ks = sorted(set.intersection(*(set(sweep_iterations(b, spec.strategies)) for b in banks)))
+    ks = sorted(set.intersection(*(set(sweep_iterations(b, spec.strategies, spec.variants)) for b in banks)))
     groups: dict[int, list[str]] = defaultdict(list)
     for b in banks:
         if not b.path:
@@ -242,7 +247,7 @@ def replay_with_sweep(
         if not budgets:
             continue
         sub = ReplaySpec(budgets=budgets, seeds=spec.seeds, strategies=spec.strategies,
-                         ours=spec.ours, ope_field=spec.ope_field)
+                         ours=spec.ours, ope_field=spec.ope_field, variants=spec.variants)
         for r in replay(paths, sub, workers=workers, progress=progress):
             if include_main and r["budget"] in spec.budgets:
                 records.append(r)
