@@ -116,7 +116,7 @@ def test_pendulum_bank(tmp_path, capsys):
     (["--budget", "40000", "--strategies", "ucb"], "unknown strategy 'ucb'"),
     (["--budget", "40000", "--baselines", "oe,ucb"], "unknown strategy 'ucb'"),
     (["--budget", "40000", "--strategies", "ours", "oe", "--baselines", "ft"], "baseline 'ft'"),
-    (["--budget", "10000"], "needs a budget of at least 20000"),
+    (["--budget", "10000"], "smaller than one iteration"),
     (["--budget", "900000"], "needs 91 checkpoints, the bank has 9"),
     (["--budget", "40000", "--seeds", "0"], "--seeds"),
     (["--budget", "40000", "--reps", "0"], "--reps"),

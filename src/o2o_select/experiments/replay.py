@@ -83,15 +83,6 @@ def check_bank_for(bank: CurveBank, budget: int, strategies: Sequence[str],
     """Refuse a (bank, budget) pair that the format or a strategy cannot use."""
     where = bank.path or bank.env
     bank.check_budget(budget)
-    for s in strategies:
-        name = (variants or {}).get(s, (s, None))[0]
-        need = STRATEGIES[name].minimum_budget(bank.finetune_steps, bank.eval_steps, len(bank.candidates))
-        if budget < need:
-            raise BudgetError(f"{where}: strategy {s!r} needs a budget of at least {need}, got {budget}")
-        if "probe_actions" in STRATEGIES[name].needs and any(
-                "probe_actions" not in c.extra for c in bank.candidates):
-            raise BankError(f"{where}: strategy {s!r} needs probe_actions (greedy actions on dataset "
-                            "states), which this bank does not record")
     if "ours" in strategies and budget < bank.finetune_steps + bank.eval_steps:
         raise BudgetError(
             f"{where}: budget {budget} is smaller than one iteration "
@@ -106,6 +97,15 @@ def check_bank_for(bank: CurveBank, budget: int, strategies: Sequence[str],
         raise BudgetError(
             f"{where}: budget {budget} cannot be split over {len(bank.candidates)} candidates"
         )
+    for s in strategies:
+        name = (variants or {}).get(s, (s, None))[0]
+        need = STRATEGIES[name].minimum_budget(bank.finetune_steps, bank.eval_steps, len(bank.candidates))
+        if budget < need:
+            raise BudgetError(f"{where}: strategy {s!r} needs a budget of at least {need}, got {budget}")
+        if "probe_actions" in STRATEGIES[name].needs and any(
+                "probe_actions" not in c.extra for c in bank.candidates):
+            raise BankError(f"{where}: strategy {s!r} needs probe_actions (greedy actions on dataset "
+                            "states), which this bank does not record")
 
 
 def _strategy(label: str, spec: ReplaySpec) -> Strategy:
