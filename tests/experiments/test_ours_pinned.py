@@ -9,18 +9,30 @@ from o2o_select.experiments.replay import ReplaySpec, replay
 
 BANK = Path(__file__).resolve().parents[2] / "benchmarks/results/pendulum-bank/Pendulum-v1-medium-s0.json.gz"
 #: sha256 of the canonical records, identical at 6382c49 (before any strategy beyond the paper
-#: existed) and after they were added.
+#: existed) and after they were added, with one BLAS thread (tests/conftest.py): arch's fits,
+#: and so the records, differ in later digits with other thread counts.
 PINNED = {
-    "ours": "9c037c86df8e1d34353ee517ff18c46e4b59f5709f25e8035bea4013f2038d53",
-    "ours-explore": "cfe4c17efec512d5404a4febeeac0fe94b44ed4b1392cb7162e3ecdfb4b38612",
+    "ours": "0013869f5991090349bad2e83350d29e5ae1e76c679036523053bdedeee6e9dd",
+    "ours-explore": "722b47a7ef0e874c179facba148ca955aa312507985d4c3fcdcdd4ae0fadfe69",
 }
+
+
+def _round(x):
+    # 9 significant digits: immune to last-bit BLAS differences, not to any real change.
+    if isinstance(x, float):
+        return float(f"{x:.9g}")
+    if isinstance(x, dict):
+        return {k: _round(v) for k, v in x.items()}
+    if isinstance(x, list):
+        return [_round(v) for v in x]
+    return x
 
 
 def digest(strategy: str) -> str:
     recs = replay([str(BANK)], ReplaySpec(budgets=(8000, 16000), seeds=(0, 1, 2), strategies=(strategy,)))
-    canon = [{k: r[k] for k in ("strategy", "seed", "budget", "selected", "spent", "estimate", "history")}
-             for r in recs]
-    return hashlib.sha256(json.dumps(canon, sort_keys=True, default=repr).encode()).hexdigest()
+    keys = ("strategy", "seed", "budget", "selected", "spent", "estimate", "history")
+    canon = _round(json.loads(json.dumps([{k: r[k] for k in keys} for r in recs], default=float)))
+    return hashlib.sha256(json.dumps(canon, sort_keys=True).encode()).hexdigest()
 
 
 def test_ours_replay_is_pinned():
