@@ -1,27 +1,34 @@
 #!/usr/bin/env bash
 # Build the small benchmark suite (configs/small.toml) pair by pair, so banks land one at a
-# time, and refresh benchmarks/suite-small/ (banks, tables, figures, results.md) after each.
+# time, and refresh the report folder (banks, tables, figures, results.md) after each.
 # Resumable: rerun after an interruption; finished stages are reused (content-keyed).
 #   bash benchmarks/suite_small.sh [RUN_DIR] [REPORT_DIR]     (~8 h on 2 cores)
+# Ant's dataset (a 200K-step behaviour SAC) is made first in a process of its own beside the
+# other pairs, which come before Ant's (so the two never build the same stage).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 RUN=${1:-runs/suite-small}
 REPORT=${2:-benchmarks/suite-small}
 O2O=${O2O:-.venv/bin/o2o}
 CFG=configs/small.toml
-# Seed-0 datasets first (one behaviour SAC per env, two at a time).
-"$O2O" experiment "$CFG" --out "$RUN" --workers 2 --until dataset \
-  $(for e in HopperBulletEnv-v0 HalfCheetahBulletEnv-v0 Walker2DBulletEnv-v0 AntBulletEnv-v0; do
-      echo --only "$e:medium:0"; done)
-# Then one pair at a time: kinds in the order medium, medium-expert, medium-replay, random
-# (every env early), then the second seeds.
+ENVS="HopperBulletEnv-v0 HalfCheetahBulletEnv-v0 Walker2DBulletEnv-v0"
+OMP_NUM_THREADS=1 "$O2O" experiment "$CFG" --out "$RUN" --workers 1 --until dataset \
+  --only AntBulletEnv-v0:medium:0 --report "$RUN/report-ant-dataset" > "$RUN.ant-dataset.log" 2>&1 &
+ANT=$!
+"$O2O" experiment "$CFG" --out "$RUN" --workers 1 --until dataset \
+  $(for e in $ENVS; do echo --only "$e:medium:0"; done) --report "$REPORT"
 for kind in medium medium-expert medium-replay random; do
-  for env in HopperBulletEnv-v0 HalfCheetahBulletEnv-v0 Walker2DBulletEnv-v0 AntBulletEnv-v0; do
+  for env in $ENVS; do
     "$O2O" experiment "$CFG" --out "$RUN" --workers 2 --only "$env:$kind:0" --report "$REPORT" \
       || echo "[suite] $env:$kind:0 failed; going on" >&2
   done
 done
-for env in HopperBulletEnv-v0 HalfCheetahBulletEnv-v0 Walker2DBulletEnv-v0 AntBulletEnv-v0; do
+wait "$ANT" || echo "[suite] Ant's dataset failed; see $RUN.ant-dataset.log" >&2
+for kind in medium medium-expert medium-replay random; do
+  "$O2O" experiment "$CFG" --out "$RUN" --workers 2 --only "AntBulletEnv-v0:$kind:0" --report "$REPORT" \
+    || echo "[suite] AntBulletEnv-v0:$kind:0 failed; going on" >&2
+done
+for env in $ENVS AntBulletEnv-v0; do
   "$O2O" experiment "$CFG" --out "$RUN" --workers 2 --only "$env:medium:1" --report "$REPORT" \
     || echo "[suite] $env:medium:1 failed; going on" >&2
 done

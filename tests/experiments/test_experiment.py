@@ -305,3 +305,20 @@ def test_two_node_ray_cluster_survives_a_lost_node(tiny_run: Path, tmp_path: Pat
                 os.kill(p, signal.SIGKILL)
             except (ProcessLookupError, PermissionError):
                 pass
+
+
+def test_per_env_dataset_overrides_change_only_that_env(tmp_path: Path) -> None:
+    base = load_config(ROOT / "configs" / "small.toml")
+    raw = (ROOT / "configs" / "small.toml").read_text()
+    assert base.dataset_for("AntBulletEnv-v0").sac_steps == 200_000
+    assert base.dataset_for("HopperBulletEnv-v0").sac_steps == 50_000
+    assert base.dataset_for("AntBulletEnv-v0").max_episode_steps == 250  # shared
+    plain = tmp_path / "plain.toml"
+    plain.write_text(raw.replace('\n[dataset.env."AntBulletEnv-v0"]\nsac_steps = 200000\nsnapshots = 20\n', "\n"))
+    other = load_config(plain)
+    assert dataset_key(other, "HopperBulletEnv-v0", 0) == dataset_key(base, "HopperBulletEnv-v0", 0)
+    assert dataset_key(other, "AntBulletEnv-v0", 0) != dataset_key(base, "AntBulletEnv-v0", 0)
+    assert "[dataset.env.\"AntBulletEnv-v0\"] max_episode_steps: the time limit is shared" in _bad(
+        tmp_path, raw.replace("snapshots = 20\n", "snapshots = 20\nmax_episode_steps = 100\n", 1))
+    assert "is not one of [suite] envs" in _bad(
+        tmp_path, raw.replace('[dataset.env."AntBulletEnv-v0"]\nsac', '[dataset.env."Nope-v0"]\nsac'))

@@ -21,7 +21,7 @@ import hashlib
 import json
 import math
 import tomllib
-from dataclasses import MISSING, asdict, dataclass, field, fields
+from dataclasses import MISSING, asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -197,6 +197,9 @@ class ExperimentConfig:
     pool: PoolConfig = field(default_factory=PoolConfig)
     bank: BankConfig = field(default_factory=BankConfig)
     replay: ReplayConfig = field(default_factory=ReplayConfig)
+    #: ``[dataset.env."ENV"]``: dataset settings that differ for one env (an env
+    #: whose behaviour SAC needs more steps); the time limit is shared by all.
+    dataset_env: dict[str, DatasetConfig] = field(default_factory=dict)
     source: str = ""
 
     def __post_init__(self) -> None:
@@ -211,6 +214,10 @@ class ExperimentConfig:
             raise O2OError(f"[replay] budgets: {min(self.replay.budgets)} cannot pay one iteration "
                            f"of Algorithm 1 ({b.finetune_steps} + {b.nominal_eval_steps})")
 
+    def dataset_for(self, env: str) -> DatasetConfig:
+        """The dataset settings of ``env``: ``[dataset]`` with its per-env overrides."""
+        return self.dataset_env.get(env, self.dataset)
+
     def triples(self) -> list[tuple[str, str, int]]:
         """Every (env, kind, seed) built, in table order, extra seeds included."""
         out = [(e, k, s) for s in self.suite.seeds for e in self.suite.envs for k in self.suite.kinds]
@@ -224,6 +231,8 @@ class ExperimentConfig:
         """Plain JSON/TOML-ready dict (``source`` left out)."""
         d = asdict(self)
         d.pop("source", None)
+        if not d["dataset_env"]:
+            d.pop("dataset_env")
         return json.loads(json.dumps(d))
 
 
@@ -299,8 +308,27 @@ def config_from_dict(raw: dict[str, Any], source: str = "<config>") -> Experimen
     name = raw.get("name", Path(source).stem)
     if not isinstance(name, str) or not name:
         raise O2OError(f"{source}: name must be a non-empty string, got {name!r}")
+    per_env = {}
+    if isinstance(raw.get("dataset"), dict) and "env" in raw["dataset"]:
+        raw = dict(raw, dataset=dict(raw["dataset"]))
+        per_env = raw["dataset"].pop("env")
+        if not isinstance(per_env, dict):
+            raise O2OError('[dataset.env]: must be tables like [dataset.env."HopperBulletEnv-v0"]')
     kw = {t: _typed(t, cls, raw[t]) for t, cls in _TABLES.items() if t in raw}
-    return ExperimentConfig(name=name, suite=_suite(raw.get("suite")), source=source, **kw)
+    suite = _suite(raw.get("suite"))
+    base = kw.get("dataset", DatasetConfig())
+    dataset_env = {}
+    for env, over in per_env.items():
+        where = f'dataset.env."{env}"'
+        if env not in suite.envs:
+            raise O2OError(f"[{where}]: {env!r} is not one of [suite] envs")
+        if not isinstance(over, dict):
+            raise O2OError(f"[{where}]: must be a table")
+        if "max_episode_steps" in over:
+            raise O2OError(f"[{where}] max_episode_steps: the time limit is shared by every env; set it in [dataset]")
+        typed = _typed(where, DatasetConfig, over)
+        dataset_env[env] = replace(base, **{k: getattr(typed, k) for k in over})
+    return ExperimentConfig(name=name, suite=suite, source=source, dataset_env=dataset_env, **kw)
 
 
 def load_config(path: str | Path) -> ExperimentConfig:
@@ -350,7 +378,7 @@ def settings(section: Any) -> dict[str, Any]:
 
 def dataset_key(cfg: ExperimentConfig, env: str, seed: int) -> str:
     """Key of the datasets of ``(env, seed)``: every kind comes from one SAC run."""
-    return slice_key("dataset/1", env, int(seed), sorted(cfg.suite.kinds), settings(cfg.dataset))
+    return slice_key("dataset/1", env, int(seed), sorted(cfg.suite.kinds), settings(cfg.dataset_for(env)))
 
 
 def offline_key(cfg: ExperimentConfig, env: str, kind: str, seed: int) -> str:

@@ -152,7 +152,8 @@ def build_graph(cfg: ExperimentConfig, root: Path, pairs: list[Pair],
     specs = _specs(cfg)
     g = Graph(tasks=[], pairs=pairs)
     device = scale.resolved_device()
-    d, pc, b = cfg.dataset, cfg.pool, cfg.bank
+    pc, b = cfg.pool, cfg.bank
+    d = cfg.dataset
 
     def add(stage: str, key: str, done: bool, fn: Any, kw: dict[str, Any], deps: list[str],
             grad: int, env_steps: int, cpu_s: float) -> None:
@@ -168,6 +169,7 @@ def build_graph(cfg: ExperimentConfig, root: Path, pairs: list[Pair],
         g.tasks.append(GraphTask(key, stage, fn, kw, tuple(x for x in deps if x in live)))
 
     for env, seed in dict.fromkeys((p.env, p.seed) for p in pairs):
+        d = cfg.dataset_for(env)
         dk = dataset_key(cfg, env, seed)
         folder = lay.dataset_dir(env, seed)
         kinds = list(cfg.suite.kinds)
@@ -206,7 +208,7 @@ def build_graph(cfg: ExperimentConfig, root: Path, pairs: list[Pair],
                 dict(spec=s.to_dict(), candidates=str(cdir), bank_folder=str(bdir),
                      buffer_path=str(lay.buffer(p)), env=p.env, kind=p.kind, seed=p.seed,
                      bank=asdict(b), ope_key=pc.ope_key, dataset_folder=str(lay.dataset_dir(p.env, p.seed)),
-                     max_episode_steps=d.max_episode_steps, key=bk, progress=progress),
+                     max_episode_steps=cfg.dataset.max_episode_steps, key=bk, progress=progress),
                 [qk], ft, ft + ev, costs.fit_seconds(s, ft, "online") + costs.eval_seconds(ev))
             sweep_keys.append(wk)
         provenance = {
