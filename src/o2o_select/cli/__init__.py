@@ -3,11 +3,14 @@
 Every sub-command lives in its own module and imports heavy libraries (d3rlpy,
 torch, gymnasium, matplotlib, ray) inside its function body, so that
 ``o2o replay`` stays light.  User errors (:class:`~o2o_select.core.errors.O2OError`)
-are printed as one line ``error: ...`` with exit status 2, never a traceback.
+are printed as one line ``error: ...`` with exit status 2, never a traceback;
+so are usage errors (unknown command or option, missing argument or value,
+wrong type), as click's usual ``Usage: ... Error: ...`` message.
 """
 
 from __future__ import annotations
 
+import importlib
 import sys
 
 import typer
@@ -21,6 +24,43 @@ app = typer.Typer(
     add_completion=False,
     pretty_exceptions_enable=False,
 )
+
+
+#: Modules that may define the click exceptions typer raises: typer >= 0.26 vendors
+#: click as ``typer._click``, older typers raise the separate ``click`` package's.
+_CLICK_EXCEPTION_MODULES = ("typer._click.exceptions", "typer.exceptions", "click.exceptions")
+
+
+def _click_classes(name: str) -> tuple[type[BaseException], ...]:
+    """Every class called ``name`` (``ClickException``, ``Abort``) of the clicks present.
+
+    Parameters
+    ----------
+    name : str
+        Class name looked up in each module of :data:`_CLICK_EXCEPTION_MODULES`
+        that imports; none is assumed to exist.
+
+    Returns
+    -------
+    tuple of type
+        The distinct exception classes found (possibly empty).
+    """
+    found: list[type[BaseException]] = []
+    for mod_name in _CLICK_EXCEPTION_MODULES:
+        try:
+            mod = importlib.import_module(mod_name)
+        except ImportError:
+            continue
+        cls = getattr(mod, name, None)
+        if isinstance(cls, type) and issubclass(cls, BaseException) and cls not in found:
+            found.append(cls)
+    return tuple(found)
+
+
+def _is_click_exception(e: BaseException) -> bool:
+    """A click ``ClickException`` (from any click present): it can ``show()`` itself."""
+    return (isinstance(e, _click_classes("ClickException")) and callable(getattr(e, "show", None))
+            and isinstance(getattr(e, "exit_code", None), int))
 
 
 def _register() -> None:
@@ -57,12 +97,10 @@ def main(argv: list[str] | None = None) -> int:
     except SystemExit as e:
         return int(e.code or 0) if not isinstance(e.code, str) else 1
     except Exception as e:  # click usage errors arrive here with standalone_mode=False
-        import click
-
-        if isinstance(e, click.exceptions.ClickException):
-            e.show()
-            return e.exit_code
-        if isinstance(e, click.exceptions.Abort):
+        if _is_click_exception(e):
+            e.show()  # type: ignore[attr-defined]
+            return int(e.exit_code)  # type: ignore[attr-defined]
+        if isinstance(e, _click_classes("Abort")):
             print("aborted", file=sys.stderr)
             return 1
         raise

@@ -117,20 +117,21 @@ def run_cmd(
     from o2o_select.experiments.live_run import OnlineConfig, RunConfig, prepare_run_dir, run
     from o2o_select.experiments.offline import OfflineConfig
 
+    if resume is None:  # refused before any heavy import: a usage error costs no d3rlpy start-up
+        missing = [n for n, v in (("--env", env), ("--dataset", dataset), ("--budget", budget)) if v is None]
+        if missing:
+            raise O2OError(f"missing {', '.join(missing)} (or give --resume DIR)")
+    elif out is not None and Path(out) != resume:
+        raise O2OError("give either --out or --resume, not both")
     _quiet()
     scale = _scale(workers, ray_address, gpus_per_task, device)
     if resume is not None:
-        if out is not None and Path(out) != resume:
-            raise O2OError("give either --out or --resume, not both")
         stored = prepare_run_dir(resume, None, resume=True)
         _check_resume_options(ctx, stored)
         with _resume_hint(resume):
             report = run(stored, resume, scale, resume=True)
         _finish(report, resume)
         return
-    missing = [n for n, v in (("--env", env), ("--dataset", dataset), ("--budget", budget)) if v is None]
-    if missing:
-        raise O2OError(f"missing {', '.join(missing)} (or give --resume DIR)")
     if env is None or dataset is None or budget is None:  # pragma: no cover - refused above
         return
     off = OfflineConfig(
