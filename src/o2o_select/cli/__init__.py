@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import importlib
 import sys
+from importlib import metadata
+from typing import Annotated
 
 import typer
 
@@ -26,9 +28,54 @@ app = typer.Typer(
 )
 
 
+#: Distributions ``o2o --version`` reports, in order (read from metadata: no imports).
+VERSION_DISTRIBUTIONS = ("o2o-select", "d3rlpy", "arch", "torch", "gymnasium", "numpy", "typer")
+
 #: Modules that may define the click exceptions typer raises: typer >= 0.26 vendors
 #: click as ``typer._click``, older typers raise the separate ``click`` package's.
 _CLICK_EXCEPTION_MODULES = ("typer._click.exceptions", "typer.exceptions", "click.exceptions")
+
+
+def versions() -> dict[str, str]:
+    """Installed versions of o2o-select and the libraries its results depend on.
+
+    Returns
+    -------
+    dict of str to str
+        Distribution name -> version (``"not installed"`` where absent), for
+        :data:`VERSION_DISTRIBUTIONS`, then ``python``.  Read with
+        :mod:`importlib.metadata`, so nothing (torch in particular) is imported.
+    """
+    out: dict[str, str] = {}
+    for name in VERSION_DISTRIBUTIONS:
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = "not installed"
+    out["python"] = sys.version.split()[0]
+    return out
+
+
+def format_versions(vers: dict[str, str]) -> str:
+    """``name version`` lines, the names padded to one width."""
+    width = max(len(k) for k in vers)
+    return "\n".join(f"{k:<{width}}  {v}" for k, v in vers.items())
+
+
+def _print_version(value: bool) -> None:
+    if value:
+        typer.echo(format_versions(versions()))
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: Annotated[bool, typer.Option("--version", is_eager=True, callback=_print_version,
+                                          help="Print the versions of o2o-select, d3rlpy, arch, torch "
+                                               "and gymnasium, and exit.")] = False,
+) -> None:
+    # The group's own options; the help text is the app's.
+    pass
 
 
 def _click_classes(name: str) -> tuple[type[BaseException], ...]:
