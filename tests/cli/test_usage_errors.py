@@ -109,7 +109,7 @@ CASES = usage_cases()
 
 def test_every_command_is_covered():
     ids = {c[0] for c in CASES}
-    for cmd in ("demo", "run", "replay", "plot", "evaluate", "export", "experiment", "dataset make",
+    for cmd in ("demo", "run", "replay", "compare", "plot", "evaluate", "export", "experiment", "dataset make",
                 "dataset info", "bank synth", "bank validate", "bank info", "bank build"):
         assert f"{cmd}:unknown-option" in ids, cmd
     for cmd in ("bank", "dataset"):
@@ -128,11 +128,14 @@ def test_usage_error_is_a_usage_message(argv, fragment, tmp_path):
     assert not any(tmp_path.iterdir()), "a usage error must fail before doing any work"
 
 
-def test_run_without_env_dataset_budget_is_refused_before_work(tmp_path):
-    # o2o run's --env/--dataset/--budget are optional for click (--resume replaces them).
-    r = run_o2o(["run"], tmp_path)
-    assert r.returncode == 2 and "Traceback" not in r.stderr
-    assert "error: missing --env, --dataset, --budget" in r.stderr
+@pytest.mark.parametrize(("argv", "message"), [
+    (["run"], "error: missing --env, --dataset, --budget"),  # --resume DIR may replace them
+    (["compare"], "error: give at least one curve bank"),  # --from-json may replace BANKS
+])
+def test_inputs_optional_for_click_are_refused_before_work(argv, message, tmp_path):
+    r = run_o2o(argv, tmp_path)
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    assert message in r.stderr
     assert not any(tmp_path.iterdir())
 
 
