@@ -3,12 +3,17 @@
 Every sub-command lives in its own module and imports heavy libraries (d3rlpy,
 torch, gymnasium, matplotlib, ray) inside its function body, so that
 ``o2o replay`` stays light.  User errors (:class:`~o2o_select.core.errors.O2OError`)
-are printed as one line ``error: ...`` with exit status 2, never a traceback.
+are printed as one line ``error: ...`` with exit status 2, never a traceback;
+so are usage errors (unknown command or option, missing argument or value,
+wrong type), as click's usual ``Usage: ... Error: ...`` message.
 """
 
 from __future__ import annotations
 
+import importlib
 import sys
+from importlib import metadata
+from typing import Annotated
 
 import typer
 
@@ -21,6 +26,88 @@ app = typer.Typer(
     add_completion=False,
     pretty_exceptions_enable=False,
 )
+
+
+#: Distributions ``o2o --version`` reports, in order (read from metadata: no imports).
+VERSION_DISTRIBUTIONS = ("o2o-select", "d3rlpy", "arch", "torch", "gymnasium", "numpy", "typer")
+
+#: Modules that may define the click exceptions typer raises: typer >= 0.26 vendors
+#: click as ``typer._click``, older typers raise the separate ``click`` package's.
+_CLICK_EXCEPTION_MODULES = ("typer._click.exceptions", "typer.exceptions", "click.exceptions")
+
+
+def versions() -> dict[str, str]:
+    """Installed versions of o2o-select and the libraries its results depend on.
+
+    Returns
+    -------
+    dict of str to str
+        Distribution name -> version (``"not installed"`` where absent), for
+        :data:`VERSION_DISTRIBUTIONS`, then ``python``.  Read with
+        :mod:`importlib.metadata`, so nothing (torch in particular) is imported.
+    """
+    out: dict[str, str] = {}
+    for name in VERSION_DISTRIBUTIONS:
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = "not installed"
+    out["python"] = sys.version.split()[0]
+    return out
+
+
+def format_versions(vers: dict[str, str]) -> str:
+    """``name version`` lines, the names padded to one width."""
+    width = max(len(k) for k in vers)
+    return "\n".join(f"{k:<{width}}  {v}" for k, v in vers.items())
+
+
+def _print_version(value: bool) -> None:
+    if value:
+        typer.echo(format_versions(versions()))
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: Annotated[bool, typer.Option("--version", is_eager=True, callback=_print_version,
+                                          help="Print the versions of o2o-select, d3rlpy, arch, torch "
+                                               "and gymnasium, and exit.")] = False,
+) -> None:
+    # The group's own options; the help text is the app's.
+    pass
+
+
+def _click_classes(name: str) -> tuple[type[BaseException], ...]:
+    """Every class called ``name`` (``ClickException``, ``Abort``) of the clicks present.
+
+    Parameters
+    ----------
+    name : str
+        Class name looked up in each module of :data:`_CLICK_EXCEPTION_MODULES`
+        that imports; none is assumed to exist.
+
+    Returns
+    -------
+    tuple of type
+        The distinct exception classes found (possibly empty).
+    """
+    found: list[type[BaseException]] = []
+    for mod_name in _CLICK_EXCEPTION_MODULES:
+        try:
+            mod = importlib.import_module(mod_name)
+        except ImportError:
+            continue
+        cls = getattr(mod, name, None)
+        if isinstance(cls, type) and issubclass(cls, BaseException) and cls not in found:
+            found.append(cls)
+    return tuple(found)
+
+
+def _is_click_exception(e: BaseException) -> bool:
+    """A click ``ClickException`` (from any click present): it can ``show()`` itself."""
+    return (isinstance(e, _click_classes("ClickException")) and callable(getattr(e, "show", None))
+            and isinstance(getattr(e, "exit_code", None), int))
 
 
 def _register() -> None:
@@ -57,12 +144,10 @@ def main(argv: list[str] | None = None) -> int:
     except SystemExit as e:
         return int(e.code or 0) if not isinstance(e.code, str) else 1
     except Exception as e:  # click usage errors arrive here with standalone_mode=False
-        import click
-
-        if isinstance(e, click.exceptions.ClickException):
-            e.show()
-            return e.exit_code
-        if isinstance(e, click.exceptions.Abort):
+        if _is_click_exception(e):
+            e.show()  # type: ignore[attr-defined]
+            return int(e.exit_code)  # type: ignore[attr-defined]
+        if isinstance(e, _click_classes("Abort")):
             print("aborted", file=sys.stderr)
             return 1
         raise
