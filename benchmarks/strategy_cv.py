@@ -122,6 +122,28 @@ def main() -> int:
         lines.append(f"- {fam}: {gaps[0]:+.1f} / {gaps[1]:+.1f} points over the best of OE, FT, Ours "
                      f"(low / high; target +10); worst bank {worst:+.1f} against the better of OE and FT "
                      "(target > -5)")
+    # The cross-validated strategies as replay records: for each bank, the records of the setting
+    # chosen on the other envs, relabelled "<family>-cv", beside the baselines; then the
+    # rliable-style report (IQM with stratified-bootstrap CIs, probability of improvement).
+    cv_records = [r for r in records if r["strategy"] in FIXED]
+    for fam in (*fams, "auto"):
+        for r in records:
+            if r["strategy"] == cv[fam]["chosen"][bank_env[r["bank"]]]:
+                cv_records.append(dict(r, strategy=f"{fam}-cv", setting=r["strategy"]))
+    (out / "records-cv.json").write_text(json.dumps(cv_records) + "\n")
+    from o2o_select.experiments.compare import compare_report
+
+    for tier in ("low", "high"):
+        recs = [r for r in cv_records if r["tier"] == tier]
+        note = ""
+        if len({r["budget"] for r in recs}) > 1:  # banks of other step sizes: label the tier instead
+            recs = [dict(r, budget={"low": 1, "high": 2}[tier]) for r in recs]
+            note = "; the budget column is the tier (1 = J/2, 2 = J)"
+        compare_report(recs, out / f"compare-{tier}", baselines=("oe", "ft", "ours"), seed=0,
+                       command=f"python benchmarks/strategy_cv.py {' '.join(a.banks)} --seeds {a.seeds} "
+                               f"({tier} budgets{note})")
+    lines += ["", f"IQM with 95% stratified-bootstrap CIs and the probability of improvement over OE, FT "
+              f"and Ours, for the CV'd strategies: `compare-low/report.md`, `compare-high/report.md`."]
     (out / "cv.md").write_text("\n".join(lines) + "\n")
     (out / "cv.json").write_text(json.dumps({
         "banks": banks, "envs": envs, "seeds": a.seeds, "summary": summary, "cv": cv,
