@@ -142,8 +142,8 @@ def main() -> int:
         compare_report(recs, out / f"compare-{tier}", baselines=("oe", "ft", "ours"), seed=0,
                        command=f"python benchmarks/strategy_cv.py {' '.join(a.banks)} --seeds {a.seeds} "
                                f"({tier} budgets{note})")
-    lines += ["", f"IQM with 95% stratified-bootstrap CIs and the probability of improvement over OE, FT "
-              f"and Ours, for the CV'd strategies: `compare-low/report.md`, `compare-high/report.md`."]
+    lines += ["", "IQM with 95% stratified-bootstrap CIs and the probability of improvement over OE, FT "
+              "and Ours, for the CV'd strategies: `compare-low/report.md`, `compare-high/report.md`."]
     (out / "cv.md").write_text("\n".join(lines) + "\n")
     (out / "cv.json").write_text(json.dumps({
         "banks": banks, "envs": envs, "seeds": a.seeds, "summary": summary, "cv": cv,
