@@ -11,9 +11,12 @@ from __future__ import annotations
 
 from typing import Any
 
-#: Offline ``fit`` seconds per gradient step: tiny networks / d3rlpy defaults.
+#: Offline ``fit`` seconds per gradient step: tiny networks / d3rlpy defaults.  CalQL's
+#: conservative term samples 10 actions per state, so small networks barely help it
+#: (the small suite's [64, 64] bs 64 build measured ~70 ms/step with three processes on
+#: two cores, i.e. ~30 ms alone).
 FIT_OFFLINE_S = {
-    "AWAC": (0.0040, 1 / 37), "IQL": (0.0030, 1 / 97), "CalQL": (0.0080, 1 / 17),
+    "AWAC": (0.0040, 1 / 37), "IQL": (0.0030, 1 / 97), "CalQL": (0.030, 1 / 17),
     "ReBRAC": (0.0035, 1 / 46),
 }
 #: ``fit_online`` seconds per transition (one update each, env step included).
