@@ -1,0 +1,9 @@
+#!/usr/bin/env bash
+# The strategy evidence on every committed real bank: the small suite's banks and the Pendulum
+# bank, settings by leave-one-env-out CV, 10 replay seeds.  Writes benchmarks/results/strategy-cv/.
+#   bash benchmarks/strategy_cv.sh        (a few minutes on 2 cores)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+PY=${PY:-.venv/bin/python}
+"$PY" benchmarks/strategy_cv.py benchmarks/suite-small/banks/*.json.gz \
+  benchmarks/results/pendulum-bank/Pendulum-v1-medium-s0.json.gz --seeds 10 --out benchmarks/results/strategy-cv
