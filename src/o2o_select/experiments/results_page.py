@@ -151,12 +151,27 @@ def _winner(cells: dict[str, Any]) -> str:
     return max(ok, key=lambda s: ok[s]) if ok else "–"
 
 
-def paper_comparison(records: list[dict[str, Any]], budget: int) -> str:
-    """Markdown: ours vs the paper's numbers, for the rows we have."""
+def paper_budget(budget: int, budgets: tuple[int, ...]) -> str:
+    """The paper's budget that plays the role of ``budget``: the same rank among two budgets.
+
+    A scaled config keeps the paper's ratios (8 and 16 iterations of fine-tune +
+    evaluate), so its first budget corresponds to 160K and its second to 320K.
+    """
+    paper = sorted(paper_tables(), key=int)
+    ours = sorted(budgets)
+    if str(budget) in paper:
+        return str(budget)
+    if len(ours) == len(paper):
+        return paper[ours.index(budget)]
+    return ""
+
+
+def paper_comparison(records: list[dict[str, Any]], budget: int, budgets: tuple[int, ...] = ()) -> str:
+    """Markdown: ours vs the paper's numbers (at the budget of the same rank), for the rows we have."""
     from o2o_select.experiments.tables import LABELS
 
     ours = _cells(records, budget)
-    paper = paper_tables().get(str(budget), {})
+    paper = paper_tables().get(paper_budget(budget, budgets or (budget,)), {})
     cols = ("ope", "best", "oe", "ft", "ours")
     head = ("| row | " + " | ".join(f"{LABELS[c]} (here / paper)" for c in cols)
             + " | winner here / paper |\n|" + "---|" * (len(cols) + 2))
@@ -194,7 +209,7 @@ def env_findings(records: list[dict[str, Any]], stats: dict[str, dict[str, Any]]
         wins = []
         for b in budgets:
             here = _cells(records, b).get(f"{env}:average", {})
-            there = paper.get(str(b), {}).get(f"{env}:average")
+            there = paper.get(paper_budget(b, budgets), {}).get(f"{env}:average")
             w = _winner(here)
             txt = (f"{kfmt(b)}: {LABELS.get(w, w)} wins here ({here[w][0]:.1f}; Ours "
                    f"{here['ours'][0]:.1f}, OE {here['oe'][0]:.1f}, FT {here['ft'][0]:.1f})"
@@ -249,8 +264,12 @@ def write_report(cfg: ExperimentConfig, root: Path, pairs: list[Pair], report: P
              f"({cfg.bank.iterations} iterations of {cfg.bank.finetune_steps} fine-tuning transitions, "
              f"{cfg.bank.eval_episodes} evaluation episodes per checkpoint, "
              f"{_n_specs(cfg)} candidates).",
-             "Remake: `o2o experiment " + (cfg.source or "CONFIG") + f" --report {report}` "
-             "(builds what is missing; `--report-only` reports on what exists).", ""]
+             "Remake: `o2o experiment " + (cfg.source or "CONFIG") + " --out RUN_DIR --report DIR` "
+             "(builds what is missing, then this page; `--report-only` reports on what exists)"
+             + (". For this suite: `bash benchmarks/suite_small.sh`." if cfg.name == "small" else "."), ""]
+    if len(done) < len(pairs):
+        lines += ["**A partial suite**: average rows cover only the pairs built so far, the paper's "
+                  "all four datasets of an env; compare cell rows.", ""]
     if banks:
         recs = replay_records(cfg, root, banks, progress)
         for b in cfg.replay.budgets:
@@ -261,9 +280,10 @@ def write_report(cfg: ExperimentConfig, root: Path, pairs: list[Pair], report: P
                       f"iterations of fine-tune + evaluate)", "",
                       f"Normalised scores, mean ± s.d. over {cfg.replay.seeds} replay seeds "
                       "and the banks of a row (the paper's protocol).", "", md, "",
-                      "Beside the paper's numbers (mean only; the paper's scale is 1M-transition datasets, "
+                      f"Beside the paper's numbers at {int(paper_budget(b, cfg.replay.budgets) or 0) // 1000}K, "
+                      "the budget of the same rank (mean only; the paper's scale is 1M-transition datasets, "
                       "200K pretraining steps and 10K + 10K per iteration):", "",
-                      paper_comparison(recs, b), ""]
+                      paper_comparison(recs, b, cfg.replay.budgets), ""]
         lines += ["## Per environment", "", env_findings(recs, stats, cfg.replay.budgets), ""]
     lines += ["## The banks", "",
               "Improve / stagnate / collapse: the mean of the last 4 checkpoints against j = 0, "
