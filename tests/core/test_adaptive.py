@@ -139,3 +139,14 @@ def test_aops_run_and_refusal_without_probes():
     # the posterior then favours c0 and its look-alike c1 over c2 and c3; 7 iterations and a final check.
     assert arena.calls[:2] == [("evaluate", 2), ("evaluate", 0)]
     assert res.candidate in (0, 1) and res.checkpoint == 7 and res.estimate == 17 and res.spent == 100
+
+
+def test_etc_evaluations_are_never_shorter_than_eval_steps():
+    # 16 candidates, budget 200, explore 25 % = 50 transitions: 5 evaluations of 10, the
+    # 5 best OPE candidates -- not 16 evaluations of 3 transitions.
+    vals = np.zeros((16, 20))
+    arena = ScriptedArena(vals, ope=list(range(16)), budget=200)
+    run_strategy(ExploreThenCommit(ETCConfig(shortlist=0, explore_fraction=0.25, check_every=0)), arena)
+    explored = [i for kind, i in arena.calls[:5]]
+    assert explored == [15, 14, 13, 12, 11] and arena.calls[5] == ("finetune", 15)
+    assert all(c.steps >= 10 for c in arena.ledger.charges if c.kind == "evaluate")

@@ -238,7 +238,9 @@ class ETCConfig:
     """Explore-then-commit settings.
 
     ``shortlist``: candidates evaluated at ``j = 0``, best OPE first (0 = all K).
-    ``explore_fraction``: share of the budget spent on those evaluations.
+    ``explore_fraction``: share of the budget spent on those evaluations, each of
+    at least ``eval_steps`` transitions (so a small share evaluates only the best
+    OPE candidates of the shortlist).
     ``check_every``: fine-tuning iterations of the winner between greedy
     evaluations (0 = only the final one).  ``monitor``: how the committed
     candidate is tracked between checks.  ``lcb``: winner's-curse margin, in
@@ -276,7 +278,11 @@ class ExploreThenCommit(Tracked):
         explore = int(c.explore_fraction * self.p.budget)
         # Leave room for at least one fine-tuning iteration and the final evaluation.
         explore = min(explore, self.p.budget - self.p.finetune_steps - self.p.eval_steps)
-        self.per_eval = max(1, explore // len(self.todo))
+        # Every evaluation gets at least the nominal eval_steps: a shorter one would see a
+        # partial episode live (and a whole one in replay, which would flatter the strategy).
+        n = min(len(self.todo), max(1, explore // self.p.eval_steps))
+        self.todo = self.todo[:n]
+        self.per_eval = max(self.p.eval_steps, explore // n)
         self.committed: int | None = None
         self.since_check = 0
 
