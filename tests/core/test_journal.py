@@ -99,3 +99,65 @@ def test_journal_never_lets_total_exceed_budget(tmp_path):
     arena = ScriptedArena(VALS, ope=[3, 1, 2, 0], budget=200)
     res = run(arena, Journal(path))
     assert Journal(path).spent == res.spent <= 200
+
+
+STRATEGY_NAMES = ("ours", "ours-explore", "ours-repaired", "etc", "halving", "rucbe", "aops", "oe")
+LONG = np.cumsum(np.random.default_rng(1).normal(0, 1, (4, 30)), axis=1)
+
+
+class Probed(ScriptedArena):
+    """A scripted arena whose candidates carry probe actions (A-OPS needs them)."""
+
+    def __init__(self, **kw):
+        from o2o_select.core.arena import CandidateInfo
+
+        super().__init__(LONG, ope=[3, 1, 2, 0], **kw)
+        self.candidates = [CandidateInfo(c.index, c.name, c.ope, probe_actions=(float(c.index), 1.0))
+                           for c in self.candidates]
+
+
+class DyingAt(Probed):
+    def __init__(self, die_at, **kw):
+        super().__init__(**kw)
+        self.die_at = die_at
+
+    def _tick(self):
+        if len(self.calls) == self.die_at:
+            raise Killed
+
+    def _finetune(self, i):
+        self._tick()
+        super()._finetune(i)
+
+    def _evaluate(self, i, j, steps):
+        self._tick()
+        return super()._evaluate(i, j, steps)
+
+
+@pytest.mark.parametrize("name", STRATEGY_NAMES)
+@pytest.mark.parametrize("budget", [200, 205])
+def test_killed_inside_any_evaluation_resumes_to_a_result(tmp_path, name, budget):
+    """Killed while an evaluation runs (its charge spent, no outcome), every
+    strategy resumes to a result within budget -- the last affordable
+    evaluation included, which used to be asked for again and refused."""
+    from o2o_select.core.strategies import make_strategy
+
+    def go(arena, journal=None):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return run_strategy(make_strategy(name), arena, seed=5, journal=journal)
+
+    ref = Probed(budget=budget)
+    go(ref)
+    evals = [k for k, (kind, _) in enumerate(ref.calls) if kind == "evaluate"]
+    assert evals
+    for k in evals:
+        path = tmp_path / f"{k}.jsonl"
+        with pytest.raises(Killed):
+            go(DyingAt(k, budget=budget), Journal(path))
+        res = go(Probed(budget=budget), Journal(path))
+        assert res.spent <= budget
+        assert Journal(path).spent == res.spent
+        # and a second resume is a no-op that gives the same result
+        again = go(Probed(budget=budget), Journal(path))
+        assert (again.candidate, again.checkpoint, again.spent) == (res.candidate, res.checkpoint, res.spent)

@@ -236,3 +236,23 @@ def test_strategies_beyond_the_paper_run_live(dataset, pool, tmp_path):
         r = rep["strategies"][s]
         assert r["spent"] <= 1200 and (out / "online" / s / "policy.d3").is_file(), s
         assert r["selected"]["candidate"] in ("iql", "rebrac")
+
+
+def test_killed_in_the_last_evaluation_resumes_to_a_report(finished, tmp_path, capsys):
+    """Killed during the last affordable evaluation (its charge spent, no outcome):
+    `--resume` finishes with a report instead of asking for an unaffordable evaluation."""
+    import shutil
+
+    out = tmp_path / "cut"
+    shutil.copytree(finished, out)
+    journal = out / "online" / "ours" / "journal.jsonl"
+    lines = journal.read_text().splitlines()
+    assert json.loads(lines[-1])["event"] == "outcome" and json.loads(lines[-2])["event"] == "charge"
+    assert json.loads(lines[-2])["kind"] == "evaluate"
+    journal.write_text("\n".join(lines[:-1]) + "\n")  # the last evaluation never completed
+    (out / "report.json").unlink()
+    assert main(["run", "--resume", str(out)]) == 0
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["spent"] == 1200
+    assert sum(rep["strategies"]["ours"]["env_steps_this_session"].values()) == 0
+    assert rep["history"][-1]["estimate"] is None and len(rep["history"]) == 3

@@ -144,7 +144,13 @@ class Tracked(Strategy):
     def ask(self, remaining: int) -> Action | None:
         self._remaining = remaining
         if self._pending_eval is not None:
-            return Evaluate(self._pending_eval)
+            pending = self._pending_eval
+            if remaining >= self.p.eval_steps:
+                return Evaluate(pending)
+            # No longer affordable (a killed attempt's charge stays spent):
+            # the checkpoint goes unmonitored.
+            self._pending_eval = None
+            self._log_step(pending, self.ckpt[pending], None, remaining, "none")
         act = self._next(remaining)
         if act is not None:
             return act

@@ -93,12 +93,21 @@ class Ours(Strategy):
         self._current: int | None = None
         self._awaiting_eval = False
         self._remaining_at_pop = 0
+        self._remaining_at_eval = 0
+        self._checkpoint_of = [0] * p.n_candidates
 
     def ask(self, remaining: int) -> Action | None:
         if self._awaiting_eval:
             if self._current is None:  # pragma: no cover - internal invariant
                 raise RuntimeError("evaluation pending without a current candidate")
-            return Evaluate(self._current)
+            if remaining >= self.p.eval_steps:
+                self._remaining_at_eval = remaining
+                return Evaluate(self._current)
+            # The evaluation is no longer affordable (an attempt was killed and
+            # its charge stays spent): the checkpoint goes without an estimate.
+            self._awaiting_eval = False
+            i = self._current
+            self._observe(i, self._checkpoint_of[i], None, 0, remaining, "none")
         if remaining < self.iteration_cost or not self.heap:
             return None
         _, i = heapq.heappop(self.heap)
@@ -108,6 +117,7 @@ class Ours(Strategy):
 
     def tell(self, action: Action, outcome: Outcome) -> None:
         if isinstance(outcome, FineTuned):
+            self._checkpoint_of[outcome.candidate] = outcome.checkpoint
             after_ft = self._remaining_at_pop - self.p.finetune_steps
             if self.monitor == "eval":
                 self._awaiting_eval = True
@@ -123,9 +133,10 @@ class Ours(Strategy):
         if not isinstance(outcome, Evaluation):  # pragma: no cover
             raise TypeError(f"unexpected outcome {outcome!r}")
         self._awaiting_eval = False
-        spent_here = self.p.finetune_steps + outcome.steps
+        # What is left after this evaluation, counted from the budget seen when
+        # it was asked (a killed earlier attempt's charge stays spent).
         self._observe(outcome.candidate, outcome.checkpoint, outcome.estimate, outcome.n_episodes,
-                      self._remaining_at_pop - spent_here, "eval", outcome.sd)
+                      self._remaining_at_eval - outcome.steps, "eval", outcome.sd)
 
     def _observe(self, i: int, j: int, estimate: float | None, n_episodes: int,
                  remaining_after: int, source: str, sd: float | None = None) -> None:
