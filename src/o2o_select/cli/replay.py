@@ -114,10 +114,9 @@ def replay_cmd(
         print(format_table(records, n_budget, fmt))
         print()
     if json_out is not None:
-        json_out.parent.mkdir(parents=True, exist_ok=True)
-        tmp = json_out.with_name(json_out.name + ".tmp")
-        tmp.write_text(json.dumps(records, indent=1))
-        tmp.replace(json_out)
+        from o2o_select.core.fsutil import atomic_write_text
+
+        atomic_write_text(json_out, json.dumps(records, indent=1))
         print(f"wrote {len(records)} records to {json_out}", file=sys.stderr)
     if plot is not None:
         from o2o_select.core.bank import load_bank

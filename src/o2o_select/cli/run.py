@@ -15,6 +15,7 @@ import typer
 from o2o_select.cli import app
 from o2o_select.cli.options import MaxRootOpt, ModelOpt, PseudoOpt, QuantileOpt, SimulationsOpt
 from o2o_select.core.errors import O2OError
+from o2o_select.core.fsutil import atomic_copy, atomic_write_text
 
 #: Episodes of the demo's independent check of the exported policy.
 DEMO_VERIFY_EPISODES = 20
@@ -229,7 +230,7 @@ def demo_cmd(
     print(f"demo wall time: {wall:.0f} s")
     report["independent_check"] = checks
     report["demo_wall_s"] = wall
-    (run_dir / "report.json").write_text(json.dumps(report, indent=1, default=str))
+    atomic_write_text(run_dir / "report.json", json.dumps(report, indent=1, default=str))
 
 
 def evaluate_policy(path: Path, env_id: str, episodes: int, seed: int) -> dict[str, Any]:
@@ -280,7 +281,6 @@ def export_cmd(
     strategy: Annotated[str, typer.Option("--strategy", help="Whose fine-tuning (online/<strategy>).")] = "ours",
 ) -> None:
     """Export any policy pi^i_j a run produced (every fine-tuned state is checkpointed)."""
-    import shutil
 
     if not (run_dir / "config.json").is_file():
         raise O2OError(f"{run_dir}: not a run folder (no config.json)")
@@ -296,6 +296,5 @@ def export_cmd(
         raise O2OError(f"{run_dir}: {candidate!r} has no complete checkpoint {checkpoint} under {cdir}")
     if out.exists():
         raise O2OError(f"{out} exists; not overwriting it")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    shutil.copyfile(src, out)
+    atomic_copy(src, out)
     print(f"exported {candidate} checkpoint {checkpoint} ({strategy}) to {out}")

@@ -21,6 +21,7 @@ import numpy as np
 
 from o2o_select.core.arena import Arena, CandidateInfo
 from o2o_select.core.errors import BankError, BudgetError
+from o2o_select.core.fsutil import atomic_write_bytes
 from o2o_select.core.ledger import BudgetLedger
 
 FORMAT = "o2o-curve-bank/1"
@@ -520,12 +521,7 @@ def write_bank(bank: CurveBank, path: str | os.PathLike[str]) -> Path:
     data = text.encode("utf-8")
     if str(out).endswith(".gz"):
         data = gzip.compress(data, compresslevel=6, mtime=0)  # mtime=0: reproducible bytes
-    tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
-    try:
-        tmp.write_bytes(data)
-        os.replace(tmp, out)
-    finally:
-        tmp.unlink(missing_ok=True)
+    atomic_write_bytes(out, data)
     return out
 
 

@@ -23,6 +23,7 @@ from typing import Any
 
 from o2o_select.core.arena import Evaluation
 from o2o_select.core.errors import O2OError
+from o2o_select.core.fsutil import atomic_write_text
 from o2o_select.core.ledger import Charge
 from o2o_select.core.strategies.base import Action, FineTune, FineTuned, Outcome
 
@@ -79,11 +80,8 @@ class Journal:
             else:
                 raise O2OError(f"{self.path}: line {n + 1} has unknown event {e.get('event')!r}")
         # Re-write without a torn tail so appends start on a fresh line.
-        tmp = self.path.with_name(self.path.name + ".tmp")
-        with open(tmp, "w", encoding="utf-8") as f:
-            for e in sorted(self.charges + self.outcomes, key=lambda e: int(e["n"])):
-                f.write(json.dumps(e) + "\n")
-        os.replace(tmp, self.path)
+        atomic_write_text(self.path, "".join(
+            json.dumps(e) + "\n" for e in sorted(self.charges + self.outcomes, key=lambda e: int(e["n"]))))
 
     def spent_before(self, seq: int) -> int:
         """Transitions charged before step ``seq``'s (successful) action was asked.

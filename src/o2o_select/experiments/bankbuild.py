@@ -32,6 +32,7 @@ from typing import Any
 
 from o2o_select.core.bank import BankCandidate, BankCheckpoint, CurveBank, Episodes, write_bank
 from o2o_select.core.errors import O2OError
+from o2o_select.core.fsutil import atomic_copy
 from o2o_select.experiments.offline import OfflineConfig, OfflineResult, run_offline
 from o2o_select.rl.ope import file_sha256
 from o2o_select.rl.scale import ScaleConfig, map_tasks
@@ -118,9 +119,7 @@ def _install_pretrained(src: Path, dst: Path) -> None:
             raise O2OError(f"{s}: no pretrained checkpoint; the offline stage did not finish")
         if d.is_file() and d.stat().st_size == s.stat().st_size and file_sha256(d) == file_sha256(s):
             continue
-        tmp = d.with_name(f".{d.name}.tmp")
-        shutil.copyfile(s, tmp)
-        tmp.replace(d)
+        atomic_copy(s, d)
 
 
 def _episodes_block(returns: list[float], lengths: list[int]) -> dict[str, Any]:
@@ -199,7 +198,7 @@ def build_candidate(
         rec = {"format": RECORD_FORMAT, "candidate": name, "settings": settings, "checkpoints": []}
     _install_pretrained(src, ftdir / name)
 
-    from o2o_select.rl.pool import atomic_write_text
+    from o2o_select.core.fsutil import atomic_write_text
 
     ledger = BudgetLedger(limit=iterations * finetune_steps)
     arena = LiveArena(

@@ -38,6 +38,7 @@ import numpy as np
 
 from o2o_select.core.bank import CurveBank
 from o2o_select.core.errors import O2OError
+from o2o_select.core.fsutil import atomic_savefig, atomic_write_text
 from o2o_select.core.strategies import PAPER_ORDER, STRATEGIES
 from o2o_select.experiments import stats
 from o2o_select.experiments.replay import ReplaySpec, check_bank_for, replay
@@ -358,7 +359,7 @@ def plot_score_vs_budget(numbers: dict[str, Any], strategies: Sequence[str], pat
     ax.set_title(title)
     ax.grid(alpha=0.3)
     ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False, fontsize="small")
-    fig.savefig(path, dpi=120)
+    atomic_savefig(fig, path, dpi=120)
     return path
 
 
@@ -381,7 +382,7 @@ def plot_profiles(profiles: dict[int, dict[str, dict[str, list[float]]]], strate
     axes[0].set_ylabel(r"fraction of runs with score $> \tau$")
     axes[-1].legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False, fontsize="small")
     fig.suptitle(title)
-    fig.savefig(path, dpi=120)
+    atomic_savefig(fig, path, dpi=120)
     return path
 
 
@@ -391,9 +392,7 @@ def _fmt(c: dict[str, float], digits: int = 1) -> str:
 
 
 def _write(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    tmp.replace(path)
+    atomic_write_text(path, text)
 
 
 def compare_report(

@@ -33,6 +33,7 @@ import numpy as np
 
 from o2o_select.core.errors import BudgetError, ForecastFallbackWarning, O2OError
 from o2o_select.core.forecast import forecaster_from_name
+from o2o_select.core.fsutil import atomic_copy, atomic_path, atomic_write_text
 from o2o_select.core.journal import Journal
 from o2o_select.core.ledger import BudgetLedger
 from o2o_select.core.strategies import (
@@ -139,9 +140,7 @@ def _log(msg: str) -> None:
 
 
 def _atomic_json(path: Path, obj: Any) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(obj, indent=1, default=_json_default))
-    os.replace(tmp, path)
+    atomic_write_text(path, json.dumps(obj, indent=1, default=_json_default))
 
 
 def _json_default(o: Any) -> Any:
@@ -203,12 +202,12 @@ def _link_or_copy(src: Path, dst: Path) -> None:
     dst.parent.mkdir(parents=True, exist_ok=True)
     if dst.exists():
         return
-    tmp = dst.with_name(f".{dst.name}.tmp")
-    try:
-        os.link(src, tmp)
-    except OSError:
-        shutil.copyfile(src, tmp)
-    os.replace(tmp, dst)
+    with atomic_path(dst) as tmp:
+        try:
+            tmp.unlink()
+            os.link(src, tmp)
+        except OSError:
+            shutil.copyfile(src, tmp)
 
 
 def _stage_candidates(off: OfflineResult, dst: Path) -> None:
@@ -309,7 +308,7 @@ def run(cfg: RunConfig | None, run_dir: str | Path, scale: ScaleConfig | None = 
     device = (scale or ScaleConfig(workers=1)).resolved_device()
     results = {s: run_online(cfg, off, run_dir, s, device) for s in cfg.online.strategies}
     main = results[cfg.online.strategies[0]]
-    shutil.copyfile(run_dir / main["policy"], run_dir / "policy.d3")
+    atomic_copy(run_dir / main["policy"], run_dir / "policy.d3")
     ranks = np.argsort(np.argsort([-x for x in off.ope_scores(cfg.offline.ope_key)], kind="stable"), kind="stable") + 1
     report = {
         "format": FORMAT,
@@ -331,7 +330,7 @@ def run(cfg: RunConfig | None, run_dir: str | Path, scale: ScaleConfig | None = 
         "wall_s_this_session": time.perf_counter() - t0,
     }
     _atomic_json(run_dir / "report.json", report)
-    (run_dir / "summary.md").write_text(summary_markdown(report))
+    atomic_write_text(run_dir / "summary.md", summary_markdown(report))
     write_figures(report, run_dir / "figures")
     return report
 

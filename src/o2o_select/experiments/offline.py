@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from o2o_select.core.errors import O2OError
+from o2o_select.core.fsutil import atomic_output, atomic_write_text
 from o2o_select.rl.scale import ScaleConfig, map_tasks
 
 #: Folder layout inside a run folder.
@@ -199,11 +200,9 @@ def run_offline(cfg: OfflineConfig, run_dir: str | Path, scale: ScaleConfig | No
                              for k in sorted(set(stored) | set(ident)) if stored.get(k) != ident.get(k))
             raise O2OError(f"{run_dir}: was built from another dataset ({diff}); use a new folder")
     else:
-        tmp = buf.with_name(buf.name + ".tmp")
-        with open(tmp, "w+b") as f:  # h5py needs a readable handle
+        with atomic_output(buf, "w+b") as f:  # h5py needs a readable handle
             ds.buffer.dump(f)
-        tmp.replace(buf)
-        ident_path.write_text(json.dumps(ident, indent=1))
+        atomic_write_text(ident_path, json.dumps(ident, indent=1))
     specs = candidate_specs(cfg)
     cdir = run_dir / CANDIDATES
     device = (scale or ScaleConfig(workers=1)).resolved_device()
@@ -223,7 +222,7 @@ def run_offline(cfg: OfflineConfig, run_dir: str | Path, scale: ScaleConfig | No
                             scale, "ope", progress)
     random_value = ds.provenance.get("random_value")
     info = {"dataset": ds.info(), "config": asdict(cfg)}
-    (run_dir / "offline.json").write_text(json.dumps(
+    atomic_write_text(run_dir / "offline.json", json.dumps(
         {"ope": [{"candidate": s.name, **{k: o[k] for k in ("fqe", "critic")}} for s, o in zip(specs, ope, strict=True)],
          "behavior_value": ds.behavior_value, "random_value": random_value}, indent=1, default=str))
     return OfflineResult(specs, ds, buf, cdir, ope, float(ds.behavior_value),

@@ -266,7 +266,7 @@ def run_experiment(cfg: ExperimentConfig, root: Path, pairs: list[Pair],
     Failures map a task key to its one-line error; the other tasks ran on.
     """
     root.mkdir(parents=True, exist_ok=True)
-    from o2o_select.rl.pool import atomic_write_text
+    from o2o_select.core.fsutil import atomic_write_text
 
     atomic_write_text(root / "config.json", json.dumps(cfg.to_dict(), indent=1) + "\n")
     g = build_graph(cfg, root, pairs, scale, progress)

@@ -6,6 +6,7 @@ import os
 from pathlib import Path
 
 from o2o_select.core.bank import BankCandidate, CurveBank
+from o2o_select.core.fsutil import atomic_savefig
 
 _LINESTYLES = ("-", "--", "-.", ":")
 
@@ -92,5 +93,5 @@ def plot_bank(
     ax.grid(alpha=0.3)
     ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small", frameon=False)
     out = Path(path)
-    fig.savefig(out, dpi=120)
+    atomic_savefig(fig, out, dpi=120)
     return out

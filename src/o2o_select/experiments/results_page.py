@@ -9,7 +9,6 @@ replay only.
 from __future__ import annotations
 
 import json
-import shutil
 import sys
 from collections import defaultdict
 from importlib import resources
@@ -19,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from o2o_select.core.bank import CurveBank, load_bank
+from o2o_select.core.fsutil import atomic_copy, atomic_write_text
 from o2o_select.experiments.expconfig import ExperimentConfig, slice_key
 from o2o_select.experiments.stages import Pair
 
@@ -102,9 +102,9 @@ def stats_table(stats: dict[str, dict[str, Any]]) -> str:
 def replay_records(cfg: ExperimentConfig, root: Path, banks: list[Path],
                    progress: bool = True) -> list[dict[str, Any]]:
     """Replay records of every strategy at every budget (cached by banks and ``[replay]``)."""
+    from o2o_select.core.fsutil import atomic_write_text
     from o2o_select.experiments.replay import ReplaySpec, replay
     from o2o_select.rl.ope import file_sha256
-    from o2o_select.rl.pool import atomic_write_text
 
     r = cfg.replay
     key = slice_key("replay/1", sorted(file_sha256(b) for b in banks), r.budgets, r.seeds, r.strategies)
@@ -235,7 +235,7 @@ def write_report(cfg: ExperimentConfig, root: Path, pairs: list[Pair], report: P
     for p, src in done.items():
         dst = report / "banks" / f"{p.label}.json.gz"
         if not dst.is_file() or file_sha256(dst) != file_sha256(src):
-            shutil.copyfile(src, dst)
+            atomic_copy(src, dst)
         banks.append(dst)
         bank = load_bank(dst)
         stats[p.label] = dict(bank_stats(bank), env=p.env)
@@ -255,8 +255,8 @@ def write_report(cfg: ExperimentConfig, root: Path, pairs: list[Pair], report: P
         recs = replay_records(cfg, root, banks, progress)
         for b in cfg.replay.budgets:
             md = format_table(recs, b, "markdown")
-            (report / f"table-{kfmt(b).lower()}.md").write_text(md + "\n")
-            (report / f"table-{kfmt(b).lower()}.tex").write_text(format_table(recs, b, "latex") + "\n")
+            atomic_write_text(report / f"table-{kfmt(b).lower()}.md", md + "\n")
+            atomic_write_text(report / f"table-{kfmt(b).lower()}.tex", format_table(recs, b, "latex") + "\n")
             lines += [f"## Budget {kfmt(b)} ({b // (cfg.bank.finetune_steps + cfg.bank.nominal_eval_steps)} "
                       f"iterations of fine-tune + evaluate)", "",
                       f"Normalised scores, mean ± s.d. over {cfg.replay.seeds} replay seeds "
@@ -271,7 +271,7 @@ def write_report(cfg: ExperimentConfig, root: Path, pairs: list[Pair], report: P
               "OPE estimate with the true value.", "", stats_table(stats) if stats else "(none yet)", "",
               "Figures (value curves, as in the paper's Figure 2): `figures/`.", ""]
     page = report / "results.md"
-    page.write_text("\n".join(lines))
+    atomic_write_text(page, "\n".join(lines))
     if progress:
         _log(f"[report] {page}")
     return page

@@ -18,7 +18,6 @@ Layout under the experiment folder ``OUT``::
 from __future__ import annotations
 
 import json
-import os
 import shutil
 import sys
 from dataclasses import dataclass
@@ -26,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from o2o_select.core.errors import O2OError
+from o2o_select.core.fsutil import atomic_output
 
 MARKER = ".done.json"
 MARKER_FORMAT = "o2o-stage/1"
@@ -50,7 +50,7 @@ def marker_path(folder: Path, name: str = "") -> Path:
 def write_marker(folder: Path, key: str, files: list[str], info: dict[str, Any] | None = None,
                  name: str = "") -> None:
     """Record that ``files`` (relative to ``folder``) are the stage output of ``key``."""
-    from o2o_select.rl.pool import atomic_write_text
+    from o2o_select.core.fsutil import atomic_write_text
 
     doc = {"format": MARKER_FORMAT, "key": key,
            "files": {f: _sha(folder / f) for f in files}, "info": info or {}}
@@ -143,10 +143,8 @@ def dataset_task(env: str, seed: int, kinds: list[str], settings: dict[str, Any]
     info: dict[str, Any] = {"warnings": warned, "kinds": {}}
     for kind, ds in made.items():
         save_dataset(ds, out / f"{kind}.hdf5", overwrite=True)
-        tmp = out / f".{kind}.d3buf.tmp-{os.getpid()}"
-        with open(tmp, "w+b") as f:  # h5py needs a readable handle
+        with atomic_output(out / f"{kind}.d3buf", "w+b") as f:  # h5py needs a readable handle
             ds.buffer.dump(f)
-        tmp.replace(out / f"{kind}.d3buf")
         files += [f"{kind}.hdf5", f"{kind}.d3buf"]
         sac = ds.provenance.get("sac", {})
         info["kinds"][kind] = {

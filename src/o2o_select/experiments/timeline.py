@@ -5,6 +5,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from o2o_select.core.fsutil import atomic_savefig
+
 
 def plot_ours_timeline(bank: Any, record: dict[str, Any], path: str | Path) -> Path:
     """Draw the timeline of an ``ours`` replay (or live) record.
@@ -72,6 +74,6 @@ def plot_ours_timeline(bank: Any, record: dict[str, Any], path: str | Path) -> P
     fig.tight_layout()
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
+    atomic_savefig(fig, out, dpi=110)
     plt.close(fig)
     return out

@@ -37,7 +37,6 @@ import json
 import math
 import os
 import re
-import tempfile
 import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -650,18 +649,13 @@ def save_dataset(
     if not p.parent.exists():
         raise O2OError(f"{p}: folder {p.parent} does not exist")
     arrays = to_flat_arrays(ds)
-    fd, tmp = tempfile.mkstemp(prefix=p.name + ".", suffix=".tmp", dir=p.parent)
-    os.close(fd)
-    try:
-        with h5py.File(tmp, "w") as h5:
-            for key, arr in arrays.items():
-                h5.create_dataset(key, data=arr, compression="gzip", compression_opts=4)
-            h5.attrs[FORMAT_ATTR] = "d4rl"
-            h5.attrs[PROVENANCE_ATTR] = json.dumps(_json_ready(ds.provenance), sort_keys=True)
-        os.replace(tmp, p)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    from o2o_select.core.fsutil import atomic_path
+
+    with atomic_path(p) as tmp, h5py.File(tmp, "w") as h5:
+        for key, arr in arrays.items():
+            h5.create_dataset(key, data=arr, compression="gzip", compression_opts=4)
+        h5.attrs[FORMAT_ATTR] = "d4rl"
+        h5.attrs[PROVENANCE_ATTR] = json.dumps(_json_ready(ds.provenance), sort_keys=True)
     return p
 
 

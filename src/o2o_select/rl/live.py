@@ -17,8 +17,6 @@ all candidates.
 from __future__ import annotations
 
 import json
-import os
-import shutil
 import time
 import zlib
 from collections import OrderedDict
@@ -31,6 +29,7 @@ import numpy as np
 
 from o2o_select.core.arena import Arena, CandidateInfo
 from o2o_select.core.errors import O2OError
+from o2o_select.core.fsutil import atomic_copy, atomic_output
 from o2o_select.core.ledger import BudgetLedger
 from o2o_select.rl.envs import make_env
 from o2o_select.rl.evaluate import EvalResult, StepCounter, evaluate_transitions
@@ -321,10 +320,8 @@ class LiveArena(Arena):
             d = self._dir(i)
             if new_eps:
                 bp = self._buffer_path(i, j)
-                tmp = bp.with_name(f".{bp.name}.tmp-{os.getpid()}")
-                with tmp.open("w+b") as f:  # h5py reads back while writing
+                with atomic_output(bp, "w+b") as f:  # h5py reads back while writing
                     dump_episodes(new_eps, f)
-                os.replace(tmp, bp)
             atomic_save_algo(st.algo, self.checkpoint_path(i, j))
             train: dict[str, list[Any]] = {
                 "returns": list(env.episode_returns),
@@ -427,12 +424,7 @@ class LiveArena(Arena):
         src = self.checkpoint_path(i, j)
         if not src.is_file():
             raise O2OError(f"candidate {self.specs[i].name!r}: checkpoint {src} does not exist")
-        dst = Path(path)
-        dst.parent.mkdir(parents=True, exist_ok=True)
-        tmp = dst.with_name(f".{dst.name}.tmp-{os.getpid()}")
-        shutil.copyfile(src, tmp)
-        os.replace(tmp, dst)
-        return dst
+        return atomic_copy(src, path)
 
     def close(self) -> None:
         """Close both environments and drop loaded candidates."""

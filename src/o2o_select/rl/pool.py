@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from o2o_select.core.errors import O2OError
+from o2o_select.core.fsutil import atomic_path, atomic_write_text
 
 #: Override keys that are not config fields: shorthands expanded by us.
 SHORTHANDS = ("hidden_units",)
@@ -547,20 +548,10 @@ class PretrainResult:
     skipped: bool
 
 
-def atomic_write_text(path: Path, text: str) -> None:
-    """Write ``text`` to a temporary sibling, then rename over ``path``."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
 def atomic_save_algo(algo: Any, path: Path) -> None:
-    """``algo.save`` to a temporary file, then rename: no half-written ``.d3``."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    algo.save(str(tmp))
-    os.replace(tmp, path)
+    """``algo.save`` to a temporary file, fsync, then rename: no half-written ``.d3``."""
+    with atomic_path(path) as tmp:
+        algo.save(str(tmp))
 
 
 def load_dataset_arg(dataset: Any) -> Any:

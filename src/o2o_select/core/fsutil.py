@@ -1,0 +1,136 @@
+"""Durable, atomic file writes: the one way the program writes a file.
+
+Every file goes to a uniquely named temporary sibling (``tempfile.mkstemp``
+in the destination folder, so two writers never share a temp file), is
+flushed and ``fsync``'ed, renamed over the destination with ``os.replace``
+and the folder is ``fsync``'ed, so after a crash the destination holds either
+its old or its new content, never a mixture, and a completed write survives a
+power loss.  No torch, no gymnasium.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import os
+import shutil
+import tempfile
+from collections.abc import Iterator
+from pathlib import Path
+from typing import IO, Any
+
+__all__ = ["atomic_copy", "atomic_output", "atomic_path", "atomic_savefig", "atomic_write_bytes", "atomic_write_text",
+           "fsync_dir", "sha256_file"]
+
+
+def fsync_dir(folder: str | Path) -> None:
+    """``fsync`` a folder so that a rename inside it is durable (no-op where unsupported)."""
+    try:
+        fd = os.open(str(folder), os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+    except OSError:  # pragma: no cover - platforms without directory handles
+        return
+    try:
+        os.fsync(fd)
+    except OSError:  # pragma: no cover - some filesystems refuse fsync on folders
+        pass
+    finally:
+        os.close(fd)
+
+
+def _fsync_path(path: str | Path) -> None:
+    fd = os.open(str(path), os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | Path) -> Iterator[Path]:
+    """Yield a fresh temporary path next to ``path``; on success make it ``path``.
+
+    For writers that want a file name (``algo.save``, ``h5py.File``): whatever
+    they leave at the yielded path is fsync'ed and renamed over ``path``, and
+    the folder is fsync'ed.  On an exception the temporary file is removed and
+    ``path`` is untouched.
+
+    Parameters
+    ----------
+    path
+        The destination; its folder is created if missing.
+    """
+    dst = Path(path)
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{dst.name}.", suffix=".tmp", dir=dst.parent)
+    os.close(fd)
+    try:
+        yield Path(tmp)
+        _fsync_path(tmp)
+        os.replace(tmp, dst)
+        fsync_dir(dst.parent)
+    finally:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+
+
+@contextlib.contextmanager
+def atomic_output(path: str | Path, mode: str = "wb", encoding: str | None = None) -> Iterator[IO[Any]]:
+    """Yield an open handle on a temporary sibling of ``path``; on success it becomes ``path``.
+
+    Parameters
+    ----------
+    path
+        The destination.
+    mode
+        ``"wb"``, ``"w+b"`` (readable, as h5py needs) or ``"w"`` (text).
+    encoding
+        Text encoding for ``"w"`` (default UTF-8).
+    """
+    if mode not in ("wb", "w+b", "w"):
+        raise ValueError(f"atomic_output: unsupported mode {mode!r}")
+    with atomic_path(path) as tmp:
+        enc = (encoding or "utf-8") if "b" not in mode else None
+        with open(tmp, mode, encoding=enc) as f:
+            yield f
+            f.flush()
+            os.fsync(f.fileno())
+
+
+def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
+    """Write ``data`` to ``path`` atomically and durably; return ``path``."""
+    with atomic_output(path, "wb") as f:
+        f.write(data)
+    return Path(path)
+
+
+def atomic_write_text(path: str | Path, text: str) -> Path:
+    """Write ``text`` (UTF-8) to ``path`` atomically and durably; return ``path``."""
+    return atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def atomic_copy(src: str | Path, dst: str | Path) -> Path:
+    """Copy ``src``'s bytes to ``dst`` atomically and durably; return ``dst``."""
+    with atomic_path(dst) as tmp:
+        shutil.copyfile(src, tmp)
+    return Path(dst)
+
+
+def sha256_file(path: str | Path, chunk: int = 1 << 20) -> str:
+    """Hex sha256 of a file's bytes."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        while block := f.read(chunk):
+            h.update(block)
+    return h.hexdigest()
+
+
+def atomic_savefig(fig: Any, path: str | Path, **kwargs: Any) -> Path:
+    """``fig.savefig`` (any matplotlib-like figure) to ``path`` atomically; return ``path``.
+
+    The format is taken from the file's suffix (``png`` when it has none).
+    """
+    out = Path(path)
+    fmt = out.suffix.lstrip(".") or "png"
+    with atomic_output(out, "wb") as f:
+        fig.savefig(f, format=fmt, **kwargs)
+    return out

@@ -1,0 +1,70 @@
+"""The one atomic-write helper, and that the program writes files only through it."""
+
+import os
+import re
+from pathlib import Path
+
+import pytest
+
+from o2o_select.core import fsutil
+
+SRC = Path(__file__).resolve().parents[2] / "src" / "o2o_select"
+
+
+def test_write_is_fsynced_renamed_and_leaves_no_temp(tmp_path, monkeypatch):
+    synced: list[int] = []
+    real = os.fsync
+    monkeypatch.setattr(fsutil.os, "fsync", lambda fd: (synced.append(fd), real(fd)))
+    out = tmp_path / "sub" / "a.json"
+    fsutil.atomic_write_text(out, "one")
+    assert out.read_text() == "one"
+    assert len(synced) >= 3  # the file (handle, then path) and its folder
+    assert sorted(p.name for p in out.parent.iterdir()) == ["a.json"]
+
+
+def test_failed_write_keeps_the_old_content(tmp_path):
+    out = tmp_path / "a.txt"
+    fsutil.atomic_write_text(out, "old")
+    with pytest.raises(RuntimeError), fsutil.atomic_output(out) as f:
+        f.write(b"half")
+        raise RuntimeError
+    assert out.read_text() == "old" and [p.name for p in tmp_path.iterdir()] == ["a.txt"]
+
+
+def test_temp_names_are_unique(tmp_path):
+    out = tmp_path / "a.bin"
+    with fsutil.atomic_path(out) as t1, fsutil.atomic_path(out) as t2:
+        assert t1 != t2 and t1.parent == t2.parent == tmp_path
+        t1.write_bytes(b"1")
+        t2.write_bytes(b"2")
+    assert out.read_bytes() == b"1"  # the outer write lands last
+
+
+def test_copy_and_sha(tmp_path):
+    src = tmp_path / "s"
+    src.write_bytes(b"x" * 10)
+    fsutil.atomic_copy(src, tmp_path / "d" / "c")
+    assert fsutil.sha256_file(tmp_path / "d" / "c") == fsutil.sha256_file(src)
+
+
+# Direct ways of writing a file that bypass the helper.
+FORBIDDEN = re.compile(
+    r"\.write_text\(|\.write_bytes\(|os\.replace\(|shutil\.copyfile\(|\.savefig\(|"
+    r"""open\([^)]*["'](?:w|wb|w\+b|x|xb)["']""")
+ALLOWED = {
+    ("core/fsutil.py", None),
+    ("experiments/live_run.py", "shutil.copyfile(src, tmp)"),  # inside atomic_path (hard-link fallback)
+    ("rl/envs.py", 'open(os.devnull, "wb")'),
+}
+
+
+def test_every_file_is_written_through_the_helper():
+    bad = []
+    for p in SRC.rglob("*.py"):
+        rel = p.relative_to(SRC).as_posix()
+        if (rel, None) in ALLOWED:
+            continue
+        for n, line in enumerate(p.read_text().splitlines(), 1):
+            if FORBIDDEN.search(line) and not any(rel == f and s and s in line for f, s in ALLOWED):
+                bad.append(f"{rel}:{n}: {line.strip()}")
+    assert not bad, "\n".join(bad)
