@@ -256,3 +256,50 @@ def test_killed_in_the_last_evaluation_resumes_to_a_report(finished, tmp_path, c
     assert rep["spent"] == 1200
     assert sum(rep["strategies"]["ours"]["env_steps_this_session"].values()) == 0
     assert rep["history"][-1]["estimate"] is None and len(rep["history"]) == 3
+
+
+def test_a_second_process_on_a_run_folder_is_refused(dataset, pool, tmp_path):
+    """Two `o2o run` on one folder: the second (new run or --resume) is refused with one
+    line naming the holder's pid; the first finishes with its journal intact."""
+    out = tmp_path / "shared"
+    cmd = [sys.executable, "-m", "o2o_select"]
+    first = subprocess.Popen([*cmd, *run_args(dataset, pool, out, budget=6000)],
+                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        journal = out / "online" / "ours" / "journal.jsonl"
+        deadline = time.time() + 120
+        while time.time() < deadline and not (journal.is_file() and journal.read_text().strip()):
+            assert first.poll() is None, first.stderr.read()
+            time.sleep(0.05)
+        for second_args, needle in ((["run", "--resume", str(out)], f"in use by another o2o process (pid {first.pid})"),
+                                    (run_args(dataset, pool, out, budget=6000), "already holds a run")):
+            second = subprocess.run([*cmd, *second_args], capture_output=True, text=True, timeout=120)
+            err = second.stderr.strip().splitlines()
+            assert second.returncode == 2, second.stderr
+            assert len(err) == 1 and err[0].startswith("error:") and needle in err[0], second.stderr
+        assert first.wait(timeout=300) == 0, first.stderr.read()
+    finally:
+        if first.poll() is None:
+            first.kill()
+            first.wait()
+    lines = [json.loads(x) for x in journal.read_text().splitlines()]
+    assert [e["n"] for e in lines] == list(range(len(lines)))
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["spent"] == sum(e["steps"] for e in lines if e["event"] == "charge") == 6000
+
+
+def test_lock_is_reentrant_and_names_the_holder(tmp_path):
+    from o2o_select.experiments.live_run import lock_run_dir, release_run_dir
+
+    d = tmp_path / "r"
+    d.mkdir()
+    lock_run_dir(d)
+    lock_run_dir(d)  # the same process may take it again
+    code = ("import sys; from pathlib import Path; from o2o_select.experiments.live_run import lock_run_dir\n"
+            "from o2o_select.core.errors import O2OError\n"
+            "try:\n    lock_run_dir(Path(sys.argv[1]))\nexcept O2OError as e:\n    print(e)\n")
+    res = subprocess.run([sys.executable, "-c", code, str(d)], capture_output=True, text=True, timeout=60)
+    assert f"pid {os.getpid()}" in res.stdout
+    release_run_dir(d)
+    res = subprocess.run([sys.executable, "-c", code, str(d)], capture_output=True, text=True, timeout=60)
+    assert res.stdout == "" and res.returncode == 0

@@ -155,16 +155,68 @@ def _json_default(o: Any) -> Any:
     raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
+LOCK_FILE = ".lock"
+#: Run folders this process holds locked: resolved path -> open lock file descriptor.
+_HELD_LOCKS: dict[str, int] = {}
+
+
+def lock_run_dir(run_dir: Path) -> None:
+    """Lock ``run_dir`` for this process (``fcntl.flock`` on ``run_dir/.lock``).
+
+    The lock is held until the process exits (the kernel releases it, even on
+    SIGKILL), so no second process can drive the same run folder at the same
+    time.  Re-entrant within one process.
+
+    Raises
+    ------
+    O2OError
+        Another process holds the lock; the message names its pid.
+    """
+    import fcntl
+
+    key = str(run_dir.resolve())
+    if key in _HELD_LOCKS:
+        return
+    fd = os.open(run_dir / LOCK_FILE, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        try:
+            holder = os.read(fd, 64).decode("ascii", "replace").strip() or "unknown"
+        finally:
+            os.close(fd)
+        raise O2OError(f"{run_dir} is in use by another o2o process (pid {holder}); "
+                       "wait for it to finish or stop it") from None
+    os.ftruncate(fd, 0)
+    os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+    os.fsync(fd)
+    _HELD_LOCKS[key] = fd
+
+
+def release_run_dir(run_dir: Path) -> None:
+    """Release this process's lock on ``run_dir`` (no-op if not held)."""
+    fd = _HELD_LOCKS.pop(str(run_dir.resolve()), None)
+    if fd is not None:
+        os.close(fd)
+
+
+def _foreign_entries(run_dir: Path) -> list[str]:
+    return [p.name for p in run_dir.iterdir() if p.name != LOCK_FILE]
+
+
 def prepare_run_dir(run_dir: Path, cfg: RunConfig | None, resume: bool) -> RunConfig:
-    """Create or re-open a run folder; never overwrites another run.
+    """Create or re-open a run folder, and lock it for this process; never overwrites another run.
 
     ``resume=True`` needs ``run_dir/config.json``; if ``cfg`` is given too it
-    must equal the stored one.
+    must equal the stored one.  A new run folder is made with an exclusive
+    ``os.mkdir`` (an existing empty folder is accepted); either way the folder
+    is locked (:func:`lock_run_dir`) before anything in it is read or written.
     """
     cpath = run_dir / CONFIG_FILE
     if resume:
         if not cpath.is_file():
             raise O2OError(f"{run_dir}: not a run folder (no {CONFIG_FILE})")
+        lock_run_dir(run_dir)
         try:
             stored = RunConfig.from_dict(json.loads(cpath.read_text()), str(cpath))
         except ValueError as e:
@@ -175,14 +227,25 @@ def prepare_run_dir(run_dir: Path, cfg: RunConfig | None, resume: bool) -> RunCo
         return stored
     if cfg is None:  # pragma: no cover - callers pass one
         raise O2OError("no configuration")
-    if cpath.exists():
-        raise O2OError(f"{run_dir} already holds a run; continue it with --resume {run_dir} "
-                       "or choose another --out")
-    if run_dir.exists() and any(run_dir.iterdir()):
-        raise O2OError(f"{run_dir} exists and is not empty; choose another --out")
-    run_dir.mkdir(parents=True, exist_ok=True)
+    run_dir.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        os.mkdir(run_dir)
+    except FileExistsError:
+        _refuse_existing(run_dir)  # before the lock file is made in someone else's folder
+    lock_run_dir(run_dir)
+    _refuse_existing(run_dir)  # again, under the lock: another process may have been first
     _atomic_json(cpath, cfg.to_dict())
     return cfg
+
+
+def _refuse_existing(run_dir: Path) -> None:
+    if not run_dir.is_dir():
+        raise O2OError(f"{run_dir} exists and is not a folder; choose another --out")
+    if (run_dir / CONFIG_FILE).exists():
+        raise O2OError(f"{run_dir} already holds a run; continue it with --resume {run_dir} "
+                       "or choose another --out")
+    if _foreign_entries(run_dir):
+        raise O2OError(f"{run_dir} exists and is not empty; choose another --out")
 
 
 def _diff(a: dict[str, Any], b: dict[str, Any], prefix: str = "") -> str:
@@ -414,4 +477,4 @@ def print_table(report: dict[str, Any]) -> str:
     return "\n".join("  ".join(c.ljust(w[k]) for k, c in enumerate(row)) for row in rows)
 
 
-__all__ = ["OnlineConfig", "RunConfig", "prepare_run_dir", "print_table", "run"]
+__all__ = ["OnlineConfig", "RunConfig", "lock_run_dir", "prepare_run_dir", "print_table", "release_run_dir", "run"]
