@@ -161,3 +161,44 @@ def test_killed_inside_any_evaluation_resumes_to_a_result(tmp_path, name, budget
         # and a second resume is a no-op that gives the same result
         again = go(Probed(budget=budget), Journal(path))
         assert (again.candidate, again.checkpoint, again.spent) == (res.candidate, res.checkpoint, res.spent)
+
+
+def _finished_journal(path, header=None):
+    run(ScriptedArena(VALS, ope=[3, 1, 2, 0], budget=200), Journal(path, header, n_candidates=4))
+    return path.read_text().splitlines()
+
+
+@pytest.mark.parametrize("mutate, needle", [
+    (lambda ls: ls[:2] + ["[]"] + ls[3:], "not a JSON object"),
+    (lambda ls: ls[:2] + ['"x"'] + ls[3:], "not a JSON object"),
+    (lambda ls: ls[:2] + ['{"event": "outcome", "n": 1}'] + ls[3:], "outcome"),
+    (lambda ls: ls[:2] + ['{"event": "charge", "n": 1}'] + ls[3:], "unknown kind"),
+    (lambda ls: [ls[0]] + [ls[1].replace('"steps": 10', '"steps": -10')] + ls[2:], "not a positive integer"),
+    (lambda ls: [ls[0]] + [ls[1].replace('"steps": 10', '"steps": 0')] + ls[2:], "not a positive integer"),
+    (lambda ls: [ls[0]] + [ls[1].replace('"kind": "finetune"', '"kind": "free"')] + ls[2:], "unknown kind"),
+    (lambda ls: ls[:1] + ls[2:], "event number"),
+    (lambda ls: ls[:2] + [ls[2].replace('"candidate": 0', '"candidate": 9')] + ls[3:], "candidate"),
+    (lambda ls: ls[:2] + [ls[2].replace('"checkpoint": 1', '"checkpoint": "a"')] + ls[3:], "does not parse"),
+    (lambda ls: ls[1:], "no header"),
+    (lambda ls: [ls[0].replace('"budget": 200', '"budget": 400')] + ls[1:], "budget = 400"),
+    (lambda ls: [ls[0].replace('"pool_sha256": "p"', '"pool_sha256": "q"')] + ls[1:], "pool_sha256"),
+])
+def test_damaged_or_edited_journal_is_refused_with_one_line(tmp_path, mutate, needle):
+    header = {"budget": 200, "config_sha256": "c", "pool_sha256": "p"}
+    path = tmp_path / "j.jsonl"
+    lines = _finished_journal(path, header)
+    assert json.loads(lines[0])["event"] == "header"
+    path.write_text("\n".join(mutate(lines)) + "\n")
+    with pytest.raises(O2OError, match=needle) as e:
+        Journal(path, header, n_candidates=4)
+    assert "\n" not in str(e.value)
+
+
+def test_charges_past_the_budget_are_refused(tmp_path):
+    header = {"budget": 200, "config_sha256": "c", "pool_sha256": "p"}
+    path = tmp_path / "j.jsonl"
+    lines = _finished_journal(path, header)
+    extra = dict(json.loads(lines[1]), n=len(lines) - 1)
+    path.write_text("\n".join(lines + [json.dumps(extra)]) + "\n")
+    with pytest.raises(O2OError, match="more than the budget 200"):
+        Journal(path, header, n_candidates=4)

@@ -283,6 +283,8 @@ def test_a_second_process_on_a_run_folder_is_refused(dataset, pool, tmp_path):
             first.kill()
             first.wait()
     lines = [json.loads(x) for x in journal.read_text().splitlines()]
+    assert lines[0]["event"] == "header" and lines[0]["budget"] == 6000
+    lines = lines[1:]
     assert [e["n"] for e in lines] == list(range(len(lines)))
     rep = json.loads((out / "report.json").read_text())
     assert rep["spent"] == sum(e["steps"] for e in lines if e["event"] == "charge") == 6000
@@ -303,3 +305,45 @@ def test_lock_is_reentrant_and_names_the_holder(tmp_path):
     release_run_dir(d)
     res = subprocess.run([sys.executable, "-c", code, str(d)], capture_output=True, text=True, timeout=60)
     assert res.stdout == "" and res.returncode == 0
+
+
+def _tampered(finished, tmp_path):
+    import shutil
+
+    out = tmp_path / "t"
+    shutil.copytree(finished, out)
+    return out
+
+
+def _edit_json(path, fn):
+    d = json.loads(path.read_text())
+    fn(d)
+    path.write_text(json.dumps(d))
+
+
+@pytest.mark.parametrize("tamper, needle", [
+    (lambda d: (d / "online/ours/journal.jsonl").write_text(
+        (d / "online/ours/journal.jsonl").read_text().replace('"steps": 200', '"steps": -200', 1)),
+     "not a positive integer"),
+    (lambda d: (d / "online/ours/journal.jsonl").write_text(
+        "\n".join(ln if k != 3 else '{"event": "outcome", "n": 2}'
+                  for k, ln in enumerate((d / "online/ours/journal.jsonl").read_text().splitlines())) + "\n"),
+     "line 4"),
+    (lambda d: (d / "online/ours/journal.jsonl").unlink(), "its journal is missing"),
+    (lambda d: _edit_json(d / "config.json", lambda c: c["online"].__setitem__("budget", 2400)), "budget = 1200"),
+    (lambda d: _edit_json(d / "pool.json", lambda p: p[0].__setitem__("batch_size", 16)), "pool_sha256"),
+    (lambda d: (d / "pool.json").unlink(), "copy of its pool"),
+])
+def test_tampered_run_folder_refuses_resume_with_one_line(finished, tmp_path, capsys, tamper, needle):
+    out = _tampered(finished, tmp_path)
+    tamper(out)
+    capsys.readouterr()
+    assert main(["run", "--resume", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error:") and needle in err[0], err
+
+
+def test_the_run_reads_its_own_copy_of_the_pool(finished):
+    rep = json.loads((finished / "report.json").read_text())
+    copy = json.loads((finished / "pool.json").read_text())
+    assert copy == POOL and rep["config"]["offline"]["pool"] != str(finished / "pool.json")

@@ -17,6 +17,7 @@ budget-charged event stream.
 from __future__ import annotations
 
 import json
+import math
 import os
 from pathlib import Path
 from typing import Any
@@ -51,19 +52,66 @@ def outcome_from_dict(d: dict[str, Any]) -> Outcome:
                       int(d["n_episodes"]), int(d["steps"]), None if sd is None else float(sd))
 
 
-class Journal:
-    """The event log of one strategy run (``journal.jsonl`` in a run folder)."""
+JOURNAL_FORMAT = "o2o-journal/1"
+#: Ledger charge kinds a journal accepts.
+CHARGE_KINDS = ("finetune", "evaluate")
 
-    def __init__(self, path: str | Path) -> None:
+
+def _is_int(v: Any, lo: int = 0) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool) and v >= lo
+
+
+class Journal:
+    """The event log of one strategy run (``journal.jsonl`` in a run folder).
+
+    Parameters
+    ----------
+    path
+        The journal file; read and checked if it exists, created otherwise.
+    header
+        What the run is (e.g. ``{"budget": N, "config_sha256": ..., "pool_sha256": ...}``).
+        Written as the first line of a new journal; an existing journal must
+        carry an equal header, or it is refused (:class:`O2OError`, one line
+        naming the first field that differs).  ``None``: no header is written
+        or checked (a journal used outside a run folder).
+    n_candidates
+        When given, every candidate index in the journal must be below it.
+
+    Raises
+    ------
+    O2OError
+        On a malformed line (not an object, unknown event, a charge that is
+        not a positive number of transitions of a known kind, an outcome that
+        does not parse, events out of order), on a header mismatch, and when
+        the charges add up to more than the header's budget.
+    """
+
+    def __init__(self, path: str | Path, header: dict[str, Any] | None = None,
+                 n_candidates: int | None = None) -> None:
         self.path = Path(path)
+        self.header = None if header is None else {"event": "header", "format": JOURNAL_FORMAT, **header}
+        self.n_candidates = n_candidates
         self.charges: list[dict[str, Any]] = []
         self.outcomes: list[dict[str, Any]] = []
         if self.path.exists():
             self._load()
+        elif self.header is not None:
+            atomic_write_text(self.path, json.dumps(self.header) + "\n")
         self._fh = open(self.path, "a", encoding="utf-8")  # noqa: SIM115 - lives with the object
 
+    def _bad(self, n: int, why: str) -> O2OError:
+        return O2OError(f"{self.path}: line {n + 1} {why}; the journal is damaged or was edited")
+
+    def _check_candidate(self, n: int, v: Any) -> None:
+        if not _is_int(v) or (self.n_candidates is not None and v >= self.n_candidates):
+            raise self._bad(n, f"names candidate {v!r}, not one of the run's")
+
     def _load(self) -> None:
-        lines = self.path.read_text(encoding="utf-8").splitlines()
+        try:
+            lines = self.path.read_text(encoding="utf-8").splitlines()
+        except (OSError, UnicodeDecodeError) as err:
+            raise O2OError(f"{self.path}: unreadable journal ({err})") from None
+        found_header: dict[str, Any] | None = None
         for n, line in enumerate(lines):
             if not line.strip():
                 continue
@@ -73,15 +121,78 @@ class Journal:
                 if n == len(lines) - 1:
                     break  # torn last line of a killed writer: the event never happened
                 raise O2OError(f"{self.path}: line {n + 1} is not valid JSON") from None
-            if e.get("event") == "charge":
+            if not isinstance(e, dict):
+                raise self._bad(n, "is not a JSON object")
+            kind = e.get("event")
+            if kind == "header":
+                if found_header is not None or self.charges or self.outcomes:
+                    raise self._bad(n, "is a second header or a header after events")
+                found_header = e
+                continue
+            if e.get("n") != len(self.charges) + len(self.outcomes) or not _is_int(e.get("n")):
+                raise self._bad(n, f"has event number {e.get('n')!r}, expected "
+                                   f"{len(self.charges) + len(self.outcomes)}")
+            if kind == "charge":
+                self._check_charge(n, e)
                 self.charges.append(e)
-            elif e.get("event") == "outcome":
+            elif kind == "outcome":
+                self._check_outcome(n, e)
                 self.outcomes.append(e)
             else:
-                raise O2OError(f"{self.path}: line {n + 1} has unknown event {e.get('event')!r}")
+                raise O2OError(f"{self.path}: line {n + 1} has unknown event {kind!r}")
+        if self.header is not None:
+            self._check_header(found_header)
+            budget = self.header.get("budget")
+            if isinstance(budget, int) and self.spent > budget:
+                raise O2OError(f"{self.path}: charges add up to {self.spent} transitions, more than "
+                               f"the budget {budget}; the journal is damaged or was edited")
+        self.header = found_header if found_header is not None else self.header
         # Re-write without a torn tail so appends start on a fresh line.
-        atomic_write_text(self.path, "".join(
-            json.dumps(e) + "\n" for e in sorted(self.charges + self.outcomes, key=lambda e: int(e["n"]))))
+        head = [] if self.header is None else [json.dumps(self.header) + "\n"]
+        atomic_write_text(self.path, "".join(head + [
+            json.dumps(e) + "\n" for e in sorted(self.charges + self.outcomes, key=lambda e: int(e["n"]))]))
+
+    def _check_header(self, found: dict[str, Any] | None) -> None:
+        expected = self.header or {}
+        if found is None:
+            if self.charges or self.outcomes:
+                raise O2OError(f"{self.path}: the journal has no header line (made by an older "
+                               "o2o-select, or edited); cannot check it belongs to this run")
+            return
+        for k in sorted(set(expected) | set(found)):
+            if found.get(k) != expected.get(k):
+                raise O2OError(f"{self.path}: the journal was written for {k} = {found.get(k)!r}, "
+                               f"but the run folder now has {expected.get(k)!r}; "
+                               "config.json or the pool was edited since")
+
+    def _check_charge(self, n: int, e: dict[str, Any]) -> None:
+        if e.get("kind") not in CHARGE_KINDS:
+            raise self._bad(n, f"charges unknown kind {e.get('kind')!r}")
+        if not _is_int(e.get("steps"), 1):
+            raise self._bad(n, f"charges {e.get('steps')!r} transitions, not a positive integer")
+        if not isinstance(e.get("candidate"), str) or not _is_int(e.get("checkpoint")):
+            raise self._bad(n, "is a charge without a candidate name and checkpoint")
+
+    def _check_outcome(self, n: int, e: dict[str, Any]) -> None:
+        if e.get("seq") != len(self.outcomes):
+            raise self._bad(n, f"is outcome {e.get('seq')!r}, expected {len(self.outcomes)}")
+        a, o = e.get("action"), e.get("outcome")
+        if not isinstance(a, dict) or a.get("type") not in ("finetune", "evaluate"):
+            raise self._bad(n, "has no valid action")
+        self._check_candidate(n, a.get("candidate"))
+        if a["type"] == "evaluate" and not (a.get("steps") is None or _is_int(a.get("steps"), 1)):
+            raise self._bad(n, f"evaluates {a.get('steps')!r} transitions")
+        if not isinstance(o, dict) or o.get("type") != {"finetune": "finetuned", "evaluate": "evaluation"}[a["type"]]:
+            raise self._bad(n, "has an outcome that does not match its action")
+        try:
+            parsed = outcome_from_dict(o)
+        except (KeyError, TypeError, ValueError, OverflowError):
+            raise self._bad(n, "has an outcome that does not parse") from None
+        if parsed.candidate != a["candidate"] or parsed.checkpoint < 0:
+            raise self._bad(n, "has an outcome for another candidate")
+        if isinstance(parsed, Evaluation) and (not math.isfinite(parsed.estimate) or parsed.steps < 1
+                                               or parsed.n_episodes < 0):
+            raise self._bad(n, "has an evaluation with a non-finite estimate or no transitions")
 
     def spent_before(self, seq: int) -> int:
         """Transitions charged before step ``seq``'s (successful) action was asked.

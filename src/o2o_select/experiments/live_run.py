@@ -19,8 +19,10 @@ SIGKILL mid-iteration -- continues with the budget already spent still spent.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import os
+import re
 import shutil
 import sys
 import time
@@ -234,8 +236,65 @@ def prepare_run_dir(run_dir: Path, cfg: RunConfig | None, resume: bool) -> RunCo
         _refuse_existing(run_dir)  # before the lock file is made in someone else's folder
     lock_run_dir(run_dir)
     _refuse_existing(run_dir)  # again, under the lock: another process may have been first
+    pool = pool_copy(cfg, run_dir)
+    if pool is not None and cfg.offline.pool is not None:
+        atomic_copy(cfg.offline.pool, pool)  # before config.json: a run folder always has it
     _atomic_json(cpath, cfg.to_dict())
     return cfg
+
+
+def pool_copy(cfg: RunConfig, run_dir: Path) -> Path | None:
+    """The run folder's own copy of the pool file (``None`` for the default grid)."""
+    if cfg.offline.pool is None:
+        return None
+    return run_dir / f"pool{Path(cfg.offline.pool).suffix.lower()}"
+
+
+def config_sha256(cfg: RunConfig) -> str:
+    """sha256 of the run-defining content of ``config.json`` (canonical JSON)."""
+    text = json.dumps(cfg.to_dict(), sort_keys=True, separators=(",", ":"), default=_json_default)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def pool_sha256(specs: list[Any]) -> str:
+    """sha256 of the pool's candidate specs as the run reads them (canonical JSON)."""
+    text = json.dumps([s.to_dict() for s in specs], sort_keys=True, separators=(",", ":"), default=_json_default)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _run_specs(cfg: RunConfig, run_dir: Path) -> list[Any]:
+    """The run's candidates, read from the run folder's copy of the pool."""
+    pool = pool_copy(cfg, run_dir)
+    if pool is not None and not pool.is_file():
+        raise O2OError(f"{run_dir}: the run folder's copy of its pool ({pool.name}) is missing; "
+                       "it cannot be resumed safely")
+    return candidate_specs(cfg.offline, pool)
+
+
+def journal_header(cfg: RunConfig, specs: list[Any], strategy: str) -> dict[str, Any]:
+    """What each strategy's journal records about the run it belongs to."""
+    return {"strategy": strategy, "budget": cfg.online.budget, "config_sha256": config_sha256(cfg),
+            "pool_sha256": pool_sha256(specs)}
+
+
+def check_resumable(cfg: RunConfig, run_dir: Path, specs: list[Any]) -> None:
+    """Refuse a resume whose journals do not belong to this folder's config and pool,
+    or whose fine-tuned checkpoints have lost their journal; before any work."""
+    for s in cfg.online.strategies:
+        sdir = run_dir / "online" / s
+        jpath = sdir / "journal.jsonl"
+        paid: set[tuple[str, int]] = set()
+        if jpath.is_file():
+            j = Journal(jpath, journal_header(cfg, specs, s), n_candidates=len(specs))
+            j.close()
+            paid = {(c["candidate"], c["checkpoint"]) for c in j.charges if c["kind"] == "finetune"}
+        cdir = sdir / "candidates"
+        for f in sorted(cdir.glob("*/ft_*")) if cdir.is_dir() else []:
+            m = re.fullmatch(r"ft_(\d+)\..*", f.name)
+            if m and (f.parent.name, int(m.group(1))) not in paid:
+                raise O2OError(f"{sdir}: fine-tuned checkpoint {f.relative_to(run_dir)} exists but "
+                               f"{'its journal is missing' if not jpath.is_file() else 'the journal never paid for it'}; "
+                               "the spent budget is unknown, so the run cannot be resumed")
 
 
 def _refuse_existing(run_dir: Path) -> None:
@@ -305,7 +364,8 @@ def run_online(cfg: RunConfig, off: OfflineResult, run_dir: Path, strategy: str,
                       finetune_steps=on.finetune_steps, eval_steps=on.eval_steps, ledger=ledger,
                       seed=cfg.offline.seed, ope=off.ope_scores(cfg.offline.ope_key),
                       behavior_value=off.behavior_value, device=device)
-    journal = Journal(sdir / "journal.jsonl")
+    journal = Journal(sdir / "journal.jsonl", journal_header(cfg, off.specs, strategy),
+                      n_candidates=len(off.specs))
     resumed = len(journal.outcomes)
     if resumed:
         _log(f"[{strategy}] resuming: {resumed} recorded steps, {journal.spent} transitions already spent")
@@ -365,8 +425,11 @@ def run(cfg: RunConfig | None, run_dir: str | Path, scale: ScaleConfig | None = 
         cfg.online.check_budget(len(candidate_specs(cfg.offline)))
         preloaded = _check_env_and_dataset(cfg.offline)
     cfg = prepare_run_dir(run_dir, cfg, resume)
+    specs = _run_specs(cfg, run_dir)
+    if resume:
+        check_resumable(cfg, run_dir, specs)
     t0 = time.perf_counter()
-    off = run_offline(cfg.offline, run_dir, scale, progress, dataset=preloaded)
+    off = run_offline(cfg.offline, run_dir, scale, progress, dataset=preloaded, pool_file=pool_copy(cfg, run_dir))
     cfg.online.check_budget(len(off.specs))
     device = (scale or ScaleConfig(workers=1)).resolved_device()
     results = {s: run_online(cfg, off, run_dir, s, device) for s in cfg.online.strategies}

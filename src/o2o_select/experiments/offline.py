@@ -123,14 +123,18 @@ def _dataset_identity(cfg: OfflineConfig, ds: Any) -> dict[str, Any]:
     return json.loads(json.dumps(ident, default=str))
 
 
-def candidate_specs(cfg: OfflineConfig) -> list[Any]:
-    """The pool: a pool file, or the paper's grid (with the size overrides)."""
+def candidate_specs(cfg: OfflineConfig, pool_file: str | Path | None = None) -> list[Any]:
+    """The pool: a pool file, or the paper's grid (with the size overrides).
+
+    ``pool_file``: read the pool from this file instead of ``cfg.pool`` (a run
+    folder's own copy of it).
+    """
     from o2o_select.rl.pool import default_grid, load_pool_file
 
     if cfg.pool is not None:
         if cfg.hidden_units is not None or cfg.batch_size is not None:
             raise O2OError("--hidden/--batch-size apply to the default grid; put them in the pool file")
-        return load_pool_file(cfg.pool)
+        return load_pool_file(cfg.pool if pool_file is None else pool_file)
     overrides: dict[str, Any] = {}
     if cfg.hidden_units is not None:
         overrides["hidden_units"] = list(cfg.hidden_units)
@@ -176,10 +180,12 @@ def _cached_or_mapped(fn: Any, kwargs: list[dict[str, Any]], marks: list[Path],
 
 
 def run_offline(cfg: OfflineConfig, run_dir: str | Path, scale: ScaleConfig | None = None,
-                progress: bool = True, dataset: Any = None) -> OfflineResult:
+                progress: bool = True, dataset: Any = None,
+                pool_file: str | Path | None = None) -> OfflineResult:
     """Run (or resume) the offline stage in ``run_dir``.
 
-    ``dataset``: ``cfg.dataset`` already loaded (and checked) by the caller.
+    ``dataset``: ``cfg.dataset`` already loaded (and checked) by the caller;
+    ``pool_file``: the pool file to read instead of ``cfg.pool``.
     """
     from o2o_select.rl.envs import make_env
     from o2o_select.rl.pool import env_action_bounds
@@ -203,7 +209,7 @@ def run_offline(cfg: OfflineConfig, run_dir: str | Path, scale: ScaleConfig | No
         with atomic_output(buf, "w+b") as f:  # h5py needs a readable handle
             ds.buffer.dump(f)
         atomic_write_text(ident_path, json.dumps(ident, indent=1))
-    specs = candidate_specs(cfg)
+    specs = candidate_specs(cfg, pool_file)
     cdir = run_dir / CANDIDATES
     device = (scale or ScaleConfig(workers=1)).resolved_device()
     if progress:
