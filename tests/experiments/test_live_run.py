@@ -347,3 +347,56 @@ def test_the_run_reads_its_own_copy_of_the_pool(finished):
     rep = json.loads((finished / "report.json").read_text())
     copy = json.loads((finished / "pool.json").read_text())
     assert copy == POOL and rep["config"]["offline"]["pool"] != str(finished / "pool.json")
+
+
+def _swap(path, data):
+    path.unlink()  # a new file, not a write through a hard link
+    path.write_bytes(data)
+
+
+def test_every_written_d3_has_its_sha256_next_to_it(finished):
+    from o2o_select.core.fsutil import check_sha256
+
+    d3s = sorted(finished.rglob("*.d3"))
+    assert len(d3s) >= 6
+    for p in d3s:
+        assert check_sha256(p, required=True)
+
+
+def test_swapped_or_unrecorded_d3_in_a_run_folder_is_refused(finished, tmp_path, capsys):
+    rep = json.loads((finished / "report.json").read_text())
+    sel = rep["selected"]
+    for mutate, needle in ((lambda p: _swap(p, p.read_bytes()[:-1] + b"x"), "differs from the recorded"),
+                           (lambda p: p.with_name(p.name + ".sha256").unlink(), "no recorded sha256")):
+        out = tmp_path / needle.replace(" ", "-")
+        import shutil
+
+        shutil.copytree(finished, out)
+        ckpt = out / "online" / "ours" / "candidates" / sel["candidate"] / f"ft_{sel['checkpoint']}.d3"
+        mutate(ckpt)
+        capsys.readouterr()
+        assert main(["run", "--resume", str(out)]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert err[-1].startswith("error:") and needle in err[-1], err
+        assert main(["export", str(out), "--candidate", sel["candidate"], "--checkpoint",
+                     str(sel["checkpoint"]), "--strategy", "ours", "-o", str(out / "x.d3")]) == 2
+        assert needle in capsys.readouterr().err
+        assert not (out / "x.d3").exists()
+
+
+def test_evaluate_refuses_tampered_and_truncated_d3(finished, tmp_path, capsys):
+    import shutil
+
+    p = tmp_path / "policy.d3"
+    shutil.copyfile(finished / "policy.d3", p)
+    shutil.copyfile(finished / "policy.d3.sha256", tmp_path / "policy.d3.sha256")
+    p.write_bytes(p.read_bytes() + b"\0")
+    assert main(["evaluate", str(p), "--env", "Pendulum-v1", "--episodes", "1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "differs from the recorded" in err[0]
+    t = tmp_path / "truncated.d3"
+    t.write_bytes((finished / "policy.d3").read_bytes()[:100])
+    assert main(["evaluate", str(t), "--env", "Pendulum-v1", "--episodes", "1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("error:") and "not a readable d3rlpy checkpoint" in err[-1]
+    assert "Traceback" not in "\n".join(err)

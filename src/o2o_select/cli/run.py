@@ -15,7 +15,7 @@ import typer
 from o2o_select.cli import app
 from o2o_select.cli.options import MaxRootOpt, ModelOpt, PseudoOpt, QuantileOpt, SimulationsOpt
 from o2o_select.core.errors import O2OError
-from o2o_select.core.fsutil import atomic_copy, atomic_write_text
+from o2o_select.core.fsutil import atomic_write_text, check_sha256, copy_checked
 
 #: Episodes of the demo's independent check of the exported policy.
 DEMO_VERIFY_EPISODES = 20
@@ -235,18 +235,18 @@ def demo_cmd(
 
 def evaluate_policy(path: Path, env_id: str, episodes: int, seed: int) -> dict[str, Any]:
     """Load a ``.d3`` policy with ``d3rlpy.load_learnable`` and roll it out greedily."""
-    import d3rlpy
     import numpy as np
 
     from o2o_select.rl.envs import make_env
     from o2o_select.rl.evaluate import evaluate_episodes
+    from o2o_select.rl.pool import load_d3
 
     if not path.is_file():
         raise O2OError(f"{path}: no such policy file")
-    try:
-        algo = d3rlpy.load_learnable(str(path), device="cpu:0")
-    except Exception as e:  # d3rlpy raises assorted errors on foreign files
-        raise O2OError(f"{path}: not a d3rlpy policy ({type(e).__name__}: {e})") from None
+    if check_sha256(path, required=False) is None:
+        print(f"warning: {path} has no recorded sha256; a .d3 is a pickle that can run code, "
+              "load only files you trust", file=sys.stderr)
+    algo = load_d3(path, "cpu:0", required=False)
     env = make_env(env_id, seed)
     try:
         res = evaluate_episodes(algo, env, episodes, seed)
@@ -296,5 +296,5 @@ def export_cmd(
         raise O2OError(f"{run_dir}: {candidate!r} has no complete checkpoint {checkpoint} under {cdir}")
     if out.exists():
         raise O2OError(f"{out} exists; not overwriting it")
-    atomic_copy(src, out)
+    copy_checked(src, out)
     print(f"exported {candidate} checkpoint {checkpoint} ({strategy}) to {out}")

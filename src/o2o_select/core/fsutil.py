@@ -19,8 +19,9 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import IO, Any
 
-__all__ = ["atomic_copy", "atomic_output", "atomic_path", "atomic_savefig", "atomic_write_bytes", "atomic_write_text",
-           "fsync_dir", "sha256_file"]
+__all__ = ["SHA256_SUFFIX", "atomic_copy", "atomic_output", "atomic_path", "atomic_savefig", "atomic_write_bytes",
+           "atomic_write_text", "check_sha256", "copy_checked", "fsync_dir", "record_sha256", "sha256_file",
+           "sha256_sidecar"]
 
 
 def fsync_dir(folder: str | Path) -> None:
@@ -134,3 +135,84 @@ def atomic_savefig(fig: Any, path: str | Path, **kwargs: Any) -> Path:
     with atomic_output(out, "wb") as f:
         fig.savefig(f, format=fmt, **kwargs)
     return out
+
+
+#: Suffix of the file that records a file's sha256 next to it (``policy.d3.sha256``).
+SHA256_SUFFIX = ".sha256"
+
+
+def sha256_sidecar(path: str | Path) -> Path:
+    """Where ``path``'s recorded sha256 lives: ``<path>.sha256``."""
+    p = Path(path)
+    return p.with_name(p.name + SHA256_SUFFIX)
+
+
+def record_sha256(path: str | Path, digest: str | None = None) -> str:
+    """Record ``path``'s sha256 (or the given ``digest``) in ``<path>.sha256``; return it.
+
+    The sidecar has ``sha256sum``'s format (``<hex>  <name>``), so
+    ``sha256sum -c policy.d3.sha256`` checks it too.
+    """
+    p = Path(path)
+    digest = digest or sha256_file(p)
+    atomic_write_text(sha256_sidecar(p), f"{digest}  {p.name}\n")
+    return digest
+
+
+def check_sha256(path: str | Path, required: bool = True) -> str | None:
+    """Verify ``path`` against its recorded sha256; return the digest.
+
+    Parameters
+    ----------
+    path
+        The file to check.
+    required
+        Refuse a file without a sidecar (``True``), or return ``None`` for it.
+
+    Raises
+    ------
+    O2OError
+        The sidecar is missing (when required) or malformed, or the file's
+        sha256 differs from the recorded one (one line).
+    """
+    from o2o_select.core.errors import O2OError
+
+    p = Path(path)
+    side = sha256_sidecar(p)
+    try:
+        text = side.read_text(encoding="ascii", errors="replace")
+    except FileNotFoundError:
+        if required:
+            raise O2OError(f"{p}: no recorded sha256 ({side.name} is missing); refusing to load a "
+                           "file this program did not write") from None
+        return None
+    except OSError as e:
+        raise O2OError(f"{side}: unreadable ({e.strerror})") from None
+    recorded = text.split()[0].lower() if text.split() else ""
+    if len(recorded) != 64 or any(c not in "0123456789abcdef" for c in recorded):
+        raise O2OError(f"{side}: not a sha256 record")
+    try:
+        actual = sha256_file(p)
+    except OSError as e:
+        raise O2OError(f"{p}: unreadable ({e.strerror})") from None
+    if actual != recorded:
+        raise O2OError(f"{p}: sha256 {actual[:16]}... differs from the recorded {recorded[:16]}...; "
+                       "the file was changed or damaged since it was written, refusing to load it")
+    return actual
+
+
+def copy_checked(src: str | Path, dst: str | Path, required: bool = True) -> Path:
+    """Copy ``src`` to ``dst`` atomically after verifying it; record ``dst``'s sha256.
+
+    ``required``: refuse a ``src`` without a recorded sha256 (else its current
+    bytes are trusted and recorded).
+    """
+    from o2o_select.core.errors import O2OError
+
+    digest = check_sha256(src, required) or sha256_file(src)
+    with atomic_path(dst) as tmp:
+        shutil.copyfile(src, tmp)
+        if sha256_file(tmp) != digest:
+            raise O2OError(f"{src}: changed while being copied")
+        record_sha256(dst, digest)
+    return Path(dst)

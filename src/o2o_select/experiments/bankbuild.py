@@ -32,7 +32,7 @@ from typing import Any
 
 from o2o_select.core.bank import BankCandidate, BankCheckpoint, CurveBank, Episodes, write_bank
 from o2o_select.core.errors import O2OError
-from o2o_select.core.fsutil import atomic_copy
+from o2o_select.core.fsutil import atomic_copy, copy_checked, record_sha256, sha256_sidecar
 from o2o_select.experiments.offline import OfflineConfig, OfflineResult, run_offline
 from o2o_select.rl.ope import file_sha256
 from o2o_select.rl.scale import ScaleConfig, map_tasks
@@ -118,8 +118,13 @@ def _install_pretrained(src: Path, dst: Path) -> None:
                 continue  # a pretrained .d3 made elsewhere may come without meta.json
             raise O2OError(f"{s}: no pretrained checkpoint; the offline stage did not finish")
         if d.is_file() and d.stat().st_size == s.stat().st_size and file_sha256(d) == file_sha256(s):
+            if fname == PRETRAINED and not sha256_sidecar(d).is_file():
+                record_sha256(d)
             continue
-        atomic_copy(s, d)
+        if fname == PRETRAINED:  # the stage marker proved the source; older ones have no sidecar
+            copy_checked(s, d, required=False)
+        else:
+            atomic_copy(s, d)
 
 
 def _episodes_block(returns: list[float], lengths: list[int]) -> dict[str, Any]:

@@ -35,7 +35,7 @@ import numpy as np
 
 from o2o_select.core.errors import BudgetError, ForecastFallbackWarning, O2OError
 from o2o_select.core.forecast import forecaster_from_name
-from o2o_select.core.fsutil import atomic_copy, atomic_path, atomic_write_text
+from o2o_select.core.fsutil import atomic_copy, atomic_path, atomic_write_text, copy_checked
 from o2o_select.core.journal import Journal
 from o2o_select.core.ledger import BudgetLedger
 from o2o_select.core.strategies import (
@@ -335,7 +335,7 @@ def _link_or_copy(src: Path, dst: Path) -> None:
 def _stage_candidates(off: OfflineResult, dst: Path) -> None:
     """Give one strategy its own copy of the pretrained candidates (hard links)."""
     for s in off.specs:
-        for name in ("pretrained.d3", "meta.json", "ope.json"):
+        for name in ("pretrained.d3.sha256", "pretrained.d3", "meta.json", "ope.json"):
             src = off.candidates_dir / s.name / name
             if src.is_file():
                 _link_or_copy(src, dst / s.name / name)
@@ -434,7 +434,7 @@ def run(cfg: RunConfig | None, run_dir: str | Path, scale: ScaleConfig | None = 
     device = (scale or ScaleConfig(workers=1)).resolved_device()
     results = {s: run_online(cfg, off, run_dir, s, device) for s in cfg.online.strategies}
     main = results[cfg.online.strategies[0]]
-    atomic_copy(run_dir / main["policy"], run_dir / "policy.d3")
+    copy_checked(run_dir / main["policy"], run_dir / "policy.d3")
     ranks = np.argsort(np.argsort([-x for x in off.ope_scores(cfg.offline.ope_key)], kind="stable"), kind="stable") + 1
     report = {
         "format": FORMAT,

@@ -29,7 +29,7 @@ import numpy as np
 
 from o2o_select.core.arena import Arena, CandidateInfo
 from o2o_select.core.errors import O2OError
-from o2o_select.core.fsutil import atomic_copy, atomic_output
+from o2o_select.core.fsutil import atomic_output, copy_checked
 from o2o_select.core.ledger import BudgetLedger
 from o2o_select.rl.envs import make_env
 from o2o_select.rl.evaluate import EvalResult, StepCounter, evaluate_transitions
@@ -43,6 +43,7 @@ from o2o_select.rl.pool import (
     atomic_write_text,
     candidate_dir,
     hparams,
+    load_d3,
     load_dataset_arg,
     quiet_d3rlpy,
 )
@@ -233,7 +234,6 @@ class LiveArena(Arena):
         return st
 
     def _load(self, i: int, j: int) -> _Live:
-        import d3rlpy
         from d3rlpy.dataset import Episode, InfiniteBuffer, ReplayBuffer
         from d3rlpy.dataset.io import load as load_episodes
 
@@ -243,7 +243,7 @@ class LiveArena(Arena):
         meta = self._read_meta(i, j) if j > 0 or self._meta_path(i, 0).is_file() else {}
         if not ckpt.is_file():
             raise O2OError(f"candidate {name!r}: checkpoint {ckpt} does not exist")
-        algo = d3rlpy.load_learnable(str(ckpt), device=self.device)
+        algo = load_d3(ckpt, self.device, required=True)
         # the gradient-step counter is not in .d3 files; it drives target/actor update phases
         algo.set_grad_step(int(meta.get("grad_step", 0)))
         buffer = ReplayBuffer(InfiniteBuffer(), episodes=self.dataset.episodes)
@@ -424,7 +424,7 @@ class LiveArena(Arena):
         src = self.checkpoint_path(i, j)
         if not src.is_file():
             raise O2OError(f"candidate {self.specs[i].name!r}: checkpoint {src} does not exist")
-        return atomic_copy(src, path)
+        return copy_checked(src, path)
 
     def close(self) -> None:
         """Close both environments and drop loaded candidates."""

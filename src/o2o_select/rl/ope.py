@@ -23,6 +23,7 @@ from o2o_select.rl.pool import (
     candidate_dir,
     dataset_fingerprint,
     fit_exactly,
+    load_d3,
     load_dataset_arg,
     quiet_d3rlpy,
 )
@@ -135,7 +136,7 @@ def estimate_ope(
             return dict(cached)
 
     t0 = time.perf_counter()
-    algo = d3rlpy.load_learnable(str(ckpt), device=device) if ckpt is not None else algo_or_path
+    algo = load_d3(ckpt, device, required=False) if ckpt is not None else algo_or_path
     if getattr(algo, "impl", None) is None:
         raise O2OError("estimate_ope needs a built (trained or loaded) algorithm")
     s0 = initial_observations(ds)

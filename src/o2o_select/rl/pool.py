@@ -27,7 +27,13 @@ from typing import Any
 import numpy as np
 
 from o2o_select.core.errors import O2OError
-from o2o_select.core.fsutil import atomic_path, atomic_write_text
+from o2o_select.core.fsutil import (
+    atomic_path,
+    atomic_write_text,
+    check_sha256,
+    record_sha256,
+    sha256_file,
+)
 
 #: Override keys that are not config fields: shorthands expanded by us.
 SHORTHANDS = ("hidden_units",)
@@ -549,9 +555,38 @@ class PretrainResult:
 
 
 def atomic_save_algo(algo: Any, path: Path) -> None:
-    """``algo.save`` to a temporary file, fsync, then rename: no half-written ``.d3``."""
+    """``algo.save`` to a temporary file, fsync, then rename: no half-written ``.d3``.
+
+    The file's sha256 is recorded next to it (``<path>.sha256``, written
+    before the rename), so :func:`load_d3` can refuse a file swapped in later.
+    """
     with atomic_path(path) as tmp:
         algo.save(str(tmp))
+        record_sha256(path, sha256_file(tmp))
+
+
+def load_d3(path: str | Path, device: str = "cpu:0", required: bool = True) -> Any:
+    """``d3rlpy.load_learnable`` after checking the file against its recorded sha256.
+
+    A ``.d3`` is a pickle: loading one runs whatever code it holds, so only
+    files this program wrote (sha256 recorded) are loaded when ``required``.
+
+    Raises
+    ------
+    O2OError
+        Missing file, a missing (when ``required``) or mismatching sha256, or a
+        file d3rlpy cannot read (truncated, foreign), in one line.
+    """
+    import d3rlpy
+
+    p = Path(path)
+    if not p.is_file():
+        raise O2OError(f"{p}: no such checkpoint")
+    check_sha256(p, required)
+    try:
+        return d3rlpy.load_learnable(str(p), device=device)
+    except Exception as e:  # noqa: BLE001 - pickle/torch raise assorted errors on damaged files
+        raise O2OError(f"{p}: not a readable d3rlpy checkpoint ({type(e).__name__}: {str(e)[:80]})") from None
 
 
 def load_dataset_arg(dataset: Any) -> Any:
