@@ -91,3 +91,48 @@ def test_one_worker_never_imports_ray() -> None:
     )
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stderr
+
+
+_LISTENERS = r'''
+import os, subprocess, sys
+import ray
+from o2o_select.rl.scale import ScaleConfig, _ray_init
+
+def family(pid):
+    out = {pid}
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                ppid = int(open(f"/proc/{d}/stat").read().rsplit(")", 1)[1].split()[1])
+            except OSError:
+                continue
+            if ppid == pid:
+                out |= family(int(d))
+    return out
+
+_ray_init(ScaleConfig(workers=1))
+wpid = ray.get(ray.remote(lambda: os.getpid()).remote())
+pids = family(os.getpid()) | {wpid}
+ss = subprocess.run(["ss", "-ltnpH"], capture_output=True, text=True).stdout
+for line in ss.splitlines():
+    if any(f"pid={p}," in line for p in pids):
+        print(line.split()[3])
+print("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER" in os.environ)
+ray.shutdown()
+'''
+
+
+def test_local_ray_listens_on_loopback_only(tmp_path: Path) -> None:
+    """Nothing a local Ray starts listens on 0.0.0.0, * or a routable address."""
+    import shutil
+
+    pytest.importorskip("ray")
+    if shutil.which("ss") is None:
+        pytest.skip("needs ss (iproute2)")
+    res = subprocess.run([sys.executable, "-c", _LISTENERS], capture_output=True, text=True, timeout=180)
+    assert res.returncode == 0, res.stderr[-2000:]
+    *addrs, leaked = res.stdout.split()
+    assert addrs, res.stdout
+    loopback = ("127.", "[::ffff:127.", "[::1]")
+    assert [a for a in addrs if not a.startswith(loopback)] == []
+    assert leaked == "False"  # the start-up setting does not outlive ray.init

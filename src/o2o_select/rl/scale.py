@@ -8,10 +8,11 @@ cluster (``ray_address``).
 
 from __future__ import annotations
 
+import contextlib
 import os
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -238,8 +239,33 @@ def _ray_init(scale: ScaleConfig) -> None:
                                "configure_logging": False}
     if scale.ray_address is not None:
         init_kw["address"] = scale.ray_address
-    else:
-        init_kw["num_cpus"] = scale.resolved_workers()
-    # Local workers share this interpreter and import the installed package; a
-    # cluster's nodes need o2o-select installed (or a runtime_env set by the user).
-    ray.init(**init_kw)
+        ray.init(**init_kw)
+        return
+    init_kw["num_cpus"] = scale.resolved_workers()
+    # A local Ray listens on the loopback interface only: its ports take
+    # unauthenticated requests to run code.  Ray resolves 127.0.0.1 to the
+    # machine's address when it thinks it may form a cluster (the default on
+    # Linux), so that is switched off while it starts; the processes it starts
+    # inherit the setting.
+    init_kw["_node_ip_address"] = "127.0.0.1"
+    with _loopback_only():
+        ray.init(**init_kw)
+
+
+@contextlib.contextmanager
+def _loopback_only() -> Iterator[None]:
+    """While a local Ray starts: node address 127.0.0.1 (not resolved to a routable one)."""
+    from ray._private import ray_constants
+
+    var = ray_constants.ENABLE_RAY_CLUSTERS_ENV_VAR
+    old_env, old_const = os.environ.get(var), ray_constants.ENABLE_RAY_CLUSTER
+    os.environ[var] = "0"
+    ray_constants.ENABLE_RAY_CLUSTER = False
+    try:
+        yield
+    finally:
+        ray_constants.ENABLE_RAY_CLUSTER = old_const
+        if old_env is None:
+            os.environ.pop(var, None)
+        else:
+            os.environ[var] = old_env
