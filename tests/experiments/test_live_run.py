@@ -398,5 +398,5 @@ def test_evaluate_refuses_tampered_and_truncated_d3(finished, tmp_path, capsys):
     t.write_bytes((finished / "policy.d3").read_bytes()[:100])
     assert main(["evaluate", str(t), "--env", "Pendulum-v1", "--episodes", "1"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert err[-1].startswith("error:") and "not a readable d3rlpy checkpoint" in err[-1]
+    assert err[-1].startswith("error:") and "not a d3rlpy policy, or a damaged one" in err[-1]
     assert "Traceback" not in "\n".join(err)

@@ -74,6 +74,8 @@ def compare_cmd(
         raise O2OError(f"--reps must be >= 1, got {reps}")
     if bootstrap_seed < 0:
         raise O2OError(f"--bootstrap-seed must be >= 0, got {bootstrap_seed}")
+    if workers is not None and workers < 1:
+        raise O2OError(f"--workers must be >= 1, got {workers}")
     if from_json is None and not bank_paths:
         raise O2OError("give at least one curve bank (or --from-json RECORDS)")
     if from_json is None and not budget:

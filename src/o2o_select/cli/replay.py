@@ -61,6 +61,20 @@ def _split_strategies(values: list[str]) -> list[str]:
     return out
 
 
+def _check_writable(path: Path, opt: str) -> None:
+    """Refuse, before any work, an output file that cannot be written."""
+    import tempfile
+
+    if path.is_dir():
+        raise O2OError(f"{opt} {path}: is a folder")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=path.parent):
+            pass
+    except OSError as e:
+        raise O2OError(f"{opt} {path}: cannot write there ({e.strerror or e})") from None
+
+
 @app.command("replay")
 def replay_cmd(
     banks: Annotated[list[Path], typer.Argument(help="Curve bank files (.json or .json.gz).")],
@@ -88,6 +102,10 @@ def replay_cmd(
         raise O2OError(f"--format must be markdown or latex, got {fmt!r}")
     if seeds < 1:
         raise O2OError(f"--seeds must be >= 1, got {seeds}")
+    if workers is not None and workers < 1:
+        raise O2OError(f"--workers must be >= 1, got {workers}")
+    if json_out is not None:
+        _check_writable(json_out, "--json")
     strats = _split_strategies(strategies) if strategies else ["ope", "best", "oe", "ft", "ours"]
     forecaster = forecaster_from_name(model, simulations=simulations, quantile=quantile, max_root=max_root)
     spec = ReplaySpec(

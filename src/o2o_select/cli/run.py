@@ -286,6 +286,15 @@ def export_cmd(
         raise O2OError(f"{run_dir}: not a run folder (no config.json)")
     if checkpoint < 0:
         raise O2OError(f"--checkpoint must be >= 0, got {checkpoint}")
+    from o2o_select.experiments.live_run import load_run_config, run_candidate_names
+
+    stored = load_run_config(run_dir)
+    names = run_candidate_names(stored, run_dir)
+    if strategy not in stored.online.strategies:
+        raise O2OError(f"--strategy {strategy!r}: the run's strategies are {', '.join(stored.online.strategies)}")
+    if candidate not in names:
+        raise O2OError(f"--candidate {candidate!r}: the run's candidates are "
+                       f"{', '.join(names[:8])}{' ...' if len(names) > 8 else ''}")
     cdir = run_dir / "online" / strategy / "candidates" / candidate
     if not cdir.is_dir():
         cdir = run_dir / "candidates" / candidate

@@ -197,12 +197,22 @@ def normalised_score(value: float, random_value: float, oracle_value: float) -> 
 
 
 # -- validation ---------------------------------------------------------------
+#: Largest count (steps, lengths) a bank may state: far beyond any real run, and
+#: small enough that sums over a bank stay exact in int64 and float64.
+MAX_COUNT = 10**12
+
+
 def _is_number(x: Any) -> bool:
-    return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
+    if isinstance(x, bool) or not isinstance(x, int | float):
+        return False
+    try:
+        return math.isfinite(x)
+    except OverflowError:  # an int beyond float range (e.g. 10**400)
+        return False
 
 
 def _is_pos_int(x: Any) -> bool:
-    return isinstance(x, int) and not isinstance(x, bool) and x > 0
+    return isinstance(x, int) and not isinstance(x, bool) and 0 < x <= MAX_COUNT
 
 
 def _episode_problems(label: str, block: Any, required: bool) -> list[str]:
@@ -223,7 +233,9 @@ def _episode_problems(label: str, block: Any, required: bool) -> list[str]:
             break
     for k, x in enumerate(ln):
         if not _is_pos_int(x):
-            out.append(f"{label}: lengths[{k}] = {x!r} is not a positive integer")
+            big = isinstance(x, int) and not isinstance(x, bool) and x > MAX_COUNT
+            out.append(f"{label}: lengths[{k}] = {x!r} is "
+                       + (f"larger than {MAX_COUNT}" if big else "not a positive integer"))
             break
     return out
 
@@ -242,8 +254,10 @@ def validate_bank(obj: Any, path: str | os.PathLike[str], budget: int | None = N
     if obj.get("format") != FORMAT:
         out.append(f"{path}: format is {obj.get('format')!r}, expected {FORMAT!r}")
     for key in ("finetune_steps", "eval_steps"):
-        if not _is_pos_int(obj.get(key)):
-            out.append(f"{path}: {key} must be a positive integer, got {obj.get(key)!r}")
+        v = obj.get(key)
+        if not _is_pos_int(v):
+            big = isinstance(v, int) and not isinstance(v, bool) and v > MAX_COUNT
+            out.append(f"{path}: {key} must be a positive integer{f' <= {MAX_COUNT}' if big else ''}, got {v!r}")
     for key in ("behavior_value", "random_value"):
         if not _is_number(obj.get(key)):
             out.append(f"{path}: {key} must be a finite number, got {obj.get(key)!r}")
@@ -252,7 +266,13 @@ def validate_bank(obj: Any, path: str | os.PathLike[str], budget: int | None = N
         out.append(f"{path}: candidates must be a non-empty list")
         return out
     n_ckpt: int | None = None
+    seen: dict[str, int] = {}
     for i, c in enumerate(cands):
+        if isinstance(c, dict) and isinstance(c.get("name"), str):
+            if c["name"] in seen:
+                out.append(f"{path}: candidate {i} ({c['name']}): name already used by candidate "
+                           f"{seen[c['name']]}")
+            seen.setdefault(c["name"], i)
         name = c.get("name", "?") if isinstance(c, dict) else "?"
         where = f"{path}: candidate {i} ({name})"
         if not isinstance(c, dict):
@@ -480,6 +500,8 @@ def read_bank_json(path: str | os.PathLike[str]) -> Any:
         raise BankError(f"{p}: cannot read: the file is gzip-compressed; name it *.json.gz")
     try:
         return json.loads(data.decode("utf-8"))
+    except RecursionError:
+        raise BankError(f"{p}: cannot read: JSON nested too deeply") from None
     except UnicodeDecodeError as e:
         raise BankError(f"{p}: cannot read: not UTF-8 text ({e.reason} at byte {e.start})") from None
     except json.JSONDecodeError as e:

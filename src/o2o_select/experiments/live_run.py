@@ -133,8 +133,8 @@ class RunConfig:
             off: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v for k, v in d["offline"].items()}
             on: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v for k, v in d["online"].items()}
             return RunConfig(OfflineConfig(**off), OnlineConfig(**on), d.get("format", FORMAT))
-        except (KeyError, TypeError) as e:
-            raise O2OError(f"{where}: not an o2o run configuration ({e})") from None
+        except (KeyError, TypeError, AttributeError) as e:
+            raise O2OError(f"{where}: not an o2o run configuration ({type(e).__name__}: {e})") from None
 
 
 def _log(msg: str) -> None:
@@ -219,10 +219,7 @@ def prepare_run_dir(run_dir: Path, cfg: RunConfig | None, resume: bool) -> RunCo
         if not cpath.is_file():
             raise O2OError(f"{run_dir}: not a run folder (no {CONFIG_FILE})")
         lock_run_dir(run_dir)
-        try:
-            stored = RunConfig.from_dict(json.loads(cpath.read_text()), str(cpath))
-        except ValueError as e:
-            raise O2OError(f"{cpath}: unreadable ({e})") from None
+        stored = load_run_config(run_dir)
         if cfg is not None and cfg != stored:
             diff = _diff(stored.to_dict(), cfg.to_dict())
             raise O2OError(f"{run_dir}: --resume with a different configuration ({diff})")
@@ -271,6 +268,11 @@ def _run_specs(cfg: RunConfig, run_dir: Path) -> list[Any]:
     return candidate_specs(cfg.offline, pool)
 
 
+def run_candidate_names(cfg: RunConfig, run_dir: Path) -> list[str]:
+    """The names of the run's candidates (from its copy of the pool)."""
+    return [s.name for s in _run_specs(cfg, run_dir)]
+
+
 def journal_header(cfg: RunConfig, specs: list[Any], strategy: str) -> dict[str, Any]:
     """What each strategy's journal records about the run it belongs to."""
     return {"strategy": strategy, "budget": cfg.online.budget, "config_sha256": config_sha256(cfg),
@@ -295,6 +297,17 @@ def check_resumable(cfg: RunConfig, run_dir: Path, specs: list[Any]) -> None:
                 raise O2OError(f"{sdir}: fine-tuned checkpoint {f.relative_to(run_dir)} exists but "
                                f"{'its journal is missing' if not jpath.is_file() else 'the journal never paid for it'}; "
                                "the spent budget is unknown, so the run cannot be resumed")
+
+
+def load_run_config(run_dir: Path) -> RunConfig:
+    """The ``RunConfig`` in ``run_dir/config.json`` (refused in one line if missing or unreadable)."""
+    cpath = run_dir / CONFIG_FILE
+    if not cpath.is_file():
+        raise O2OError(f"{run_dir}: not a run folder (no {CONFIG_FILE})")
+    try:
+        return RunConfig.from_dict(json.loads(cpath.read_text()), str(cpath))
+    except (ValueError, RecursionError) as e:
+        raise O2OError(f"{cpath}: unreadable ({type(e).__name__})") from None
 
 
 def _refuse_existing(run_dir: Path) -> None:

@@ -57,6 +57,9 @@ class OfflineConfig:
     ope_key: str = "fqe"
 
     def __post_init__(self) -> None:
+        from o2o_select.rl.envs import check_env_id
+
+        check_env_id(self.env)
         if self.ope_key not in ("fqe", "critic"):
             raise O2OError(f"ope_key must be 'fqe' or 'critic', got {self.ope_key!r}")
         for name in ("dataset_size", "sac_steps", "pretrain_steps", "ope_steps"):

@@ -405,9 +405,30 @@ def _read_provenance(src: str, attrs: Any) -> dict[str, Any]:
         prov = json.loads(str(raw))
     except json.JSONDecodeError as e:
         raise O2OError(f"{src}: attribute {PROVENANCE_ATTR!r} is not valid JSON ({e})") from None
+    except RecursionError:
+        raise O2OError(f"{src}: attribute {PROVENANCE_ATTR!r} is nested too deeply") from None
     if not isinstance(prov, dict):
         raise O2OError(f"{src}: attribute {PROVENANCE_ATTR!r} is not a JSON object")
+    for key in ("partial_episodes", "cut_start_episodes"):
+        v = prov.get(key, [])
+        if not isinstance(v, list) or not all(isinstance(i, int) and not isinstance(i, bool) and i >= 0
+                                              for i in v):
+            raise O2OError(f"{src}: provenance {key} must be a list of episode indices (integers >= 0), "
+                           f"got {str(v)[:60]}")
     return prov
+
+
+def max_dataset_bytes() -> int:
+    """The most bytes one dataset array may declare: a quarter of physical memory.
+
+    Checked against the HDF5 header *before* reading, so a tiny file that
+    declares 10^11 rows is refused instead of exhausting memory.
+    """
+    try:
+        phys = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):  # pragma: no cover - non-POSIX
+        phys = 16 << 30
+    return max(1 << 30, phys // 4)
 
 
 def _dataset(src: str, h5: Any, key: str) -> np.ndarray:
@@ -418,6 +439,10 @@ def _dataset(src: str, h5: Any, key: str) -> np.ndarray:
     obj = h5[key]
     if not isinstance(obj, h5py.Dataset):
         raise O2OError(f"{src}: key {key!r} is a group, not an array (only Box spaces are supported)")
+    declared = int(np.prod(obj.shape, dtype=np.float64) * obj.dtype.itemsize) if obj.shape else obj.dtype.itemsize
+    if declared > max_dataset_bytes():
+        raise O2OError(f"{src}: key {key!r} declares shape {tuple(obj.shape)} ({declared / 2**30:.1f} GiB), "
+                       f"more than this machine can load ({max_dataset_bytes() / 2**30:.1f} GiB per array)")
     return np.asarray(obj[()])
 
 

@@ -6,6 +6,7 @@ import contextlib
 import io
 import logging
 import os
+import re
 import sys
 from collections.abc import Iterator
 from typing import Any
@@ -13,6 +14,24 @@ from typing import Any
 from o2o_select.core.errors import O2OError
 
 _BULLET_IMPORTED = False
+#: A plain gymnasium id: ``[namespace/]Name[-vN]``.  gymnasium's ``module:Name``
+#: form imports ``module`` -- any code on the path -- so it is refused.
+_ENV_ID_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.\-]*(/[A-Za-z0-9][A-Za-z0-9_.\-]*)?")
+
+
+def check_env_id(env_id: object) -> str:
+    """Refuse anything but a plain registered-env id (no ``module:Name`` imports).
+
+    Raises
+    ------
+    O2OError
+        One line naming the id.
+    """
+    if not isinstance(env_id, str) or len(env_id) > 200 or not _ENV_ID_RE.fullmatch(env_id):
+        raise O2OError(f"environment id {env_id!r} is not a plain gymnasium id like Pendulum-v1 "
+                       "(the module:Name form would import and run a module); register the env "
+                       "and pass its id")
+    return env_id
 
 
 @contextlib.contextmanager
@@ -61,6 +80,7 @@ def make_env(env_id: str, seed: int | None = None, **kwargs: Any) -> Any:
     """
     import gymnasium as gym
 
+    check_env_id(env_id)
     if "Bullet" in env_id:
         _import_bullet()
     try:

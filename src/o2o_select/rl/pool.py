@@ -13,6 +13,7 @@ import copy
 import dataclasses
 import json
 import logging
+import math
 import os
 import re
 import sys
@@ -226,6 +227,28 @@ def _check_scalar(default: Any, value: Any) -> None:
         raise ValueError(f"expected {type(default).__name__}, got {value!r}")
 
 
+#: Largest hidden layer a candidate network may ask for.
+MAX_HIDDEN = 16_384
+#: Largest value of any integer setting (batch size, counts, intervals).
+MAX_INT_SETTING = 10**9
+
+
+def _check_range(name: str, value: Any) -> None:
+    """Refuse settings no training run can use (d3rlpy accepts them and fails later, or never)."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        return
+    if isinstance(value, float) and not math.isfinite(value):
+        raise ValueError(f"must be a finite number, got {value!r}")
+    if isinstance(value, int) and not 0 <= value <= MAX_INT_SETTING:
+        raise ValueError(f"must be an integer in [0, {MAX_INT_SETTING}], got {value!r}")
+    if name == "batch_size" and value < 1:
+        raise ValueError(f"must be a positive integer, got {value!r}")
+    if name.endswith("learning_rate") and not 0 < value <= 1:
+        raise ValueError(f"must be in (0, 1], got {value!r}")
+    if name in ("gamma", "tau", "expectile") and not 0 <= value <= 1:
+        raise ValueError(f"must be in [0, 1], got {value!r}")
+
+
 def _expand(algo: str, overrides: Mapping[str, Any]) -> dict[str, Any]:
     """Overrides as d3rlpy serialized-config entries (shorthands expanded)."""
     cfg_cls = resolve_algo(algo)[1]
@@ -234,8 +257,10 @@ def _expand(algo: str, overrides: Mapping[str, Any]) -> dict[str, Any]:
     hidden = overrides.get("hidden_units")
     if hidden is not None:
         if not (isinstance(hidden, Sequence) and not isinstance(hidden, str) and hidden
-                and all(isinstance(h, int) and not isinstance(h, bool) and h > 0 for h in hidden)):
-            raise _FieldError("hidden_units", f"expected a list of positive integers, got {hidden!r}")
+                and len(hidden) <= 64
+                and all(isinstance(h, int) and not isinstance(h, bool) and 0 < h <= MAX_HIDDEN for h in hidden)):
+            raise _FieldError("hidden_units", f"expected a list of at most 64 integers in [1, {MAX_HIDDEN}], "
+                                              f"got {str(hidden)[:60]}")
         for k in ser:
             if k.endswith("encoder_factory"):
                 out[k] = {"type": "vector", "params": {"hidden_units": list(hidden)}}
@@ -249,6 +274,7 @@ def _expand(algo: str, overrides: Mapping[str, Any]) -> dict[str, Any]:
                 out[k] = _factory_value(v)
             else:
                 _check_scalar(getattr(cfg_cls(), k), v)
+                _check_range(k, v)
                 out[k] = v
         except ValueError as e:
             raise _FieldError(k, str(e)) from None
@@ -306,7 +332,7 @@ def _make_config(algo: str, overrides: Mapping[str, Any]) -> Any:
 def validate_spec(spec: CandidateSpec, where: str = "") -> None:
     """Raise :class:`O2OError` if the spec's name, algorithm or overrides are unusable."""
     at = f"{where}: " if where else ""
-    if not isinstance(spec.name, str) or not _NAME_RE.match(spec.name):
+    if not isinstance(spec.name, str) or len(spec.name) > 100 or not _NAME_RE.fullmatch(spec.name):
         raise O2OError(f"{at}candidate name {spec.name!r} must match {_NAME_RE.pattern} "
                        "(it names a folder)")
     try:
@@ -586,7 +612,7 @@ def load_d3(path: str | Path, device: str = "cpu:0", required: bool = True) -> A
     try:
         return d3rlpy.load_learnable(str(p), device=device)
     except Exception as e:  # noqa: BLE001 - pickle/torch raise assorted errors on damaged files
-        raise O2OError(f"{p}: not a readable d3rlpy checkpoint ({type(e).__name__}: {str(e)[:80]})") from None
+        raise O2OError(f"{p}: not a d3rlpy policy, or a damaged one ({type(e).__name__}: {str(e)[:80]})") from None
 
 
 def load_dataset_arg(dataset: Any) -> Any:
