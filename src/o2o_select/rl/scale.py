@@ -255,16 +255,21 @@ def _ray_init(scale: ScaleConfig) -> None:
 @contextlib.contextmanager
 def _loopback_only() -> Iterator[None]:
     """While a local Ray starts: node address 127.0.0.1 (not resolved to a routable one)."""
-    from ray._private import ray_constants
-
-    var = ray_constants.ENABLE_RAY_CLUSTERS_ENV_VAR
-    old_env, old_const = os.environ.get(var), ray_constants.ENABLE_RAY_CLUSTER
+    ray_constants: Any = None
+    try:  # Ray's private constants: patched in this process if present
+        from ray._private import ray_constants
+    except ImportError:  # pragma: no cover - a Ray without them: the variable alone
+        pass
+    var = getattr(ray_constants, "ENABLE_RAY_CLUSTERS_ENV_VAR", "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER")
+    old_env, old_const = os.environ.get(var), getattr(ray_constants, "ENABLE_RAY_CLUSTER", None)
     os.environ[var] = "0"
-    ray_constants.ENABLE_RAY_CLUSTER = False
+    if old_const is not None:
+        ray_constants.ENABLE_RAY_CLUSTER = False
     try:
         yield
     finally:
-        ray_constants.ENABLE_RAY_CLUSTER = old_const
+        if old_const is not None:
+            ray_constants.ENABLE_RAY_CLUSTER = old_const
         if old_env is None:
             os.environ.pop(var, None)
         else:
