@@ -400,3 +400,69 @@ def test_evaluate_refuses_tampered_and_truncated_d3(finished, tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert err[-1].startswith("error:") and "not a d3rlpy policy, or a damaged one" in err[-1]
     assert "Traceback" not in "\n".join(err)
+
+
+FAULT_POINTS = int(os.environ.get("O2O_FAULT_POINTS", "8"))
+
+
+@pytest.mark.slow
+def test_seeded_kill_points_always_resume_within_budget(dataset, pool, tmp_path, monkeypatch, capsys):
+    """Fault injection: the run is stopped (as by Ctrl-C) at seeded random points -- inside
+    fine-tuning and evaluations after their charge (the last evaluation always among them) and
+    inside atomic writes before the rename (checkpoints, meta, results) -- then resumed to the
+    end: every time it finishes with a report, spent <= budget, and the ledger equals the journal.
+    ``O2O_FAULT_POINTS=20`` runs more."""
+    from o2o_select.core import fsutil
+    from o2o_select.rl.live import LiveArena
+
+    targets = {"finetune": (LiveArena, "_finetune"), "evaluate": (LiveArena, "_evaluate"),
+               "write": (fsutil.os, "replace")}
+    counts = dict.fromkeys(targets, 0)
+
+    def counting(name, real):
+        def wrapper(*a, **kw):
+            counts[name] += 1
+            return real(*a, **kw)
+        return wrapper
+
+    for name, (obj, attr) in targets.items():
+        monkeypatch.setattr(obj, attr, counting(name, getattr(obj, attr)))
+    ref = tmp_path / "ref"
+    assert main(run_args(dataset, pool, ref, budget=1200)) == 0
+    monkeypatch.undo()
+    total = dict(counts)
+    rng = np.random.default_rng(8)
+    names = sorted(targets)
+    points = {("evaluate", total["evaluate"])}  # the last evaluation
+    while len(points) < min(FAULT_POINTS, sum(total.values())):
+        n = names[int(rng.integers(len(names)))]
+        points.add((n, int(rng.integers(1, total[n] + 1))))
+    outcomes = []
+    for n, k in sorted(points):
+        out = tmp_path / f"{n}-{k}"
+        obj, attr = targets[n]
+        real = getattr(obj, attr)
+        seen = [0]
+
+        def dying(*a, _real=real, _k=k, _seen=seen, **kw):
+            _seen[0] += 1
+            if _seen[0] == _k:
+                raise KeyboardInterrupt
+            return _real(*a, **kw)
+
+        monkeypatch.setattr(obj, attr, dying)
+        rc = main(run_args(dataset, pool, out, budget=1200))
+        monkeypatch.undo()
+        assert rc in (0, 130), (n, k, capsys.readouterr().err[-2000:])
+        if not (out / "config.json").is_file():
+            outcomes.append((n, k, "killed before the run folder existed"))
+            continue
+        assert main(["run", "--resume", str(out)]) == 0, (n, k, capsys.readouterr().err[-2000:])
+        rep = json.loads((out / "report.json").read_text())
+        journal = [json.loads(x) for x in (out / "online/ours/journal.jsonl").read_text().splitlines()]
+        charged = sum(e["steps"] for e in journal if e.get("event") == "charge")
+        assert rep["spent"] == charged <= 1200, (n, k)
+        assert rep["selected"]["candidate"] in {p["name"] for p in POOL}
+        outcomes.append((n, k, f"rc {rc}, resumed, spent {rep['spent']}"))
+    print("\n".join(f"fault point {n} #{k}: {o}" for n, k, o in outcomes))
+    assert len(outcomes) == len(points)
