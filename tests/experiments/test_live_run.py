@@ -466,3 +466,45 @@ def test_seeded_kill_points_always_resume_within_budget(dataset, pool, tmp_path,
         outcomes.append((n, k, f"rc {rc}, resumed, spent {rep['spent']}"))
     print("\n".join(f"fault point {n} #{k}: {o}" for n, k, o in outcomes))
     assert len(outcomes) == len(points)
+
+
+def test_safe_policy_format_loads_weights_only_and_is_preferred(finished, tmp_path, capsys):
+    import shutil
+
+    import d3rlpy
+    import torch
+
+    from o2o_select.rl.pool import load_safe
+
+    assert isinstance(torch.load(finished / "policy.pt", weights_only=True), dict)
+    x = np.random.default_rng(0).normal(size=(5, 3)).astype(np.float32)
+    a = d3rlpy.load_learnable(str(finished / "policy.d3"), device="cpu:0").predict(x)
+    assert np.allclose(load_safe(finished / "policy.pt").predict(x), a)
+    rep = json.loads((finished / "report.json").read_text())
+    sel = rep["selected"]
+    out = tmp_path / "exported.pt"
+    assert main(["export", str(finished), "--candidate", sel["candidate"], "--checkpoint",
+                 str(sel["checkpoint"]), "-o", str(out)]) == 0
+    assert np.allclose(load_safe(out).predict(x), a)
+    # o2o evaluate prefers the safe pair next to a .d3: a tampered policy.pt is refused
+    d = tmp_path / "copy"
+    d.mkdir()
+    for n in ("policy.d3", "policy.d3.sha256", "policy.pt", "policy.json"):
+        shutil.copyfile(finished / n, d / n)
+    (d / "policy.pt").write_bytes((d / "policy.pt").read_bytes() + b"\0")
+    capsys.readouterr()
+    assert main(["evaluate", str(d / "policy.d3"), "--env", "Pendulum-v1", "--episodes", "1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "sha256 differs" in err[0]
+    # a pickle posing as weights is refused by weights_only
+    import pickle
+
+    evil = pickle.dumps(print)  # a global reference: not a tensor
+    (d / "policy.pt").write_bytes(evil)
+    doc = json.loads((d / "policy.json").read_text())
+    import hashlib
+
+    doc["weights_sha256"] = hashlib.sha256(evil).hexdigest()
+    (d / "policy.json").write_text(json.dumps(doc))
+    assert main(["evaluate", str(d / "policy.pt"), "--env", "Pendulum-v1", "--episodes", "1"]) == 2
+    assert "not a loadable o2o policy" in capsys.readouterr().err

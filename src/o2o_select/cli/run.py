@@ -239,14 +239,18 @@ def evaluate_policy(path: Path, env_id: str, episodes: int, seed: int) -> dict[s
 
     from o2o_select.rl.envs import make_env
     from o2o_select.rl.evaluate import evaluate_episodes
-    from o2o_select.rl.pool import load_d3
+    from o2o_select.rl.pool import load_d3, load_safe, safe_paths
 
-    if not path.is_file():
-        raise O2OError(f"{path}: no such policy file")
-    if check_sha256(path, required=False) is None:
-        print(f"warning: {path} has no recorded sha256; a .d3 is a pickle that can run code, "
-              "load only files you trust", file=sys.stderr)
-    algo = load_d3(path, "cpu:0", required=False)
+    pt, js = safe_paths(path)
+    if path.suffix in (".pt", ".json") or (pt.is_file() and js.is_file()):
+        algo = load_safe(path, "cpu:0")  # the safe format: tensors and JSON, no code
+    else:
+        if not path.is_file():
+            raise O2OError(f"{path}: no such policy file")
+        if check_sha256(path, required=False) is None:
+            print(f"warning: {path} has no recorded sha256; a .d3 is a pickle that can run code, "
+                  "load only files you trust", file=sys.stderr)
+        algo = load_d3(path, "cpu:0", required=False)
     env = make_env(env_id, seed)
     try:
         res = evaluate_episodes(algo, env, episodes, seed)
@@ -277,7 +281,7 @@ def export_cmd(
     run_dir: Annotated[Path, typer.Argument(help="A run folder.")],
     candidate: Annotated[str, typer.Option("--candidate", help="Candidate name (see report.json's ope table).")],
     checkpoint: Annotated[int, typer.Option("--checkpoint", help="Fine-tuning iterations j (0 = pretrained).")],
-    out: Annotated[Path, typer.Option("--out", "-o", help="Destination .d3 file.")],
+    out: Annotated[Path, typer.Option("--out", "-o", help="Destination: a .d3 file, or a .pt file for the safe format (weights .pt + config .json).")],
     strategy: Annotated[str, typer.Option("--strategy", help="Whose fine-tuning (online/<strategy>).")] = "ours",
 ) -> None:
     """Export any policy pi^i_j a run produced (every fine-tuned state is checkpointed)."""
@@ -305,5 +309,12 @@ def export_cmd(
         raise O2OError(f"{run_dir}: {candidate!r} has no complete checkpoint {checkpoint} under {cdir}")
     if out.exists():
         raise O2OError(f"{out} exists; not overwriting it")
-    copy_checked(src, out)
+    if out.suffix == ".pt":  # the safe format: weights + JSON config
+        from o2o_select.rl.pool import load_d3, save_safe
+
+        if out.with_suffix(".json").exists():
+            raise O2OError(f"{out.with_suffix('.json')} exists; not overwriting it")
+        save_safe(load_d3(src, required=True), out)
+    else:
+        copy_checked(src, out)
     print(f"exported {candidate} checkpoint {checkpoint} ({strategy}) to {out}")

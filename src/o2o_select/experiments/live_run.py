@@ -448,6 +448,9 @@ def run(cfg: RunConfig | None, run_dir: str | Path, scale: ScaleConfig | None = 
     results = {s: run_online(cfg, off, run_dir, s, device) for s in cfg.online.strategies}
     main = results[cfg.online.strategies[0]]
     copy_checked(run_dir / main["policy"], run_dir / "policy.d3")
+    from o2o_select.rl.pool import load_d3, save_safe
+
+    save_safe(load_d3(run_dir / "policy.d3", required=True), run_dir / "policy.pt")  # + policy.json
     ranks = np.argsort(np.argsort([-x for x in off.ope_scores(cfg.offline.ope_key)], kind="stable"), kind="stable") + 1
     report = {
         "format": FORMAT,
