@@ -236,3 +236,275 @@ def test_strategies_beyond_the_paper_run_live(dataset, pool, tmp_path):
         r = rep["strategies"][s]
         assert r["spent"] <= 1200 and (out / "online" / s / "policy.d3").is_file(), s
         assert r["selected"]["candidate"] in ("iql", "rebrac")
+
+
+def test_killed_in_the_last_evaluation_resumes_to_a_report(finished, tmp_path, capsys):
+    """Killed during the last affordable evaluation (its charge spent, no outcome):
+    `--resume` finishes with a report instead of asking for an unaffordable evaluation."""
+    import shutil
+
+    out = tmp_path / "cut"
+    shutil.copytree(finished, out)
+    journal = out / "online" / "ours" / "journal.jsonl"
+    lines = journal.read_text().splitlines()
+    assert json.loads(lines[-1])["event"] == "outcome" and json.loads(lines[-2])["event"] == "charge"
+    assert json.loads(lines[-2])["kind"] == "evaluate"
+    journal.write_text("\n".join(lines[:-1]) + "\n")  # the last evaluation never completed
+    (out / "report.json").unlink()
+    assert main(["run", "--resume", str(out)]) == 0
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["spent"] == 1200
+    assert sum(rep["strategies"]["ours"]["env_steps_this_session"].values()) == 0
+    assert rep["history"][-1]["estimate"] is None and len(rep["history"]) == 3
+
+
+def test_a_second_process_on_a_run_folder_is_refused(dataset, pool, tmp_path):
+    """Two `o2o run` on one folder: the second (new run or --resume) is refused with one
+    line naming the holder's pid; the first finishes with its journal intact."""
+    out = tmp_path / "shared"
+    cmd = [sys.executable, "-m", "o2o_select"]
+    first = subprocess.Popen([*cmd, *run_args(dataset, pool, out, budget=6000)],
+                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        journal = out / "online" / "ours" / "journal.jsonl"
+        deadline = time.time() + 120
+        while time.time() < deadline and not (journal.is_file() and journal.read_text().strip()):
+            assert first.poll() is None, first.stderr.read()
+            time.sleep(0.05)
+        for second_args, needle in ((["run", "--resume", str(out)], f"in use by another o2o process (pid {first.pid})"),
+                                    (run_args(dataset, pool, out, budget=6000), "already holds a run")):
+            second = subprocess.run([*cmd, *second_args], capture_output=True, text=True, timeout=120)
+            err = second.stderr.strip().splitlines()
+            assert second.returncode == 2, second.stderr
+            assert len(err) == 1 and err[0].startswith("error:") and needle in err[0], second.stderr
+        assert first.wait(timeout=300) == 0, first.stderr.read()
+    finally:
+        if first.poll() is None:
+            first.kill()
+            first.wait()
+    lines = [json.loads(x) for x in journal.read_text().splitlines()]
+    assert lines[0]["event"] == "header" and lines[0]["budget"] == 6000
+    lines = lines[1:]
+    assert [e["n"] for e in lines] == list(range(len(lines)))
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["spent"] == sum(e["steps"] for e in lines if e["event"] == "charge") == 6000
+
+
+def test_lock_is_reentrant_and_names_the_holder(tmp_path):
+    from o2o_select.experiments.live_run import lock_run_dir, release_run_dir
+
+    d = tmp_path / "r"
+    d.mkdir()
+    lock_run_dir(d)
+    lock_run_dir(d)  # the same process may take it again
+    code = ("import sys; from pathlib import Path; from o2o_select.experiments.live_run import lock_run_dir\n"
+            "from o2o_select.core.errors import O2OError\n"
+            "try:\n    lock_run_dir(Path(sys.argv[1]))\nexcept O2OError as e:\n    print(e)\n")
+    res = subprocess.run([sys.executable, "-c", code, str(d)], capture_output=True, text=True, timeout=60)
+    assert f"pid {os.getpid()}" in res.stdout
+    release_run_dir(d)
+    res = subprocess.run([sys.executable, "-c", code, str(d)], capture_output=True, text=True, timeout=60)
+    assert res.stdout == "" and res.returncode == 0
+
+
+def _tampered(finished, tmp_path):
+    import shutil
+
+    out = tmp_path / "t"
+    shutil.copytree(finished, out)
+    return out
+
+
+def _edit_json(path, fn):
+    d = json.loads(path.read_text())
+    fn(d)
+    path.write_text(json.dumps(d))
+
+
+@pytest.mark.parametrize("tamper, needle", [
+    (lambda d: (d / "online/ours/journal.jsonl").write_text(
+        (d / "online/ours/journal.jsonl").read_text().replace('"steps": 200', '"steps": -200', 1)),
+     "not a positive integer"),
+    (lambda d: (d / "online/ours/journal.jsonl").write_text(
+        "\n".join(ln if k != 3 else '{"event": "outcome", "n": 2}'
+                  for k, ln in enumerate((d / "online/ours/journal.jsonl").read_text().splitlines())) + "\n"),
+     "line 4"),
+    (lambda d: (d / "online/ours/journal.jsonl").unlink(), "its journal is missing"),
+    (lambda d: _edit_json(d / "config.json", lambda c: c["online"].__setitem__("budget", 2400)), "budget = 1200"),
+    (lambda d: _edit_json(d / "pool.json", lambda p: p[0].__setitem__("batch_size", 16)), "pool_sha256"),
+    (lambda d: (d / "pool.json").unlink(), "copy of its pool"),
+])
+def test_tampered_run_folder_refuses_resume_with_one_line(finished, tmp_path, capsys, tamper, needle):
+    out = _tampered(finished, tmp_path)
+    tamper(out)
+    capsys.readouterr()
+    assert main(["run", "--resume", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error:") and needle in err[0], err
+
+
+def test_the_run_reads_its_own_copy_of_the_pool(finished):
+    rep = json.loads((finished / "report.json").read_text())
+    copy = json.loads((finished / "pool.json").read_text())
+    assert copy == POOL and rep["config"]["offline"]["pool"] != str(finished / "pool.json")
+
+
+def _swap(path, data):
+    path.unlink()  # a new file, not a write through a hard link
+    path.write_bytes(data)
+
+
+def test_every_written_d3_has_its_sha256_next_to_it(finished):
+    from o2o_select.core.fsutil import check_sha256
+
+    d3s = sorted(finished.rglob("*.d3"))
+    assert len(d3s) >= 6
+    for p in d3s:
+        assert check_sha256(p, required=True)
+
+
+def test_swapped_or_unrecorded_d3_in_a_run_folder_is_refused(finished, tmp_path, capsys):
+    rep = json.loads((finished / "report.json").read_text())
+    sel = rep["selected"]
+    for mutate, needle in ((lambda p: _swap(p, p.read_bytes()[:-1] + b"x"), "differs from the recorded"),
+                           (lambda p: p.with_name(p.name + ".sha256").unlink(), "no recorded sha256")):
+        out = tmp_path / needle.replace(" ", "-")
+        import shutil
+
+        shutil.copytree(finished, out)
+        ckpt = out / "online" / "ours" / "candidates" / sel["candidate"] / f"ft_{sel['checkpoint']}.d3"
+        mutate(ckpt)
+        capsys.readouterr()
+        assert main(["run", "--resume", str(out)]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert err[-1].startswith("error:") and needle in err[-1], err
+        assert main(["export", str(out), "--candidate", sel["candidate"], "--checkpoint",
+                     str(sel["checkpoint"]), "--strategy", "ours", "-o", str(out / "x.d3")]) == 2
+        assert needle in capsys.readouterr().err
+        assert not (out / "x.d3").exists()
+
+
+def test_evaluate_refuses_tampered_and_truncated_d3(finished, tmp_path, capsys):
+    import shutil
+
+    p = tmp_path / "policy.d3"
+    shutil.copyfile(finished / "policy.d3", p)
+    shutil.copyfile(finished / "policy.d3.sha256", tmp_path / "policy.d3.sha256")
+    p.write_bytes(p.read_bytes() + b"\0")
+    assert main(["evaluate", str(p), "--env", "Pendulum-v1", "--episodes", "1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "differs from the recorded" in err[0]
+    t = tmp_path / "truncated.d3"
+    t.write_bytes((finished / "policy.d3").read_bytes()[:100])
+    assert main(["evaluate", str(t), "--env", "Pendulum-v1", "--episodes", "1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("error:") and "not a d3rlpy policy, or a damaged one" in err[-1]
+    assert "Traceback" not in "\n".join(err)
+
+
+FAULT_POINTS = int(os.environ.get("O2O_FAULT_POINTS", "8"))
+
+
+@pytest.mark.slow
+def test_seeded_kill_points_always_resume_within_budget(dataset, pool, tmp_path, monkeypatch, capsys):
+    """Fault injection: the run is stopped (as by Ctrl-C) at seeded random points -- inside
+    fine-tuning and evaluations after their charge (the last evaluation always among them) and
+    inside atomic writes before the rename (checkpoints, meta, results) -- then resumed to the
+    end: every time it finishes with a report, spent <= budget, and the ledger equals the journal.
+    ``O2O_FAULT_POINTS=20`` runs more."""
+    from o2o_select.core import fsutil
+    from o2o_select.rl.live import LiveArena
+
+    targets = {"finetune": (LiveArena, "_finetune"), "evaluate": (LiveArena, "_evaluate"),
+               "write": (fsutil.os, "replace")}
+    counts = dict.fromkeys(targets, 0)
+
+    def counting(name, real):
+        def wrapper(*a, **kw):
+            counts[name] += 1
+            return real(*a, **kw)
+        return wrapper
+
+    for name, (obj, attr) in targets.items():
+        monkeypatch.setattr(obj, attr, counting(name, getattr(obj, attr)))
+    ref = tmp_path / "ref"
+    assert main(run_args(dataset, pool, ref, budget=1200)) == 0
+    monkeypatch.undo()
+    total = dict(counts)
+    rng = np.random.default_rng(8)
+    names = sorted(targets)
+    points = {("evaluate", total["evaluate"])}  # the last evaluation
+    while len(points) < min(FAULT_POINTS, sum(total.values())):
+        n = names[int(rng.integers(len(names)))]
+        points.add((n, int(rng.integers(1, total[n] + 1))))
+    outcomes = []
+    for n, k in sorted(points):
+        out = tmp_path / f"{n}-{k}"
+        obj, attr = targets[n]
+        real = getattr(obj, attr)
+        seen = [0]
+
+        def dying(*a, _real=real, _k=k, _seen=seen, **kw):
+            _seen[0] += 1
+            if _seen[0] == _k:
+                raise KeyboardInterrupt
+            return _real(*a, **kw)
+
+        monkeypatch.setattr(obj, attr, dying)
+        rc = main(run_args(dataset, pool, out, budget=1200))
+        monkeypatch.undo()
+        assert rc in (0, 130), (n, k, capsys.readouterr().err[-2000:])
+        if not (out / "config.json").is_file():
+            outcomes.append((n, k, "killed before the run folder existed"))
+            continue
+        assert main(["run", "--resume", str(out)]) == 0, (n, k, capsys.readouterr().err[-2000:])
+        rep = json.loads((out / "report.json").read_text())
+        journal = [json.loads(x) for x in (out / "online/ours/journal.jsonl").read_text().splitlines()]
+        charged = sum(e["steps"] for e in journal if e.get("event") == "charge")
+        assert rep["spent"] == charged <= 1200, (n, k)
+        assert rep["selected"]["candidate"] in {p["name"] for p in POOL}
+        outcomes.append((n, k, f"rc {rc}, resumed, spent {rep['spent']}"))
+    print("\n".join(f"fault point {n} #{k}: {o}" for n, k, o in outcomes))
+    assert len(outcomes) == len(points)
+
+
+def test_safe_policy_format_loads_weights_only_and_is_preferred(finished, tmp_path, capsys):
+    import shutil
+
+    import d3rlpy
+    import torch
+
+    from o2o_select.rl.pool import load_safe
+
+    assert isinstance(torch.load(finished / "policy.pt", weights_only=True), dict)
+    x = np.random.default_rng(0).normal(size=(5, 3)).astype(np.float32)
+    a = d3rlpy.load_learnable(str(finished / "policy.d3"), device="cpu:0").predict(x)
+    assert np.allclose(load_safe(finished / "policy.pt").predict(x), a)
+    rep = json.loads((finished / "report.json").read_text())
+    sel = rep["selected"]
+    out = tmp_path / "exported.pt"
+    assert main(["export", str(finished), "--candidate", sel["candidate"], "--checkpoint",
+                 str(sel["checkpoint"]), "-o", str(out)]) == 0
+    assert np.allclose(load_safe(out).predict(x), a)
+    # o2o evaluate prefers the safe pair next to a .d3: a tampered policy.pt is refused
+    d = tmp_path / "copy"
+    d.mkdir()
+    for n in ("policy.d3", "policy.d3.sha256", "policy.pt", "policy.json"):
+        shutil.copyfile(finished / n, d / n)
+    (d / "policy.pt").write_bytes((d / "policy.pt").read_bytes() + b"\0")
+    capsys.readouterr()
+    assert main(["evaluate", str(d / "policy.d3"), "--env", "Pendulum-v1", "--episodes", "1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "sha256 differs" in err[0]
+    # a pickle posing as weights is refused by weights_only
+    import pickle
+
+    evil = pickle.dumps(print)  # a global reference: not a tensor
+    (d / "policy.pt").write_bytes(evil)
+    doc = json.loads((d / "policy.json").read_text())
+    import hashlib
+
+    doc["weights_sha256"] = hashlib.sha256(evil).hexdigest()
+    (d / "policy.json").write_text(json.dumps(doc))
+    assert main(["evaluate", str(d / "policy.pt"), "--env", "Pendulum-v1", "--episodes", "1"]) == 2
+    assert "not a loadable o2o policy" in capsys.readouterr().err

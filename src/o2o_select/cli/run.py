@@ -15,6 +15,7 @@ import typer
 from o2o_select.cli import app
 from o2o_select.cli.options import MaxRootOpt, ModelOpt, PseudoOpt, QuantileOpt, SimulationsOpt
 from o2o_select.core.errors import O2OError
+from o2o_select.core.fsutil import atomic_write_text, check_sha256, copy_checked
 
 #: Episodes of the demo's independent check of the exported policy.
 DEMO_VERIFY_EPISODES = 20
@@ -229,23 +230,27 @@ def demo_cmd(
     print(f"demo wall time: {wall:.0f} s")
     report["independent_check"] = checks
     report["demo_wall_s"] = wall
-    (run_dir / "report.json").write_text(json.dumps(report, indent=1, default=str))
+    atomic_write_text(run_dir / "report.json", json.dumps(report, indent=1, default=str))
 
 
 def evaluate_policy(path: Path, env_id: str, episodes: int, seed: int) -> dict[str, Any]:
     """Load a ``.d3`` policy with ``d3rlpy.load_learnable`` and roll it out greedily."""
-    import d3rlpy
     import numpy as np
 
     from o2o_select.rl.envs import make_env
     from o2o_select.rl.evaluate import evaluate_episodes
+    from o2o_select.rl.pool import load_d3, load_safe, safe_paths
 
-    if not path.is_file():
-        raise O2OError(f"{path}: no such policy file")
-    try:
-        algo = d3rlpy.load_learnable(str(path), device="cpu:0")
-    except Exception as e:  # d3rlpy raises assorted errors on foreign files
-        raise O2OError(f"{path}: not a d3rlpy policy ({type(e).__name__}: {e})") from None
+    pt, js = safe_paths(path)
+    if path.suffix in (".pt", ".json") or (pt.is_file() and js.is_file()):
+        algo = load_safe(path, "cpu:0")  # the safe format: tensors and JSON, no code
+    else:
+        if not path.is_file():
+            raise O2OError(f"{path}: no such policy file")
+        if check_sha256(path, required=False) is None:
+            print(f"warning: {path} has no recorded sha256; a .d3 is a pickle that can run code, "
+                  "load only files you trust", file=sys.stderr)
+        algo = load_d3(path, "cpu:0", required=False)
     env = make_env(env_id, seed)
     try:
         res = evaluate_episodes(algo, env, episodes, seed)
@@ -276,16 +281,24 @@ def export_cmd(
     run_dir: Annotated[Path, typer.Argument(help="A run folder.")],
     candidate: Annotated[str, typer.Option("--candidate", help="Candidate name (see report.json's ope table).")],
     checkpoint: Annotated[int, typer.Option("--checkpoint", help="Fine-tuning iterations j (0 = pretrained).")],
-    out: Annotated[Path, typer.Option("--out", "-o", help="Destination .d3 file.")],
+    out: Annotated[Path, typer.Option("--out", "-o", help="Destination: a .d3 file, or a .pt file for the safe format (weights .pt + config .json).")],
     strategy: Annotated[str, typer.Option("--strategy", help="Whose fine-tuning (online/<strategy>).")] = "ours",
 ) -> None:
     """Export any policy pi^i_j a run produced (every fine-tuned state is checkpointed)."""
-    import shutil
 
     if not (run_dir / "config.json").is_file():
         raise O2OError(f"{run_dir}: not a run folder (no config.json)")
     if checkpoint < 0:
         raise O2OError(f"--checkpoint must be >= 0, got {checkpoint}")
+    from o2o_select.experiments.live_run import load_run_config, run_candidate_names
+
+    stored = load_run_config(run_dir)
+    names = run_candidate_names(stored, run_dir)
+    if strategy not in stored.online.strategies:
+        raise O2OError(f"--strategy {strategy!r}: the run's strategies are {', '.join(stored.online.strategies)}")
+    if candidate not in names:
+        raise O2OError(f"--candidate {candidate!r}: the run's candidates are "
+                       f"{', '.join(names[:8])}{' ...' if len(names) > 8 else ''}")
     cdir = run_dir / "online" / strategy / "candidates" / candidate
     if not cdir.is_dir():
         cdir = run_dir / "candidates" / candidate
@@ -296,6 +309,12 @@ def export_cmd(
         raise O2OError(f"{run_dir}: {candidate!r} has no complete checkpoint {checkpoint} under {cdir}")
     if out.exists():
         raise O2OError(f"{out} exists; not overwriting it")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    shutil.copyfile(src, out)
+    if out.suffix == ".pt":  # the safe format: weights + JSON config
+        from o2o_select.rl.pool import load_d3, save_safe
+
+        if out.with_suffix(".json").exists():
+            raise O2OError(f"{out.with_suffix('.json')} exists; not overwriting it")
+        save_safe(load_d3(src, required=True), out)
+    else:
+        copy_checked(src, out)
     print(f"exported {candidate} checkpoint {checkpoint} ({strategy}) to {out}")

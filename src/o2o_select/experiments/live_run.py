@@ -19,8 +19,10 @@ SIGKILL mid-iteration -- continues with the budget already spent still spent.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import os
+import re
 import shutil
 import sys
 import time
@@ -33,6 +35,7 @@ import numpy as np
 
 from o2o_select.core.errors import BudgetError, ForecastFallbackWarning, O2OError
 from o2o_select.core.forecast import forecaster_from_name
+from o2o_select.core.fsutil import atomic_copy, atomic_path, atomic_write_text, copy_checked
 from o2o_select.core.journal import Journal
 from o2o_select.core.ledger import BudgetLedger
 from o2o_select.core.strategies import (
@@ -130,8 +133,8 @@ class RunConfig:
             off: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v for k, v in d["offline"].items()}
             on: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v for k, v in d["online"].items()}
             return RunConfig(OfflineConfig(**off), OnlineConfig(**on), d.get("format", FORMAT))
-        except (KeyError, TypeError) as e:
-            raise O2OError(f"{where}: not an o2o run configuration ({e})") from None
+        except (KeyError, TypeError, AttributeError) as e:
+            raise O2OError(f"{where}: not an o2o run configuration ({type(e).__name__}: {e})") from None
 
 
 def _log(msg: str) -> None:
@@ -139,9 +142,7 @@ def _log(msg: str) -> None:
 
 
 def _atomic_json(path: Path, obj: Any) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(obj, indent=1, default=_json_default))
-    os.replace(tmp, path)
+    atomic_write_text(path, json.dumps(obj, indent=1, default=_json_default))
 
 
 def _json_default(o: Any) -> Any:
@@ -156,34 +157,167 @@ def _json_default(o: Any) -> Any:
     raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
+LOCK_FILE = ".lock"
+#: Run folders this process holds locked: resolved path -> open lock file descriptor.
+_HELD_LOCKS: dict[str, int] = {}
+
+
+def lock_run_dir(run_dir: Path) -> None:
+    """Lock ``run_dir`` for this process (``fcntl.flock`` on ``run_dir/.lock``).
+
+    The lock is held until the process exits (the kernel releases it, even on
+    SIGKILL), so no second process can drive the same run folder at the same
+    time.  Re-entrant within one process.
+
+    Raises
+    ------
+    O2OError
+        Another process holds the lock; the message names its pid.
+    """
+    import fcntl
+
+    key = str(run_dir.resolve())
+    if key in _HELD_LOCKS:
+        return
+    fd = os.open(run_dir / LOCK_FILE, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        try:
+            holder = os.read(fd, 64).decode("ascii", "replace").strip() or "unknown"
+        finally:
+            os.close(fd)
+        raise O2OError(f"{run_dir} is in use by another o2o process (pid {holder}); "
+                       "wait for it to finish or stop it") from None
+    os.ftruncate(fd, 0)
+    os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+    os.fsync(fd)
+    _HELD_LOCKS[key] = fd
+
+
+def release_run_dir(run_dir: Path) -> None:
+    """Release this process's lock on ``run_dir`` (no-op if not held)."""
+    fd = _HELD_LOCKS.pop(str(run_dir.resolve()), None)
+    if fd is not None:
+        os.close(fd)
+
+
+def _foreign_entries(run_dir: Path) -> list[str]:
+    return [p.name for p in run_dir.iterdir() if p.name != LOCK_FILE]
+
+
 def prepare_run_dir(run_dir: Path, cfg: RunConfig | None, resume: bool) -> RunConfig:
-    """Create or re-open a run folder; never overwrites another run.
+    """Create or re-open a run folder, and lock it for this process; never overwrites another run.
 
     ``resume=True`` needs ``run_dir/config.json``; if ``cfg`` is given too it
-    must equal the stored one.
+    must equal the stored one.  A new run folder is made with an exclusive
+    ``os.mkdir`` (an existing empty folder is accepted); either way the folder
+    is locked (:func:`lock_run_dir`) before anything in it is read or written.
     """
     cpath = run_dir / CONFIG_FILE
     if resume:
         if not cpath.is_file():
             raise O2OError(f"{run_dir}: not a run folder (no {CONFIG_FILE})")
-        try:
-            stored = RunConfig.from_dict(json.loads(cpath.read_text()), str(cpath))
-        except ValueError as e:
-            raise O2OError(f"{cpath}: unreadable ({e})") from None
+        lock_run_dir(run_dir)
+        stored = load_run_config(run_dir)
         if cfg is not None and cfg != stored:
             diff = _diff(stored.to_dict(), cfg.to_dict())
             raise O2OError(f"{run_dir}: --resume with a different configuration ({diff})")
         return stored
     if cfg is None:  # pragma: no cover - callers pass one
         raise O2OError("no configuration")
-    if cpath.exists():
-        raise O2OError(f"{run_dir} already holds a run; continue it with --resume {run_dir} "
-                       "or choose another --out")
-    if run_dir.exists() and any(run_dir.iterdir()):
-        raise O2OError(f"{run_dir} exists and is not empty; choose another --out")
-    run_dir.mkdir(parents=True, exist_ok=True)
+    run_dir.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        os.mkdir(run_dir)
+    except FileExistsError:
+        _refuse_existing(run_dir)  # before the lock file is made in someone else's folder
+    lock_run_dir(run_dir)
+    _refuse_existing(run_dir)  # again, under the lock: another process may have been first
+    pool = pool_copy(cfg, run_dir)
+    if pool is not None and cfg.offline.pool is not None:
+        atomic_copy(cfg.offline.pool, pool)  # before config.json: a run folder always has it
     _atomic_json(cpath, cfg.to_dict())
     return cfg
+
+
+def pool_copy(cfg: RunConfig, run_dir: Path) -> Path | None:
+    """The run folder's own copy of the pool file (``None`` for the default grid)."""
+    if cfg.offline.pool is None:
+        return None
+    return run_dir / f"pool{Path(cfg.offline.pool).suffix.lower()}"
+
+
+def config_sha256(cfg: RunConfig) -> str:
+    """sha256 of the run-defining content of ``config.json`` (canonical JSON)."""
+    text = json.dumps(cfg.to_dict(), sort_keys=True, separators=(",", ":"), default=_json_default)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def pool_sha256(specs: list[Any]) -> str:
+    """sha256 of the pool's candidate specs as the run reads them (canonical JSON)."""
+    text = json.dumps([s.to_dict() for s in specs], sort_keys=True, separators=(",", ":"), default=_json_default)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _run_specs(cfg: RunConfig, run_dir: Path) -> list[Any]:
+    """The run's candidates, read from the run folder's copy of the pool."""
+    pool = pool_copy(cfg, run_dir)
+    if pool is not None and not pool.is_file():
+        raise O2OError(f"{run_dir}: the run folder's copy of its pool ({pool.name}) is missing; "
+                       "it cannot be resumed safely")
+    return candidate_specs(cfg.offline, pool)
+
+
+def run_candidate_names(cfg: RunConfig, run_dir: Path) -> list[str]:
+    """The names of the run's candidates (from its copy of the pool)."""
+    return [s.name for s in _run_specs(cfg, run_dir)]
+
+
+def journal_header(cfg: RunConfig, specs: list[Any], strategy: str) -> dict[str, Any]:
+    """What each strategy's journal records about the run it belongs to."""
+    return {"strategy": strategy, "budget": cfg.online.budget, "config_sha256": config_sha256(cfg),
+            "pool_sha256": pool_sha256(specs)}
+
+
+def check_resumable(cfg: RunConfig, run_dir: Path, specs: list[Any]) -> None:
+    """Refuse a resume whose journals do not belong to this folder's config and pool,
+    or whose fine-tuned checkpoints have lost their journal; before any work."""
+    for s in cfg.online.strategies:
+        sdir = run_dir / "online" / s
+        jpath = sdir / "journal.jsonl"
+        paid: set[tuple[str, int]] = set()
+        if jpath.is_file():
+            j = Journal(jpath, journal_header(cfg, specs, s), n_candidates=len(specs))
+            j.close()
+            paid = {(c["candidate"], c["checkpoint"]) for c in j.charges if c["kind"] == "finetune"}
+        cdir = sdir / "candidates"
+        for f in sorted(cdir.glob("*/ft_*")) if cdir.is_dir() else []:
+            m = re.fullmatch(r"ft_(\d+)\..*", f.name)
+            if m and (f.parent.name, int(m.group(1))) not in paid:
+                raise O2OError(f"{sdir}: fine-tuned checkpoint {f.relative_to(run_dir)} exists but "
+                               f"{'its journal is missing' if not jpath.is_file() else 'the journal never paid for it'}; "
+                               "the spent budget is unknown, so the run cannot be resumed")
+
+
+def load_run_config(run_dir: Path) -> RunConfig:
+    """The ``RunConfig`` in ``run_dir/config.json`` (refused in one line if missing or unreadable)."""
+    cpath = run_dir / CONFIG_FILE
+    if not cpath.is_file():
+        raise O2OError(f"{run_dir}: not a run folder (no {CONFIG_FILE})")
+    try:
+        return RunConfig.from_dict(json.loads(cpath.read_text()), str(cpath))
+    except (ValueError, RecursionError) as e:
+        raise O2OError(f"{cpath}: unreadable ({type(e).__name__})") from None
+
+
+def _refuse_existing(run_dir: Path) -> None:
+    if not run_dir.is_dir():
+        raise O2OError(f"{run_dir} exists and is not a folder; choose another --out")
+    if (run_dir / CONFIG_FILE).exists():
+        raise O2OError(f"{run_dir} already holds a run; continue it with --resume {run_dir} "
+                       "or choose another --out")
+    if _foreign_entries(run_dir):
+        raise O2OError(f"{run_dir} exists and is not empty; choose another --out")
 
 
 def _diff(a: dict[str, Any], b: dict[str, Any], prefix: str = "") -> str:
@@ -203,18 +337,18 @@ def _link_or_copy(src: Path, dst: Path) -> None:
     dst.parent.mkdir(parents=True, exist_ok=True)
     if dst.exists():
         return
-    tmp = dst.with_name(f".{dst.name}.tmp")
-    try:
-        os.link(src, tmp)
-    except OSError:
-        shutil.copyfile(src, tmp)
-    os.replace(tmp, dst)
+    with atomic_path(dst) as tmp:
+        try:
+            tmp.unlink()
+            os.link(src, tmp)
+        except OSError:
+            shutil.copyfile(src, tmp)
 
 
 def _stage_candidates(off: OfflineResult, dst: Path) -> None:
     """Give one strategy its own copy of the pretrained candidates (hard links)."""
     for s in off.specs:
-        for name in ("pretrained.d3", "meta.json", "ope.json"):
+        for name in ("pretrained.d3.sha256", "pretrained.d3", "meta.json", "ope.json"):
             src = off.candidates_dir / s.name / name
             if src.is_file():
                 _link_or_copy(src, dst / s.name / name)
@@ -243,7 +377,8 @@ def run_online(cfg: RunConfig, off: OfflineResult, run_dir: Path, strategy: str,
                       finetune_steps=on.finetune_steps, eval_steps=on.eval_steps, ledger=ledger,
                       seed=cfg.offline.seed, ope=off.ope_scores(cfg.offline.ope_key),
                       behavior_value=off.behavior_value, device=device)
-    journal = Journal(sdir / "journal.jsonl")
+    journal = Journal(sdir / "journal.jsonl", journal_header(cfg, off.specs, strategy),
+                      n_candidates=len(off.specs))
     resumed = len(journal.outcomes)
     if resumed:
         _log(f"[{strategy}] resuming: {resumed} recorded steps, {journal.spent} transitions already spent")
@@ -303,13 +438,19 @@ def run(cfg: RunConfig | None, run_dir: str | Path, scale: ScaleConfig | None = 
         cfg.online.check_budget(len(candidate_specs(cfg.offline)))
         preloaded = _check_env_and_dataset(cfg.offline)
     cfg = prepare_run_dir(run_dir, cfg, resume)
+    specs = _run_specs(cfg, run_dir)
+    if resume:
+        check_resumable(cfg, run_dir, specs)
     t0 = time.perf_counter()
-    off = run_offline(cfg.offline, run_dir, scale, progress, dataset=preloaded)
+    off = run_offline(cfg.offline, run_dir, scale, progress, dataset=preloaded, pool_file=pool_copy(cfg, run_dir))
     cfg.online.check_budget(len(off.specs))
     device = (scale or ScaleConfig(workers=1)).resolved_device()
     results = {s: run_online(cfg, off, run_dir, s, device) for s in cfg.online.strategies}
     main = results[cfg.online.strategies[0]]
-    shutil.copyfile(run_dir / main["policy"], run_dir / "policy.d3")
+    copy_checked(run_dir / main["policy"], run_dir / "policy.d3")
+    from o2o_select.rl.pool import load_d3, save_safe
+
+    save_safe(load_d3(run_dir / "policy.d3", required=True), run_dir / "policy.pt")  # + policy.json
     ranks = np.argsort(np.argsort([-x for x in off.ope_scores(cfg.offline.ope_key)], kind="stable"), kind="stable") + 1
     report = {
         "format": FORMAT,
@@ -331,7 +472,7 @@ def run(cfg: RunConfig | None, run_dir: str | Path, scale: ScaleConfig | None = 
         "wall_s_this_session": time.perf_counter() - t0,
     }
     _atomic_json(run_dir / "report.json", report)
-    (run_dir / "summary.md").write_text(summary_markdown(report))
+    atomic_write_text(run_dir / "summary.md", summary_markdown(report))
     write_figures(report, run_dir / "figures")
     return report
 
@@ -415,4 +556,4 @@ def print_table(report: dict[str, Any]) -> str:
     return "\n".join("  ".join(c.ljust(w[k]) for k, c in enumerate(row)) for row in rows)
 
 
-__all__ = ["OnlineConfig", "RunConfig", "prepare_run_dir", "print_table", "run"]
+__all__ = ["OnlineConfig", "RunConfig", "lock_run_dir", "prepare_run_dir", "print_table", "release_run_dir", "run"]

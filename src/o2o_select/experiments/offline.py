@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from o2o_select.core.errors import O2OError
+from o2o_select.core.fsutil import atomic_output, atomic_write_text
 from o2o_select.rl.scale import ScaleConfig, map_tasks
 
 #: Folder layout inside a run folder.
@@ -56,6 +57,9 @@ class OfflineConfig:
     ope_key: str = "fqe"
 
     def __post_init__(self) -> None:
+        from o2o_select.rl.envs import check_env_id
+
+        check_env_id(self.env)
         if self.ope_key not in ("fqe", "critic"):
             raise O2OError(f"ope_key must be 'fqe' or 'critic', got {self.ope_key!r}")
         for name in ("dataset_size", "sac_steps", "pretrain_steps", "ope_steps"):
@@ -122,14 +126,18 @@ def _dataset_identity(cfg: OfflineConfig, ds: Any) -> dict[str, Any]:
     return json.loads(json.dumps(ident, default=str))
 
 
-def candidate_specs(cfg: OfflineConfig) -> list[Any]:
-    """The pool: a pool file, or the paper's grid (with the size overrides)."""
+def candidate_specs(cfg: OfflineConfig, pool_file: str | Path | None = None) -> list[Any]:
+    """The pool: a pool file, or the paper's grid (with the size overrides).
+
+    ``pool_file``: read the pool from this file instead of ``cfg.pool`` (a run
+    folder's own copy of it).
+    """
     from o2o_select.rl.pool import default_grid, load_pool_file
 
     if cfg.pool is not None:
         if cfg.hidden_units is not None or cfg.batch_size is not None:
             raise O2OError("--hidden/--batch-size apply to the default grid; put them in the pool file")
-        return load_pool_file(cfg.pool)
+        return load_pool_file(cfg.pool if pool_file is None else pool_file)
     overrides: dict[str, Any] = {}
     if cfg.hidden_units is not None:
         overrides["hidden_units"] = list(cfg.hidden_units)
@@ -175,10 +183,12 @@ def _cached_or_mapped(fn: Any, kwargs: list[dict[str, Any]], marks: list[Path],
 
 
 def run_offline(cfg: OfflineConfig, run_dir: str | Path, scale: ScaleConfig | None = None,
-                progress: bool = True, dataset: Any = None) -> OfflineResult:
+                progress: bool = True, dataset: Any = None,
+                pool_file: str | Path | None = None) -> OfflineResult:
     """Run (or resume) the offline stage in ``run_dir``.
 
-    ``dataset``: ``cfg.dataset`` already loaded (and checked) by the caller.
+    ``dataset``: ``cfg.dataset`` already loaded (and checked) by the caller;
+    ``pool_file``: the pool file to read instead of ``cfg.pool``.
     """
     from o2o_select.rl.envs import make_env
     from o2o_select.rl.pool import env_action_bounds
@@ -199,12 +209,10 @@ def run_offline(cfg: OfflineConfig, run_dir: str | Path, scale: ScaleConfig | No
                              for k in sorted(set(stored) | set(ident)) if stored.get(k) != ident.get(k))
             raise O2OError(f"{run_dir}: was built from another dataset ({diff}); use a new folder")
     else:
-        tmp = buf.with_name(buf.name + ".tmp")
-        with open(tmp, "w+b") as f:  # h5py needs a readable handle
+        with atomic_output(buf, "w+b") as f:  # h5py needs a readable handle
             ds.buffer.dump(f)
-        tmp.replace(buf)
-        ident_path.write_text(json.dumps(ident, indent=1))
-    specs = candidate_specs(cfg)
+        atomic_write_text(ident_path, json.dumps(ident, indent=1))
+    specs = candidate_specs(cfg, pool_file)
     cdir = run_dir / CANDIDATES
     device = (scale or ScaleConfig(workers=1)).resolved_device()
     if progress:
@@ -223,7 +231,7 @@ def run_offline(cfg: OfflineConfig, run_dir: str | Path, scale: ScaleConfig | No
                             scale, "ope", progress)
     random_value = ds.provenance.get("random_value")
     info = {"dataset": ds.info(), "config": asdict(cfg)}
-    (run_dir / "offline.json").write_text(json.dumps(
+    atomic_write_text(run_dir / "offline.json", json.dumps(
         {"ope": [{"candidate": s.name, **{k: o[k] for k in ("fqe", "critic")}} for s, o in zip(specs, ope, strict=True)],
          "behavior_value": ds.behavior_value, "random_value": random_value}, indent=1, default=str))
     return OfflineResult(specs, ds, buf, cdir, ope, float(ds.behavior_value),

@@ -13,6 +13,7 @@ import copy
 import dataclasses
 import json
 import logging
+import math
 import os
 import re
 import sys
@@ -27,6 +28,14 @@ from typing import Any
 import numpy as np
 
 from o2o_select.core.errors import O2OError
+from o2o_select.core.fsutil import (
+    atomic_path,
+    atomic_write_bytes,
+    atomic_write_text,
+    check_sha256,
+    record_sha256,
+    sha256_file,
+)
 
 #: Override keys that are not config fields: shorthands expanded by us.
 SHORTHANDS = ("hidden_units",)
@@ -219,6 +228,28 @@ def _check_scalar(default: Any, value: Any) -> None:
         raise ValueError(f"expected {type(default).__name__}, got {value!r}")
 
 
+#: Largest hidden layer a candidate network may ask for.
+MAX_HIDDEN = 16_384
+#: Largest value of any integer setting (batch size, counts, intervals).
+MAX_INT_SETTING = 10**9
+
+
+def _check_range(name: str, value: Any) -> None:
+    """Refuse settings no training run can use (d3rlpy accepts them and fails later, or never)."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        return
+    if isinstance(value, float) and not math.isfinite(value):
+        raise ValueError(f"must be a finite number, got {value!r}")
+    if isinstance(value, int) and not 0 <= value <= MAX_INT_SETTING:
+        raise ValueError(f"must be an integer in [0, {MAX_INT_SETTING}], got {value!r}")
+    if name == "batch_size" and value < 1:
+        raise ValueError(f"must be a positive integer, got {value!r}")
+    if name.endswith("learning_rate") and not 0 < value <= 1:
+        raise ValueError(f"must be in (0, 1], got {value!r}")
+    if name in ("gamma", "tau", "expectile") and not 0 <= value <= 1:
+        raise ValueError(f"must be in [0, 1], got {value!r}")
+
+
 def _expand(algo: str, overrides: Mapping[str, Any]) -> dict[str, Any]:
     """Overrides as d3rlpy serialized-config entries (shorthands expanded)."""
     cfg_cls = resolve_algo(algo)[1]
@@ -227,8 +258,10 @@ def _expand(algo: str, overrides: Mapping[str, Any]) -> dict[str, Any]:
     hidden = overrides.get("hidden_units")
     if hidden is not None:
         if not (isinstance(hidden, Sequence) and not isinstance(hidden, str) and hidden
-                and all(isinstance(h, int) and not isinstance(h, bool) and h > 0 for h in hidden)):
-            raise _FieldError("hidden_units", f"expected a list of positive integers, got {hidden!r}")
+                and len(hidden) <= 64
+                and all(isinstance(h, int) and not isinstance(h, bool) and 0 < h <= MAX_HIDDEN for h in hidden)):
+            raise _FieldError("hidden_units", f"expected a list of at most 64 integers in [1, {MAX_HIDDEN}], "
+                                              f"got {str(hidden)[:60]}")
         for k in ser:
             if k.endswith("encoder_factory"):
                 out[k] = {"type": "vector", "params": {"hidden_units": list(hidden)}}
@@ -242,6 +275,7 @@ def _expand(algo: str, overrides: Mapping[str, Any]) -> dict[str, Any]:
                 out[k] = _factory_value(v)
             else:
                 _check_scalar(getattr(cfg_cls(), k), v)
+                _check_range(k, v)
                 out[k] = v
         except ValueError as e:
             raise _FieldError(k, str(e)) from None
@@ -299,7 +333,7 @@ def _make_config(algo: str, overrides: Mapping[str, Any]) -> Any:
 def validate_spec(spec: CandidateSpec, where: str = "") -> None:
     """Raise :class:`O2OError` if the spec's name, algorithm or overrides are unusable."""
     at = f"{where}: " if where else ""
-    if not isinstance(spec.name, str) or not _NAME_RE.match(spec.name):
+    if not isinstance(spec.name, str) or len(spec.name) > 100 or not _NAME_RE.fullmatch(spec.name):
         raise O2OError(f"{at}candidate name {spec.name!r} must match {_NAME_RE.pattern} "
                        "(it names a folder)")
     try:
@@ -547,20 +581,108 @@ class PretrainResult:
     skipped: bool
 
 
-def atomic_write_text(path: Path, text: str) -> None:
-    """Write ``text`` to a temporary sibling, then rename over ``path``."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
 def atomic_save_algo(algo: Any, path: Path) -> None:
-    """``algo.save`` to a temporary file, then rename: no half-written ``.d3``."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    algo.save(str(tmp))
-    os.replace(tmp, path)
+    """``algo.save`` to a temporary file, fsync, then rename: no half-written ``.d3``.
+
+    The file's sha256 is recorded next to it (``<path>.sha256``, written
+    before the rename), so :func:`load_d3` can refuse a file swapped in later.
+    """
+    with atomic_path(path) as tmp:
+        algo.save(str(tmp))
+        record_sha256(path, sha256_file(tmp))
+
+
+SAFE_FORMAT = "o2o-policy/1"
+
+
+def safe_paths(path: str | Path) -> tuple[Path, Path]:
+    """The two files of the safe policy format: ``<stem>.pt`` (weights) and ``<stem>.json`` (config)."""
+    p = Path(path)
+    return p.with_suffix(".pt"), p.with_suffix(".json")
+
+
+def save_safe(algo: Any, path: str | Path) -> Path:
+    """Write ``algo`` in the safe format: weights as plain ``state_dict`` tensors in
+    ``<stem>.pt`` (loadable with ``torch.load(weights_only=True)``) and its config as JSON
+    in ``<stem>.json`` (with the weights' sha256).  No pickle of code objects is involved.
+    """
+    import io
+
+    from d3rlpy import __version__ as d3_version
+    from d3rlpy.base import LearnableConfigWithShape
+
+    pt, js = safe_paths(path)
+    buf = io.BytesIO()
+    algo.impl.save_model(buf)
+    data = buf.getvalue()
+    config = LearnableConfigWithShape(observation_shape=algo.impl.observation_shape,
+                                      action_size=algo.impl.action_size, config=algo.config)
+    import hashlib
+
+    doc = {"format": SAFE_FORMAT, "d3rlpy": d3_version, "config": json.loads(config.serialize()),
+           "weights": pt.name, "weights_sha256": hashlib.sha256(data).hexdigest()}
+    atomic_write_bytes(pt, data)
+    atomic_write_text(js, json.dumps(doc, indent=1) + "\n")
+    return pt
+
+
+def load_safe(path: str | Path, device: str = "cpu:0") -> Any:
+    """Load a policy written by :func:`save_safe` without unpickling anything but tensors.
+
+    Raises
+    ------
+    O2OError
+        Missing or malformed files, a weights sha256 that differs from the
+        config's record, or weights that are not plain tensors (one line).
+    """
+    import hashlib
+    import io
+
+    import torch
+    from d3rlpy.base import LearnableConfigWithShape
+
+    pt, js = safe_paths(path)
+    try:
+        doc = json.loads(js.read_text())
+        data = pt.read_bytes()
+    except (OSError, ValueError, RecursionError) as e:
+        raise O2OError(f"{js}: not a readable o2o policy ({type(e).__name__})") from None
+    if not isinstance(doc, dict) or doc.get("format") != SAFE_FORMAT or not isinstance(doc.get("config"), dict):
+        raise O2OError(f"{js}: not an {SAFE_FORMAT} policy description")
+    if hashlib.sha256(data).hexdigest() != doc.get("weights_sha256"):
+        raise O2OError(f"{pt}: sha256 differs from the one recorded in {js.name}; refusing to load it")
+    try:
+        torch.load(io.BytesIO(data), map_location="cpu", weights_only=True)  # tensors only, or refuse
+        config = LearnableConfigWithShape.deserialize(json.dumps(doc["config"]))
+        algo = config.create(device)
+        algo.impl.load_model(io.BytesIO(data))
+    except Exception as e:  # noqa: BLE001 - torch/d3rlpy raise assorted errors on foreign files
+        raise O2OError(f"{pt}: not a loadable o2o policy ({type(e).__name__}: {str(e)[:80]})") from None
+    return algo
+
+
+def load_d3(path: str | Path, device: str = "cpu:0", required: bool = True) -> Any:
+    """``d3rlpy.load_learnable`` after checking the file against its recorded sha256.
+
+    A ``.d3`` is a pickle: loading one runs whatever code it holds, so only
+    files this program wrote (sha256 recorded) are loaded when ``required``.
+
+    Raises
+    ------
+    O2OError
+        Missing file, a missing (when ``required``) or mismatching sha256, or a
+        file d3rlpy cannot read (truncated, foreign), in one line.
+    """
+    import d3rlpy
+
+    p = Path(path)
+    if not p.is_file():
+        raise O2OError(f"{p}: no such checkpoint")
+    check_sha256(p, required)
+    try:
+        return d3rlpy.load_learnable(str(p), device=device)
+    except Exception as e:  # noqa: BLE001 - pickle/torch raise assorted errors on damaged files
+        raise O2OError(f"{p}: not a d3rlpy policy, or a damaged one ({type(e).__name__}: {str(e)[:80]})") from None
 
 
 def load_dataset_arg(dataset: Any) -> Any:
