@@ -4,7 +4,6 @@ either accepted and valid or refused with one line -- never a traceback, a hang 
 from __future__ import annotations
 
 import json
-from pathlib import Path
 from typing import Any
 
 import numpy as np
