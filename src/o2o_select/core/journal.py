@@ -25,7 +25,7 @@ from typing import Any
 from o2o_select.core.arena import Evaluation
 from o2o_select.core.errors import O2OError
 from o2o_select.core.fsutil import atomic_write_text
-from o2o_select.core.ledger import Charge
+from o2o_select.core.ledger import CHARGE_KINDS, Charge
 from o2o_select.core.strategies.base import Action, FineTune, FineTuned, Outcome
 
 
@@ -54,7 +54,6 @@ def outcome_from_dict(d: dict[str, Any]) -> Outcome:
 
 JOURNAL_FORMAT = "o2o-journal/1"
 #: Ledger charge kinds a journal accepts.
-CHARGE_KINDS = ("finetune", "evaluate")
 
 
 def _is_int(v: Any, lo: int = 0) -> bool:

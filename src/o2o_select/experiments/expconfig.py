@@ -29,7 +29,6 @@ from o2o_select.core.errors import O2OError
 
 #: Dataset kinds of the paper's tables, in their row order.
 PAPER_KINDS = ("random", "medium-replay", "medium", "medium-expert")
-_KINDS = ("random", "medium", "medium-replay", "medium-expert", "expert")
 
 
 def _where(table: str, key: str) -> str:
@@ -80,9 +79,11 @@ class SuiteConfig:
     extra: tuple[ExtraSeeds, ...] = ()
 
     def __post_init__(self) -> None:
+        from o2o_select.rl.datasets import KINDS
+
         for k in self.kinds:
-            if k not in _KINDS:
-                raise O2OError(f"[suite] kinds: unknown kind {k!r}; choose from {', '.join(_KINDS)}")
+            if k not in KINDS:
+                raise O2OError(f"[suite] kinds: unknown kind {k!r}; choose from {', '.join(KINDS)}")
         known = {f"{e}:{k}" for e in self.envs for k in self.kinds}
         for x in self.extra:
             for p in x.pairs:

@@ -155,6 +155,8 @@ def build_graph(cfg: ExperimentConfig, root: Path, pairs: list[Pair],
     pc, b = cfg.pool, cfg.bank
     d = cfg.dataset
 
+    queued: set[str] = set()  # keys of the tasks to run; finished stages are no dependency
+
     def add(stage: str, key: str, done: bool, fn: Any, kw: dict[str, Any], deps: list[str],
             grad: int, env_steps: int, cpu_s: float) -> None:
         sp = g.plan[stage]
@@ -165,8 +167,8 @@ def build_graph(cfg: ExperimentConfig, root: Path, pairs: list[Pair],
         sp.grad_steps += grad
         sp.env_steps += env_steps
         sp.cpu_s += cpu_s
-        live = {t.key for t in g.tasks}
-        g.tasks.append(GraphTask(key, stage, fn, kw, tuple(x for x in deps if x in live)))
+        g.tasks.append(GraphTask(key, stage, fn, kw, tuple(x for x in deps if x in queued)))
+        queued.add(key)
 
     for env, seed in dict.fromkeys((p.env, p.seed) for p in pairs):
         d = cfg.dataset_for(env)

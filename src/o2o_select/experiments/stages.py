@@ -18,7 +18,6 @@ Layout under the experiment folder ``OUT``::
 from __future__ import annotations
 
 import json
-import shutil
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -276,8 +275,3 @@ def assemble_task(pair: dict[str, Any], specs: list[dict[str, Any]], candidates:
     info = {"v0_best": float(values[:, 0].max()), "oracle": float(values.max())}
     write_marker(folder, key, ["bank.json.gz"], info)
     return info
-
-
-def remove_stage(folder: Path) -> None:
-    """Delete a stage folder (a corrupt or superseded output)."""
-    shutil.rmtree(folder, ignore_errors=True)

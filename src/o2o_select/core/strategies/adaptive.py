@@ -21,7 +21,7 @@ ICML. (Successive halving.)
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import numpy as np
@@ -484,11 +484,6 @@ class RUCBE(Tracked):
         if not scored:
             return None
         return max(scored)[2]
-
-
-def config_dict(cfg: Any) -> dict[str, Any]:
-    """A strategy config as a plain dict (for reports and run folders)."""
-    return asdict(cfg)
 
 
 __all__ = ["ETCConfig", "ExploreThenCommit", "HalvingConfig", "RUCBE", "RUCBEConfig", "SuccessiveHalving",

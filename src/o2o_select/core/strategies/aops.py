@@ -91,7 +91,6 @@ class AOPS(ExploreThenCommit):
         self.aops = config or AOPSConfig()
         super().__init__(ETCConfig(shortlist=0, explore_fraction=self.aops.explore_fraction,
                                    check_every=self.aops.check_every, lcb=self.aops.lcb))
-        self.config_aops = self.aops
 
     def _start(self) -> None:
         missing = [c.name for c in self.p.candidates if c.probe_actions is None]
