@@ -26,6 +26,9 @@ from pathlib import Path
 from typing import Any
 
 from o2o_select.core.errors import O2OError
+from o2o_select.experiments.bankbuild import BankBuildConfig
+from o2o_select.experiments.offline import OfflineConfig
+from o2o_select.rl.pool import PAPER_ALGOS
 
 #: Dataset kinds of the paper's tables, in their row order.
 PAPER_KINDS = ("random", "medium-replay", "medium", "medium-expert")
@@ -100,9 +103,9 @@ class DatasetConfig:
     fine-tuning, evaluation); ``None`` keeps the env's (1000 for the bullet envs).
     """
 
-    n_transitions: int = 1_000_000
-    sac_steps: int = 1_000_000
-    sac_hidden: tuple[int, ...] = (256, 256)
+    n_transitions: int = OfflineConfig.dataset_size
+    sac_steps: int = OfflineConfig.sac_steps
+    sac_hidden: tuple[int, ...] = OfflineConfig.sac_hidden
     sac_batch_size: int = 256
     snapshots: int = 10
     eval_episodes: int = 5
@@ -121,17 +124,15 @@ class PoolConfig:
     the paper does.
     """
 
-    algos: tuple[str, ...] = ("AWAC", "IQL", "CalQL", "ReBRAC")
+    algos: tuple[str, ...] = PAPER_ALGOS
     hidden_units: tuple[int, ...] | None = None
     batch_size: int | None = None
-    pretrain_steps: int = 200_000
-    ope_steps: int = 100_000
-    fqe_hidden: tuple[int, ...] = (256, 256)
-    ope_key: str = "fqe"
+    pretrain_steps: int = OfflineConfig.pretrain_steps
+    ope_steps: int = OfflineConfig.ope_steps
+    fqe_hidden: tuple[int, ...] = OfflineConfig.fqe_hidden
+    ope_key: str = OfflineConfig.ope_key
 
     def __post_init__(self) -> None:
-        from o2o_select.rl.pool import PAPER_ALGOS
-
         for a in self.algos:
             if a not in PAPER_ALGOS:
                 raise O2OError(f"[pool] algos: unknown algorithm {a!r}; choose from {', '.join(PAPER_ALGOS)}")
@@ -153,9 +154,9 @@ class BankConfig:
 
     iterations: int = 32
     eval_episodes: int = 10
-    finetune_steps: int = 10_000
+    finetune_steps: int = BankBuildConfig.finetune_steps
     eval_steps: int | None = None
-    explore_std: float = 0.1
+    explore_std: float = BankBuildConfig.explore_std
     probe_states: int = 256
 
     def __post_init__(self) -> None:
