@@ -508,3 +508,21 @@ def test_safe_policy_format_loads_weights_only_and_is_preferred(finished, tmp_pa
     (d / "policy.json").write_text(json.dumps(doc))
     assert main(["evaluate", str(d / "policy.pt"), "--env", "Pendulum-v1", "--episodes", "1"]) == 2
     assert "not a loadable o2o policy" in capsys.readouterr().err
+
+
+def test_strategies_run_at_once_on_ray_as_they_do_one_after_another(finished, dataset, pool, tmp_path):
+    """With workers, each strategy's online stage is a Ray task of its own; the outcome
+    (every step, every pick) is that of the in-process run."""
+    out = tmp_path / "par"
+    args = run_args(dataset, pool, out, strategy=("ours", "oe", "ft"))
+    args[args.index("--workers") + 1] = "2"
+    assert main(args) == 0
+    par = json.loads((out / "report.json").read_text())
+    seq = json.loads((finished / "report.json").read_text())
+    for s in ("ours", "oe", "ft"):
+        keep = ("candidate", "checkpoint", "estimate", "spent")
+        assert [{k: h[k] for k in keep} for h in par["strategies"][s]["history"]] == \
+               [{k: h[k] for k in keep} for h in seq["strategies"][s]["history"]], s
+        assert par["strategies"][s]["selected"] == seq["strategies"][s]["selected"], s
+    assert seq["strategies"]["ours"]["process"]["pid"] == os.getpid()
+    assert os.getpid() not in {par["strategies"][s]["process"]["pid"] for s in ("ours", "oe", "ft")}

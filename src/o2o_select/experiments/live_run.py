@@ -24,6 +24,7 @@ import json
 import os
 import re
 import shutil
+import socket
 import sys
 import time
 import warnings
@@ -57,7 +58,7 @@ from o2o_select.experiments.offline import (
     candidate_specs,
     run_offline,
 )
-from o2o_select.rl.scale import ScaleConfig
+from o2o_select.rl.scale import ScaleConfig, map_tasks
 
 CONFIG_FILE = "config.json"
 #: Dataset states on which live runs compare candidates' actions (strategies that need it).
@@ -422,11 +423,27 @@ def run_online(cfg: RunConfig, off: OfflineResult, run_dir: Path, strategy: str,
         "resumed_steps": resumed,
         "policy": str(policy.relative_to(run_dir)),
         "wall_s": time.perf_counter() - t0,
+        "process": {"host": socket.gethostname(), "pid": os.getpid()},  # where it ran (Ray task or here)
     }
     if res.spent > on.budget:  # pragma: no cover - the ledger forbids it
         raise RuntimeError("budget exceeded")
     _atomic_json(sdir / "result.json", out)
     return out
+
+
+def run_strategies(cfg: RunConfig, off: OfflineResult, run_dir: Path, scale: ScaleConfig,
+                   device: str = "cpu:0", progress: bool = True) -> dict[str, dict[str, Any]]:
+    """Every strategy's online stage, at the same time where ``scale`` has workers for it.
+
+    The strategies share nothing online (each has its own candidates, ledger and
+    journal), so they are independent tasks of :func:`~o2o_select.rl.scale.map_tasks`;
+    the dataset stays behind (online work reads the replay-buffer file).
+    """
+    lite = dataclasses.replace(off, dataset=None)
+    kwargs = [{"cfg": cfg, "off": lite, "run_dir": run_dir, "strategy": s, "device": device}
+              for s in cfg.online.strategies]
+    outs = map_tasks(run_online, kwargs, scale, label="online", progress=progress)
+    return dict(zip(cfg.online.strategies, outs, strict=True))
 
 
 def run(cfg: RunConfig | None, run_dir: str | Path, scale: ScaleConfig | None = None,
@@ -445,7 +462,7 @@ def run(cfg: RunConfig | None, run_dir: str | Path, scale: ScaleConfig | None = 
     off = run_offline(cfg.offline, run_dir, scale, progress, dataset=preloaded, pool_file=pool_copy(cfg, run_dir))
     cfg.online.check_budget(len(off.specs))
     device = (scale or ScaleConfig(workers=1)).resolved_device()
-    results = {s: run_online(cfg, off, run_dir, s, device) for s in cfg.online.strategies}
+    results = run_strategies(cfg, off, run_dir, scale or ScaleConfig(workers=1), device, progress)
     main = results[cfg.online.strategies[0]]
     copy_checked(run_dir / main["policy"], run_dir / "policy.d3")
     from o2o_select.rl.pool import load_d3, save_safe
