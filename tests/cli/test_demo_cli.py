@@ -5,7 +5,7 @@ import json
 import pytest
 
 import o2o_select.cli.run as run_cli
-from o2o_select.cli import main
+from o2o_select.cli import main, versions
 from o2o_select.experiments.live_run import OnlineConfig, RunConfig
 from o2o_select.experiments.offline import OfflineConfig
 
@@ -34,7 +34,10 @@ def test_demo_end_to_end_tiny(tmp_path, monkeypatch, capsys):
     assert main(["demo", "--out", str(out), "--workers", "1"]) == 0
     text = capsys.readouterr().out
     assert "independent check" in text and "demo wall time" in text
+    assert "machine: " in text and "parallel tasks" in text and "d3rlpy 2.8.1" in text
     rep = json.loads((out / "report.json").read_text())
+    assert rep["machine"]["workers"] == 1 and rep["machine"]["cpus"] >= 1
+    assert rep["machine"]["versions"]["o2o-select"] == versions()["o2o-select"]
     assert {k: v["episodes"] for k, v in rep["independent_check"].items()} == {
         "recommended": 2, "ours": 2, "oe": 2, "ft": 2}
     assert set(rep["strategies"]) == {"recommended", "ours", "oe", "ft"}

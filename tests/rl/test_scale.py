@@ -136,3 +136,16 @@ def test_local_ray_listens_on_loopback_only(tmp_path: Path) -> None:
     loopback = ("127.", "[::ffff:127.", "[::1]")
     assert [a for a in addrs if not a.startswith(loopback)] == []
     assert leaked == "False"  # the start-up setting does not outlive ray.init
+
+
+
+def test_a_task_imports_d3rlpy_quietly() -> None:
+    """A worker's task imports d3rlpy with the legacy-gym banner kept out of the terminal
+    (Ray forwards each worker's stderr)."""
+    banner = "Gym has been unmaintained"
+    r = subprocess.run([sys.executable, "-c", "import d3rlpy"], capture_output=True, text=True, timeout=120)
+    assert banner in r.stderr  # the banner this guards against
+    code = ("import sys\nfrom o2o_select.rl.scale import _call\n"
+            "assert _call(dict, {'a': 1}) == (True, {'a': 1})\nassert 'd3rlpy' in sys.modules\nimport d3rlpy\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and banner not in r.stderr, r.stderr[-500:]

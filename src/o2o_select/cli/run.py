@@ -203,13 +203,17 @@ def demo_cmd(
     """A small end-to-end run (Pendulum-v1, 16 tiny candidates): ours vs OE and FT."""
     from o2o_select.experiments.live_run import run
 
+    t0 = time.perf_counter()
     _quiet()
     cfg = demo_config()
+    scale = _scale(workers, None, 0.0)
+    machine = demo_machine(scale)
+    print(f"machine: {machine['cpus']} CPUs, {machine['workers']} parallel tasks, torch threads "
+          f"{machine['torch_threads']} per process; " + ", ".join(f"{k} {v}" for k, v in machine["versions"].items()),
+          flush=True)
     run_dir = out or Path("runs") / f"demo-{time.strftime('%Y%m%d-%H%M%S')}"
-    t0 = time.perf_counter()
     with _resume_hint(run_dir):
-        report = run(cfg, run_dir, _scale(workers, None, 0.0))
-    wall = time.perf_counter() - t0
+        report = run(cfg, run_dir, scale)
     _finish(report, run_dir)
     n = DEMO_VERIFY_EPISODES
     print(f"\nindependent check of each strategy's pick ({n} fresh greedy episodes each, same seeds; "
@@ -227,10 +231,30 @@ def demo_cmd(
         print(f"  {s:<6} {r['selected']['candidate']} @ {r['selected']['checkpoint']:>2}: "
               f"{v['mean']:9.2f} ± {v['sd'] / max(1, v['episodes']) ** 0.5:6.2f} (s.e.)   [{est_txt}]")
     print("  (a run's estimate is the best of several short noisy evaluations, so it is biased upward)")
-    print(f"demo wall time: {wall:.0f} s")
+    wall = time.perf_counter() - t0
+    print(f"demo wall time: {wall:.0f} s (from the command's start, Python's start-up aside)")
     report["independent_check"] = checks
     report["demo_wall_s"] = wall
+    report["machine"] = machine
     atomic_write_text(run_dir / "report.json", json.dumps(report, indent=1, default=str))
+
+
+def demo_machine(scale: Any) -> dict[str, Any]:
+    """What the demo ran on: CPUs, parallel tasks, torch threads per process, versions.
+
+    The demo's outcome is deterministic for one machine and one set of versions;
+    across machines floating-point differences in torch change it (README).
+    """
+    import os
+
+    import torch
+
+    from o2o_select.cli import versions
+
+    # Ray tasks run with one torch thread each (rl.scale); in-process runs keep torch's default.
+    threads = 1 if scale.uses_ray() else torch.get_num_threads()
+    return {"cpus": os.cpu_count(), "workers": scale.resolved_workers(), "torch_threads": threads,
+            "versions": versions()}
 
 
 def evaluate_policy(path: Path, env_id: str, episodes: int, seed: int) -> dict[str, Any]:

@@ -105,6 +105,19 @@ def map_tasks(
     return results
 
 
+def _quiet_d3rlpy() -> None:
+    """Import d3rlpy the quiet way before a task can: the legacy ``gym`` it imports prints a
+    banner on stderr, which Ray would forward from every worker into the user's terminal."""
+    if "d3rlpy" in sys.modules:
+        return
+    try:
+        from o2o_select.rl.datasets import import_d3rlpy
+
+        import_d3rlpy()
+    except ImportError:  # the decision core alone: no d3rlpy, nothing to quieten
+        pass
+
+
 def _call(fn: Callable[..., Any], kw: dict[str, Any]) -> tuple[bool, Any]:
     # Ray wraps task exceptions; carry user errors back as plain messages.
     os.environ.setdefault("OMP_NUM_THREADS", "1")
@@ -114,6 +127,7 @@ def _call(fn: Callable[..., Any], kw: dict[str, Any]) -> tuple[bool, Any]:
         torch.set_num_threads(1)
     except ImportError:  # pragma: no cover
         pass
+    _quiet_d3rlpy()
     try:
         return True, fn(**kw)
     except O2OError as e:
