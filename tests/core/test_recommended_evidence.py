@@ -16,4 +16,5 @@ def test_recommended_matches_the_committed_cv_fit():
         pytest.fail(f"{CV} is missing: run bash benchmarks/strategy_cv.sh")
     fitted = json.loads(CV.read_text())["fitted"]["auto"]
     assert RECOMMENDED == fitted["strategy"]
-    assert json.loads(json.dumps(asdict(RECOMMENDED_CONFIG))) == fitted["config"]
+    have = {} if RECOMMENDED_CONFIG is None else json.loads(json.dumps(asdict(RECOMMENDED_CONFIG)))
+    assert have == fitted["config"]

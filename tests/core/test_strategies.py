@@ -193,3 +193,25 @@ def test_ours_repaired_priors_from_ope_and_capped_ucb():
     # c2's prior 0.56, so the second iteration switches to c2 (the paper's version would not).
     assert [h["candidate"] for h in res.history] == ["c1", "c2"]
     assert res.history[0]["max_ucb"] == 0.25 and res.spent == 40
+
+
+def test_each_strategy_declares_its_budget_shortfall_in_one_line():
+    """The registry answers for every strategy: its minimum and the one-line refusal."""
+    from o2o_select.core.strategies import STRATEGIES
+
+    for name, cls in STRATEGIES.items():
+        need = cls.minimum_budget(100, 50, 4)
+        assert cls.budget_shortfall(need, 100, 50, 4, label=name) is None
+        if need > 0:
+            msg = cls.budget_shortfall(need - 1, 100, 50, 4, label=name)
+            assert msg is not None and "\n" not in msg, name
+            assert repr(name) in msg or f"'{name} (" in msg, msg
+    assert STRATEGIES["ours"].budget_shortfall(149, 100, 50, 4) == (
+        "strategy 'ours': budget 149 is below its minimum 150, smaller than one iteration "
+        "(100 fine-tuning + 50 evaluation transitions)")
+    assert STRATEGIES["oe"].budget_shortfall(3, 100, 50, 4) == (
+        "strategy 'oe': budget 3 is below its minimum 4: it cannot be split over 4 candidates")
+    assert STRATEGIES["recommended"].budget_shortfall(1, 100, 50, 4, label="recommended").startswith(
+        f"strategy 'recommended ({STRATEGIES['recommended'].name})': budget 1")
+    assert {n for n, c in STRATEGIES.items() if c.takes_forecast_config} >= {"ours", "ours-explore"}
+    assert not STRATEGIES["ours-repaired"].takes_forecast_config

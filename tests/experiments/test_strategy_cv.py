@@ -35,3 +35,20 @@ def test_leave_one_env_out_by_hand(monkeypatch):
 def test_leave_one_env_out_needs_two_envs():
     with pytest.raises(O2OError, match="at least 2 envs"):
         cv.leave_one_env_out({"oe": {"a": 1.0}}, {"a": "A"})
+
+
+def test_auto_may_choose_a_baseline(monkeypatch):
+    """The meta-procedure chooses among the baselines too: where plain OE is best on the
+    training envs, it is what auto deploys on the held-out one."""
+    monkeypatch.setattr(cv, "GRIDS", {"fam": {"fam/a": ("etc", None)}})
+    scores = {"fam/a": {"a1": 50.0, "b1": 30.0}, "oe": {"a1": 70.0, "b1": 20.0},
+              "ft": {"a1": 10.0, "b1": 40.0}}
+    bank_env = {"a1": "A", "b1": "B"}
+    out = cv.leave_one_env_out(scores, bank_env)
+    # held out A: trained on B (fam 30, oe 20, ft 40) -> ft, scores 10; held out B: oe (70) -> 20
+    assert out["auto"]["chosen"] == {"A": "ft", "B": "oe"}
+    assert out["auto"]["per_env"] == {"A": 10.0, "B": 20.0} and out["auto"]["cv"] == 15.0
+    assert out["fam"]["chosen"] == {"A": "fam/a", "B": "fam/a"}
+    # fitted on both: oe (70 + 20) / 2 = 45 beats fam (50 + 30) / 2 = 40 and ft 25
+    assert cv.fit_all(scores, bank_env, "auto") == "oe"
+    assert cv.config_of("oe") == ("oe", {})

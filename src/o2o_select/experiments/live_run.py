@@ -49,7 +49,6 @@ from o2o_select.core.strategies import (
     SelectionResult,
     deployments,
     make_strategy,
-    minimum_budget,
     run_strategy,
 )
 from o2o_select.experiments.offline import (
@@ -100,21 +99,12 @@ class OnlineConfig:
         return OursConfig(pseudo_observations=self.pseudo_observations, forecaster=f)
 
     def check_budget(self, n_candidates: int) -> None:
-        """A budget below one iteration of any chosen strategy is refused."""
-        it = self.finetune_steps + self.eval_steps
-        if "ours" in self.strategies and self.budget < it:
-            raise BudgetError(
-                f"budget {self.budget} is smaller than one iteration ({self.finetune_steps} "
-                f"fine-tuning + {self.eval_steps} evaluation transitions)")
-        if ({"ft", "ours-explore"} & set(self.strategies)) and self.budget < self.finetune_steps:
-            raise BudgetError(f"budget {self.budget} is smaller than one fine-tuning iteration "
-                              f"({self.finetune_steps} transitions)")
-        if "oe" in self.strategies and self.budget < n_candidates:
-            raise BudgetError(f"budget {self.budget} cannot be split over {n_candidates} candidates")
+        """A budget below any chosen strategy's declared minimum is refused, naming the strategy."""
         for s in self.strategies:
-            need = minimum_budget(s, self.finetune_steps, self.eval_steps, n_candidates)
-            if self.budget < need:
-                raise BudgetError(f"strategy {s!r} needs a budget of at least {need}, got {self.budget}")
+            msg = STRATEGIES[s].budget_shortfall(self.budget, self.finetune_steps, self.eval_steps,
+                                                 n_candidates, label=s)
+            if msg is not None:
+                raise BudgetError(msg)
 
 
 @dataclass(frozen=True)
@@ -383,7 +373,7 @@ def run_online(cfg: RunConfig, off: OfflineResult, run_dir: Path, strategy: str,
     resumed = len(journal.outcomes)
     if resumed:
         _log(f"[{strategy}] resuming: {resumed} recorded steps, {journal.spent} transitions already spent")
-    strat = (make_strategy(strategy, config=on.ours_config()) if strategy in ("ours", "ours-explore")
+    strat = (make_strategy(strategy, config=on.ours_config()) if STRATEGIES[strategy].takes_forecast_config
              else make_strategy(strategy))
     t0 = time.perf_counter()
     step = [0]
@@ -397,7 +387,7 @@ def run_online(cfg: RunConfig, off: OfflineResult, run_dir: Path, strategy: str,
         extra = ""
         if isinstance(action, Evaluate):
             extra = f" estimate {getattr(outcome, 'estimate', float('nan')):.2f}"
-            if strategy.startswith("ours") and strat.history and strat.history[-1].get("max_ucb") is not None:
+            if strat.history and strat.history[-1].get("max_ucb") is not None:
                 extra += f", max-UCB {strat.history[-1]['max_ucb']:.2f}"
         _log(f"[{strategy}] {ledger.spent:>8}/{on.budget} {what} {name} -> checkpoint "
              f"{outcome.checkpoint}{extra} ({time.perf_counter() - t0:.0f} s)")

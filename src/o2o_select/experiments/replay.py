@@ -83,25 +83,12 @@ def check_bank_for(bank: CurveBank, budget: int, strategies: Sequence[str],
     """Refuse a (bank, budget) pair that the format or a strategy cannot use."""
     where = bank.path or bank.env
     bank.check_budget(budget)
-    if "ours" in strategies and budget < bank.finetune_steps + bank.eval_steps:
-        raise BudgetError(
-            f"{where}: budget {budget} is smaller than one iteration "
-            f"({bank.finetune_steps} fine-tuning + {bank.eval_steps} evaluation transitions)"
-        )
-    if ({"ft", "ours-explore"} & set(strategies)) and budget < bank.finetune_steps:
-        raise BudgetError(
-            f"{where}: budget {budget} is smaller than one fine-tuning iteration "
-            f"({bank.finetune_steps})"
-        )
-    if "oe" in strategies and budget < len(bank.candidates):
-        raise BudgetError(
-            f"{where}: budget {budget} cannot be split over {len(bank.candidates)} candidates"
-        )
     for s in strategies:
         name = (variants or {}).get(s, (s, None))[0]
-        need = STRATEGIES[name].minimum_budget(bank.finetune_steps, bank.eval_steps, len(bank.candidates))
-        if budget < need:
-            raise BudgetError(f"{where}: strategy {s!r} needs a budget of at least {need}, got {budget}")
+        msg = STRATEGIES[name].budget_shortfall(budget, bank.finetune_steps, bank.eval_steps,
+                                                len(bank.candidates), label=s)
+        if msg is not None:
+            raise BudgetError(f"{where}: {msg}")
         if "probe_actions" in STRATEGIES[name].needs and any(
                 "probe_actions" not in c.extra for c in bank.candidates):
             raise BankError(f"{where}: strategy {s!r} needs probe_actions (greedy actions on dataset "
@@ -112,7 +99,7 @@ def _strategy(label: str, spec: ReplaySpec) -> Strategy:
     if label in spec.variants:
         name, config = spec.variants[label]
         return make_strategy(name, config=config)
-    return make_strategy(label, config=spec.ours) if label in ("ours", "ours-explore") else make_strategy(label)
+    return make_strategy(label, config=spec.ours) if STRATEGIES[label].takes_forecast_config else make_strategy(label)
 
 
 def rank_by(bank: CurveBank, field_name: str) -> CurveBank:

@@ -3,8 +3,9 @@
 Every strategy family has a small grid of settings (:data:`GRIDS`).  All
 variants are replayed on every bank at every budget.  For each environment
 ``e``, the setting of a family (and, for the meta-procedure ``auto``, the
-family too) is chosen by its mean normalised score on the banks of the
-*other* environments and scored on ``e``'s banks; the cross-validated score
+family too, or one of the baselines: a user may be best served by plain OE) is
+chosen by its mean normalised score on the banks of the *other* environments
+and scored on ``e``'s banks; the cross-validated score
 of a family is the mean over held-out environments.  Baselines without
 settings (OPE, OE, FT, Algorithm 1) are scored as they are.
 """
@@ -91,9 +92,8 @@ def leave_one_env_out(scores: dict[str, dict[str, float]], bank_env: dict[str, s
     if len(envs) < 2:
         raise O2OError(f"leave-one-env-out needs banks of at least 2 envs, got {envs}")
     banks_of = {e: [b for b, x in bank_env.items() if x == e] for e in envs}
-    families: dict[str, list[str]] = {f: [lab for lab in g if lab in scores and set(bank_env) <= set(scores[lab])]
-                                      for f, g in GRIDS.items()}
-    families["auto"] = [lab for labs in families.values() for lab in labs]
+    families: dict[str, list[str]] = {f: _covering(list(g), scores, bank_env) for f, g in GRIDS.items()}
+    families["auto"] = [lab for labs in families.values() for lab in labs] + _covering(FIXED, scores, bank_env)
     out: dict[str, dict[str, Any]] = {}
     for fam, labels in families.items():
         if not labels:
@@ -115,8 +115,8 @@ def leave_one_env_out(scores: dict[str, dict[str, float]], bank_env: dict[str, s
 def fit_all(scores: dict[str, dict[str, float]], bank_env: dict[str, str], family: str) -> str:
     """The label a family chooses when every bank is training data (env-balanced mean)."""
     envs = sorted(set(bank_env.values()))
-    labels = [lab for lab in (variants() if family == "auto" else GRIDS[family])
-              if lab in scores and set(bank_env) <= set(scores[lab])]
+    pool = [*variants(), *FIXED] if family == "auto" else list(GRIDS[family])
+    labels = _covering(pool, scores, bank_env)
 
     def balanced(lab: str) -> float:
         return float(np.mean([_mean_over(scores[lab], [b for b, x in bank_env.items() if x == e])
@@ -126,6 +126,13 @@ def fit_all(scores: dict[str, dict[str, float]], bank_env: dict[str, str], famil
 
 
 def config_of(label: str) -> tuple[str, dict[str, Any]]:
-    """``(strategy, settings)`` of a variant label."""
+    """``(strategy, settings)`` of a variant label (a baseline's settings are ``{}``)."""
+    if label in FIXED:
+        return label, {}
     name, cfg = variants()[label]
     return name, asdict(cfg)
+
+
+def _covering(labels: Sequence[str], scores: dict[str, dict[str, float]], bank_env: dict[str, str]) -> list[str]:
+    """The labels scored on every bank."""
+    return [lab for lab in labels if lab in scores and set(bank_env) <= set(scores[lab])]

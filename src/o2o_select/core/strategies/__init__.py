@@ -54,7 +54,7 @@ def make_strategy(name: str, **kwargs: Any) -> Strategy:
     """Instantiate a strategy by registry name (``ours`` takes ``config=OursConfig(...)``).
 
     ``recommended`` builds :data:`RECOMMENDED` with :data:`RECOMMENDED_CONFIG`
-    unless a ``config`` is given.
+    (``None`` for a strategy without settings) unless a ``config`` is given.
     """
     try:
         cls = STRATEGIES[name.lower()]
@@ -62,7 +62,7 @@ def make_strategy(name: str, **kwargs: Any) -> Strategy:
         raise O2OError(
             f"unknown strategy {name!r}; choose from {', '.join(STRATEGIES)}"
         ) from None
-    if name.lower() == "recommended" and "config" not in kwargs:
+    if name.lower() == "recommended" and "config" not in kwargs and RECOMMENDED_CONFIG is not None:
         kwargs["config"] = RECOMMENDED_CONFIG
     return cls(**kwargs)
 

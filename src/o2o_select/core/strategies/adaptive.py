@@ -133,12 +133,14 @@ class Tracked(Strategy):
         """Smallest budget the strategy can work with: one iteration plus the final evaluation."""
         return finetune_steps + eval_steps
 
+    @classmethod
+    def _minimum_reason(cls, finetune_steps: int, eval_steps: int, n_candidates: int) -> str:
+        return f" (one fine-tuning iteration of {finetune_steps} plus an evaluation of {eval_steps})"
+
     def _check_budget(self) -> None:
-        need = self.minimum_budget(self.p.finetune_steps, self.p.eval_steps, self.p.n_candidates)
-        if self.p.budget < need:
-            raise BudgetError(f"strategy {self.name!r}: budget {self.p.budget} is below its minimum {need} "
-                              f"(one fine-tuning iteration of {self.p.finetune_steps} plus an evaluation "
-                              f"of {self.p.eval_steps})")
+        msg = self.budget_shortfall(self.p.budget, self.p.finetune_steps, self.p.eval_steps, self.p.n_candidates)
+        if msg is not None:
+            raise BudgetError(msg)
 
     # -- ask/tell plumbing ------------------------------------------------------
     def ask(self, remaining: int) -> Action | None:

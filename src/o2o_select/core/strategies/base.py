@@ -110,6 +110,9 @@ class Strategy(ABC):
     needs_oracle: ClassVar[bool] = False
     #: What else it needs to know of the candidates (``"probe_actions"``).
     needs: ClassVar[tuple[str, ...]] = ()
+    #: Whether its config is built from a run's forecast settings (Algorithm 1's constants:
+    #: pseudo-observations, model, simulations, quantile), given as ``config=OursConfig(...)``.
+    takes_forecast_config: ClassVar[bool] = False
 
     def __init__(self) -> None:
         self.problem: Problem | None = None
@@ -141,6 +144,22 @@ class Strategy(ABC):
     def minimum_budget(cls, finetune_steps: int, eval_steps: int, n_candidates: int) -> int:
         """The smallest budget this strategy can use (0: any budget, even none)."""
         return 0
+
+    @classmethod
+    def budget_shortfall(cls, budget: int, finetune_steps: int, eval_steps: int, n_candidates: int,
+                         label: str | None = None) -> str | None:
+        """Why ``budget`` is below :meth:`minimum_budget`, in one line naming the strategy
+        (as ``label``, e.g. the alias or variant the user gave), or ``None`` when it is not."""
+        need = cls.minimum_budget(finetune_steps, eval_steps, n_candidates)
+        if budget >= need:
+            return None
+        who = cls.name if label in (None, cls.name) else f"{label} ({cls.name})"
+        why = cls._minimum_reason(finetune_steps, eval_steps, n_candidates)
+        return f"strategy {who!r}: budget {budget} is below its minimum {need}{why}"
+
+    @classmethod
+    def _minimum_reason(cls, finetune_steps: int, eval_steps: int, n_candidates: int) -> str:
+        return ""
 
     @abstractmethod
     def recommend(self) -> tuple[int, int, float | None]:

@@ -58,6 +58,10 @@ class OE(Strategy):
     def minimum_budget(cls, finetune_steps: int, eval_steps: int, n_candidates: int) -> int:
         return n_candidates
 
+    @classmethod
+    def _minimum_reason(cls, finetune_steps: int, eval_steps: int, n_candidates: int) -> str:
+        return f": it cannot be split over {n_candidates} candidates"
+
     def _start(self) -> None:
         self.per_candidate = self.p.budget // self.p.n_candidates
         if self.per_candidate < 1:
@@ -108,6 +112,10 @@ class FT(Strategy):
     @classmethod
     def minimum_budget(cls, finetune_steps: int, eval_steps: int, n_candidates: int) -> int:
         return finetune_steps
+
+    @classmethod
+    def _minimum_reason(cls, finetune_steps: int, eval_steps: int, n_candidates: int) -> str:
+        return f", smaller than one fine-tuning iteration ({finetune_steps} transitions)"
 
     def _start(self) -> None:
         self.candidate = self.ope_order()[0]

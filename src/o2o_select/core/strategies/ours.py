@@ -67,6 +67,7 @@ class Ours(Strategy):
     """
 
     name: ClassVar[str] = "ours"
+    takes_forecast_config: ClassVar[bool] = True
 
     def __init__(self, config: OursConfig | None = None) -> None:
         super().__init__()
@@ -75,6 +76,11 @@ class Ours(Strategy):
     @classmethod
     def minimum_budget(cls, finetune_steps: int, eval_steps: int, n_candidates: int) -> int:
         return finetune_steps + eval_steps
+
+    @classmethod
+    def _minimum_reason(cls, finetune_steps: int, eval_steps: int, n_candidates: int) -> str:
+        return (f", smaller than one iteration ({finetune_steps} fine-tuning + {eval_steps} "
+                "evaluation transitions)")
 
     def _start(self) -> None:
         p = self.p
@@ -216,6 +222,10 @@ class OursExplore(Ours):
     def minimum_budget(cls, finetune_steps: int, eval_steps: int, n_candidates: int) -> int:
         return finetune_steps
 
+    @classmethod
+    def _minimum_reason(cls, finetune_steps: int, eval_steps: int, n_candidates: int) -> str:
+        return f", smaller than one fine-tuning iteration ({finetune_steps} transitions)"
+
     def __init__(self, config: OursConfig | None = None) -> None:
         base = config or OursConfig()
         super().__init__(OursConfig(base.pseudo_observations, base.forecaster, monitor="train"))
@@ -255,6 +265,7 @@ class OursRepaired(Ours):
     """Algorithm 1 with OPE-shaped priors and UCBs capped to an attainable range."""
 
     name: ClassVar[str] = "ours-repaired"
+    takes_forecast_config: ClassVar[bool] = False  # its own RepairedConfig
 
     def __init__(self, config: RepairedConfig | None = None) -> None:
         self.repair = config or RepairedConfig()
