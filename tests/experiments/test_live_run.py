@@ -468,6 +468,65 @@ def test_seeded_kill_points_always_resume_within_budget(dataset, pool, tmp_path,
     assert len(outcomes) == len(points)
 
 
+KILL_POINTS = int(os.environ.get("O2O_KILL_POINTS", "4"))
+
+_KILLER = r"""
+import os, signal, sys
+from o2o_select.core import fsutil
+from o2o_select.rl.live import LiveArena
+from o2o_select.cli import main
+name, k = sys.argv[1], int(sys.argv[2])
+obj, attr = {"finetune": (LiveArena, "_finetune"), "evaluate": (LiveArena, "_evaluate"),
+             "write": (fsutil.os, "replace")}[name]
+real, seen = getattr(obj, attr), [0]
+def dying(*a, **kw):
+    seen[0] += 1
+    if seen[0] == k:
+        os.kill(os.getpid(), signal.SIGKILL)  # no handler, no finally, no flush: a real crash
+    return real(*a, **kw)
+setattr(obj, attr, dying)
+sys.exit(main(sys.argv[3:]))
+"""
+
+
+def test_sigkilled_at_seeded_points_always_resumes_within_budget(dataset, pool, tmp_path, monkeypatch):
+    """As the fault-injection test above, but the process is SIGKILLed at each point (no
+    exception unwinds, nothing is flushed or closed): every resume still ends in a report
+    with spent <= budget and the ledger equal to the journal.  ``O2O_KILL_POINTS=12`` runs more."""
+    from o2o_select.core import fsutil
+    from o2o_select.rl.live import LiveArena
+
+    targets = {"finetune": (LiveArena, "_finetune"), "evaluate": (LiveArena, "_evaluate"),
+               "write": (fsutil.os, "replace")}
+    counts = dict.fromkeys(targets, 0)
+    for name, (obj, attr) in targets.items():
+        def counting(*a, _name=name, _real=getattr(obj, attr), **kw):
+            counts[_name] += 1
+            return _real(*a, **kw)
+        monkeypatch.setattr(obj, attr, counting)
+    assert main(run_args(dataset, pool, tmp_path / "ref", budget=1200)) == 0
+    monkeypatch.undo()
+    rng = np.random.default_rng(9)
+    points = {("evaluate", counts["evaluate"])}
+    while len(points) < min(KILL_POINTS, sum(counts.values())):
+        n = sorted(targets)[int(rng.integers(len(targets)))]
+        points.add((n, int(rng.integers(1, counts[n] + 1))))
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    for n, k in sorted(points):
+        out = tmp_path / f"{n}-{k}"
+        r = subprocess.run([sys.executable, "-c", _KILLER, n, str(k), *run_args(dataset, pool, out, budget=1200)],
+                           capture_output=True, text=True, timeout=600, env=env)
+        assert r.returncode == -signal.SIGKILL, (n, k, r.returncode, r.stderr[-1500:])
+        if not (out / "config.json").is_file():
+            continue  # killed before the run folder existed: nothing to resume, nothing spent
+        assert main(["run", "--resume", str(out)]) == 0, (n, k)
+        rep = json.loads((out / "report.json").read_text())
+        journal = [json.loads(x) for x in (out / "online/ours/journal.jsonl").read_text().splitlines()]
+        charged = sum(e["steps"] for e in journal if e.get("event") == "charge")
+        assert rep["spent"] == charged <= 1200, (n, k)
+        assert rep["selected"]["candidate"] in {p["name"] for p in POOL}
+
+
 def test_safe_policy_format_loads_weights_only_and_is_preferred(finished, tmp_path, capsys):
     import shutil
 
