@@ -29,7 +29,7 @@ import numpy as np
 
 from o2o_select.core.arena import Arena, CandidateInfo
 from o2o_select.core.errors import O2OError
-from o2o_select.core.fsutil import atomic_output, copy_checked
+from o2o_select.core.fsutil import atomic_output, atomic_write_text, copy_checked
 from o2o_select.core.ledger import BudgetLedger
 from o2o_select.rl.envs import make_env
 from o2o_select.rl.evaluate import EvalResult, StepCounter, evaluate_transitions
@@ -40,7 +40,6 @@ from o2o_select.rl.pool import (
     PRETRAINED,
     CandidateSpec,
     atomic_save_algo,
-    atomic_write_text,
     candidate_dir,
     hparams,
     load_d3,

@@ -17,9 +17,9 @@ from typing import Any
 import numpy as np
 
 from o2o_select.core.errors import O2OError
+from o2o_select.core.fsutil import atomic_write_text
 from o2o_select.rl.pool import (
     PRETRAINED,
-    atomic_write_text,
     candidate_dir,
     dataset_fingerprint,
     fit_exactly,

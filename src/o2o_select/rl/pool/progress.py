@@ -1,0 +1,39 @@
+"""Progress of long loops: a tqdm bar on a terminal, periodic status lines elsewhere."""
+
+from __future__ import annotations
+
+import sys
+import time
+from typing import Any
+
+
+class StatusLine:
+    """Periodic one-line progress on stderr, for where a bar cannot draw (Ray
+    workers, logs): ``[desc] done/total (pct) elapsed`` every ``interval`` s."""
+
+    def __init__(self, total: int, desc: str, interval: float = 30.0) -> None:
+        self.total, self.desc, self.interval = total, desc, interval
+        self.n = 0
+        self.t0 = self.last = time.perf_counter()
+
+    def update(self, k: int = 1) -> None:
+        self.n += k
+        now = time.perf_counter()
+        if now - self.last >= self.interval:
+            self.last = now
+            print(f"[{self.desc}] {self.n}/{self.total} ({100 * self.n / max(1, self.total):.0f}%) "
+                  f"{now - self.t0:.0f} s", file=sys.stderr, flush=True)
+
+    def close(self) -> None:
+        pass
+
+
+def progress_bar(total: int, desc: str, enabled: bool) -> Any:
+    """A tqdm bar on an interactive stderr, periodic status lines otherwise, or None."""
+    if not enabled:
+        return None
+    if not sys.stderr.isatty():
+        return StatusLine(total, desc)
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=desc, file=sys.stderr, mininterval=1.0, leave=True)
