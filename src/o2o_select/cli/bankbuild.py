@@ -8,20 +8,9 @@ from typing import Annotated
 import typer
 
 from o2o_select.cli.bank import bank_app
+from o2o_select.cli.options import parse_sizes
 from o2o_select.core.errors import O2OError
-
-# Kept here (not imported from rl.datasets) so `o2o --help` stays light.
-_KINDS = ("random", "medium", "medium-replay", "medium-expert", "expert")
-
-
-def _parse_sizes(text: str) -> tuple[int, ...]:
-    try:
-        sizes = tuple(int(s) for s in text.split(",") if s.strip())
-    except ValueError:
-        sizes = ()
-    if not sizes or any(s < 1 for s in sizes):
-        raise O2OError(f"--hidden: expected comma-separated positive integers like 64,64, got {text!r}")
-    return sizes
+from o2o_select.rl.kinds import KINDS  # imports nothing: `o2o --help` stays light
 
 
 def default_run_dir(bank: Path) -> Path:
@@ -68,13 +57,13 @@ def build(
     for opt, w in (("--eval-steps", eval_steps), ("--batch-size", batch_size), ("--workers", workers)):
         if w is not None and w < 1:
             raise O2OError(f"{opt}: must be >= 1, got {w}")
-    if dataset not in _KINDS and not Path(dataset).exists():
-        raise O2OError(f"--dataset {dataset!r}: no such file, and not a kind ({', '.join(_KINDS)})")
+    if dataset not in KINDS and not Path(dataset).exists():
+        raise O2OError(f"--dataset {dataset!r}: no such file, and not a kind ({', '.join(KINDS)})")
     if pool is not None and not Path(pool).is_file():
         raise O2OError(f"--pool {pool!r}: no such file")
     if not out.parent.is_dir():
         raise O2OError(f"--output {out}: folder {out.parent} does not exist")
-    sizes = _parse_sizes(hidden) if hidden is not None else None
+    sizes = parse_sizes(hidden) if hidden is not None else None
 
     from o2o_select.experiments.bankbuild import BankBuildConfig, build_bank
     from o2o_select.experiments.offline import OfflineConfig

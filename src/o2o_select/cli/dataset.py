@@ -11,30 +11,18 @@ from typing import Annotated, Any
 import typer
 
 from o2o_select.cli import app
+from o2o_select.cli.options import parse_sizes
 from o2o_select.core.errors import O2OError
+from o2o_select.rl.kinds import KINDS  # imports nothing: `o2o --help` stays light
 
 dataset_app = typer.Typer(help="Offline datasets: make (behaviour SAC), inspect.", no_args_is_help=True)
 app.add_typer(dataset_app, name="dataset")
 
-# Kept here (not imported from rl.datasets) so `o2o --help` stays free of numpy/h5py work.
-_KINDS = ("random", "medium", "medium-replay", "medium-expert", "expert")
-
-
-def _parse_hidden(text: str) -> list[int]:
-    try:
-        sizes = [int(s) for s in text.split(",") if s.strip()]
-    except ValueError:
-        sizes = []
-    if not sizes or any(s < 1 for s in sizes):
-        raise O2OError(f"--hidden: expected comma-separated positive integers like 64,64, got {text!r}")
-    return sizes
-
-
 def _parse_kinds(text: str) -> list[str]:
     kinds = [k.strip() for k in text.split(",") if k.strip()]
     for k in kinds or [text]:
-        if k not in _KINDS:
-            raise O2OError(f"unknown dataset kind {k!r}; choose from {', '.join(_KINDS)}")
+        if k not in KINDS:
+            raise O2OError(f"unknown dataset kind {k!r}; choose from {', '.join(KINDS)}")
     return kinds
 
 
@@ -61,7 +49,7 @@ def make(
 ) -> None:
     """Make D4RL-style datasets the D4RL way (uniform random or a behaviour SAC's snapshots)."""
     kinds = _parse_kinds(kind)
-    sizes = _parse_hidden(hidden)
+    sizes = list(parse_sizes(hidden))
     if n < 1:
         raise O2OError(f"-n: must be >= 1, got {n}")
     if len(kinds) > 1 and "{kind}" not in out:

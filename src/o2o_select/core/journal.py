@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from o2o_select.core.arena import Evaluation
+from o2o_select.core.checks import is_int
 from o2o_select.core.errors import O2OError
 from o2o_select.core.fsutil import atomic_write_text
 from o2o_select.core.ledger import CHARGE_KINDS, Charge
@@ -54,10 +55,6 @@ def outcome_from_dict(d: dict[str, Any]) -> Outcome:
 
 JOURNAL_FORMAT = "o2o-journal/1"
 #: Ledger charge kinds a journal accepts.
-
-
-def _is_int(v: Any, lo: int = 0) -> bool:
-    return isinstance(v, int) and not isinstance(v, bool) and v >= lo
 
 
 class Journal:
@@ -102,7 +99,7 @@ class Journal:
         return O2OError(f"{self.path}: line {n + 1} {why}; the journal is damaged or was edited")
 
     def _check_candidate(self, n: int, v: Any) -> None:
-        if not _is_int(v) or (self.n_candidates is not None and v >= self.n_candidates):
+        if not is_int(v, 0) or (self.n_candidates is not None and v >= self.n_candidates):
             raise self._bad(n, f"names candidate {v!r}, not one of the run's")
 
     def _load(self) -> None:
@@ -128,7 +125,7 @@ class Journal:
                     raise self._bad(n, "is a second header or a header after events")
                 found_header = e
                 continue
-            if e.get("n") != len(self.charges) + len(self.outcomes) or not _is_int(e.get("n")):
+            if e.get("n") != len(self.charges) + len(self.outcomes) or not is_int(e.get("n"), 0):
                 raise self._bad(n, f"has event number {e.get('n')!r}, expected "
                                    f"{len(self.charges) + len(self.outcomes)}")
             if kind == "charge":
@@ -167,9 +164,9 @@ class Journal:
     def _check_charge(self, n: int, e: dict[str, Any]) -> None:
         if e.get("kind") not in CHARGE_KINDS:
             raise self._bad(n, f"charges unknown kind {e.get('kind')!r}")
-        if not _is_int(e.get("steps"), 1):
+        if not is_int(e.get("steps"), 1):
             raise self._bad(n, f"charges {e.get('steps')!r} transitions, not a positive integer")
-        if not isinstance(e.get("candidate"), str) or not _is_int(e.get("checkpoint")):
+        if not isinstance(e.get("candidate"), str) or not is_int(e.get("checkpoint"), 0):
             raise self._bad(n, "is a charge without a candidate name and checkpoint")
 
     def _check_outcome(self, n: int, e: dict[str, Any]) -> None:
@@ -179,7 +176,7 @@ class Journal:
         if not isinstance(a, dict) or a.get("type") not in ("finetune", "evaluate"):
             raise self._bad(n, "has no valid action")
         self._check_candidate(n, a.get("candidate"))
-        if a["type"] == "evaluate" and not (a.get("steps") is None or _is_int(a.get("steps"), 1)):
+        if a["type"] == "evaluate" and not (a.get("steps") is None or is_int(a.get("steps"), 1)):
             raise self._bad(n, f"evaluates {a.get('steps')!r} transitions")
         if not isinstance(o, dict) or o.get("type") != {"finetune": "finetuned", "evaluate": "evaluation"}[a["type"]]:
             raise self._bad(n, "has an outcome that does not match its action")

@@ -6,6 +6,7 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
+from o2o_select.core.checks import check_positive_int
 from o2o_select.core.errors import BudgetError, BudgetExceededError
 
 #: The kinds of online work a ledger knows.  Costs are explicit per kind.
@@ -71,8 +72,7 @@ class BudgetLedger:
         """
         if kind not in CHARGE_KINDS:
             raise BudgetError(f"unknown charge kind {kind!r}; expected one of {CHARGE_KINDS}")
-        if isinstance(steps, bool) or not isinstance(steps, int) or steps <= 0:
-            raise BudgetError(f"a {kind} charge must be a positive integer, got {steps!r}")
+        check_positive_int(steps, f"a {kind} charge", error=BudgetError)
         if steps > self.remaining:
             raise BudgetExceededError(
                 f"{kind} of {steps} transitions refused: only {self.remaining} of "

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from o2o_select.core.bank import BankCandidate, BankCheckpoint, CurveBank, Episodes
+from o2o_select.core.checks import check_positive_int
 from o2o_select.core.errors import O2OError
 
 SHAPES = ("improve", "rise-then-fall", "stagnate", "collapse", "high-variance")
@@ -197,8 +198,7 @@ def synth_bank(
         "episode_length": episode_length,
     }
     for key, size in sizes.items():
-        if isinstance(size, bool) or not isinstance(size, int) or size <= 0:
-            raise O2OError(f"synth_bank: {key} must be a positive integer, got {size!r}")
+        check_positive_int(size, f"synth_bank: {key}")
     espec = _env_spec(env)
     dspec = _DATASETS.get(dataset, _DATASETS["medium"])
     rng = np.random.default_rng([seed, _stable_hash(env), _stable_hash(dataset)])

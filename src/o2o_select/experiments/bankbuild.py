@@ -31,6 +31,7 @@ from pathlib import Path
 from typing import Any
 
 from o2o_select.core.bank import BankCandidate, BankCheckpoint, CurveBank, Episodes, write_bank
+from o2o_select.core.checks import check_positive_int
 from o2o_select.core.errors import O2OError
 from o2o_select.core.fsutil import atomic_copy, copy_checked, record_sha256, sha256_sidecar
 from o2o_select.experiments.offline import OfflineConfig, OfflineResult, run_offline
@@ -47,8 +48,7 @@ _NO_LIMIT_CAP = 100_000
 
 
 def _positive_int(name: str, v: Any) -> None:
-    if isinstance(v, bool) or not isinstance(v, int) or v <= 0:
-        raise O2OError(f"{name} must be a positive integer, got {v!r}")
+    check_positive_int(v, name)
 
 
 @dataclass(frozen=True)

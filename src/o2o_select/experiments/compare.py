@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 
 from o2o_select.core.bank import CurveBank
+from o2o_select.core.checks import is_int
 from o2o_select.core.errors import O2OError
 from o2o_select.core.fsutil import atomic_savefig, atomic_write_text
 from o2o_select.core.strategies import PAPER_ORDER, STRATEGIES
@@ -444,7 +445,7 @@ def compare_report(
         banks x seeds grid, a negative seed or bad ``reps``/``alpha``.
     """
     recs = check_records(list(records))
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+    if not is_int(seed, 0):
         raise O2OError(f"the bootstrap seed must be a non-negative integer, got {seed!r}")
     if reps < 1 or not 0 < alpha < 1:
         raise O2OError(f"need reps >= 1 and 0 < alpha < 1, got reps={reps}, alpha={alpha}")

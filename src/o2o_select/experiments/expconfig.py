@@ -25,6 +25,7 @@ from dataclasses import MISSING, asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
+from o2o_select.core.checks import check_positive_int, is_int
 from o2o_select.core.errors import O2OError
 from o2o_select.experiments.bankbuild import BankBuildConfig
 from o2o_select.experiments.offline import OfflineConfig
@@ -39,9 +40,7 @@ def _where(table: str, key: str) -> str:
 
 
 def _pos_int(table: str, key: str, v: Any) -> int:
-    if isinstance(v, bool) or not isinstance(v, int) or v <= 0:
-        raise O2OError(f"{_where(table, key)}: must be a positive integer, got {v!r}")
-    return v
+    return check_positive_int(v, f"{_where(table, key)}:")
 
 
 def _int_list(table: str, key: str, v: Any, positive: bool = True) -> tuple[int, ...]:
@@ -49,7 +48,7 @@ def _int_list(table: str, key: str, v: Any, positive: bool = True) -> tuple[int,
         raise O2OError(f"{_where(table, key)}: must be a non-empty list of integers, got {v!r}")
     out = []
     for x in v:
-        if isinstance(x, bool) or not isinstance(x, int) or (x <= 0 if positive else x < 0):
+        if not is_int(x, 1 if positive else 0):
             sign = "positive" if positive else "non-negative"
             raise O2OError(f"{_where(table, key)}: entries must be {sign} integers, got {x!r}")
         out.append(x)

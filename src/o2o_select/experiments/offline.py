@@ -18,6 +18,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from o2o_select.core.checks import check_positive_int
 from o2o_select.core.errors import O2OError
 from o2o_select.core.fsutil import atomic_output, atomic_write_text
 from o2o_select.rl.scale import ScaleConfig, map_tasks
@@ -63,9 +64,7 @@ class OfflineConfig:
         if self.ope_key not in ("fqe", "critic"):
             raise O2OError(f"ope_key must be 'fqe' or 'critic', got {self.ope_key!r}")
         for name in ("dataset_size", "sac_steps", "pretrain_steps", "ope_steps"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v <= 0:
-                raise O2OError(f"{name} must be a positive integer, got {v!r}")
+            check_positive_int(getattr(self, name), name)
 
 
 @dataclass

@@ -16,6 +16,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from o2o_select.core.checks import is_positive_int
 from o2o_select.core.errors import O2OError
 
 
@@ -148,7 +149,7 @@ def evaluate_transitions(algo: Any, env: Any, n: int, seed: int) -> EvalResult:
     O2OError
         If ``n`` is not a positive integer.
     """
-    if isinstance(n, bool) or not isinstance(n, int | np.integer) or n <= 0:
+    if not is_positive_int(n, numpy_ints=True):
         raise O2OError(f"evaluation needs a positive number of transitions, got {n!r}")
     returns, lengths, ret, length, _ = _rollout(algo, env, seed, lambda steps, _eps: steps >= n)
     if returns:
@@ -177,7 +178,7 @@ def evaluate_episodes(
     O2OError
         If ``n_episodes`` is not a positive integer.
     """
-    if isinstance(n_episodes, bool) or not isinstance(n_episodes, int | np.integer) or n_episodes <= 0:
+    if not is_positive_int(n_episodes, numpy_ints=True):
         raise O2OError(f"evaluation needs a positive number of episodes, got {n_episodes!r}")
     returns, lengths, ret, length, steps = _rollout(
         algo, env, seed,

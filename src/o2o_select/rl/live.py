@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from o2o_select.core.arena import Arena, CandidateInfo
+from o2o_select.core.checks import check_positive_int, is_int
 from o2o_select.core.errors import O2OError
 from o2o_select.core.fsutil import atomic_output, atomic_write_text, copy_checked
 from o2o_select.core.ledger import BudgetLedger
@@ -136,8 +137,7 @@ class LiveArena(Arena):
         quiet_d3rlpy()
         for what, v in (("finetune_steps", finetune_steps), ("eval_steps", eval_steps),
                         ("max_loaded", max_loaded)):
-            if isinstance(v, bool) or not isinstance(v, int) or v <= 0:
-                raise O2OError(f"{what} must be a positive integer, got {v!r}")
+            check_positive_int(v, what)
         self.specs = list(specs)
         self.out_dir = Path(out_dir)
         if not self.specs:
@@ -394,7 +394,7 @@ class LiveArena(Arena):
         O2OError
             If ``ft_1 .. ft_j`` are not all on disk.
         """
-        if isinstance(j, bool) or not isinstance(j, int) or j < 0:
+        if not is_int(j, 0):
             raise O2OError(f"checkpoint index must be a non-negative integer, got {j!r}")
         latest = self.latest_checkpoint(i)
         if j > latest:

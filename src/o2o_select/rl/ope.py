@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from o2o_select.core.checks import check_positive_int
 from o2o_select.core.errors import O2OError
 from o2o_select.core.fsutil import atomic_write_text
 from o2o_select.rl.pool import (
@@ -106,8 +107,7 @@ def estimate_ope(
     from d3rlpy.models import VectorEncoderFactory
     from d3rlpy.ope import FQE, FQEConfig
 
-    if isinstance(n_steps, bool) or not isinstance(n_steps, int) or n_steps <= 0:
-        raise O2OError(f"FQE steps must be a positive integer, got {n_steps!r}")
+    check_positive_int(n_steps, "FQE steps")
     ds = load_dataset_arg(dataset)
     ckpt: Path | None = None
     if isinstance(algo_or_path, str | Path):

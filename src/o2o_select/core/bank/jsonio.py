@@ -14,6 +14,7 @@ from o2o_select.core.bank.model import FORMAT, BankCandidate, BankCheckpoint, Cu
 from o2o_select.core.bank.validate import raise_first, validate_bank
 from o2o_select.core.errors import BankError
 from o2o_select.core.fsutil import atomic_write_bytes
+from o2o_select.core.jsonutil import json_default
 
 # Fields this module understands; everything else is carried in ``extra``.
 _BANK_KEYS = (
@@ -136,15 +137,6 @@ def bank_to_dict(bank: CurveBank) -> dict[str, Any]:
     return _merge(top, bank.extra)
 
 
-def _json_default(o: Any) -> Any:
-    # numpy scalars and arrays sneak into hparams/extra; write them as plain JSON.
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    raise TypeError(f"{type(o).__name__} is not JSON serialisable")
-
-
 def read_bank_json(path: str | os.PathLike[str]) -> Any:
     """Parse a bank file (``.json``, or gzip-compressed ``.json.gz``) without validating it.
 
@@ -206,7 +198,7 @@ def write_bank(bank: CurveBank, path: str | os.PathLike[str]) -> Path:
     obj = bank_to_dict(bank)
     raise_first(validate_bank(obj, str(out)))
     try:
-        text = json.dumps(obj, separators=(",", ":"), allow_nan=False, default=_json_default)
+        text = json.dumps(obj, separators=(",", ":"), allow_nan=False, default=json_default)
     except (TypeError, ValueError) as e:
         raise BankError(f"{out}: cannot write: {e}") from None
     data = text.encode("utf-8")

@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from o2o_select.core.checks import is_int
 from o2o_select.core.errors import BankError, BudgetError
 
 FORMAT = "o2o-curve-bank/1"
@@ -121,7 +122,7 @@ class CurveBank:
         BudgetError
             If ``budget`` is not a non-negative integer.
         """
-        if isinstance(budget, bool) or not isinstance(budget, int | np.integer) or budget < 0:
+        if not is_int(budget, 0, numpy_ints=True):
             raise BudgetError(f"budget must be a non-negative integer, got {budget!r}")
         need = self.max_iterations(budget) + 1
         if self.n_checkpoints < need:

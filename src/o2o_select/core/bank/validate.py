@@ -8,6 +8,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from o2o_select.core.bank.model import FORMAT
+from o2o_select.core.checks import is_int, is_positive_int
 from o2o_select.core.errors import BankError
 
 #: Largest count (steps, lengths) a bank may state: far beyond any real run, and
@@ -25,7 +26,7 @@ def _is_number(x: Any) -> bool:
 
 
 def _is_pos_int(x: Any) -> bool:
-    return isinstance(x, int) and not isinstance(x, bool) and 0 < x <= MAX_COUNT
+    return is_positive_int(x) and x <= MAX_COUNT
 
 
 def _episode_problems(label: str, block: Any, required: bool) -> list[str]:
@@ -46,7 +47,7 @@ def _episode_problems(label: str, block: Any, required: bool) -> list[str]:
             break
     for k, x in enumerate(ln):
         if not _is_pos_int(x):
-            big = isinstance(x, int) and not isinstance(x, bool) and x > MAX_COUNT
+            big = is_int(x, MAX_COUNT + 1)
             out.append(f"{label}: lengths[{k}] = {x!r} is "
                        + (f"larger than {MAX_COUNT}" if big else "not a positive integer"))
             break
@@ -69,7 +70,7 @@ def validate_bank(obj: Any, path: str | os.PathLike[str], budget: int | None = N
     for key in ("finetune_steps", "eval_steps"):
         v = obj.get(key)
         if not _is_pos_int(v):
-            big = isinstance(v, int) and not isinstance(v, bool) and v > MAX_COUNT
+            big = is_int(v, MAX_COUNT + 1)
             out.append(f"{path}: {key} must be a positive integer{f' <= {MAX_COUNT}' if big else ''}, got {v!r}")
     for key in ("behavior_value", "random_value"):
         if not _is_number(obj.get(key)):

@@ -48,8 +48,9 @@ from o2o_select.rl.datasets.load import (
     max_dataset_bytes,
 )
 from o2o_select.rl.datasets.make import make_dataset, make_datasets
-from o2o_select.rl.datasets.model import FORMAT_ATTR, FORMATS, KINDS, PROVENANCE_ATTR, LoadedDataset
+from o2o_select.rl.datasets.model import FORMAT_ATTR, FORMATS, PROVENANCE_ATTR, LoadedDataset
 from o2o_select.rl.datasets.save import save_dataset, to_flat_arrays
+from o2o_select.rl.kinds import KINDS
 
 __all__ = [
     "D4RL_KEYS",

@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from o2o_select.core.checks import is_int
 from o2o_select.core.errors import O2OError
 from o2o_select.rl.datasets.arrays import (
     as_2d,
@@ -44,7 +45,7 @@ def _read_provenance(src: str, attrs: Any) -> dict[str, Any]:
         raise O2OError(f"{src}: attribute {PROVENANCE_ATTR!r} is not a JSON object")
     for key in ("partial_episodes", "cut_start_episodes"):
         v = prov.get(key, [])
-        if not isinstance(v, list) or not all(isinstance(i, int) and not isinstance(i, bool) and i >= 0
+        if not isinstance(v, list) or not all(is_int(i, 0)
                                               for i in v):
             raise O2OError(f"{src}: provenance {key} must be a list of episode indices (integers >= 0), "
                            f"got {str(v)[:60]}")

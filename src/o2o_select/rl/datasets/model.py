@@ -21,7 +21,6 @@ if TYPE_CHECKING:  # pragma: no cover
 PROVENANCE_ATTR = "o2o_provenance"
 FORMAT_ATTR = "o2o_format"
 FORMATS = ("d4rl", "minari", "d3rlpy")
-KINDS = ("random", "medium", "medium-replay", "medium-expert", "expert")
 
 
 @dataclass

@@ -11,6 +11,7 @@ import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
+from o2o_select.core.checks import is_positive_int
 from o2o_select.rl.pool.registry import resolve_algo
 
 #: Override keys that are not config fields: shorthands expanded by us.
@@ -76,7 +77,7 @@ def _expand(algo: str, overrides: Mapping[str, Any]) -> dict[str, Any]:
     if hidden is not None:
         if not (isinstance(hidden, Sequence) and not isinstance(hidden, str) and hidden
                 and len(hidden) <= 64
-                and all(isinstance(h, int) and not isinstance(h, bool) and 0 < h <= MAX_HIDDEN for h in hidden)):
+                and all(is_positive_int(h) and h <= MAX_HIDDEN for h in hidden)):
             raise FieldError("hidden_units", f"expected a list of at most 64 integers in [1, {MAX_HIDDEN}], "
                                               f"got {str(hidden)[:60]}")
         for k in ser:

@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from o2o_select.core.checks import is_positive_int
 from o2o_select.core.errors import O2OError
 from o2o_select.rl.pool.overrides import FieldError, make_config
 from o2o_select.rl.pool.registry import PAPER_ALGOS, config_fields, resolve_algo
@@ -99,7 +100,7 @@ def grid_spec(algo: str, bs: Any, lr: Any, overrides: Mapping[str, Any]) -> Cand
     elif bs == "half":
         bs_val = max(1, int(ov.get("batch_size", defaults["batch_size"])) // 2)
         ov["batch_size"] = bs_val
-    elif isinstance(bs, int) and not isinstance(bs, bool) and bs > 0:
+    elif is_positive_int(bs):
         bs_val = ov["batch_size"] = bs
     else:
         raise O2OError(f"grid batch_size entry {bs!r} must be 'default', 'half' or a positive integer")

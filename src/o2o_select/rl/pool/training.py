@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from o2o_select.core.checks import check_positive_int
 from o2o_select.core.errors import O2OError
 from o2o_select.core.fsutil import atomic_write_text
 from o2o_select.rl.pool.build import ActionBounds, build_algo, hparams
@@ -133,8 +134,7 @@ def pretrain(
     quiet_d3rlpy()
     import d3rlpy
 
-    if isinstance(n_steps, bool) or not isinstance(n_steps, int) or n_steps <= 0:
-        raise O2OError(f"pretraining steps must be a positive integer, got {n_steps!r}")
+    check_positive_int(n_steps, "pretraining steps")
     validate_spec(spec)
     ds = load_dataset_arg(dataset)
     cdir = candidate_dir(out_dir, spec.name)
