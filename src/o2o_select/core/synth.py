@@ -200,78 +200,14 @@ def synth_bank(
     for key, size in sizes.items():
         check_positive_int(size, f"synth_bank: {key}")
     espec = _env_spec(env)
-    dspec = _DATASETS.get(dataset, _DATASETS["medium"])
+    plan = _Plan(espec, _DATASETS.get(dataset, _DATASETS["medium"]),
+                 np.arange(n_checkpoints) * finetune_steps / _HORIZON, finetune_steps,
+                 episodes_per_checkpoint, episode_length, train_episodes)  # fmt: skip
     rng = np.random.default_rng([seed, _stable_hash(env), _stable_hash(dataset)])
-    span = espec.expert - espec.random
-    tau = np.arange(n_checkpoints) * finetune_steps / _HORIZON
-
-    # Every shape appears once when K allows; the rest follow the dataset's odds.
-    shapes: list[str | None] = [None] * n_candidates
-    for k, slot in enumerate(rng.permutation(n_candidates)[: len(SHAPES)]):
-        shapes[int(slot)] = SHAPES[k]
-
-    candidates = []
-    v0 = []
-    for i in range(n_candidates):
-        algo = ALGOS[(i // 4) % 4]
-        half_bs, half_lr = bool(i % 2), bool((i // 2) % 2)
-        bs, lr = _ALGO_DEFAULTS[algo]
-        name = f"{algo}-bs{'half' if half_bs else 'default'}-lr{'half' if half_lr else 'default'}"
-        if i >= 16:
-            name += f"-{i // 16 + 1}"
-        shape = shapes[i]
-        if shape is None:
-            w = np.array(dspec.weights) * np.array(_ALGO_TILT[algo])
-            shape = SHAPES[int(rng.choice(len(SHAPES), p=w / w.sum()))]
-        s = dspec.start + _ALGO_START[algo] + rng.normal(0.0, dspec.start_sd)
-        s = float(np.clip(s, 0.01, 1.0))
-        c = max(float(rng.uniform(*dspec.ceiling)), s + 0.03)
-        slow = 1.4 if half_lr else 1.0  # a smaller learning rate changes the policy slower
-        u = _curve(shape, tau, s, c, slow, rng)
-        wiggle = np.zeros(n_checkpoints)  # checkpoint-to-checkpoint irregularity
-        for j in range(1, n_checkpoints):
-            wiggle[j] = 0.6 * wiggle[j - 1] + rng.normal(0.0, 0.015)
-        u = np.clip(u + wiggle, -0.05, 1.1)
-        u[0] = s
-
-        noise = espec.noise * (1.2 if half_bs else 1.0) * (1.8 if shape == "high-variance" else 1.0)
-        checkpoints = []
-        for j in range(n_checkpoints):
-            sd = noise * (0.04 + 0.08 * abs(float(u[j])))
-            r, ln = _episodes(float(u[j]), episodes_per_checkpoint, espec, sd, episode_length, rng)
-            train = None
-            if train_episodes and j >= 1:
-                # Exploration is noisier and a little worse than evaluation;
-                # only episodes completed within the iteration are recorded.
-                ut = 0.5 * (u[j - 1] + u[j]) - 0.05 * abs(float(u[j]))
-                n_max = finetune_steps // max(1, episode_length // 20) + 1
-                tr, tl = _episodes(float(ut), n_max, espec, 1.5 * sd, episode_length, rng)
-                keep = np.cumsum(tl) <= finetune_steps
-                train = Episodes(tr[keep], tl[keep])
-            checkpoints.append(BankCheckpoint(Episodes(r, ln), train))
-        v0.append(checkpoints[0].value)
-        candidates.append(
-            BankCandidate(
-                name=name,
-                algo=algo,
-                hparams={"batch_size": bs // 2 if half_bs else bs,
-                         "learning_rate": lr / 2 if half_lr else lr},
-                ope=0.0,
-                checkpoints=checkpoints,
-                extra={"shape": shape},
-            )
-        )
-
-    # FQE-like OPE: discounted (so mis-scaled), biased, and noisy enough to
-    # misorder candidates whose values are close.
-    scale = rng.uniform(0.05, 0.3)
-    offset = rng.normal(0.0, 0.1) * span
-    spread = float(np.std(v0)) + 0.02 * span
-    for c_, v in zip(candidates, v0, strict=True):
-        est = (v - espec.random) * rng.lognormal(0.0, 0.1) + rng.normal(0.0, 0.6 * spread)
-        c_.ope = float(round(scale * (est + offset), 3))
-
-    behavior = espec.random + dspec.behavior * span
+    shapes = _shape_slots(n_candidates, rng)
+    candidates = [_synth_candidate(i, shapes[i], plan, rng) for i in range(n_candidates)]
+    _synth_ope(candidates, espec, rng)
+    behavior = espec.random + plan.data.behavior * (espec.expert - espec.random)
     return CurveBank(
         env=env,
         dataset=dataset,
@@ -284,3 +220,92 @@ def synth_bank(
         extra={"generator": {"name": "o2o_select.core.synth", "version": 1,
                              "train_episodes": train_episodes, **sizes}},
     )
+
+
+@dataclass(frozen=True)
+class _Plan:
+    """What every candidate of one synthetic bank shares."""
+
+    env: _EnvSpec
+    data: _DataSpec
+    tau: np.ndarray  # fine-tuning progress of each checkpoint
+    finetune_steps: int
+    episodes_per_checkpoint: int
+    episode_length: int
+    train_episodes: bool
+
+
+def _shape_slots(n_candidates: int, rng: np.random.Generator) -> list[str | None]:
+    """Every shape once when ``K`` allows, at random slots; ``None`` slots follow the dataset's odds."""
+    shapes: list[str | None] = [None] * n_candidates
+    for k, slot in enumerate(rng.permutation(n_candidates)[: len(SHAPES)]):
+        shapes[int(slot)] = SHAPES[k]
+    return shapes
+
+
+def _synth_candidate(i: int, shape: str | None, plan: _Plan, rng: np.random.Generator) -> BankCandidate:
+    """Candidate ``i`` of the paper-style grid: its value curve and its checkpoints' episodes."""
+    algo = ALGOS[(i // 4) % 4]
+    half_bs, half_lr = bool(i % 2), bool((i // 2) % 2)
+    bs, lr = _ALGO_DEFAULTS[algo]
+    name = f"{algo}-bs{'half' if half_bs else 'default'}-lr{'half' if half_lr else 'default'}"
+    if i >= 16:
+        name += f"-{i // 16 + 1}"
+    dspec = plan.data
+    if shape is None:
+        w = np.array(dspec.weights) * np.array(_ALGO_TILT[algo])
+        shape = SHAPES[int(rng.choice(len(SHAPES), p=w / w.sum()))]
+    s = dspec.start + _ALGO_START[algo] + rng.normal(0.0, dspec.start_sd)
+    s = float(np.clip(s, 0.01, 1.0))
+    c = max(float(rng.uniform(*dspec.ceiling)), s + 0.03)
+    slow = 1.4 if half_lr else 1.0  # a smaller learning rate changes the policy slower
+    u = _curve(shape, plan.tau, s, c, slow, rng)
+    n_checkpoints = len(plan.tau)
+    wiggle = np.zeros(n_checkpoints)  # checkpoint-to-checkpoint irregularity
+    for j in range(1, n_checkpoints):
+        wiggle[j] = 0.6 * wiggle[j - 1] + rng.normal(0.0, 0.015)
+    u = np.clip(u + wiggle, -0.05, 1.1)
+    u[0] = s
+    noise = plan.env.noise * (1.2 if half_bs else 1.0) * (1.8 if shape == "high-variance" else 1.0)
+    return BankCandidate(
+        name=name,
+        algo=algo,
+        hparams={"batch_size": bs // 2 if half_bs else bs,
+                 "learning_rate": lr / 2 if half_lr else lr},
+        ope=0.0,
+        checkpoints=[_synth_checkpoint(u, j, noise, plan, rng) for j in range(n_checkpoints)],
+        extra={"shape": shape},
+    )
+
+
+def _synth_checkpoint(u: np.ndarray, j: int, noise: float, plan: _Plan,
+                      rng: np.random.Generator) -> BankCheckpoint:  # fmt: skip
+    """Checkpoint ``j`` of a curve ``u``: evaluation episodes and, for ``j >= 1``, exploration ones."""
+    espec, length = plan.env, plan.episode_length
+    sd = noise * (0.04 + 0.08 * abs(float(u[j])))
+    r, ln = _episodes(float(u[j]), plan.episodes_per_checkpoint, espec, sd, length, rng)
+    train = None
+    if plan.train_episodes and j >= 1:
+        # Exploration is noisier and a little worse than evaluation;
+        # only episodes completed within the iteration are recorded.
+        ut = 0.5 * (u[j - 1] + u[j]) - 0.05 * abs(float(u[j]))
+        n_max = plan.finetune_steps // max(1, length // 20) + 1
+        tr, tl = _episodes(float(ut), n_max, espec, 1.5 * sd, length, rng)
+        keep = np.cumsum(tl) <= plan.finetune_steps
+        train = Episodes(tr[keep], tl[keep])
+    return BankCheckpoint(Episodes(r, ln), train)
+
+
+def _synth_ope(candidates: list[BankCandidate], espec: _EnvSpec, rng: np.random.Generator) -> None:
+    """Set each candidate's ``ope``: FQE-like, discounted (so mis-scaled), biased and noisy.
+
+    Noisy enough to misorder candidates whose values are close.
+    """
+    span = espec.expert - espec.random
+    v0 = [c.checkpoints[0].value for c in candidates]
+    scale = rng.uniform(0.05, 0.3)
+    offset = rng.normal(0.0, 0.1) * span
+    spread = float(np.std(v0)) + 0.02 * span
+    for c_, v in zip(candidates, v0, strict=True):
+        est = (v - espec.random) * rng.lognormal(0.0, 0.1) + rng.normal(0.0, 0.6 * spread)
+        c_.ope = float(round(scale * (est + offset), 3))

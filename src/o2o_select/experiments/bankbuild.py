@@ -33,7 +33,13 @@ from typing import Any
 from o2o_select.core.bank import BankCandidate, BankCheckpoint, CurveBank, Episodes, write_bank
 from o2o_select.core.checks import check_positive_int
 from o2o_select.core.errors import O2OError
-from o2o_select.core.fsutil import atomic_copy, copy_checked, record_sha256, sha256_sidecar
+from o2o_select.core.fsutil import (
+    atomic_copy,
+    atomic_write_text,
+    copy_checked,
+    record_sha256,
+    sha256_sidecar,
+)
 from o2o_select.experiments.offline import OfflineConfig, OfflineResult, run_offline
 from o2o_select.rl.ope import file_sha256
 from o2o_select.rl.scale import ScaleConfig, map_tasks
@@ -166,11 +172,8 @@ def build_candidate(
         If the record was made with other settings, its fine-tuning checkpoints
         are missing, or an evaluation completes no episode.
     """
-    from o2o_select.core.ledger import BudgetLedger
     from o2o_select.rl.envs import make_env
-    from o2o_select.rl.evaluate import evaluate_episodes
-    from o2o_select.rl.live import LiveArena, derive_seed
-    from o2o_select.rl.pool import PRETRAINED, CandidateSpec
+    from o2o_select.rl.pool import PRETRAINED
 
     name = str(spec["name"])
     src = Path(candidates_dir) / name
@@ -179,6 +182,83 @@ def build_candidate(
         raise O2OError(f"{pre}: no pretrained checkpoint; the offline stage did not finish")
     bdir = Path(bank_dir)
     rec_path = bdir / f"{name}.json"
+    settings = _candidate_settings(spec, pre, env_id, seed, finetune_steps, eval_episodes,
+                                   explore_std, env_kwargs)  # fmt: skip
+    need = iterations + 1
+    rec = _read_record(rec_path, settings)
+    if rec is not None and len(rec["checkpoints"]) >= need:
+        if progress:
+            _log(f"[bank] {name}: {need} checkpoints already recorded")
+        return dict(rec, checkpoints=rec["checkpoints"][:need])
+    ftdir = bdir / FT_DIR
+    if rec is None:
+        rec = _new_record(ftdir / name, name, settings)
+    _install_pretrained(src, ftdir / name)
+    arena, ledger = _candidate_arena(spec, buffer_path, env_id, ftdir, seed, iterations,
+                                     finetune_steps, ope, behavior_value, explore_std, env_kwargs)  # fmt: skip
+    eval_env = make_env(env_id, **(env_kwargs or {}))
+    limit = getattr(eval_env.spec, "max_episode_steps", None)
+    max_steps = None if limit else eval_episodes * _NO_LIMIT_CAP
+    try:
+        done = len(rec["checkpoints"])
+        latest = _check_resumable(arena, done, rec_path, ftdir / name)
+        for j in range(done, need):
+            t0 = time.perf_counter()
+            if j >= 1:
+                _reach_checkpoint(arena, ledger, j, latest, finetune_steps)
+            ckpt, res = _evaluate_checkpoint(arena, eval_env, j, name, env_id, seed, eval_episodes,
+                                             max_steps)  # fmt: skip
+            rec["checkpoints"].append(ckpt)
+            atomic_write_text(rec_path, json.dumps(rec, indent=1) + "\n")
+            if progress:
+                _log(f"[bank] {name}: checkpoint {j}/{iterations}: mean return {res.estimate:.2f} "
+                     f"({res.n_episodes} episodes, {time.perf_counter() - t0:.1f} s)")
+    finally:
+        arena.close()
+        eval_env.close()
+    return rec
+
+
+def _candidate_arena(
+    spec: dict[str, Any],
+    buffer_path: str,
+    env_id: str,
+    ftdir: Path,
+    seed: int,
+    iterations: int,
+    finetune_steps: int,
+    ope: float,
+    behavior_value: float,
+    explore_std: float,
+    env_kwargs: dict[str, Any] | None,
+) -> tuple[Any, Any]:
+    """``(arena, ledger)``: a one-candidate :class:`~o2o_select.rl.live.LiveArena` for ``iterations`` fine-tunings."""
+    from o2o_select.core.ledger import BudgetLedger
+    from o2o_select.rl.live import LiveArena, derive_seed
+    from o2o_select.rl.pool import CandidateSpec
+
+    ledger = BudgetLedger(limit=iterations * finetune_steps)
+    arena = LiveArena(
+        [CandidateSpec.from_dict(spec)], buffer_path, env_id, ftdir,
+        finetune_steps=finetune_steps, eval_steps=finetune_steps, ledger=ledger,
+        seed=derive_seed(seed, "bank", str(spec["name"])), ope=[float(ope)],
+        behavior_value=float(behavior_value), explore_std=explore_std, max_loaded=1,
+        env_kwargs=env_kwargs,
+    )
+    return arena, ledger
+
+
+def _candidate_settings(
+    spec: dict[str, Any],
+    pre: Path,
+    env_id: str,
+    seed: int,
+    finetune_steps: int,
+    eval_episodes: int,
+    explore_std: float,
+    env_kwargs: dict[str, Any] | None,
+) -> dict[str, Any]:
+    """What a candidate's record must match to be resumed (the pretrained file's sha256 included)."""
     settings = {
         "env": env_id,
         "seed": int(seed),
@@ -190,67 +270,66 @@ def build_candidate(
     }
     if env_kwargs:
         settings["env_kwargs"] = dict(env_kwargs)
-    need = iterations + 1
-    rec = _read_record(rec_path, settings)
-    if rec is not None and len(rec["checkpoints"]) >= need:
-        if progress:
-            _log(f"[bank] {name}: {need} checkpoints already recorded")
-        return dict(rec, checkpoints=rec["checkpoints"][:need])
-    ftdir = bdir / FT_DIR
-    if rec is None:
-        # No record: whatever fine-tuning is on disk is of unknown settings.
-        shutil.rmtree(ftdir / name, ignore_errors=True)
-        rec = {"format": RECORD_FORMAT, "candidate": name, "settings": settings, "checkpoints": []}
-    _install_pretrained(src, ftdir / name)
+    return settings
 
-    from o2o_select.core.fsutil import atomic_write_text
 
-    ledger = BudgetLedger(limit=iterations * finetune_steps)
-    arena = LiveArena(
-        [CandidateSpec.from_dict(spec)], buffer_path, env_id, ftdir,
-        finetune_steps=finetune_steps, eval_steps=finetune_steps, ledger=ledger,
-        seed=derive_seed(seed, "bank", name), ope=[float(ope)],
-        behavior_value=float(behavior_value), explore_std=explore_std, max_loaded=1,
-        env_kwargs=env_kwargs,
-    )
-    eval_env = make_env(env_id, **(env_kwargs or {}))
-    limit = getattr(eval_env.spec, "max_episode_steps", None)
-    max_steps = None if limit else eval_episodes * _NO_LIMIT_CAP
-    try:
-        done = len(rec["checkpoints"])
-        latest = arena.latest_checkpoint(0)
-        if done >= 1 and latest < done - 1:
-            raise O2OError(f"{rec_path}: records checkpoints 0..{done - 1} but fine-tuning "
-                           f"checkpoint {done - 1} is missing in {ftdir / name}; "
-                           "delete the record to rebuild the candidate")
-        for j in range(done, need):
-            t0 = time.perf_counter()
-            if j >= 1:
-                if latest >= j:  # fine-tuned before an interruption, not yet evaluated
-                    arena.restore(0, j)
-                else:
-                    if arena.checkpoint(0) != j - 1:
-                        arena.restore(0, j - 1)
-                    ledger.spent = (j - 1) * finetune_steps  # the ledger tracks the checkpoint
-                    arena.finetune(0)
-            res = evaluate_episodes(arena.algo(0), eval_env, eval_episodes,
-                                    derive_seed(seed, "bank-eval", name, j), max_steps)
-            if res.n_episodes < eval_episodes:
-                raise O2OError(f"{env_id}: candidate {name!r} checkpoint {j}: only {res.n_episodes} "
-                               f"of {eval_episodes} evaluation episodes finished in {res.steps} steps")
-            ckpt = _episodes_block(res.returns, res.lengths)
-            if j >= 1:
-                tr = arena.train_episodes(0, j)
-                ckpt["train"] = _episodes_block(tr["returns"], tr["lengths"])
-            rec["checkpoints"].append(ckpt)
-            atomic_write_text(rec_path, json.dumps(rec, indent=1) + "\n")
-            if progress:
-                _log(f"[bank] {name}: checkpoint {j}/{iterations}: mean return {res.estimate:.2f} "
-                     f"({res.n_episodes} episodes, {time.perf_counter() - t0:.1f} s)")
-    finally:
-        arena.close()
-        eval_env.close()
-    return rec
+def _new_record(folder: Path, name: str, settings: dict[str, Any]) -> dict[str, Any]:
+    """An empty record; whatever fine-tuning is in ``folder`` is of unknown settings: removed."""
+    shutil.rmtree(folder, ignore_errors=True)
+    return {"format": RECORD_FORMAT, "candidate": name, "settings": settings, "checkpoints": []}
+
+
+def _check_resumable(arena: Any, done: int, rec_path: Path, folder: Path) -> int:
+    """The latest fine-tuning checkpoint on disk, refusing a record that is ahead of it."""
+    latest = int(arena.latest_checkpoint(0))
+    if done >= 1 and latest < done - 1:
+        raise O2OError(f"{rec_path}: records checkpoints 0..{done - 1} but fine-tuning "
+                       f"checkpoint {done - 1} is missing in {folder}; "
+                       "delete the record to rebuild the candidate")
+    return latest
+
+
+def _reach_checkpoint(arena: Any, ledger: Any, j: int, latest: int, finetune_steps: int) -> None:
+    """Put the arena's candidate at checkpoint ``j >= 1``: restore it if on disk, else fine-tune once."""
+    if latest >= j:  # fine-tuned before an interruption, not yet evaluated
+        arena.restore(0, j)
+    else:
+        if arena.checkpoint(0) != j - 1:
+            arena.restore(0, j - 1)
+        ledger.spent = (j - 1) * finetune_steps  # the ledger tracks the checkpoint
+        arena.finetune(0)
+
+
+def _evaluate_checkpoint(
+    arena: Any,
+    eval_env: Any,
+    j: int,
+    name: str,
+    env_id: str,
+    seed: int,
+    eval_episodes: int,
+    max_steps: int | None,
+) -> tuple[dict[str, Any], Any]:
+    """Checkpoint ``j``'s record block (its ``train`` block for ``j >= 1``) and the evaluation.
+
+    Raises
+    ------
+    O2OError
+        If fewer than ``eval_episodes`` episodes finish.
+    """
+    from o2o_select.rl.evaluate import evaluate_episodes
+    from o2o_select.rl.live import derive_seed
+
+    res = evaluate_episodes(arena.algo(0), eval_env, eval_episodes,
+                            derive_seed(seed, "bank-eval", name, j), max_steps)  # fmt: skip
+    if res.n_episodes < eval_episodes:
+        raise O2OError(f"{env_id}: candidate {name!r} checkpoint {j}: only {res.n_episodes} "
+                       f"of {eval_episodes} evaluation episodes finished in {res.steps} steps")
+    ckpt = _episodes_block(res.returns, res.lengths)
+    if j >= 1:
+        tr = arena.train_episodes(0, j)
+        ckpt["train"] = _episodes_block(tr["returns"], tr["lengths"])
+    return ckpt, res
 
 
 # -- bank assembly -----------------------------------------------------------------------

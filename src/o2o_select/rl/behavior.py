@@ -320,6 +320,50 @@ def make_datasets(
         snapshot steps/returns, medium/expert choice, ``random_value``, versions).
     """
     kinds = list(dict.fromkeys(kinds))
+    _check_request(kinds, n_transitions, sac_steps, hidden, batch_size, n_snapshots,
+                   eval_episodes, random_episodes)  # fmt: skip
+    d3rlpy = import_d3rlpy()
+    job = _Job(env_id, kinds, n_transitions, seed, _env_factory(env_id, max_episode_steps),
+               _Status(progress))  # fmt: skip
+    d3rlpy.seed(seed)
+    base = _base_provenance(job, random_episodes, max_episode_steps)
+    rollouts: dict[str, Rollout] = {}
+    if "random" in kinds:
+        rollouts["random"] = _random_rollout(job)
+    sac_info: dict[str, Any] = {}
+    if any(k != "random" for k in kinds):
+        algo, snaps, recorder, sac_info = _train_sac(
+            d3rlpy, job.new_env, seed, sac_steps, hidden, batch_size, n_snapshots, eval_episodes,
+            random_steps, record="medium-replay" in kinds, status=job.status,
+        )  # fmt: skip
+        mi, ei = _pick_levels(job, snaps, base["random_value"], sac_info)
+        rollouts.update(_snapshot_rollouts(job, algo, snaps[mi], snaps[ei], recorder, sac_info))
+    return {kind: _finish_kind(job, kind, rollouts[kind], base, sac_info) for kind in kinds}
+
+
+@dataclass
+class _Job:
+    """What every step of :func:`make_datasets` shares."""
+
+    env_id: str
+    kinds: list[str]
+    n_transitions: int
+    seed: int
+    new_env: Callable[[int], Any]
+    status: _Status
+
+
+def _check_request(
+    kinds: Sequence[str],
+    n_transitions: int,
+    sac_steps: int,
+    hidden: Sequence[int],
+    batch_size: int,
+    n_snapshots: int,
+    eval_episodes: int,
+    random_episodes: int,
+) -> None:
+    """Refuse arguments of :func:`make_datasets` that cannot make a dataset, before any work."""
     for k in kinds:
         if k not in KINDS:
             raise O2OError(f"unknown dataset kind {k!r}; choose from {', '.join(KINDS)}")
@@ -336,8 +380,10 @@ def make_datasets(
     needs_sac = any(k != "random" for k in kinds)
     if needs_sac and sac_steps < n_snapshots:
         raise O2OError(f"sac_steps ({sac_steps}) must be >= n_snapshots ({n_snapshots})")
-    d3rlpy = import_d3rlpy()
-    status = _Status(progress)
+
+
+def _env_factory(env_id: str, max_episode_steps: int | None) -> Callable[[int], Any]:
+    """``seed -> env`` of ``env_id`` (time limit overridden if asked); refuses envs without one."""
     env_kw: dict[str, Any] = {}
     if max_episode_steps is not None:
         env_kw["max_episode_steps"] = int(max_episode_steps)
@@ -350,17 +396,21 @@ def make_datasets(
             raise O2OError(f"environment {env_id!r} has no time limit; pass max_episode_steps")
         return env
 
-    d3rlpy.seed(seed)
-    renv = new_env(seed + 2)
-    status(f"{env_id}: evaluating the uniform-random policy ({random_episodes} episodes)", True)
-    random_value = evaluate(renv, lambda _o: renv.action_space.sample(), random_episodes, seed + 2)
+    return new_env
+
+
+def _base_provenance(job: _Job, random_episodes: int, max_episode_steps: int | None) -> dict[str, Any]:
+    """The provenance every kind shares, ``random_value`` (step 1 of the recipe) included."""
+    renv = job.new_env(job.seed + 2)
+    job.status(f"{job.env_id}: evaluating the uniform-random policy ({random_episodes} episodes)", True)
+    random_value = evaluate(renv, lambda _o: renv.action_space.sample(), random_episodes, job.seed + 2)
     action_low, action_high = renv.action_space.low.tolist(), renv.action_space.high.tolist()
     renv.close()
-    base: dict[str, Any] = {
+    return {
         "format": DATASET_FORMAT,
-        "env": env_id,
-        "seed": seed,
-        "n_transitions": n_transitions,
+        "env": job.env_id,
+        "seed": job.seed,
+        "n_transitions": job.n_transitions,
         "random_value": random_value,
         "random_episodes": random_episodes,
         "max_episode_steps": max_episode_steps,
@@ -369,93 +419,114 @@ def make_datasets(
         "versions": _versions(),
         "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }
+
+
+def _random_rollout(job: _Job) -> Rollout:
+    """The ``random`` kind: uniform-random actions in the env seeded ``seed + 10``."""
+    cenv = job.new_env(job.seed + 10)
+    ro = rollout(cenv, lambda _o: cenv.action_space.sample(),
+                 job.n_transitions, job.seed + 10, job.status, "random")  # fmt: skip
+    cenv.close()
+    return ro
+
+
+def _pick_levels(job: _Job, snaps: Sequence[Snapshot], random_value: float,
+                 sac_info: dict[str, Any]) -> tuple[int, int]:  # fmt: skip
+    """``(medium, expert)`` snapshot indices (step 3 of the recipe), recorded in ``sac_info``.
+
+    Warns (:class:`BehaviorPolicyWarning`) when no snapshot beat the random policy.
+    """
+    mi, ei, target = pick_snapshots([s.value for s in snaps], random_value)
+    sac_info["beat_random"] = bool(snaps[ei].value > random_value)
+    if snaps[ei].value <= random_value:
+        warnings.warn(
+            f"behaviour SAC on {job.env_id} never beat the random policy "
+            f"(best {snaps[ei].value:.4g} <= random {random_value:.4g}); "
+            "medium/expert data are no better than random; raise sac_steps",
+            BehaviorPolicyWarning,
+            stacklevel=3,  # the caller of make_datasets
+        )
+    sac_info.update(
+        medium_fraction=MEDIUM_FRACTION,
+        medium_target=target,
+        medium_snapshot={"index": mi, "step": snaps[mi].step, "value": snaps[mi].value},
+        expert_snapshot={"index": ei, "step": snaps[ei].step, "value": snaps[ei].value},
+    )
+    job.status(
+        f"medium = snapshot {mi} (step {snaps[mi].step}, return {snaps[mi].value:.4g}; "
+        f"target {target:.4g}), expert = snapshot {ei} (return {snaps[ei].value:.4g})", True
+    )
+    return mi, ei
+
+
+def _snapshot_rollouts(job: _Job, algo: Any, medium: Snapshot, expert: Snapshot,
+                       recorder: _Recorder | None, sac_info: dict[str, Any]) -> dict[str, Rollout]:  # fmt: skip
+    """The SAC kinds' rollouts (step 4 of the recipe), in the order of ``job.kinds``."""
+
+    def policy_of(snap: Snapshot) -> Callable[[np.ndarray], np.ndarray]:
+        algo.impl.load_model(io.BytesIO(snap.weights))
+        return lambda o: algo.sample_action(o[None])[0]
+
+    n, status = job.n_transitions, job.status
     rollouts: dict[str, Rollout] = {}
-    if "random" in kinds:
-        cenv = new_env(seed + 10)
-        rollouts["random"] = rollout(cenv, lambda _o: cenv.action_space.sample(),
-                                     n_transitions, seed + 10, status, "random")  # fmt: skip
-        cenv.close()
-    sac_info: dict[str, Any] = {}
-    if needs_sac:
-        algo, snaps, recorder, sac_info = _train_sac(
-            d3rlpy, new_env, seed, sac_steps, hidden, batch_size, n_snapshots, eval_episodes,
-            random_steps, record="medium-replay" in kinds, status=status,
-        )  # fmt: skip
-        mi, ei, target = pick_snapshots([s.value for s in snaps], random_value)
-        sac_info["beat_random"] = bool(snaps[ei].value > random_value)
-        if snaps[ei].value <= random_value:
-            warnings.warn(
-                f"behaviour SAC on {env_id} never beat the random policy "
-                f"(best {snaps[ei].value:.4g} <= random {random_value:.4g}); "
-                "medium/expert data are no better than random; raise sac_steps",
-                BehaviorPolicyWarning,
-                stacklevel=2,
-            )
-        sac_info.update(
-            medium_fraction=MEDIUM_FRACTION,
-            medium_target=target,
-            medium_snapshot={"index": mi, "step": snaps[mi].step, "value": snaps[mi].value},
-            expert_snapshot={"index": ei, "step": snaps[ei].step, "value": snaps[ei].value},
-        )
-        status(
-            f"medium = snapshot {mi} (step {snaps[mi].step}, return {snaps[mi].value:.4g}; "
-            f"target {target:.4g}), expert = snapshot {ei} (return {snaps[ei].value:.4g})", True
-        )
+    for kind in job.kinds:
+        ks = job.seed + 10 + KINDS.index(kind)
+        if kind in ("medium", "expert"):
+            cenv = job.new_env(ks)
+            snap = medium if kind == "medium" else expert
+            rollouts[kind] = rollout(cenv, policy_of(snap), n, ks, status, kind)
+            cenv.close()
+        elif kind == "medium-expert":
+            n_med = n // 2
+            parts = []
+            cenv = job.new_env(ks)
+            if n_med > 0:
+                parts.append(rollout(cenv, policy_of(medium), n_med, ks, status,
+                                     "medium-expert (medium half)"))  # fmt: skip
+            parts.append(rollout(cenv, policy_of(expert), n - n_med,
+                                 ks + 100, status, "medium-expert (expert half)"))  # fmt: skip
+            cenv.close()
+            rollouts[kind] = _concat(parts)
+        elif kind == "medium-replay":
+            rollouts[kind] = _replay_rollout(n, medium.step, recorder, sac_info)
+    return rollouts
 
-        def policy_of(snap: Snapshot) -> Callable[[np.ndarray], np.ndarray]:
-            algo.impl.load_model(io.BytesIO(snap.weights))
-            return lambda o: algo.sample_action(o[None])[0]
 
-        for kind in kinds:
-            ks = seed + 10 + KINDS.index(kind)
-            if kind in ("medium", "expert"):
-                cenv = new_env(ks)
-                snap = snaps[mi] if kind == "medium" else snaps[ei]
-                rollouts[kind] = rollout(cenv, policy_of(snap), n_transitions, ks, status, kind)
-                cenv.close()
-            elif kind == "medium-expert":
-                n_med = n_transitions // 2
-                parts = []
-                cenv = new_env(ks)
-                if n_med > 0:
-                    parts.append(rollout(cenv, policy_of(snaps[mi]), n_med, ks, status,
-                                         "medium-expert (medium half)"))  # fmt: skip
-                parts.append(rollout(cenv, policy_of(snaps[ei]), n_transitions - n_med,
-                                     ks + 100, status, "medium-expert (expert half)"))  # fmt: skip
-                cenv.close()
-                rollouts[kind] = _concat(parts)
-            elif kind == "medium-replay":
-                m = snaps[mi].step
-                if m < n_transitions:
-                    # D4RL's medium-replay holds everything SAC saw before the medium
-                    # level, so its size varies by env; here it is capped at n.
-                    warnings.warn(
-                        f"medium-replay: the medium snapshot is at SAC step {m} < "
-                        f"n_transitions {n_transitions}; the dataset has the {m} transitions "
-                        "SAC collected before it", DataWarning, stacklevel=2,
-                    )
-                if recorder is None:  # pragma: no cover - recorded whenever medium-replay is asked
-                    raise O2OError("internal: SAC experience was not recorded")
-                rollouts[kind] = recorder.window(max(0, m - n_transitions), m)
-                sac_info["replay_window"] = [max(0, m - n_transitions), m]
-    out: dict[str, LoadedDataset] = {}
-    for kind in kinds:
-        ro = rollouts[kind]
-        prov = dict(base, kind=kind, dataset=f"{env_id}-{kind}")
-        if kind != "random":
-            prov["sac"] = sac_info
-        prov["episode_count"] = ro.n_episodes
-        out[kind] = dataset_from_arrays(
-            ro.observations, ro.actions, ro.rewards, ro.terminals, ro.timeouts,
-            ro.next_observations, provenance=prov, partial=ro.partial, cut_start=ro.cut_start,
-            source=f"{env_id}-{kind}", fmt="generated",
-        )  # fmt: skip
-        n_got = out[kind].n_transitions
-        n_want = min(n_transitions, sac_info["replay_window"][1]) if kind == "medium-replay" else n_transitions
-        if n_got != n_want:  # pragma: no cover - guards the counting invariant
-            raise O2OError(f"internal: {kind} has {n_got} transitions, wanted {n_want}")
-        out[kind].provenance["behavior_value"] = out[kind].behavior_value
-    return out
+def _replay_rollout(n: int, m: int, recorder: _Recorder | None, sac_info: dict[str, Any]) -> Rollout:
+    """``medium-replay``: the last ``n`` SAC steps before the medium snapshot's step ``m``."""
+    if m < n:
+        # D4RL's medium-replay holds everything SAC saw before the medium
+        # level, so its size varies by env; here it is capped at n.
+        warnings.warn(
+            f"medium-replay: the medium snapshot is at SAC step {m} < "
+            f"n_transitions {n}; the dataset has the {m} transitions "
+            "SAC collected before it", DataWarning, stacklevel=4,  # the caller of make_datasets
+        )
+    if recorder is None:  # pragma: no cover - recorded whenever medium-replay is asked
+        raise O2OError("internal: SAC experience was not recorded")
+    sac_info["replay_window"] = [max(0, m - n), m]
+    return recorder.window(max(0, m - n), m)
+
+
+def _finish_kind(job: _Job, kind: str, ro: Rollout, base: dict[str, Any],
+                 sac_info: dict[str, Any]) -> LoadedDataset:  # fmt: skip
+    """The dataset of one kind with its provenance, its transition count checked."""
+    env_id, n_transitions = job.env_id, job.n_transitions
+    prov = dict(base, kind=kind, dataset=f"{env_id}-{kind}")
+    if kind != "random":
+        prov["sac"] = sac_info
+    prov["episode_count"] = ro.n_episodes
+    ds = dataset_from_arrays(
+        ro.observations, ro.actions, ro.rewards, ro.terminals, ro.timeouts,
+        ro.next_observations, provenance=prov, partial=ro.partial, cut_start=ro.cut_start,
+        source=f"{env_id}-{kind}", fmt="generated",
+    )  # fmt: skip
+    n_got = ds.n_transitions
+    n_want = min(n_transitions, sac_info["replay_window"][1]) if kind == "medium-replay" else n_transitions
+    if n_got != n_want:  # pragma: no cover - guards the counting invariant
+        raise O2OError(f"internal: {kind} has {n_got} transitions, wanted {n_want}")
+    ds.provenance["behavior_value"] = ds.behavior_value
+    return ds
 
 
 def _train_sac(

@@ -104,18 +104,10 @@ def estimate_ope(
     """
     quiet_d3rlpy()
     import d3rlpy
-    from d3rlpy.models import VectorEncoderFactory
-    from d3rlpy.ope import FQE, FQEConfig
 
     check_positive_int(n_steps, "FQE steps")
     ds = load_dataset_arg(dataset)
-    ckpt: Path | None = None
-    if isinstance(algo_or_path, str | Path):
-        ckpt = Path(algo_or_path)
-        if not ckpt.is_file():
-            raise O2OError(f"checkpoint {ckpt} does not exist")
-        if ope_path is None:
-            ope_path = ckpt.parent / OPE_FILE
+    ckpt, out = _checkpoint_and_cache_file(algo_or_path, ope_path)
     hidden = [int(h) for h in fqe_hidden]
     settings: dict[str, Any] = {
         "n_steps": n_steps,
@@ -126,35 +118,18 @@ def estimate_ope(
         "dataset": dataset_fingerprint(ds),
         "checkpoint_sha256": file_sha256(ckpt) if ckpt is not None else None,
     }
-    out = Path(ope_path) if ope_path is not None else None
-    if cache and out is not None and out.is_file():
-        try:
-            cached = json.loads(out.read_text())
-        except json.JSONDecodeError:
-            cached = None
-        if isinstance(cached, dict) and cached.get("settings") == settings:
-            return dict(cached)
+    if cache and out is not None:
+        cached = _cached_result(out, settings)
+        if cached is not None:
+            return cached
 
     t0 = time.perf_counter()
     algo = load_d3(ckpt, device, required=False) if ckpt is not None else algo_or_path
     if getattr(algo, "impl", None) is None:
         raise O2OError("estimate_ope needs a built (trained or loaded) algorithm")
     s0 = initial_observations(ds)
-    enc = VectorEncoderFactory(hidden)
-    # FQE's target uses algo.predict_best_action on obs scaled by FQE's own scaler: pass the algo's
-    cfg = FQEConfig(
-        batch_size=int(batch_size),
-        learning_rate=float(learning_rate),
-        gamma=algo.config.gamma,
-        encoder_factory=enc,
-        observation_scaler=algo.config.observation_scaler,
-        action_scaler=algo.config.action_scaler,
-        reward_scaler=algo.config.reward_scaler,
-    )
-    d3rlpy.seed(int(seed))
-    fqe = FQE(algo=algo, config=cfg, device=device)
-    fit_exactly(fqe, ds, n_steps, "FQE", progress)
-    fqe_v = float(np.mean(fqe.predict_value(s0, algo.predict(s0))))
+    fqe_v = _fqe_value(algo, ds, s0, n_steps, seed, hidden, int(batch_size), float(learning_rate),
+                       device, progress)  # fmt: skip
     result = {
         "fqe": fqe_v,
         "critic": critic_estimate(algo, s0),
@@ -169,6 +144,55 @@ def estimate_ope(
     if cache and out is not None:
         atomic_write_text(out, json.dumps(result, indent=2) + "\n")
     return result
+
+
+def _checkpoint_and_cache_file(algo_or_path: Any, ope_path: str | Path | None) -> tuple[Path | None, Path | None]:
+    """``(checkpoint path or None, cache file or None)``; a checkpoint's cache defaults to ``ope.json`` beside it."""
+    ckpt: Path | None = None
+    if isinstance(algo_or_path, str | Path):
+        ckpt = Path(algo_or_path)
+        if not ckpt.is_file():
+            raise O2OError(f"checkpoint {ckpt} does not exist")
+        if ope_path is None:
+            ope_path = ckpt.parent / OPE_FILE
+    return ckpt, (Path(ope_path) if ope_path is not None else None)
+
+
+def _cached_result(out: Path, settings: dict[str, Any]) -> dict[str, Any] | None:
+    """The cached OPE result in ``out`` if it was made with exactly ``settings``, else ``None``."""
+    if not out.is_file():
+        return None
+    try:
+        cached = json.loads(out.read_text())
+    except json.JSONDecodeError:
+        cached = None
+    if isinstance(cached, dict) and cached.get("settings") == settings:
+        return dict(cached)
+    return None
+
+
+def _fqe_value(algo: Any, ds: Any, s0: np.ndarray, n_steps: int, seed: int, hidden: list[int],
+               batch_size: int, learning_rate: float, device: str, progress: bool) -> float:  # fmt: skip
+    """Mean FQE ``Q(s0, pi(s0))`` after exactly ``n_steps`` FQE updates on ``ds``."""
+    import d3rlpy
+    from d3rlpy.models import VectorEncoderFactory
+    from d3rlpy.ope import FQE, FQEConfig
+
+    enc = VectorEncoderFactory(hidden)
+    # FQE's target uses algo.predict_best_action on obs scaled by FQE's own scaler: pass the algo's
+    cfg = FQEConfig(
+        batch_size=batch_size,
+        learning_rate=learning_rate,
+        gamma=algo.config.gamma,
+        encoder_factory=enc,
+        observation_scaler=algo.config.observation_scaler,
+        action_scaler=algo.config.action_scaler,
+        reward_scaler=algo.config.reward_scaler,
+    )
+    d3rlpy.seed(int(seed))
+    fqe = FQE(algo=algo, config=cfg, device=device)
+    fit_exactly(fqe, ds, n_steps, "FQE", progress)
+    return float(np.mean(fqe.predict_value(s0, algo.predict(s0))))
 
 
 def estimate_candidate_ope(

@@ -146,29 +146,11 @@ def pretrain(
         "action_bounds": _bounds_json(action_bounds),
         "dataset": dataset_fingerprint(ds),
     }
-    if ckpt.is_file() and meta_path.is_file():
-        try:
-            meta = json.loads(meta_path.read_text())
-        except json.JSONDecodeError:
-            meta = None
-        if isinstance(meta, dict):
-            for k, v in want.items():
-                if meta.get(k) != v:
-                    raise O2OError(
-                        f"{meta_path}: finished checkpoint has {k}={meta.get(k)!r}, asked {v!r}; "
-                        "remove the folder or use another output folder"
-                    )
-            return PretrainResult(spec.name, str(ckpt), meta, skipped=True)
-
+    finished = _finished_meta(ckpt, meta_path, want)
+    if finished is not None:
+        return PretrainResult(spec.name, str(ckpt), finished, skipped=True)
     if action_bounds is None and "action_scaler" not in spec.overrides:
-        lo = min(float(np.min(e.actions)) for e in ds.episodes)
-        hi = max(float(np.max(e.actions)) for e in ds.episodes)
-        if lo < -1.0 - 1e-6 or hi > 1.0 + 1e-6:
-            # d3rlpy policies act in [-1, 1]; without a scaler they could never match these actions
-            raise O2OError(
-                f"candidate {spec.name!r}: dataset actions span [{lo:g}, {hi:g}], beyond ±1; "
-                "pass action_bounds (the env's) or an action_scaler override"
-            )
+        _check_unit_actions(spec, ds)
     t0 = time.perf_counter()
     algo = build_algo(spec, ds, seed, device=device, action_bounds=action_bounds)
     d3rlpy.seed(int(seed))  # batch sampling draws from numpy's global RNG
@@ -186,3 +168,40 @@ def pretrain(
     })
     atomic_write_text(meta_path, json.dumps(meta, indent=2) + "\n")
     return PretrainResult(spec.name, str(ckpt), meta, skipped=False)
+
+
+def _finished_meta(ckpt: Path, meta_path: Path, want: dict[str, Any]) -> dict[str, Any] | None:
+    """The ``meta.json`` of a finished checkpoint made as ``want`` asks; ``None`` if unfinished.
+
+    Raises
+    ------
+    O2OError
+        If the finished checkpoint was made with other settings.
+    """
+    if not (ckpt.is_file() and meta_path.is_file()):
+        return None
+    try:
+        meta = json.loads(meta_path.read_text())
+    except json.JSONDecodeError:
+        return None
+    if not isinstance(meta, dict):
+        return None
+    for k, v in want.items():
+        if meta.get(k) != v:
+            raise O2OError(
+                f"{meta_path}: finished checkpoint has {k}={meta.get(k)!r}, asked {v!r}; "
+                "remove the folder or use another output folder"
+            )
+    return meta
+
+
+def _check_unit_actions(spec: CandidateSpec, ds: Any) -> None:
+    """Refuse a dataset whose actions leave [-1, 1] when no scaler maps them there."""
+    lo = min(float(np.min(e.actions)) for e in ds.episodes)
+    hi = max(float(np.max(e.actions)) for e in ds.episodes)
+    if lo < -1.0 - 1e-6 or hi > 1.0 + 1e-6:
+        # d3rlpy policies act in [-1, 1]; without a scaler they could never match these actions
+        raise O2OError(
+            f"candidate {spec.name!r}: dataset actions span [{lo:g}, {hi:g}], beyond ±1; "
+            "pass action_bounds (the env's) or an action_scaler override"
+        )
