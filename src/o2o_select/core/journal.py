@@ -31,12 +31,14 @@ from o2o_select.core.strategies.base import Action, FineTune, FineTuned, Outcome
 
 
 def action_to_dict(a: Action) -> dict[str, Any]:
+    """The JSON form of a strategy action (``finetune`` or ``evaluate``) in a journal."""
     if isinstance(a, FineTune):
         return {"type": "finetune", "candidate": a.candidate}
     return {"type": "evaluate", "candidate": a.candidate, "steps": a.steps}
 
 
 def outcome_to_dict(o: Outcome) -> dict[str, Any]:
+    """The JSON form of an outcome (``finetuned`` or ``evaluation``); :func:`outcome_from_dict` inverts it."""
     if isinstance(o, FineTuned):
         return {"type": "finetuned", "candidate": o.candidate, "checkpoint": o.checkpoint,
                 "train_returns": list(o.train_returns)}
@@ -45,6 +47,7 @@ def outcome_to_dict(o: Outcome) -> dict[str, Any]:
 
 
 def outcome_from_dict(d: dict[str, Any]) -> Outcome:
+    """The outcome of a journal entry written by :func:`outcome_to_dict`."""
     if d["type"] == "finetuned":
         return FineTuned(int(d["candidate"]), int(d["checkpoint"]),
                          tuple(float(x) for x in d.get("train_returns", ())))
@@ -217,12 +220,14 @@ class Journal:
         os.fsync(self._fh.fileno())
 
     def record_charge(self, c: Charge) -> None:
+        """Append a ledger charge to the journal (written and fsynced before it counts)."""
         e = {"event": "charge", "kind": c.kind, "steps": c.steps,
              "candidate": c.candidate, "checkpoint": c.checkpoint}
         self._write(e)
         self.charges.append(e)
 
     def record_outcome(self, seq: int, action: Action, outcome: Outcome) -> None:
+        """Append the outcome of step ``seq`` and its action (written and fsynced before it counts)."""
         e = {"event": "outcome", "seq": seq, "action": action_to_dict(action),
              "outcome": outcome_to_dict(outcome)}
         self._write(e)
@@ -242,4 +247,5 @@ class Journal:
         return outcome_from_dict(e["outcome"])
 
     def close(self) -> None:
+        """Close the journal file."""
         self._fh.close()

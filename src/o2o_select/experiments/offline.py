@@ -82,6 +82,7 @@ class OfflineResult:
     info: dict[str, Any] = field(default_factory=dict)
 
     def ope_scores(self, key: str) -> list[float]:
+        """Every candidate's OPE score ``key`` (``"fqe"`` or ``"critic"``), in pool order."""
         return [float(o[key]) for o in self.ope]
 
 

@@ -89,6 +89,7 @@ class Rollout:
 
     @property
     def n_episodes(self) -> int:
+        """Number of episode ends (terminal or timeout rows)."""
         return int(np.count_nonzero(self.terminals | self.timeouts))
 
     def returns(self) -> list[float]:

@@ -85,10 +85,12 @@ class StepCounter(gym.Wrapper):  # type: ignore[type-arg]
         self._len = 0
 
     def reset(self, **kwargs: Any) -> Any:
+        """Reset the env and the running episode's return and length."""
         self._ret, self._len = 0.0, 0
         return self.env.reset(**kwargs)
 
     def step(self, action: Any) -> Any:
+        """Step the env, counting the transition and recording each episode that ends."""
         obs, reward, terminated, truncated, info = self.env.step(action)
         self.steps += 1
         self._ret += float(reward)

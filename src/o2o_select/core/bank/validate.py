@@ -169,6 +169,13 @@ def _probe_problems(path: str, obj: dict[str, Any], cands: list[Any]) -> list[st
 
 
 def raise_first(problems: Sequence[str]) -> None:
+    """Raise the first of ``problems`` (with how many more there are); nothing if none.
+
+    Raises
+    ------
+    BankError
+        If ``problems`` is not empty.
+    """
     if problems:
         more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
         raise BankError(problems[0] + more)

@@ -13,6 +13,13 @@ from o2o_select.rl.datasets.model import LoadedDataset
 
 
 def check_finite(src: str, key: str, arr: np.ndarray) -> None:
+    """Refuse NaN/inf in a float array.
+
+    Raises
+    ------
+    O2OError
+        Naming ``src``, ``key`` and how many values are not finite.
+    """
     if arr.dtype.kind in "fc" and not np.all(np.isfinite(arr)):
         bad = int(np.size(arr) - np.count_nonzero(np.isfinite(arr)))
         raise O2OError(f"{src}: key {key!r} holds {bad} NaN/inf value(s)")
@@ -26,6 +33,13 @@ def as_2d(src: str, key: str, arr: np.ndarray) -> np.ndarray:
 
 
 def as_flags(src: str, key: str, arr: np.ndarray) -> np.ndarray:
+    """Episode-end flags as a 1-D bool array (a ``(rows, 1)`` column is flattened).
+
+    Raises
+    ------
+    O2OError
+        If the array is not one flag per row.
+    """
     a = np.asarray(arr)
     if a.ndim == 2 and a.shape[1] == 1:
         a = a[:, 0]
@@ -35,6 +49,13 @@ def as_flags(src: str, key: str, arr: np.ndarray) -> np.ndarray:
 
 
 def as_rewards(src: str, key: str, arr: np.ndarray) -> np.ndarray:
+    """Rewards as a 1-D float32 array (a ``(rows, 1)`` column is flattened).
+
+    Raises
+    ------
+    O2OError
+        If the array is not one reward per row.
+    """
     a = np.asarray(arr, dtype=np.float32)
     if a.ndim == 2 and a.shape[1] == 1:
         a = a[:, 0]
@@ -69,7 +90,16 @@ def finish_dataset(
     path: Path | None,
     fmt: str,
 ) -> LoadedDataset:
-    """Drop 0-transition episodes (d3rlpy's buffer would drop them silently, shifting indices)."""
+    """The :class:`LoadedDataset` of ``episodes``, 0-transition ones dropped, flags renumbered.
+
+    d3rlpy's buffer would drop empty episodes silently, shifting the indices of
+    ``partial_episodes`` / ``cut_start_episodes`` in the provenance.
+
+    Raises
+    ------
+    O2OError
+        If no episode has a transition.
+    """
     from d3rlpy.dataset import InfiniteBuffer, ReplayBuffer
 
     keep = [i for i, ep in enumerate(episodes) if ep.transition_count > 0]

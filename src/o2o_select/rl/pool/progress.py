@@ -17,6 +17,7 @@ class StatusLine:
         self.t0 = self.last = time.perf_counter()
 
     def update(self, k: int = 1) -> None:
+        """Count ``k`` more done; print the status line if ``interval`` seconds have passed."""
         self.n += k
         now = time.perf_counter()
         if now - self.last >= self.interval:
@@ -25,7 +26,7 @@ class StatusLine:
                   f"{now - self.t0:.0f} s", file=sys.stderr, flush=True)
 
     def close(self) -> None:
-        pass
+        """Nothing to release (the tqdm interface)."""
 
 
 def progress_bar(total: int, desc: str, enabled: bool) -> Any:
