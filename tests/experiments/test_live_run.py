@@ -499,11 +499,14 @@ def test_sigkilled_at_seeded_points_always_resumes_within_budget(dataset, pool, 
     targets = {"finetune": (LiveArena, "_finetune"), "evaluate": (LiveArena, "_evaluate"),
                "write": (fsutil.os, "replace")}
     counts = dict.fromkeys(targets, 0)
+    def counting(name, real):
+        def wrapper(*a, **kw):
+            counts[name] += 1
+            return real(*a, **kw)
+        return wrapper
+
     for name, (obj, attr) in targets.items():
-        def counting(*a, _name=name, _real=getattr(obj, attr), **kw):
-            counts[_name] += 1
-            return _real(*a, **kw)
-        monkeypatch.setattr(obj, attr, counting)
+        monkeypatch.setattr(obj, attr, counting(name, getattr(obj, attr)))
     assert main(run_args(dataset, pool, tmp_path / "ref", budget=1200)) == 0
     monkeypatch.undo()
     rng = np.random.default_rng(9)

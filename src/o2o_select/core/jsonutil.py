@@ -28,12 +28,30 @@ def json_default(o: Any) -> Any:
     TypeError
         For any other object (as :mod:`json` expects of the hook).
     """
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
+    try:
+        return numpy_default(o)
+    except TypeError:
+        pass
     if isinstance(o, Path):
         return str(o)
     if dataclasses.is_dataclass(o) and not isinstance(o, type):
         return dataclasses.asdict(o)
+    raise TypeError(f"{type(o).__name__} is not JSON serialisable")
+
+
+def numpy_default(o: Any) -> Any:
+    """The strict hook of files that are a contract (curve banks): numpy values only.
+
+    A path or a dataclass in a bank's ``extra`` is refused rather than written in
+    a shape no reader expects.
+
+    Raises
+    ------
+    TypeError
+        For anything but a numpy scalar or array.
+    """
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
     raise TypeError(f"{type(o).__name__} is not JSON serialisable")

@@ -38,6 +38,7 @@ from o2o_select.core.errors import BudgetError, ForecastFallbackWarning, O2OErro
 from o2o_select.core.forecast import forecaster_from_name
 from o2o_select.core.fsutil import atomic_copy, atomic_path, atomic_write_text, copy_checked
 from o2o_select.core.journal import Journal
+from o2o_select.core.jsonutil import json_default
 from o2o_select.core.ledger import BudgetLedger
 from o2o_select.core.strategies import (
     STRATEGIES,
@@ -133,19 +134,7 @@ def _log(msg: str) -> None:
 
 
 def _atomic_json(path: Path, obj: Any) -> None:
-    atomic_write_text(path, json.dumps(obj, indent=1, default=_json_default))
-
-
-def _json_default(o: Any) -> Any:
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, Path):
-        return str(o)
-    if dataclasses.is_dataclass(o) and not isinstance(o, type):
-        return asdict(o)
-    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+    atomic_write_text(path, json.dumps(obj, indent=1, default=json_default))
 
 
 LOCK_FILE = ".lock"
@@ -240,13 +229,13 @@ def pool_copy(cfg: RunConfig, run_dir: Path) -> Path | None:
 
 def config_sha256(cfg: RunConfig) -> str:
     """sha256 of the run-defining content of ``config.json`` (canonical JSON)."""
-    text = json.dumps(cfg.to_dict(), sort_keys=True, separators=(",", ":"), default=_json_default)
+    text = json.dumps(cfg.to_dict(), sort_keys=True, separators=(",", ":"), default=json_default)
     return hashlib.sha256(text.encode()).hexdigest()
 
 
 def pool_sha256(specs: list[Any]) -> str:
     """sha256 of the pool's candidate specs as the run reads them (canonical JSON)."""
-    text = json.dumps([s.to_dict() for s in specs], sort_keys=True, separators=(",", ":"), default=_json_default)
+    text = json.dumps([s.to_dict() for s in specs], sort_keys=True, separators=(",", ":"), default=json_default)
     return hashlib.sha256(text.encode()).hexdigest()
 
 

@@ -14,7 +14,7 @@ from o2o_select.core.bank.model import FORMAT, BankCandidate, BankCheckpoint, Cu
 from o2o_select.core.bank.validate import raise_first, validate_bank
 from o2o_select.core.errors import BankError
 from o2o_select.core.fsutil import atomic_write_bytes
-from o2o_select.core.jsonutil import json_default
+from o2o_select.core.jsonutil import numpy_default
 
 # Fields this module understands; everything else is carried in ``extra``.
 _BANK_KEYS = (
@@ -198,7 +198,7 @@ def write_bank(bank: CurveBank, path: str | os.PathLike[str]) -> Path:
     obj = bank_to_dict(bank)
     raise_first(validate_bank(obj, str(out)))
     try:
-        text = json.dumps(obj, separators=(",", ":"), allow_nan=False, default=json_default)
+        text = json.dumps(obj, separators=(",", ":"), allow_nan=False, default=numpy_default)
     except (TypeError, ValueError) as e:
         raise BankError(f"{out}: cannot write: {e}") from None
     data = text.encode("utf-8")
