@@ -32,7 +32,7 @@ from o2o_select.experiments.strategy_cv import (
     variants,
 )
 
-LABEL = {"oe": "OE", "ft": "FT", "ours": "Ours", "ours-explore": "Ours-X", "etc": "ETC (CV)",
+LABEL = {"oe": "OE", "ft": "FT", "ours": "Ours", "ours-explore": "Ours-X", "etc": "ETC (CV)", "cover": "Cover (CV)",
          "halving": "SH (CV)", "rucbe": "R-UCBE (CV)", "aops": "A-OPS (CV)", "ours-repaired": "Ours-R (CV)",
          "auto": "auto (CV)"}
 

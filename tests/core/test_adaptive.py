@@ -12,6 +12,8 @@ from o2o_select.core.strategies import (
     RECOMMENDED_CONFIG,
     RUCBE,
     STRATEGIES,
+    CoverConfig,
+    CoverThenCommit,
     ETCConfig,
     ExploreThenCommit,
     HalvingConfig,
@@ -79,8 +81,33 @@ def test_rucbe_tries_each_arm_then_follows_the_index():
     assert (res.candidate, res.checkpoint, res.estimate) == (0, 6, 6.0) and res.spent == 160
 
 
+def test_cover_evaluates_everyone_once_then_commits_or_splits_like_oe():
+    # OPE order c1, c2, c0 (c0 ranked last, best pretrained): covering finds it.
+    vals = [[5, 6, 7, 8, 9, 4], [1] * 6, [3] * 6]
+    # 3 evaluations (30) + min_commit 2 iterations (20) + final evaluation (10) = 60 <= 80: commit.
+    arena = ScriptedArena(vals, ope=[1, 9, 5], budget=80)
+    res = run_strategy(CoverThenCommit(CoverConfig(min_commit=2, check_every=2, lcb=0.0)), arena)
+    assert arena.calls == [("evaluate", 1), ("evaluate", 2), ("evaluate", 0), ("finetune", 0), ("finetune", 0),
+                           ("evaluate", 0), ("finetune", 0), ("evaluate", 0)]
+    assert res.spent == 80 and (res.candidate, res.checkpoint, res.estimate) == (0, 3, 8.0)
+    # 59 < 60: OE's split, floor(59 / 3) = 19 transitions each, nothing fine-tuned.
+    arena = ScriptedArena(vals, ope=[1, 9, 5], budget=59)
+    res = run_strategy(CoverThenCommit(CoverConfig(min_commit=2, lcb=0.0)), arena)
+    assert arena.calls == [("evaluate", 1), ("evaluate", 2), ("evaluate", 0)]
+    assert [c.steps for c in arena.ledger.charges] == [19, 19, 19]
+    assert res.spent == 57 and (res.candidate, res.checkpoint, res.estimate) == (0, 0, 5.0)
+    # a shortlist covers only the best OPE candidates
+    arena = ScriptedArena(vals, ope=[1, 9, 5], budget=80)
+    res = run_strategy(CoverThenCommit(CoverConfig(shortlist=2, min_commit=1, check_every=0, lcb=0.0)), arena)
+    assert arena.calls[:2] == [("evaluate", 1), ("evaluate", 2)] and res.candidate == 2
+    assert CoverThenCommit.minimum_budget(10, 10, 3) == 3
+    with pytest.raises(O2OError, match="min_commit"):
+        CoverConfig(min_commit=0)
+
+
 @pytest.mark.parametrize(("cls", "cfg"), [(ExploreThenCommit, ETCConfig()), (SuccessiveHalving, HalvingConfig()),
-                                          (RUCBE, RUCBEConfig())])
+                                          (RUCBE, RUCBEConfig()),
+                                          (CoverThenCommit, CoverConfig())])
 def test_budget_below_minimum_is_refused_before_spending(cls, cfg):
     need = cls.minimum_budget(10, 10, 3)
     arena = ScriptedArena(np.zeros((3, 3)), ope=[1, 2, 3], budget=need - 1)

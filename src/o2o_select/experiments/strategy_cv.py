@@ -23,6 +23,7 @@ import numpy as np
 from o2o_select.core.errors import O2OError
 from o2o_select.core.strategies import (
     AOPSConfig,
+    CoverConfig,
     ETCConfig,
     HalvingConfig,
     RepairedConfig,
@@ -47,6 +48,8 @@ def _grid(name: str, cls: Any, axes: dict[str, Sequence[Any]]) -> dict[str, tupl
 GRIDS: dict[str, dict[str, tuple[str, Any]]] = {
     "etc": _grid("etc", ETCConfig, {"shortlist": [0, 4, 8], "explore_fraction": [0.125, 0.25, 0.5],
                                     "check_every": [0, 4], "lcb": [0.0, 1.0]}),
+    "cover": _grid("cover", CoverConfig, {"shortlist": [0, 8], "min_commit": [1, 4],
+                                          "check_every": [0, 4], "lcb": [0.0, 1.0]}),
     "halving": _grid("halving", HalvingConfig, {"shortlist": [4, 8, 16], "monitor": ["train", "eval"],
                                                 "window": [0.25, 0.5, 1.0], "lcb": [0.0, 1.0]}),
     "rucbe": _grid("rucbe", RUCBEConfig, {"shortlist": [4, 8, 16], "monitor": ["train", "eval"],

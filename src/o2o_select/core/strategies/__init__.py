@@ -7,6 +7,8 @@ from typing import Any
 from o2o_select.core.errors import O2OError
 from o2o_select.core.strategies.adaptive import (
     RUCBE,
+    CoverConfig,
+    CoverThenCommit,
     ETCConfig,
     ExploreThenCommit,
     HalvingConfig,
@@ -41,7 +43,7 @@ from o2o_select.core.strategies.recommended import RECOMMENDED, RECOMMENDED_CONF
 #: Registry: name -> class.  ``best`` needs an oracle (curve banks only).
 STRATEGIES: dict[str, type[Strategy]] = {
     c.name: c for c in (OPE, Best, OE, FT, Ours, OursExplore, OursRepaired, ExploreThenCommit,
-                        SuccessiveHalving, RUCBE, AOPS)
+                        CoverThenCommit, SuccessiveHalving, RUCBE, AOPS)
 }
 #: ``recommended`` always names the strategy (and settings) the evidence favours;
 #: scripts that use it keep working when a better one replaces it.
@@ -74,7 +76,7 @@ def minimum_budget(name: str, finetune_steps: int, eval_steps: int, n_candidates
 
 
 __all__ = [
-    "AOPS", "AOPSConfig", "FT", "OE", "OPE", "RECOMMENDED", "RECOMMENDED_CONFIG", "RUCBE", "STRATEGIES", "PAPER_ORDER", "Action",
+    "AOPS", "AOPSConfig", "CoverConfig", "CoverThenCommit", "FT", "OE", "OPE", "RECOMMENDED", "RECOMMENDED_CONFIG", "RUCBE", "STRATEGIES", "PAPER_ORDER", "Action",
     "Best", "ETCConfig", "Evaluate", "ExploreThenCommit", "HalvingConfig", "RUCBEConfig", "SuccessiveHalving",
     "minimum_budget", "OursRepaired", "RepairedConfig",
     "FineTune", "FineTuned", "Ours", "OursConfig", "OursExplore", "Outcome", "Problem",
