@@ -228,7 +228,7 @@ def test_strategies_beyond_the_paper_run_live(dataset, pool, tmp_path):
     """Every new strategy on live d3rlpy candidates: within budget, a deployable pick; A-OPS
     gets probe actions computed from the pretrained policies."""
     out = tmp_path / "r"
-    names = ("recommended", "etc", "halving", "rucbe", "aops", "ours-repaired")
+    names = ("recommended", "etc", "cover", "halving", "rucbe", "aops", "ours-repaired")
     assert main(run_args(dataset, pool, out, strategy=names)) == 0
     rep = json.loads((out / "report.json").read_text())
     assert rep["strategy"] == "recommended"
@@ -515,19 +515,34 @@ def test_sigkilled_at_seeded_points_always_resumes_within_budget(dataset, pool, 
         n = sorted(targets)[int(rng.integers(len(targets)))]
         points.add((n, int(rng.integers(1, counts[n] + 1))))
     env = dict(os.environ, OMP_NUM_THREADS="1")
+    ref = json.loads((tmp_path / "ref" / "report.json").read_text())
+    keep = ("candidate", "checkpoint", "estimate", "spent")
+
+    def steps(rep):
+        return [{k: h[k] for k in keep} for h in rep["history"]]
+
+    outcomes = []
     for n, k in sorted(points):
         out = tmp_path / f"{n}-{k}"
         r = subprocess.run([sys.executable, "-c", _KILLER, n, str(k), *run_args(dataset, pool, out, budget=1200)],
                            capture_output=True, text=True, timeout=600, env=env)
         assert r.returncode == -signal.SIGKILL, (n, k, r.returncode, r.stderr[-1500:])
         if not (out / "config.json").is_file():
-            continue  # killed before the run folder existed: nothing to resume, nothing spent
+            outcomes.append((n, k, "killed before the run folder existed"))
+            continue  # nothing to resume, nothing spent
         assert main(["run", "--resume", str(out)]) == 0, (n, k)
         rep = json.loads((out / "report.json").read_text())
         journal = [json.loads(x) for x in (out / "online/ours/journal.jsonl").read_text().splitlines()]
         charged = sum(e["steps"] for e in journal if e.get("event") == "charge")
         assert rep["spent"] == charged <= 1200, (n, k)
         assert rep["selected"]["candidate"] in {p["name"] for p in POOL}
+        # A kill inside an action after its charge leaves the charge spent (the interactions
+        # happened), so the history can differ from the uninterrupted run's; say which did.
+        same = steps(rep) == steps(ref) and rep["selected"] == ref["selected"]
+        outcomes.append((n, k, f"resumed, spent {rep['spent']}, "
+                               f"{'same history and pick as uninterrupted' if same else 'history differs'}"))
+    print("\n".join(f"SIGKILL at {n} #{k}: {o}" for n, k, o in outcomes))
+    assert len(outcomes) == len(points)
 
 
 def test_safe_policy_format_loads_weights_only_and_is_preferred(finished, tmp_path, capsys):
