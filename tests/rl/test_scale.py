@@ -149,3 +149,11 @@ def test_a_task_imports_d3rlpy_quietly() -> None:
             "assert _call(dict, {'a': 1}) == (True, {'a': 1})\nassert 'd3rlpy' in sys.modules\nimport d3rlpy\n")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0 and banner not in r.stderr, r.stderr[-500:]
+
+
+@pytest.mark.slow
+def test_longest_first_keeps_results_in_input_order(ray_scale: ScaleConfig) -> None:
+    kw = [{"k": k} for k in range(5)]
+    assert map_tasks(dict, kw, ray_scale, progress=False, costs=[1.0, 5.0, 2.0, 5.0, 0.5]) == kw
+    with pytest.raises(ValueError, match="costs has 2 entries for 5 tasks"):
+        map_tasks(dict, kw, ray_scale, progress=False, costs=[1.0, 2.0])

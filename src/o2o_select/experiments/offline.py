@@ -164,7 +164,8 @@ def _ope_task(name: str, out_dir: str, buffer_path: str, n_steps: int, seed: int
 
 
 def _cached_or_mapped(fn: Any, kwargs: list[dict[str, Any]], marks: list[Path],
-                      scale: ScaleConfig | None, label: str, progress: bool) -> list[Any]:
+                      scale: ScaleConfig | None, label: str, progress: bool,
+                      costs: list[float] | None = None) -> list[Any]:
     """Tasks whose output file exists run in-process (a cheap cache check that
     still refuses mismatched settings); only the rest are dispatched, so a
     resumed run does not start Ray for nothing."""
@@ -174,7 +175,8 @@ def _cached_or_mapped(fn: Any, kwargs: list[dict[str, Any]], marks: list[Path],
         if m.is_file():
             out[k] = fn(**kwargs[k])
     if todo:
-        for k, r in zip(todo, map_tasks(fn, [kwargs[k] for k in todo], scale, label, progress),
+        todo_costs = None if costs is None else [costs[k] for k in todo]
+        for k, r in zip(todo, map_tasks(fn, [kwargs[k] for k in todo], scale, label, progress, todo_costs),
                         strict=True):
             out[k] = r
     elif progress:
@@ -222,8 +224,11 @@ def run_offline(cfg: OfflineConfig, run_dir: str | Path, scale: ScaleConfig | No
                 out_dir=str(cdir), seed=cfg.seed + k, action_bounds=bounds, device=device,
                 progress=progress)
            for k, s in enumerate(specs)]
+    from o2o_select.experiments.costs import fit_seconds
+
     _cached_or_mapped(_pretrain_task, pre, [cdir / s.name / "pretrained.d3" for s in specs],
-                      scale, "pretrain", progress)
+                      scale, "pretrain", progress,
+                      costs=[fit_seconds(s, cfg.pretrain_steps, "offline") for s in specs])
     ope_kw = [dict(name=s.name, out_dir=str(cdir), buffer_path=str(buf), n_steps=cfg.ope_steps,
                    seed=cfg.seed + k, fqe_hidden=list(cfg.fqe_hidden), device=device)
               for k, s in enumerate(specs)]

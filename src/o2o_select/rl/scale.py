@@ -58,12 +58,16 @@ def map_tasks(
     scale: ScaleConfig | None = None,
     label: str = "tasks",
     progress: bool = True,
+    costs: Sequence[float] | None = None,
 ) -> list[Any]:
     """Run ``fn(**kw)`` for each ``kw``; results in input order.
 
     Uses Ray when :meth:`ScaleConfig.uses_ray` (one CPU per task, so a local
     Ray runs ``workers`` at a time); otherwise in-process.  A task's
-    :class:`O2OError` is re-raised here with its message intact.
+    :class:`O2OError` is re-raised here with its message intact.  ``costs``
+    (estimated seconds per task) sends the longest first: Ray starts tasks in
+    submission order, and longest-processing-time-first keeps a slow task from
+    running alone at the end.  Results do not depend on the order.
     """
     scale = scale or ScaleConfig(workers=1)
     n = len(kwargs_list)
@@ -81,8 +85,11 @@ def map_tasks(
     import ray
 
     remote = ray.remote(num_cpus=1, num_gpus=scale.gpus_per_task, max_retries=0)(_call)
-    refs = [remote.remote(fn, kw) for kw in kwargs_list]
-    index = {ref: k for k, ref in enumerate(refs)}
+    if costs is not None and len(costs) != n:
+        raise ValueError(f"costs has {len(costs)} entries for {n} tasks")
+    order = range(n) if costs is None else sorted(range(n), key=lambda k: -costs[k])
+    index = {remote.remote(fn, kwargs_list[k]): k for k in order}
+    refs = list(index)
     results: list[Any] = [None] * n
     pending = list(refs)
     done = 0
