@@ -133,7 +133,9 @@ def test_bad_halving_and_rucbe_settings():
 
 def test_recommended_alias():
     s = make_strategy("recommended")
-    assert type(s) is STRATEGIES[RECOMMENDED] and s.config == RECOMMENDED_CONFIG
+    assert type(s) is STRATEGIES[RECOMMENDED]
+    if RECOMMENDED_CONFIG is not None:
+        assert s.config == RECOMMENDED_CONFIG
     assert minimum_budget("recommended", 10, 10, 4) == STRATEGIES[RECOMMENDED].minimum_budget(10, 10, 4)
     with pytest.raises(O2OError, match="unknown strategy 'nope'"):
         minimum_budget("nope", 10, 10, 4)

@@ -27,15 +27,18 @@ def demo_config() -> Any:
     16 candidates (AWAC, IQL, CalQL, ReBRAC x {default, half} batch x {default,
     half} learning rates) with [64, 64] networks; 5 pseudo-observations,
     AR(2)-ARCH(1), R = 100, 95th percentile; budget 16 iterations' worth of
-    1K-transition fine-tuning, compared with OE and FT.
+    1K-transition fine-tuning, compared with OE and FT (the recommended strategy runs
+    once, under its alias, when it is one of those).
     """
+    from o2o_select.core.strategies import RECOMMENDED
     from o2o_select.experiments.live_run import OnlineConfig, RunConfig
     from o2o_select.experiments.offline import OfflineConfig
 
     off = OfflineConfig(env="Pendulum-v1", dataset="medium", dataset_size=10_000, sac_steps=6_000,
                         sac_hidden=(64, 64), hidden_units=(64, 64), batch_size=64,
                         pretrain_steps=1_500, ope_steps=1_000, fqe_hidden=(64, 64))
-    on = OnlineConfig(budget=16_000, strategies=("recommended", "ours", "oe", "ft"), finetune_steps=1_000,
+    others = tuple(s for s in ("ours", "oe", "ft") if s != RECOMMENDED)
+    on = OnlineConfig(budget=16_000, strategies=("recommended", *others), finetune_steps=1_000,
                       eval_steps=1_000)
     return RunConfig(off, on)
 
@@ -211,6 +214,10 @@ def demo_cmd(
     print(f"machine: {machine['cpus']} CPUs, {machine['workers']} parallel tasks, torch threads "
           f"{machine['torch_threads']} per process; " + ", ".join(f"{k} {v}" for k, v in machine["versions"].items()),
           flush=True)
+    from o2o_select.core.strategies import RECOMMENDED
+
+    print(f"recommended = {RECOMMENDED}: the strategy the committed cross-validation on real banks "
+          "favours (src/o2o_select/core/strategies/recommended.py)", flush=True)
     run_dir = out or Path("runs") / f"demo-{time.strftime('%Y%m%d-%H%M%S')}"
     with _resume_hint(run_dir):
         report = run(cfg, run_dir, scale)

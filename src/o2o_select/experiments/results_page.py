@@ -99,6 +99,23 @@ def stats_table(stats: dict[str, dict[str, Any]]) -> str:
 
 
 # -- replay ---------------------------------------------------------------------------------------
+def replay_code_sha256() -> str:
+    """sha256 of the code a replay's outcome depends on: the decision core (strategies,
+    forecasts, arenas, banks; ``recommended`` among them) and the replay driver.  Part of
+    the replay cache's key, so changed code or a new ``recommended`` is never served stale."""
+    import hashlib
+
+    import o2o_select.core as core
+    import o2o_select.experiments.replay as rep
+
+    h = hashlib.sha256()
+    root = Path(core.__file__).parent.parent
+    for f in sorted(Path(core.__file__).parent.rglob("*.py")) + [Path(rep.__file__)]:
+        h.update(str(f.relative_to(root)).encode() + b"\0")
+        h.update(f.read_bytes())
+    return h.hexdigest()
+
+
 def replay_records(cfg: ExperimentConfig, root: Path, banks: list[Path],
                    progress: bool = True) -> list[dict[str, Any]]:
     """Replay records of every strategy at every budget (cached by banks and ``[replay]``)."""
@@ -107,7 +124,8 @@ def replay_records(cfg: ExperimentConfig, root: Path, banks: list[Path],
     from o2o_select.rl.ope import file_sha256
 
     r = cfg.replay
-    key = slice_key("replay/1", sorted(file_sha256(b) for b in banks), r.budgets, r.seeds, r.strategies)
+    key = slice_key("replay/2", sorted(file_sha256(b) for b in banks), r.budgets, r.seeds, r.strategies,
+                    replay_code_sha256())
     cache = root / "replay" / f"{key[:16]}.json"
     if cache.is_file():
         try:
