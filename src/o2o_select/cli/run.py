@@ -15,7 +15,7 @@ import typer
 from o2o_select.cli import app
 from o2o_select.cli.options import MaxRootOpt, ModelOpt, PseudoOpt, QuantileOpt, SimulationsOpt
 from o2o_select.core.errors import O2OError
-from o2o_select.core.fsutil import atomic_write_text, check_sha256, copy_checked
+from o2o_select.core.fsutil import atomic_write_text, copy_checked
 
 #: Episodes of the demo's independent check of the exported policy.
 DEMO_VERIFY_EPISODES = 20
@@ -265,30 +265,10 @@ def demo_machine(scale: Any) -> dict[str, Any]:
 
 
 def evaluate_policy(path: Path, env_id: str, episodes: int, seed: int) -> dict[str, Any]:
-    """Load a ``.d3`` policy with ``d3rlpy.load_learnable`` and roll it out greedily."""
-    import numpy as np
+    """:func:`o2o_select.rl.evaluate.evaluate_policy_file`, with its trust warning on stderr."""
+    from o2o_select.rl.evaluate import evaluate_policy_file
 
-    from o2o_select.rl.envs import make_env
-    from o2o_select.rl.evaluate import evaluate_episodes
-    from o2o_select.rl.pool import load_d3, load_safe, safe_paths
-
-    pt, js = safe_paths(path)
-    if path.suffix in (".pt", ".json") or (pt.is_file() and js.is_file()):
-        algo = load_safe(path, "cpu:0")  # the safe format: tensors and JSON, no code
-    else:
-        if not path.is_file():
-            raise O2OError(f"{path}: no such policy file")
-        if check_sha256(path, required=False) is None:
-            print(f"warning: {path} has no recorded sha256; a .d3 is a pickle that can run code, "
-                  "load only files you trust", file=sys.stderr)
-        algo = load_d3(path, "cpu:0", required=False)
-    env = make_env(env_id, seed)
-    try:
-        res = evaluate_episodes(algo, env, episodes, seed)
-    finally:
-        env.close()
-    r = np.asarray(res.returns, dtype=float)
-    return {"episodes": int(r.size), "mean": float(r.mean()), "sd": float(r.std()), "returns": r.tolist()}
+    return evaluate_policy_file(path, env_id, episodes, seed, warn=lambda m: print(m, file=sys.stderr))
 
 
 @app.command("evaluate")

@@ -11,6 +11,7 @@ from __future__ import annotations
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
@@ -192,3 +193,44 @@ def evaluate_episodes(
     res.estimate = float(np.mean(res.returns)) if res.returns else ret
     return res
 
+
+
+def evaluate_policy_file(path: Path, env_id: str, episodes: int, seed: int,
+                         warn: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """Load a saved policy and roll it out greedily for ``episodes`` full episodes.
+
+    The safe format (``x.pt`` + ``x.json``: tensors and JSON, no code) is
+    preferred where it exists; a ``.d3`` is a pickle, so one without a recorded
+    sha256 is loaded with a warning (``warn``).
+
+    Returns
+    -------
+    dict
+        ``episodes``, ``mean``, ``sd`` (population) and the ``returns``.
+
+    Raises
+    ------
+    O2OError
+        If the file is missing, or its recorded sha256 does not match.
+    """
+    from o2o_select.core.fsutil import check_sha256
+    from o2o_select.rl.envs import make_env
+    from o2o_select.rl.pool import load_d3, load_safe, safe_paths
+
+    pt, js = safe_paths(path)
+    if path.suffix in (".pt", ".json") or (pt.is_file() and js.is_file()):
+        algo = load_safe(path, "cpu:0")
+    else:
+        if not path.is_file():
+            raise O2OError(f"{path}: no such policy file")
+        if check_sha256(path, required=False) is None and warn is not None:
+            warn(f"warning: {path} has no recorded sha256; a .d3 is a pickle that can run code, "
+                 "load only files you trust")
+        algo = load_d3(path, "cpu:0", required=False)
+    env = make_env(env_id, seed)
+    try:
+        res = evaluate_episodes(algo, env, episodes, seed)
+    finally:
+        env.close()
+    r = np.asarray(res.returns, dtype=float)
+    return {"episodes": int(r.size), "mean": float(r.mean()), "sd": float(r.std()), "returns": r.tolist()}
