@@ -79,7 +79,7 @@ def _quiet() -> None:
 
 
 def _finish(report: dict[str, Any], run_dir: Path) -> None:
-    from o2o_select.experiments.live_run import print_table
+    from o2o_select.experiments.run_report import print_table
 
     print(print_table(report))
     print(f"\nrun folder: {run_dir}  (report.json, summary.md, policy.d3, figures/)")
