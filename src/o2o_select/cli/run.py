@@ -211,9 +211,9 @@ def demo_cmd(
     cfg = demo_config()
     scale = _scale(workers, None, 0.0)
     machine = demo_machine(scale)
-    print(f"machine: {machine['cpus']} CPUs, {machine['workers']} parallel tasks, torch threads "
-          f"{machine['torch_threads']} per process; " + ", ".join(f"{k} {v}" for k, v in machine["versions"].items()),
-          flush=True)
+    print(f"machine: {machine['cpus']} CPUs, {machine['workers']} parallel tasks, "
+          f"{machine['torch_threads']} torch thread(s) per task; "
+          + ", ".join(f"{k} {v}" for k, v in machine["versions"].items()), flush=True)
     from o2o_select.core.strategies import RECOMMENDED
 
     print(f"recommended = {RECOMMENDED}: the strategy the committed cross-validation on real banks "
