@@ -60,7 +60,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=5)
     ap.add_argument("--strategies", nargs="+",
-                    default=["recommended", "ours", "ours-repaired", "etc", "halving", "rucbe", "aops", "oe", "ft"])
+                    default=["recommended", "ours", "ours-repaired", "etc", "cover", "halving", "rucbe", "aops", "oe", "ft"])
     a = ap.parse_args()
     print(f"# python benchmarks/bench_strategies.py --runs {a.runs}  ({platform.processor() or platform.machine()}, "
           f"recommended = {RECOMMENDED})")

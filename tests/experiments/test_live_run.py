@@ -590,10 +590,15 @@ def test_safe_policy_format_loads_weights_only_and_is_preferred(finished, tmp_pa
 def test_strategies_run_at_once_on_ray_as_they_do_one_after_another(finished, dataset, pool, tmp_path):
     """With workers, each strategy's online stage is a Ray task of its own; the outcome
     (every step, every pick) is that of the in-process run."""
+    import ray
+
     out = tmp_path / "par"
     args = run_args(dataset, pool, out, strategy=("ours", "oe", "ft"))
     args[args.index("--workers") + 1] = "2"
-    assert main(args) == 0
+    try:
+        assert main(args) == 0
+    finally:  # Ray's forwarded worker logs must not reach a later test's captured stderr
+        ray.shutdown()
     par = json.loads((out / "report.json").read_text())
     seq = json.loads((finished / "report.json").read_text())
     for s in ("ours", "oe", "ft"):
@@ -603,3 +608,9 @@ def test_strategies_run_at_once_on_ray_as_they_do_one_after_another(finished, da
         assert par["strategies"][s]["selected"] == seq["strategies"][s]["selected"], s
     assert seq["strategies"]["ours"]["process"]["pid"] == os.getpid()
     assert os.getpid() not in {par["strategies"][s]["process"]["pid"] for s in ("ours", "oe", "ft")}
+    # resuming the finished run re-reads the journals here: no Ray started for nothing
+    assert main(["run", "--resume", str(out), "--workers", "2"]) == 0
+    assert not ray.is_initialized()
+    again = json.loads((out / "report.json").read_text())
+    assert {s: again["strategies"][s]["selected"] for s in ("ours", "oe", "ft")} == \
+           {s: par["strategies"][s]["selected"] for s in ("ours", "oe", "ft")}

@@ -419,10 +419,17 @@ def run_strategies(cfg: RunConfig, off: OfflineResult, run_dir: Path, scale: Sca
     the dataset stays behind (online work reads the replay-buffer file).
     """
     lite = dataclasses.replace(off, dataset=None)
-    kwargs = [{"cfg": cfg, "off": lite, "run_dir": run_dir, "strategy": s, "device": device}
-              for s in cfg.online.strategies]
-    outs = map_tasks(run_online, kwargs, scale, label="online", progress=progress)
-    return dict(zip(cfg.online.strategies, outs, strict=True))
+    kwargs: dict[str, dict[str, Any]] = {
+        s: {"cfg": cfg, "off": lite, "run_dir": run_dir, "strategy": s, "device": device}
+        for s in cfg.online.strategies}
+    # A strategy that finished before (its result.json exists) only re-reads its journal:
+    # in-process, so resuming a finished run does not start Ray for nothing.
+    done = [s for s in cfg.online.strategies if (run_dir / "online" / s / "result.json").is_file()]
+    todo = [s for s in cfg.online.strategies if s not in done]
+    out = {s: run_online(**kwargs[s]) for s in done}
+    out.update(zip(todo, map_tasks(run_online, [kwargs[s] for s in todo], scale, label="online",
+                                   progress=progress), strict=True))
+    return {s: out[s] for s in cfg.online.strategies}
 
 
 def run(cfg: RunConfig | None, run_dir: str | Path, scale: ScaleConfig | None = None,
