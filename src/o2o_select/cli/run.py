@@ -91,7 +91,7 @@ def run_cmd(
     env: Annotated[str | None, typer.Option("--env", help="Gymnasium env id (e.g. HopperBulletEnv-v0).")] = None,
     dataset: Annotated[str | None, typer.Option("--dataset", help="Dataset file, or a kind to make: random, medium, medium-replay, medium-expert, expert.")] = None,
     budget: Annotated[int | None, typer.Option("--budget", help="Online interaction budget N (transitions).")] = None,
-    strategy: Annotated[list[str] | None, typer.Option("--strategy", help="recommended (default), ours, ours-explore, etc, halving, rucbe, oe, ft or ope; repeat or comma-separate for several (the first is the main one).")] = None,
+    strategy: Annotated[list[str] | None, typer.Option("--strategy", help="recommended (default), ours, ours-explore, ours-repaired, etc, cover, halving, rucbe, aops, oe, ft or ope; repeat or comma-separate for several (the first is the main one).")] = None,
     pool: Annotated[str | None, typer.Option("--pool", help="Pool file (JSON/TOML); default: the paper's 16-candidate grid.")] = None,
     out: Annotated[Path | None, typer.Option("--out", help="Run folder (default runs/<env>-<dataset>-<time>).")] = None,
     resume: Annotated[Path | None, typer.Option("--resume", help="Continue the run in this folder.")] = None,
