@@ -293,7 +293,7 @@ def export_cmd(
     candidate: Annotated[str, typer.Option("--candidate", help="Candidate name (see report.json's ope table).")],
     checkpoint: Annotated[int, typer.Option("--checkpoint", help="Fine-tuning iterations j (0 = pretrained).")],
     out: Annotated[Path, typer.Option("--out", "-o", help="Destination: a .d3 file, or a .pt file for the safe format (weights .pt + config .json).")],
-    strategy: Annotated[str, typer.Option("--strategy", help="Whose fine-tuning (online/<strategy>).")] = "ours",
+    strategy: Annotated[str | None, typer.Option("--strategy", help="Whose fine-tuning (online/<strategy>); default: the run's main strategy.")] = None,
 ) -> None:
     """Export any policy pi^i_j a run produced (every fine-tuned state is checkpointed)."""
 
@@ -305,6 +305,8 @@ def export_cmd(
 
     stored = load_run_config(run_dir)
     names = run_candidate_names(stored, run_dir)
+    if strategy is None:
+        strategy = stored.online.strategies[0]
     if strategy not in stored.online.strategies:
         raise O2OError(f"--strategy {strategy!r}: the run's strategies are {', '.join(stored.online.strategies)}")
     if candidate not in names:
