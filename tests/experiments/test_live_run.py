@@ -405,18 +405,18 @@ def test_evaluate_refuses_tampered_and_truncated_d3(finished, tmp_path, capsys):
 FAULT_POINTS = int(os.environ.get("O2O_FAULT_POINTS", "8"))
 
 
-@pytest.mark.slow
-def test_seeded_kill_points_always_resume_within_budget(dataset, pool, tmp_path, monkeypatch, capsys):
-    """Fault injection: the run is stopped (as by Ctrl-C) at seeded random points -- inside
-    fine-tuning and evaluations after their charge (the last evaluation always among them) and
-    inside atomic writes before the rename (checkpoints, meta, results) -- then resumed to the
-    end: every time it finishes with a report, spent <= budget, and the ledger equals the journal.
-    ``O2O_FAULT_POINTS=20`` runs more."""
+def _fault_targets():
+    """Where faults are injected: fine-tuning, evaluation, and every atomic write's rename."""
     from o2o_select.core import fsutil
     from o2o_select.rl.live import LiveArena
 
-    targets = {"finetune": (LiveArena, "_finetune"), "evaluate": (LiveArena, "_evaluate"),
-               "write": (fsutil.os, "replace")}
+    return {"finetune": (LiveArena, "_finetune"), "evaluate": (LiveArena, "_evaluate"),
+            "write": (fsutil.os, "replace")}
+
+
+def _reference_counts(dataset, pool, out, monkeypatch):
+    """An uninterrupted run in ``out``; how often it passed each fault target."""
+    targets = _fault_targets()
     counts = dict.fromkeys(targets, 0)
 
     def counting(name, real):
@@ -427,16 +427,32 @@ def test_seeded_kill_points_always_resume_within_budget(dataset, pool, tmp_path,
 
     for name, (obj, attr) in targets.items():
         monkeypatch.setattr(obj, attr, counting(name, getattr(obj, attr)))
-    ref = tmp_path / "ref"
-    assert main(run_args(dataset, pool, ref, budget=1200)) == 0
+    assert main(run_args(dataset, pool, out, budget=1200)) == 0
     monkeypatch.undo()
-    total = dict(counts)
-    rng = np.random.default_rng(8)
-    names = sorted(targets)
-    points = {("evaluate", total["evaluate"])}  # the last evaluation
-    while len(points) < min(FAULT_POINTS, sum(total.values())):
-        n = names[int(rng.integers(len(names)))]
-        points.add((n, int(rng.integers(1, total[n] + 1))))
+    return counts
+
+
+def _seeded_points(counts, n, seed):
+    """``n`` distinct (target, k-th call) points, seeded; the last evaluation always among them."""
+    rng = np.random.default_rng(seed)
+    names = sorted(counts)
+    points = {("evaluate", counts["evaluate"])}
+    while len(points) < min(n, sum(counts.values())):
+        name = names[int(rng.integers(len(names)))]
+        points.add((name, int(rng.integers(1, counts[name] + 1))))
+    return points
+
+
+@pytest.mark.slow
+def test_seeded_kill_points_always_resume_within_budget(dataset, pool, tmp_path, monkeypatch, capsys):
+    """Fault injection: the run is stopped (as by Ctrl-C) at seeded random points -- inside
+    fine-tuning and evaluations after their charge (the last evaluation always among them) and
+    inside atomic writes before the rename (checkpoints, meta, results) -- then resumed to the
+    end: every time it finishes with a report, spent <= budget, and the ledger equals the journal.
+    ``O2O_FAULT_POINTS=20`` runs more."""
+    targets = _fault_targets()
+    total = _reference_counts(dataset, pool, tmp_path / "ref", monkeypatch)
+    points = _seeded_points(total, FAULT_POINTS, seed=8)
     outcomes = []
     for n, k in sorted(points):
         out = tmp_path / f"{n}-{k}"
@@ -493,27 +509,8 @@ def test_sigkilled_at_seeded_points_always_resumes_within_budget(dataset, pool, 
     """As the fault-injection test above, but the process is SIGKILLed at each point (no
     exception unwinds, nothing is flushed or closed): every resume still ends in a report
     with spent <= budget and the ledger equal to the journal.  ``O2O_KILL_POINTS=12`` runs more."""
-    from o2o_select.core import fsutil
-    from o2o_select.rl.live import LiveArena
-
-    targets = {"finetune": (LiveArena, "_finetune"), "evaluate": (LiveArena, "_evaluate"),
-               "write": (fsutil.os, "replace")}
-    counts = dict.fromkeys(targets, 0)
-    def counting(name, real):
-        def wrapper(*a, **kw):
-            counts[name] += 1
-            return real(*a, **kw)
-        return wrapper
-
-    for name, (obj, attr) in targets.items():
-        monkeypatch.setattr(obj, attr, counting(name, getattr(obj, attr)))
-    assert main(run_args(dataset, pool, tmp_path / "ref", budget=1200)) == 0
-    monkeypatch.undo()
-    rng = np.random.default_rng(9)
-    points = {("evaluate", counts["evaluate"])}
-    while len(points) < min(KILL_POINTS, sum(counts.values())):
-        n = sorted(targets)[int(rng.integers(len(targets)))]
-        points.add((n, int(rng.integers(1, counts[n] + 1))))
+    counts = _reference_counts(dataset, pool, tmp_path / "ref", monkeypatch)
+    points = _seeded_points(counts, KILL_POINTS, seed=9)
     env = dict(os.environ, OMP_NUM_THREADS="1")
     ref = json.loads((tmp_path / "ref" / "report.json").read_text())
     keep = ("candidate", "checkpoint", "estimate", "spent")

@@ -55,10 +55,11 @@ from o2o_select.core.strategies import (
 from o2o_select.experiments.offline import (
     OfflineConfig,
     OfflineResult,
+    cached_or_mapped,
     candidate_specs,
     run_offline,
 )
-from o2o_select.rl.scale import ScaleConfig, map_tasks
+from o2o_select.rl.scale import ScaleConfig
 
 CONFIG_FILE = "config.json"
 #: Dataset states on which live runs compare candidates' actions (strategies that need it).
@@ -424,12 +425,10 @@ def run_strategies(cfg: RunConfig, off: OfflineResult, run_dir: Path, scale: Sca
         for s in cfg.online.strategies}
     # A strategy that finished before (its result.json exists) only re-reads its journal:
     # in-process, so resuming a finished run does not start Ray for nothing.
-    done = [s for s in cfg.online.strategies if (run_dir / "online" / s / "result.json").is_file()]
-    todo = [s for s in cfg.online.strategies if s not in done]
-    out = {s: run_online(**kwargs[s]) for s in done}
-    out.update(zip(todo, map_tasks(run_online, [kwargs[s] for s in todo], scale, label="online",
-                                   progress=progress), strict=True))
-    return {s: out[s] for s in cfg.online.strategies}
+    names = cfg.online.strategies
+    outs = cached_or_mapped(run_online, [kwargs[s] for s in names],
+                            [run_dir / "online" / s / "result.json" for s in names], scale, "online", progress)
+    return dict(zip(names, outs, strict=True))
 
 
 def run(cfg: RunConfig | None, run_dir: str | Path, scale: ScaleConfig | None = None,

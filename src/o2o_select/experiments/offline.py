@@ -163,7 +163,7 @@ def _ope_task(name: str, out_dir: str, buffer_path: str, n_steps: int, seed: int
                                   fqe_hidden=tuple(fqe_hidden), device=device)
 
 
-def _cached_or_mapped(fn: Any, kwargs: list[dict[str, Any]], marks: list[Path],
+def cached_or_mapped(fn: Any, kwargs: list[dict[str, Any]], marks: list[Path],
                       scale: ScaleConfig | None, label: str, progress: bool,
                       costs: list[float] | None = None) -> list[Any]:
     """Tasks whose output file exists run in-process (a cheap cache check that
@@ -226,13 +226,13 @@ def run_offline(cfg: OfflineConfig, run_dir: str | Path, scale: ScaleConfig | No
            for k, s in enumerate(specs)]
     from o2o_select.experiments.costs import fit_seconds
 
-    _cached_or_mapped(_pretrain_task, pre, [cdir / s.name / "pretrained.d3" for s in specs],
+    cached_or_mapped(_pretrain_task, pre, [cdir / s.name / "pretrained.d3" for s in specs],
                       scale, "pretrain", progress,
                       costs=[fit_seconds(s, cfg.pretrain_steps, "offline") for s in specs])
     ope_kw = [dict(name=s.name, out_dir=str(cdir), buffer_path=str(buf), n_steps=cfg.ope_steps,
                    seed=cfg.seed + k, fqe_hidden=list(cfg.fqe_hidden), device=device)
               for k, s in enumerate(specs)]
-    ope = _cached_or_mapped(_ope_task, ope_kw, [cdir / s.name / "ope.json" for s in specs],
+    ope = cached_or_mapped(_ope_task, ope_kw, [cdir / s.name / "ope.json" for s in specs],
                             scale, "ope", progress)
     random_value = ds.provenance.get("random_value")
     info = {"dataset": ds.info(), "config": asdict(cfg)}

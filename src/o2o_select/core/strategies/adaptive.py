@@ -27,8 +27,10 @@ from typing import Any, ClassVar
 import numpy as np
 
 from o2o_select.core.arena import Evaluation
+from o2o_select.core.checks import is_int
 from o2o_select.core.errors import BudgetError, O2OError
 from o2o_select.core.strategies.base import Action, Evaluate, FineTune, FineTuned, Outcome, Strategy
+from o2o_select.core.strategies.baselines import OE
 
 MONITORS = ("eval", "train")
 
@@ -351,7 +353,7 @@ class CoverConfig:
 
     def __post_init__(self) -> None:
         _check_count("shortlist", self.shortlist)
-        if isinstance(self.min_commit, bool) or not isinstance(self.min_commit, int) or self.min_commit < 1:
+        if not is_int(self.min_commit, 1):
             raise O2OError(f"min_commit must be an integer >= 1, got {self.min_commit!r}")
         _check_count("check_every", self.check_every)
         _check_nonneg("lcb", self.lcb)
@@ -385,7 +387,7 @@ class CoverThenCommit(ExploreThenCommit):
 
     @classmethod
     def _minimum_reason(cls, finetune_steps: int, eval_steps: int, n_candidates: int) -> str:
-        return f": it cannot be split over {n_candidates} candidates"
+        return OE._minimum_reason(finetune_steps, eval_steps, n_candidates)  # the same split
 
     def _start(self) -> None:
         self._check_budget()
