@@ -52,8 +52,11 @@ def main() -> None:
     args = ap.parse_args()
 
     t = bench_decision(args.decisions)
-    print(f"ours decision (30-point series, R=100, horizon 8): median {1e3 * statistics.median(t):.2f} ms, "
-          f"p90 {1e3 * np.percentile(t, 90):.2f} ms over {len(t)} decisions")
+    print(
+        "ours decision (30-point series, R=100, horizon 8): "
+        f"median {1e3 * statistics.median(t):.2f} ms, "
+        f"p90 {1e3 * np.percentile(t, 90):.2f} ms over {len(t)} decisions"
+    )
 
     with tempfile.TemporaryDirectory() as d:
         paths = []
@@ -67,8 +70,10 @@ def main() -> None:
         recs = replay(paths, spec, workers=args.workers)
         wall = time.perf_counter() - t0
     runs = len(recs)
-    print(f"replay 5 strategies x {args.seeds} seeds x {len(paths)} banks x 2 budgets = {runs} runs: "
-          f"{wall:.1f} s with {args.workers} workers")
+    print(
+        f"replay 5 strategies x {args.seeds} seeds x {len(paths)} banks x 2 budgets = {runs} runs: "
+        f"{wall:.1f} s with {args.workers} workers"
+    )
     over = [r for r in recs if r["spent"] > r["budget"]]
     print(f"records over budget: {len(over)}")
 

@@ -63,17 +63,26 @@ def random_dataset(env_id: str, n: int, seed: int) -> Any:
         cols["to"].append(float(trunc and not term))
         obs = env.reset()[0] if (term or trunc) else nxt
     env.close()
-    return MDPDataset(np.stack(cols["o"]), np.stack(cols["a"]), np.asarray(cols["r"], np.float32),
-                      np.asarray(cols["t"], np.float32), np.asarray(cols["to"], np.float32))
+    return MDPDataset(
+        np.stack(cols["o"]),
+        np.stack(cols["a"]),
+        np.asarray(cols["r"], np.float32),
+        np.asarray(cols["t"], np.float32),
+        np.asarray(cols["to"], np.float32),
+    )
 
 
-def plain_pretrain(spec: CandidateSpec, ds: Any, n: int, path: Path, seed: int, bounds: Any) -> None:
+def plain_pretrain(
+    spec: CandidateSpec, ds: Any, n: int, path: Path, seed: int, bounds: Any
+) -> None:
     import d3rlpy
     from d3rlpy.logging import NoopAdapterFactory
 
     d3rlpy.seed(seed)
     algo = spec_config(spec, bounds).create(device="cpu:0")
-    algo.fit(ds, n_steps=n, n_steps_per_epoch=n, logger_adapter=NoopAdapterFactory(), show_progress=False)
+    algo.fit(
+        ds, n_steps=n, n_steps_per_epoch=n, logger_adapter=NoopAdapterFactory(), show_progress=False
+    )
     algo.save(str(path))
 
 
@@ -84,9 +93,17 @@ def plain_finetune(ckpt: Path, ds: Any, env: Any, n: int, out: Path, explore: bo
 
     algo = d3rlpy.load_learnable(str(ckpt), device="cpu:0")
     buf = ReplayBuffer(InfiniteBuffer(), episodes=ds.episodes)
-    algo.fit_online(env, buffer=buf, explorer=d3rlpy.algos.NormalNoise(std=0.1) if explore else None,
-                    n_steps=n, n_steps_per_epoch=n, random_steps=0, update_start_step=0,
-                    logger_adapter=NoopAdapterFactory(), show_progress=False)
+    algo.fit_online(
+        env,
+        buffer=buf,
+        explorer=d3rlpy.algos.NormalNoise(std=0.1) if explore else None,
+        n_steps=n,
+        n_steps_per_epoch=n,
+        random_steps=0,
+        update_start_step=0,
+        logger_adapter=NoopAdapterFactory(),
+        show_progress=False,
+    )
     algo.save(str(out))
     return algo
 
@@ -131,8 +148,10 @@ def main(argv: list[str] | None = None) -> int:
     # warm torch up once so the first measured algorithm is not penalised
     w = build_algo(CandidateSpec("w", "IQL", SIZES["tiny"]), ds, seed=0)
     w.update(ds.sample_transition_batch(64))
-    print(f"# {args.env}: {ds.transition_count} random transitions in {t_ds:.1f}s; "
-          f"torch {torch.__version__}, {torch.get_num_threads()} threads, {os.cpu_count()} CPUs")
+    print(
+        f"# {args.env}: {ds.transition_count} random transitions in {t_ds:.1f}s; "
+        f"torch {torch.__version__}, {torch.get_num_threads()} threads, {os.cpu_count()} CPUs"
+    )
     print(f"{'algo':8} {'size':8} {'measure':22} {'ours/s':>10} {'plain/s':>10} {'ratio':>6}")
     tmp = Path(tempfile.mkdtemp(prefix="bench_rl_"))
     try:
@@ -141,29 +160,54 @@ def main(argv: list[str] | None = None) -> int:
                 spec = CandidateSpec(f"{algo_name}-{size}", algo_name, dict(SIZES[size]))
                 rows = []
                 # pretraining: plain first, then ours (same seed, same work plus bookkeeping)
-                tp, _ = timed(plain_pretrain, spec, ds, args.pretrain_steps, tmp / "plain.d3",
-                              args.seed, bounds)
-                to, _ = timed(pretrain, spec, ds, args.pretrain_steps, tmp, args.seed,
-                              action_bounds=bounds)
-                rows.append(("pretrain updates", args.pretrain_steps / to, args.pretrain_steps / tp))
-                arena = LiveArena([spec], ds, args.env, tmp, finetune_steps=args.finetune_steps,
-                                  eval_steps=args.eval_steps, ledger=BudgetLedger(10**9),
-                                  seed=args.seed, ope=[0.0], max_loaded=1)
+                tp, _ = timed(
+                    plain_pretrain,
+                    spec,
+                    ds,
+                    args.pretrain_steps,
+                    tmp / "plain.d3",
+                    args.seed,
+                    bounds,
+                )
+                to, _ = timed(
+                    pretrain, spec, ds, args.pretrain_steps, tmp, args.seed, action_bounds=bounds
+                )
+                rows.append(
+                    ("pretrain updates", args.pretrain_steps / to, args.pretrain_steps / tp)
+                )
+                arena = LiveArena(
+                    [spec],
+                    ds,
+                    args.env,
+                    tmp,
+                    finetune_steps=args.finetune_steps,
+                    eval_steps=args.eval_steps,
+                    ledger=BudgetLedger(10**9),
+                    seed=args.seed,
+                    ope=[0.0],
+                    max_loaded=1,
+                )
                 explore = arena.needs_explorer(0)
                 arena._loaded.clear()  # time the load from disk, as plain does
                 env = make_env(args.env, args.seed)
                 ckpt = tmp / spec.name / "pretrained.d3"
-                tp, palgo = timed(plain_finetune, ckpt, ds, env, args.finetune_steps,
-                                  tmp / "plain_ft.d3", explore)
+                tp, palgo = timed(
+                    plain_finetune, ckpt, ds, env, args.finetune_steps, tmp / "plain_ft.d3", explore
+                )
                 to, _ = timed(arena.finetune, 0)
-                rows.append(("finetune updates", args.finetune_steps / to, args.finetune_steps / tp))
+                rows.append(
+                    ("finetune updates", args.finetune_steps / to, args.finetune_steps / tp)
+                )
                 tp, _ = timed(plain_evaluate, palgo, env, args.eval_steps, args.seed)
                 to, _ = timed(arena.evaluate, 0)
                 rows.append(("evaluate env steps", args.eval_steps / to, args.eval_steps / tp))
                 arena.close()
                 env.close()
                 for what, ours, plain in rows:
-                    print(f"{algo_name:8} {size:8} {what:22} {ours:10.1f} {plain:10.1f} {ours / plain:6.2f}")
+                    print(
+                        f"{algo_name:8} {size:8} {what:22} "
+                        f"{ours:10.1f} {plain:10.1f} {ours / plain:6.2f}"
+                    )
                 sys.stdout.flush()
                 shutil.rmtree(tmp / spec.name, ignore_errors=True)
     finally:

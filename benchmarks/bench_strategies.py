@@ -30,8 +30,15 @@ def decisions(name: str, k: int, runs: int) -> list[float]:
     """Seconds per ask/tell round of ``name`` on a K-candidate bank."""
     out: list[float] = []
     for run in range(runs):
-        bank = synth_bank(seed=run, n_candidates=k, n_checkpoints=33, finetune_steps=1000, eval_steps=1000,
-                          episodes_per_checkpoint=8, episode_length=250)
+        bank = synth_bank(
+            seed=run,
+            n_candidates=k,
+            n_checkpoints=33,
+            finetune_steps=1000,
+            eval_steps=1000,
+            episodes_per_checkpoint=8,
+            episode_length=250,
+        )
         if STRATEGIES[name].needs:
             rng = np.random.default_rng(run)
             for c in bank.candidates:
@@ -59,12 +66,31 @@ def decisions(name: str, k: int, runs: int) -> list[float]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=5)
-    ap.add_argument("--strategies", nargs="+",
-                    default=["recommended", "ours", "ours-repaired", "etc", "cover", "halving", "rucbe", "aops", "oe", "ft"])
+    ap.add_argument(
+        "--strategies",
+        nargs="+",
+        default=[
+            "recommended",
+            "ours",
+            "ours-repaired",
+            "etc",
+            "cover",
+            "halving",
+            "rucbe",
+            "aops",
+            "oe",
+            "ft",
+        ],
+    )
     a = ap.parse_args()
-    print(f"# python benchmarks/bench_strategies.py --runs {a.runs}  ({platform.processor() or platform.machine()}, "
-          f"recommended = {RECOMMENDED})")
-    print(f"{'strategy':<15} {'K':>4} {'decisions':>9} {'median ms':>10} {'p90 ms':>9} {'max ms':>9}")
+    print(
+        f"# python benchmarks/bench_strategies.py --runs {a.runs}  "
+        f"({platform.processor() or platform.machine()}, "
+        f"recommended = {RECOMMENDED})"
+    )
+    print(
+        f"{'strategy':<15} {'K':>4} {'decisions':>9} {'median ms':>10} {'p90 ms':>9} {'max ms':>9}"
+    )
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         for name in a.strategies:
@@ -73,8 +99,11 @@ def main() -> None:
                 p90 = float(np.percentile(t, 90)) if t else float("nan")
                 med = statistics.median(t) if t else float("nan")
                 mx = max(t) if t else float("nan")
-                print(f"{name:<15} {k:>4} {len(t):>9} {1000 * med:>10.3f} {1000 * p90:>9.3f} {1000 * mx:>9.3f}",
-                      flush=True)
+                print(
+                    f"{name:<15} {k:>4} {len(t):>9} "
+                    f"{1000 * med:>10.3f} {1000 * p90:>9.3f} {1000 * mx:>9.3f}",
+                    flush=True,
+                )
 
 
 if __name__ == "__main__":

@@ -44,23 +44,37 @@ def main() -> None:
                     paths.append(str(p))
         seeds = tuple(range(args.seeds))
         t0 = time.perf_counter()
-        spec = ReplaySpec(budgets=BUDGETS, seeds=seeds,
-                          strategies=("ope", "best", "oe", "ft", "ours", "ours-explore"))
+        spec = ReplaySpec(
+            budgets=BUDGETS,
+            seeds=seeds,
+            strategies=("ope", "best", "oe", "ft", "ours", "ours-explore"),
+        )
         recs = replay(paths, spec, workers=args.workers)
-        print(f"# {len(paths)} banks x {len(seeds)} replay seeds, {len(recs)} runs, "
-              f"{time.perf_counter() - t0:.0f} s\n")
+        print(
+            f"# {len(paths)} banks x {len(seeds)} replay seeds, {len(recs)} runs, "
+            f"{time.perf_counter() - t0:.0f} s\n"
+        )
         for b in BUDGETS:
             print(format_table(recs, b, "markdown"))
             print()
         print("## Forecast-model ablation of `ours` (overall average, mean ± mean s.d.)\n")
         print("| model | " + " | ".join(f"N = {b:,}" for b in BUDGETS) + " |")
         print("|---|" + "---|" * len(BUDGETS))
-        for name, kw in (("ar2-arch1 (paper)", {}), ("ar2-arch1, no explosive guard", {"max_root": float("inf")}),
-                         ("ar2-const", {}), ("ar2-garch11", {}), ("ar1-arch1", {}), ("ar0-const", {})):
+        for name, kw in (
+            ("ar2-arch1 (paper)", {}),
+            ("ar2-arch1, no explosive guard", {"max_root": float("inf")}),
+            ("ar2-const", {}),
+            ("ar2-garch11", {}),
+            ("ar1-arch1", {}),
+            ("ar0-const", {}),
+        ):
             model = name.split(" ")[0].rstrip(",")
             cfg = OursConfig(forecaster=forecaster_from_name(model, **kw))
-            r = replay(paths, ReplaySpec(budgets=BUDGETS, seeds=seeds, strategies=("ours",), ours=cfg),
-                       workers=args.workers)
+            r = replay(
+                paths,
+                ReplaySpec(budgets=BUDGETS, seeds=seeds, strategies=("ours",), ours=cfg),
+                workers=args.workers,
+            )
             cells = []
             for b in BUDGETS:
                 _, rows = table_rows(r, b)

@@ -32,9 +32,19 @@ from o2o_select.experiments.strategy_cv import (
     variants,
 )
 
-LABEL = {"oe": "OE", "ft": "FT", "ours": "Ours", "ours-explore": "Ours-X", "etc": "ETC (CV)", "cover": "Cover (CV)",
-         "halving": "SH (CV)", "rucbe": "R-UCBE (CV)", "aops": "A-OPS (CV)", "ours-repaired": "Ours-R (CV)",
-         "auto": "auto (CV)"}
+LABEL = {
+    "oe": "OE",
+    "ft": "FT",
+    "ours": "Ours",
+    "ours-explore": "Ours-X",
+    "etc": "ETC (CV)",
+    "cover": "Cover (CV)",
+    "halving": "SH (CV)",
+    "rucbe": "R-UCBE (CV)",
+    "aops": "A-OPS (CV)",
+    "ours-repaired": "Ours-R (CV)",
+    "auto": "auto (CV)",
+}
 
 
 def budgets_of(path: str) -> tuple[int, int]:
@@ -61,7 +71,9 @@ def main() -> int:
     t0 = time.perf_counter()
     records = []
     for budgets, paths in groups.items():
-        spec = ReplaySpec(budgets=budgets, seeds=tuple(range(a.seeds)), strategies=labels, variants=var)
+        spec = ReplaySpec(
+            budgets=budgets, seeds=tuple(range(a.seeds)), strategies=labels, variants=var
+        )
         for r in replay(paths, spec):
             r.pop("history", None)
             r["tier"] = "low" if r["budget"] == budgets[0] else "high"
@@ -86,29 +98,51 @@ def main() -> int:
             return per_tier[tier][col][bank]
         return per_tier[tier][cv[col]["chosen"][bank_env[bank]]][bank]
 
-    lines = [f"# Strategies on real banks, settings by leave-one-env-out CV ({len(banks)} banks, "
-             f"{len(envs)} envs, {a.seeds} replay seeds)", "",
-             f"`python benchmarks/strategy_cv.py {' '.join(a.banks)} --seeds {a.seeds}` "
-             f"({len(records)} replays in {wall:.0f} s).", "",
-             "Cells: normalised score, mean over replay seeds. A CV column's setting for a bank "
-             "was chosen on the banks of the *other* envs (both budgets), never on the bank's own env.", ""]
+    lines = [
+        f"# Strategies on real banks, settings by leave-one-env-out CV ({len(banks)} banks, "
+        f"{len(envs)} envs, {a.seeds} replay seeds)",
+        "",
+        f"`python benchmarks/strategy_cv.py {' '.join(a.banks)} --seeds {a.seeds}` "
+        f"({len(records)} replays in {wall:.0f} s).",
+        "",
+        "Cells: normalised score, mean over replay seeds. A CV column's setting for a bank "
+        "was chosen on the banks of the *other* envs (both budgets), never on the bank's own env.",
+        "",
+    ]
     summary = {}
-    for tier, name in (("low", "low budget (J/2 fine-tuning iterations' worth)"),
-                       ("high", "high budget (J)")):
-        lines += [f"## {name}", "", "| bank | " + " | ".join(LABEL[c] for c in COLUMNS) + " |",
-                  "|---|" + "---|" * len(COLUMNS)]
+    for tier, name in (
+        ("low", "low budget (J/2 fine-tuning iterations' worth)"),
+        ("high", "high budget (J)"),
+    ):
+        lines += [
+            f"## {name}",
+            "",
+            "| bank | " + " | ".join(LABEL[c] for c in COLUMNS) + " |",
+            "|---|" + "---|" * len(COLUMNS),
+        ]
         for b in banks:
-            lines.append(f"| {b} | " + " | ".join(f"{cell(c, tier, b):.1f}" for c in COLUMNS) + " |")
+            lines.append(
+                f"| {b} | " + " | ".join(f"{cell(c, tier, b):.1f}" for c in COLUMNS) + " |"
+            )
         means = {c: float(np.mean([cell(c, tier, b) for b in banks])) for c in COLUMNS}
         lines.append("| **mean** | " + " | ".join(f"**{means[c]:.1f}**" for c in COLUMNS) + " |")
         summary[tier] = means
         lines.append("")
-    lines += ["## Settings chosen", "", "| family | held-out env | chosen setting |", "|---|---|---|"]
+    lines += [
+        "## Settings chosen",
+        "",
+        "| family | held-out env | chosen setting |",
+        "|---|---|---|",
+    ]
     for fam in (*fams, "auto"):
         for e in envs:
             lines.append(f"| {fam} | {e} | `{cv[fam]['chosen'][e]}` |")
     fits = {fam: fit_all(per_tier["both"], bank_env, fam) for fam in (*fams, "auto")}
-    lines += ["", "Fitted on every bank (what `recommended` uses; in-sample, not the headline):", ""]
+    lines += [
+        "",
+        "Fitted on every bank (what `recommended` uses; in-sample, not the headline):",
+        "",
+    ]
     for fam, lab in fits.items():
         ins = float(np.mean([per_tier["both"][lab][b] for b in banks]))
         lines.append(f"- {fam}: `{lab}` (in-sample mean {ins:.1f})")
@@ -118,10 +152,16 @@ def main() -> int:
         lines.append("A-OPS is left out: not every bank records probe_actions.\n")
     for fam in (*fams, "auto"):
         gaps = [summary[t][fam] - best_base[t] for t in ("low", "high")]
-        worst = min(cell(fam, t, b) - max(cell("oe", t, b), cell("ft", t, b)) for t in ("low", "high") for b in banks)
-        lines.append(f"- {fam}: {gaps[0]:+.1f} / {gaps[1]:+.1f} points over the best of OE, FT, Ours "
-                     f"(low / high; target +10); worst bank {worst:+.1f} against the better of OE and FT "
-                     "(target > -5)")
+        worst = min(
+            cell(fam, t, b) - max(cell("oe", t, b), cell("ft", t, b))
+            for t in ("low", "high")
+            for b in banks
+        )
+        lines.append(
+            f"- {fam}: {gaps[0]:+.1f} / {gaps[1]:+.1f} points over the best of OE, FT, Ours "
+            f"(low / high; target +10); worst bank {worst:+.1f} against the better of OE and FT "
+            "(target > -5)"
+        )
     # The cross-validated strategies as replay records: for each bank, the records of the setting
     # chosen on the other envs, relabelled "<family>-cv", beside the baselines; then the
     # rliable-style report (IQM with stratified-bootstrap CIs, probability of improvement).
@@ -136,20 +176,43 @@ def main() -> int:
     for tier in ("low", "high"):
         recs = [r for r in cv_records if r["tier"] == tier]
         note = ""
-        if len({r["budget"] for r in recs}) > 1:  # banks of other step sizes: label the tier instead
+        if (
+            len({r["budget"] for r in recs}) > 1
+        ):  # banks of other step sizes: label the tier instead
             recs = [dict(r, budget={"low": 1, "high": 2}[tier]) for r in recs]
             note = "; the budget column is the tier (1 = J/2, 2 = J)"
-        compare_report(recs, out / f"compare-{tier}", baselines=("oe", "ft", "ours"), seed=0,
-                       command=f"python benchmarks/strategy_cv.py {' '.join(a.banks)} --seeds {a.seeds} "
-                               f"({tier} budgets{note})")
-    lines += ["", "IQM with 95% stratified-bootstrap CIs and the probability of improvement over OE, FT "
-              "and Ours, for the CV'd strategies: `compare-low/report.md`, `compare-high/report.md`."]
+        compare_report(
+            recs,
+            out / f"compare-{tier}",
+            baselines=("oe", "ft", "ours"),
+            seed=0,
+            command=f"python benchmarks/strategy_cv.py {' '.join(a.banks)} --seeds {a.seeds} "
+            f"({tier} budgets{note})",
+        )
+    lines += [
+        "",
+        "IQM with 95% stratified-bootstrap CIs and the probability of improvement over OE, FT "
+        "and Ours, for the CV'd strategies: `compare-low/report.md`, `compare-high/report.md`.",
+    ]
     (out / "cv.md").write_text("\n".join(lines) + "\n")
-    (out / "cv.json").write_text(json.dumps({
-        "banks": banks, "envs": envs, "seeds": a.seeds, "summary": summary, "cv": cv,
-        "fitted": {f: {"label": lab, "strategy": config_of(lab)[0], "config": config_of(lab)[1]}
-                   for f, lab in fits.items()},
-        "scores": per_tier}, indent=1) + "\n")
+    (out / "cv.json").write_text(
+        json.dumps(
+            {
+                "banks": banks,
+                "envs": envs,
+                "seeds": a.seeds,
+                "summary": summary,
+                "cv": cv,
+                "fitted": {
+                    f: {"label": lab, "strategy": config_of(lab)[0], "config": config_of(lab)[1]}
+                    for f, lab in fits.items()
+                },
+                "scores": per_tier,
+            },
+            indent=1,
+        )
+        + "\n"
+    )
     print("\n".join(lines))
     return 0
 

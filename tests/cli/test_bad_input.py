@@ -34,16 +34,34 @@ def _mutated(bank_text: str, fn) -> str:
     return json.dumps(d)
 
 
-@pytest.mark.parametrize("make, needle", [
-    (lambda t: "[" * 100_000, "nested too deeply"),
-    (lambda t: _mutated(t, lambda d: d["candidates"][0].__setitem__("ope", 12345.678)).replace(
-        "12345.678", "1" + "0" * 400), "ope must be a finite number"),
-    (lambda t: _mutated(t, lambda d: d["candidates"][1].__setitem__("name", d["candidates"][0]["name"])),
-     "name already used by candidate 0"),
-    (lambda t: _mutated(t, lambda d: d.__setitem__("finetune_steps", 10**30)), "finetune_steps must be a positive"),
-    (lambda t: _mutated(t, lambda d: d["candidates"][0]["checkpoints"][1]["lengths"].__setitem__(0, 10**30)),
-     "lengths[0] = 1000000000000000000000000000000 is larger than"),
-])
+@pytest.mark.parametrize(
+    "make, needle",
+    [
+        (lambda t: "[" * 100_000, "nested too deeply"),
+        (
+            lambda t: _mutated(
+                t, lambda d: d["candidates"][0].__setitem__("ope", 12345.678)
+            ).replace("12345.678", "1" + "0" * 400),
+            "ope must be a finite number",
+        ),
+        (
+            lambda t: _mutated(
+                t, lambda d: d["candidates"][1].__setitem__("name", d["candidates"][0]["name"])
+            ),
+            "name already used by candidate 0",
+        ),
+        (
+            lambda t: _mutated(t, lambda d: d.__setitem__("finetune_steps", 10**30)),
+            "finetune_steps must be a positive",
+        ),
+        (
+            lambda t: _mutated(
+                t, lambda d: d["candidates"][0]["checkpoints"][1]["lengths"].__setitem__(0, 10**30)
+            ),
+            "lengths[0] = 1000000000000000000000000000000 is larger than",
+        ),
+    ],
+)
 def test_bad_banks_are_refused_in_one_line(tmp_path, capsys, bank_text, make, needle):
     bad = tmp_path / "bad.json"
     bad.write_text(make(bank_text))
@@ -95,29 +113,63 @@ def test_provenance_with_a_bad_partial_episodes_is_refused(tmp_path, capsys):
     _one_line_error(capsys, "partial_episodes must be a list of episode indices")
 
 
-@pytest.mark.parametrize("entry, needle", [
-    ({"name": "a", "algo": "IQL", "batch_size": -4}, "batch_size"),
-    ({"name": "a", "algo": "IQL", "actor_learning_rate": -1}, "actor_learning_rate"),
-    ({"name": "a", "algo": "IQL", "gamma": 5}, "gamma"),
-    ({"name": "a", "algo": "IQL", "hidden_units": [10**8]}, "hidden_units"),
-    ({"name": "a\n", "algo": "IQL"}, "candidate name"),
-    ({"name": "a", "algo": "IQL", "gamma": 1e400}, "gamma"),
-])
+@pytest.mark.parametrize(
+    "entry, needle",
+    [
+        ({"name": "a", "algo": "IQL", "batch_size": -4}, "batch_size"),
+        ({"name": "a", "algo": "IQL", "actor_learning_rate": -1}, "actor_learning_rate"),
+        ({"name": "a", "algo": "IQL", "gamma": 5}, "gamma"),
+        ({"name": "a", "algo": "IQL", "hidden_units": [10**8]}, "hidden_units"),
+        ({"name": "a\n", "algo": "IQL"}, "candidate name"),
+        ({"name": "a", "algo": "IQL", "gamma": 1e400}, "gamma"),
+    ],
+)
 def test_bad_pool_values_are_refused(tmp_path, capsys, entry, needle):
     pool = tmp_path / "pool.json"
     pool.write_text(json.dumps([entry]).replace("Infinity", "1e400"))
     out = tmp_path / "run"
-    assert main(["run", "--env", "Pendulum-v1", "--dataset", "random", "--budget", "1000",
-                 "--pool", str(pool), "--out", str(out), "--workers", "1"]) == 2
+    assert (
+        main(
+            [
+                "run",
+                "--env",
+                "Pendulum-v1",
+                "--dataset",
+                "random",
+                "--budget",
+                "1000",
+                "--pool",
+                str(pool),
+                "--out",
+                str(out),
+                "--workers",
+                "1",
+            ]
+        )
+        == 2
+    )
     _one_line_error(capsys, needle)
     assert not out.exists()
 
 
-@pytest.mark.parametrize("args", [
-    ["run", "--env", "Pendulum-v1", "--dataset", "random", "--budget", "1000", "--workers", "0"],
-    ["replay", "B", "--budget", "100", "--workers", "0"],
-    ["compare", "B", "--budget", "100", "--workers", "0"],
-])
+@pytest.mark.parametrize(
+    "args",
+    [
+        [
+            "run",
+            "--env",
+            "Pendulum-v1",
+            "--dataset",
+            "random",
+            "--budget",
+            "1000",
+            "--workers",
+            "0",
+        ],
+        ["replay", "B", "--budget", "100", "--workers", "0"],
+        ["compare", "B", "--budget", "100", "--workers", "0"],
+    ],
+)
 def test_workers_zero_is_refused(tmp_path, capsys, args):
     args = [str(tmp_path / "b.json") if a == "B" else a for a in args]
     (tmp_path / "b.json").write_text("{}")
@@ -129,15 +181,33 @@ def test_workers_zero_is_refused(tmp_path, capsys, args):
 def evil_module(tmp_path, monkeypatch):
     """A module that, if ever imported, leaves a marker file."""
     marker = tmp_path / "imported"
-    (tmp_path / "o2o_i8_evil.py").write_text(f"open({str(marker)!r}, 'w').close()\nclass Env: pass\n")
+    (tmp_path / "o2o_i8_evil.py").write_text(
+        f"open({str(marker)!r}, 'w').close()\nclass Env: pass\n"
+    )
     monkeypatch.syspath_prepend(str(tmp_path))
     yield marker
     sys.modules.pop("o2o_i8_evil", None)
 
 
 def test_env_with_a_module_import_is_refused(tmp_path, capsys, evil_module):
-    assert main(["run", "--env", "o2o_i8_evil:Env", "--dataset", "random", "--budget", "1000",
-                 "--out", str(tmp_path / "r"), "--workers", "1"]) == 2
+    assert (
+        main(
+            [
+                "run",
+                "--env",
+                "o2o_i8_evil:Env",
+                "--dataset",
+                "random",
+                "--budget",
+                "1000",
+                "--out",
+                str(tmp_path / "r"),
+                "--workers",
+                "1",
+            ]
+        )
+        == 2
+    )
     _one_line_error(capsys, "not a plain gymnasium id")
     assert not evil_module.exists() and not (tmp_path / "r").exists()
 
@@ -150,24 +220,31 @@ def _fake_run(tmp_path: Path, env: str = "Pendulum-v1") -> Path:
     d.mkdir()
     pool = d / "pool.json"
     pool.write_text(json.dumps([{"name": "iql", "algo": "IQL"}]))
-    cfg = RunConfig(OfflineConfig(env="Pendulum-v1", dataset="random", pool=str(pool)),
-                    OnlineConfig(budget=1000, strategies=("ours",))).to_dict()
+    cfg = RunConfig(
+        OfflineConfig(env="Pendulum-v1", dataset="random", pool=str(pool)),
+        OnlineConfig(budget=1000, strategies=("ours",)),
+    ).to_dict()
     cfg["offline"]["env"] = env
     (d / "config.json").write_text(json.dumps(cfg))
     return d
 
 
-def test_env_with_a_module_import_in_config_json_is_refused_at_resume(tmp_path, capsys, evil_module):
+def test_env_with_a_module_import_in_config_json_is_refused_at_resume(
+    tmp_path, capsys, evil_module
+):
     d = _fake_run(tmp_path, env="o2o_i8_evil:Env")
     assert main(["run", "--resume", str(d)]) == 2
     _one_line_error(capsys, "not a plain gymnasium id")
     assert not evil_module.exists()
 
 
-@pytest.mark.parametrize("opts, needle", [
-    (["--candidate", "../../../etc", "--strategy", "ours"], "--candidate"),
-    (["--candidate", "iql", "--strategy", "../../x"], "--strategy"),
-])
+@pytest.mark.parametrize(
+    "opts, needle",
+    [
+        (["--candidate", "../../../etc", "--strategy", "ours"], "--candidate"),
+        (["--candidate", "iql", "--strategy", "../../x"], "--strategy"),
+    ],
+)
 def test_export_validates_candidate_and_strategy(tmp_path, capsys, opts, needle):
     d = _fake_run(tmp_path)
     assert main(["export", str(d), *opts, "--checkpoint", "0", "-o", str(tmp_path / "x.d3")]) == 2
@@ -179,7 +256,22 @@ def test_replay_json_that_cannot_be_written_fails_before_any_work(tmp_path, caps
     bank.write_text(bank_text)
     (tmp_path / "file").write_text("")
     capsys.readouterr()
-    assert main(["replay", str(bank), "--budget", "20000", "--seeds", "1", "--workers", "1",
-                 "--json", str(tmp_path / "file" / "sub" / "r.json")]) == 2
+    assert (
+        main(
+            [
+                "replay",
+                str(bank),
+                "--budget",
+                "20000",
+                "--seeds",
+                "1",
+                "--workers",
+                "1",
+                "--json",
+                str(tmp_path / "file" / "sub" / "r.json"),
+            ]
+        )
+        == 2
+    )
     cap = capsys.readouterr()
     assert cap.out == "" and "--json" in cap.err.strip().splitlines()[-1]

@@ -16,15 +16,36 @@ SMALL = ["--candidates", "5", "--checkpoints", "17", "--episodes", "5"]
 @pytest.fixture
 def bank_file(tmp_path: Path) -> Path:
     out = tmp_path / "b.json.gz"
-    assert main(["bank", "synth", "-o", str(out), "--env", "SynthAnt-v0", "--dataset",
-                 "random", "--seed", "2", *SMALL]) == 0
+    assert (
+        main(
+            [
+                "bank",
+                "synth",
+                "-o",
+                str(out),
+                "--env",
+                "SynthAnt-v0",
+                "--dataset",
+                "random",
+                "--seed",
+                "2",
+                *SMALL,
+            ]
+        )
+        == 0
+    )
     return out
 
 
 def test_synth_writes_a_bank(bank_file: Path, capsys: pytest.CaptureFixture[str]) -> None:
     b = load_bank(bank_file)
     assert (b.env, b.dataset, b.seed, b.n_candidates, b.n_checkpoints) == (
-        "SynthAnt-v0", "random", 2, 5, 17)
+        "SynthAnt-v0",
+        "random",
+        2,
+        5,
+        17,
+    )
     assert len(b.candidates[0].checkpoints[0].eval) == 5
     plain = bank_file.with_name("plain.json")
     assert main(["bank", "synth", "-o", str(plain), *SMALL]) == 0
@@ -34,8 +55,26 @@ def test_synth_writes_a_bank(bank_file: Path, capsys: pytest.CaptureFixture[str]
 
 def test_synth_grid(tmp_path: Path) -> None:
     out = tmp_path / "grid"
-    assert main(["bank", "synth", "-o", str(out), "--grid", "--seed", "1",
-                 "--candidates", "2", "--checkpoints", "2", "--episodes", "2"]) == 0
+    assert (
+        main(
+            [
+                "bank",
+                "synth",
+                "-o",
+                str(out),
+                "--grid",
+                "--seed",
+                "1",
+                "--candidates",
+                "2",
+                "--checkpoints",
+                "2",
+                "--episodes",
+                "2",
+            ]
+        )
+        == 0
+    )
     files = sorted(p.name for p in out.iterdir())
     assert len(files) == 16
     assert "SynthHopper-v0-medium-expert-s1.json.gz" in files
@@ -63,8 +102,16 @@ def test_validate(bank_file: Path, tmp_path: Path, capsys: pytest.CaptureFixture
 def test_info(bank_file: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["bank", "info", str(bank_file), "--budget", "160000"]) == 0
     out = capsys.readouterr().out
-    for text in ("SynthAnt-v0", "random", "candidates K    5", "checkpoints J   17",
-                 "AWAC-bsdefault-lrdefault", "oracle v*", "v_max", "shape"):
+    for text in (
+        "SynthAnt-v0",
+        "random",
+        "candidates K    5",
+        "checkpoints J   17",
+        "AWAC-bsdefault-lrdefault",
+        "oracle v*",
+        "v_max",
+        "shape",
+    ):
         assert text in out
     broken = tmp_path / "broken.json"
     broken.write_text("{")
@@ -87,8 +134,32 @@ def test_plot(bank_file: Path, tmp_path: Path) -> None:
 def test_synth_grid_bank_seeds(tmp_path):
     from o2o_select.cli import main
 
-    assert main(["bank", "synth", "--grid", "--bank-seeds", "2", "--seed", "5", "--candidates", "3",
-                 "--checkpoints", "3", "--episodes", "2", "-o", str(tmp_path / "g")]) == 0
+    assert (
+        main(
+            [
+                "bank",
+                "synth",
+                "--grid",
+                "--bank-seeds",
+                "2",
+                "--seed",
+                "5",
+                "--candidates",
+                "3",
+                "--checkpoints",
+                "3",
+                "--episodes",
+                "2",
+                "-o",
+                str(tmp_path / "g"),
+            ]
+        )
+        == 0
+    )
     names = sorted(p.name for p in (tmp_path / "g").iterdir())
-    assert len(names) == 32 and "SynthAnt-v0-medium-s5.json.gz" in names and "SynthAnt-v0-medium-s6.json.gz" in names
+    assert (
+        len(names) == 32
+        and "SynthAnt-v0-medium-s5.json.gz" in names
+        and "SynthAnt-v0-medium-s6.json.gz" in names
+    )
     assert main(["bank", "synth", "--grid", "--bank-seeds", "0", "-o", str(tmp_path / "h")]) == 2

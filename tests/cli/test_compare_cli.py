@@ -9,8 +9,16 @@ from o2o_select.cli.replay import expand_multi_options
 from o2o_select.core.bank import write_bank
 from o2o_select.core.synth import synth_bank
 
-PENDULUM = Path(__file__).parents[2] / "benchmarks/results/pendulum-bank/Pendulum-v1-medium-s0.json.gz"
-FILES = {"report.md", "compare.json", "records.json", "score_vs_budget.png", "performance_profile.png"}
+PENDULUM = (
+    Path(__file__).parents[2] / "benchmarks/results/pendulum-bank/Pendulum-v1-medium-s0.json.gz"
+)
+FILES = {
+    "report.md",
+    "compare.json",
+    "records.json",
+    "score_vs_budget.png",
+    "performance_profile.png",
+}
 CI = r"(-?\d+\.\d+) \[(-?\d+\.\d+), (-?\d+\.\d+)\]"
 
 
@@ -20,8 +28,16 @@ def banks(tmp_path_factory):
     out = []
     for ds in ("random", "medium-expert"):
         p = d / f"SynthAnt-v0-{ds}-s0.json.gz"
-        write_bank(synth_bank(env="SynthAnt-v0", dataset=ds, n_candidates=4, n_checkpoints=9,
-                              episodes_per_checkpoint=10), p)
+        write_bank(
+            synth_bank(
+                env="SynthAnt-v0",
+                dataset=ds,
+                n_candidates=4,
+                n_checkpoints=9,
+                episodes_per_checkpoint=10,
+            ),
+            p,
+        )
         out.append(p)
     return out
 
@@ -29,8 +45,23 @@ def banks(tmp_path_factory):
 @pytest.fixture(scope="module")
 def synth_report(banks, tmp_path_factory):
     out = tmp_path_factory.mktemp("report")
-    rc = main(["compare", *map(str, banks), "--budget", "40000", "80000", "--seeds", "2",
-               "--reps", "300", "--workers", "1", "--out", str(out)])
+    rc = main(
+        [
+            "compare",
+            *map(str, banks),
+            "--budget",
+            "40000",
+            "80000",
+            "--seeds",
+            "2",
+            "--reps",
+            "300",
+            "--workers",
+            "1",
+            "--out",
+            str(out),
+        ]
+    )
     assert rc == 0
     return out
 
@@ -49,7 +80,14 @@ def _aggregate_rows(text: str) -> dict[tuple[str, str], list[float]]:
 
 def test_multi_value_baselines():
     assert expand_multi_options(["compare", "a.json", "--baselines", "oe", "ft", "b.json"]) == [
-        "compare", "a.json", "--baselines", "oe", "--baselines", "ft", "b.json"]
+        "compare",
+        "a.json",
+        "--baselines",
+        "oe",
+        "--baselines",
+        "ft",
+        "b.json",
+    ]
 
 
 def test_synthetic_report_files_and_numbers_parse(synth_report):
@@ -66,7 +104,7 @@ def test_synthetic_report_files_and_numbers_parse(synth_report):
         key = {"Best†": "best"}.get(s, s.lower())
         agg = nums["aggregates"][b][key]
         for k, name in enumerate(("mean", "iqm", "median")):
-            point, lo, hi = v[3 * k: 3 * k + 3]
+            point, lo, hi = v[3 * k : 3 * k + 3]
             assert lo <= point <= hi
             assert point == pytest.approx(agg[name]["point"], abs=0.051)
     assert "P(X > OE) | P(X > FT) | P(X > Ours)" in text
@@ -84,44 +122,99 @@ def test_synthetic_report_files_and_numbers_parse(synth_report):
 
 def test_from_json_reproduces_the_numbers(synth_report, banks, tmp_path):
     src = synth_report / "records.json"
-    assert main(["compare", *map(str, banks), "--from-json", str(src), "--reps", "300", "--workers", "1",
-                 "--out", str(tmp_path)]) == 0
+    assert (
+        main(
+            [
+                "compare",
+                *map(str, banks),
+                "--from-json",
+                str(src),
+                "--reps",
+                "300",
+                "--workers",
+                "1",
+                "--out",
+                str(tmp_path),
+            ]
+        )
+        == 0
+    )
     a = json.loads((synth_report / "compare.json").read_text())
     b = json.loads((tmp_path / "compare.json").read_text())
     for k in ("aggregates", "probability_of_improvement", "score_vs_budget", "performance_profile"):
         assert a[k] == b[k]
     # without banks the curve uses the records' budgets
-    assert main(["compare", "--from-json", str(src), "--budget", "80000", "--strategies", "oe",
-                 "ours", "--reps", "100", "--out", str(tmp_path / "nobank")]) == 0
+    assert (
+        main(
+            [
+                "compare",
+                "--from-json",
+                str(src),
+                "--budget",
+                "80000",
+                "--strategies",
+                "oe",
+                "ours",
+                "--reps",
+                "100",
+                "--out",
+                str(tmp_path / "nobank"),
+            ]
+        )
+        == 0
+    )
     c = json.loads((tmp_path / "nobank" / "compare.json").read_text())
     assert c["budgets"] == [80000] and c["strategies"] == ["oe", "ours"]
     assert c["baselines"] == ["oe", "ours"]
 
 
 def test_pendulum_bank(tmp_path, capsys):
-    assert main(["compare", str(PENDULUM), "--budget", "8000", "16000", "--seeds", "2",
-                 "--reps", "300", "--out", str(tmp_path)]) == 0
+    assert (
+        main(
+            [
+                "compare",
+                str(PENDULUM),
+                "--budget",
+                "8000",
+                "16000",
+                "--seeds",
+                "2",
+                "--reps",
+                "300",
+                "--out",
+                str(tmp_path),
+            ]
+        )
+        == 0
+    )
     assert Path(capsys.readouterr().out.strip()) == tmp_path / "report.md"
     assert {p.name for p in tmp_path.iterdir()} == FILES
     text = (tmp_path / "report.md").read_text()
     rows = _aggregate_rows(text)
-    assert set(rows) == {(b, s) for b in ("8000", "16000") for s in ("OPE", "Best†", "OE", "FT", "Ours")}
+    assert set(rows) == {
+        (b, s) for b in ("8000", "16000") for s in ("OPE", "Best†", "OE", "FT", "Ours")
+    }
     nums = json.loads((tmp_path / "compare.json").read_text())
     # 17 checkpoints of 1000 steps: k = 2..8 iterations of 2000 transitions
-    assert [p["budgets"][0] for p in nums["score_vs_budget"]["points"]] == list(range(4000, 16001, 2000))
+    assert [p["budgets"][0] for p in nums["score_vs_budget"]["points"]] == list(
+        range(4000, 16001, 2000)
+    )
     assert nums["aggregates"]["16000"]["ft"]["mean"]["point"] == pytest.approx(65.4, abs=0.05)
 
 
-@pytest.mark.parametrize("args, needle", [
-    (["--budget", "40000", "--strategies", "ucb"], "unknown strategy 'ucb'"),
-    (["--budget", "40000", "--baselines", "oe,ucb"], "unknown strategy 'ucb'"),
-    (["--budget", "40000", "--strategies", "ours", "oe", "--baselines", "ft"], "baseline 'ft'"),
-    (["--budget", "10000"], "smaller than one iteration"),
-    (["--budget", "900000"], "needs 91 checkpoints, the bank has 9"),
-    (["--budget", "40000", "--seeds", "0"], "--seeds"),
-    (["--budget", "40000", "--reps", "0"], "--reps"),
-    ([], "give at least one --budget"),
-])
+@pytest.mark.parametrize(
+    "args, needle",
+    [
+        (["--budget", "40000", "--strategies", "ucb"], "unknown strategy 'ucb'"),
+        (["--budget", "40000", "--baselines", "oe,ucb"], "unknown strategy 'ucb'"),
+        (["--budget", "40000", "--strategies", "ours", "oe", "--baselines", "ft"], "baseline 'ft'"),
+        (["--budget", "10000"], "smaller than one iteration"),
+        (["--budget", "900000"], "needs 91 checkpoints, the bank has 9"),
+        (["--budget", "40000", "--seeds", "0"], "--seeds"),
+        (["--budget", "40000", "--reps", "0"], "--reps"),
+        ([], "give at least one --budget"),
+    ],
+)
 def test_bad_input_is_one_line(banks, tmp_path, capsys, args, needle):
     rc = main(["compare", str(banks[0]), *args, "--out", str(tmp_path)])
     err = capsys.readouterr().err.strip().splitlines()

@@ -41,9 +41,13 @@ def test_make_and_info(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> No
     assert "behavior value" in text and "transitions        60" in text and "random_value" in text
 
     # No overwrite without --force; with it, fine.
-    assert main(["dataset", "make", "Pendulum-v1", "random", "-n", "60", "-o", str(out), *TINY]) == 2
+    assert (
+        main(["dataset", "make", "Pendulum-v1", "random", "-n", "60", "-o", str(out), *TINY]) == 2
+    )
     _one_line_error(capsys, "file exists")
-    rc = main(["dataset", "make", "Pendulum-v1", "random", "-n", "20", "-o", str(out), "--force", *TINY])
+    rc = main(
+        ["dataset", "make", "Pendulum-v1", "random", "-n", "20", "-o", str(out), "--force", *TINY]
+    )
     assert rc == 0
     capsys.readouterr()
     assert main(["dataset", "info", str(out), "--json"]) == 0
@@ -53,11 +57,20 @@ def test_make_and_info(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> No
 @pytest.mark.parametrize(
     ("args", "needle"),
     [
-        (["make", "Pendulum-v1", "expertish", "-n", "5", "-o", "{tmp}/x.hdf5"], "unknown dataset kind"),
+        (
+            ["make", "Pendulum-v1", "expertish", "-n", "5", "-o", "{tmp}/x.hdf5"],
+            "unknown dataset kind",
+        ),
         (["make", "Pendulum-v1", "random,medium", "-n", "5", "-o", "{tmp}/x.hdf5"], "{kind}"),
-        (["make", "Pendulum-v1", "random", "-n", "5", "-o", "{tmp}/x.hdf5", "--hidden", "a,b"], "--hidden"),
+        (
+            ["make", "Pendulum-v1", "random", "-n", "5", "-o", "{tmp}/x.hdf5", "--hidden", "a,b"],
+            "--hidden",
+        ),
         (["make", "Pendulum-v1", "random", "-n", "5", "-o", "{tmp}/no/x.hdf5"], "does not exist"),
-        (["make", "NoSuchEnv-v9", "random", "-n", "5", "-o", "{tmp}/x.hdf5", "-q"], "unknown environment"),
+        (
+            ["make", "NoSuchEnv-v9", "random", "-n", "5", "-o", "{tmp}/x.hdf5", "-q"],
+            "unknown environment",
+        ),
         (["info", "{tmp}/missing.hdf5"], "no such dataset file"),
     ],
 )
@@ -81,4 +94,6 @@ def test_info_env_mismatch(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -
     assert main(["dataset", "info", str(p)]) == 0
     assert "(none)" in capsys.readouterr().out
     assert main(["dataset", "info", str(p), "--env", "Pendulum-v1"]) == 2
-    _one_line_error(capsys, "observation shape (5,) does not match Pendulum-v1's observation shape (3,)")
+    _one_line_error(
+        capsys, "observation shape (5,) does not match Pendulum-v1's observation shape (3,)"
+    )

@@ -15,10 +15,21 @@ from o2o_select.cli import main
 from o2o_select.core.bank import load_bank, validate_bank
 from o2o_select.core.errors import O2OError
 
-FUZZ = settings(max_examples=60, deadline=None,
-                suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
-WEIRD = st.one_of(st.none(), st.booleans(), st.integers(-10**30, 10**30), st.floats(allow_nan=True),
-                  st.text(max_size=5), st.lists(st.integers(-3, 3), max_size=3), st.just({}), st.just("[" * 50))
+FUZZ = settings(
+    max_examples=60,
+    deadline=None,
+    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
+)
+WEIRD = st.one_of(
+    st.none(),
+    st.booleans(),
+    st.integers(-(10**30), 10**30),
+    st.floats(allow_nan=True),
+    st.text(max_size=5),
+    st.lists(st.integers(-3, 3), max_size=3),
+    st.just({}),
+    st.just("[" * 50),
+)
 
 
 def _paths(d: Any, prefix: tuple = ()) -> list[tuple]:
@@ -52,13 +63,33 @@ def _one_line(capsys: pytest.CaptureFixture[str], rc: int) -> None:
 @pytest.fixture(scope="module")
 def bank_dict(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     out = tmp_path_factory.mktemp("fz") / "b.json"
-    assert main(["bank", "synth", "-o", str(out), "--candidates", "3", "--checkpoints", "6",
-                 "--episodes", "2"]) == 0
+    assert (
+        main(
+            [
+                "bank",
+                "synth",
+                "-o",
+                str(out),
+                "--candidates",
+                "3",
+                "--checkpoints",
+                "6",
+                "--episodes",
+                "2",
+            ]
+        )
+        == 0
+    )
     return json.loads(out.read_text())
 
 
 @FUZZ
-@given(data=st.data(), value=WEIRD, cut=st.integers(0, 400), how=st.sampled_from(["value", "truncate", "drop"]))
+@given(
+    data=st.data(),
+    value=WEIRD,
+    cut=st.integers(0, 400),
+    how=st.sampled_from(["value", "truncate", "drop"]),
+)
 def test_mutated_banks(tmp_path_factory, capsys, bank_dict, data, value, cut, how):
     d = json.loads(json.dumps(bank_dict))
     path = data.draw(st.sampled_from(_paths(d)[1:]))
@@ -78,15 +109,21 @@ def test_mutated_banks(tmp_path_factory, capsys, bank_dict, data, value, cut, ho
     err = capsys.readouterr().err
     # the validator lists every problem, one line each, each naming the file; exit 1
     assert "Traceback" not in err and rc in (0, 1, 2), err[-2000:]
-    assert all(line.startswith(str(p)) or line.startswith("error:") for line in err.strip().splitlines())
-    rc2 = main(["replay", str(p), "--budget", "200", "--seeds", "1", "--strategies", "oe", "ft", "etc"])
+    assert all(
+        line.startswith(str(p)) or line.startswith("error:") for line in err.strip().splitlines()
+    )
+    rc2 = main(
+        ["replay", str(p), "--budget", "200", "--seeds", "1", "--strategies", "oe", "ft", "etc"]
+    )
     _one_line(capsys, rc2)
     if rc2 == 0:  # accepted: then it is valid by the format's rules
         assert validate_bank(json.loads(text), p) == [] and load_bank(p).n_candidates >= 1
 
 
-POOL = [{"name": "iql", "algo": "IQL", "hidden_units": [8, 8], "batch_size": 8},
-        {"name": "rebrac", "algo": "ReBRAC", "learning_rate": 0.001}]
+POOL = [
+    {"name": "iql", "algo": "IQL", "hidden_units": [8, 8], "batch_size": 8},
+    {"name": "rebrac", "algo": "ReBRAC", "learning_rate": 0.001},
+]
 
 
 @FUZZ
@@ -108,16 +145,21 @@ def test_mutated_pool_files(tmp_path_factory, data, value):
 
 
 @FUZZ
-@given(key=st.sampled_from(["observations", "actions", "rewards", "terminals", "timeouts"]),
-       how=st.sampled_from(["drop", "nan", "shape", "short", "dtype"]))
+@given(
+    key=st.sampled_from(["observations", "actions", "rewards", "terminals", "timeouts"]),
+    how=st.sampled_from(["drop", "nan", "shape", "short", "dtype"]),
+)
 def test_mutated_dataset_files(tmp_path_factory, capsys, key, how):
     h5py = pytest.importorskip("h5py")
     n = 60
     rng = np.random.default_rng(0)
-    arrays = {"observations": rng.normal(size=(n, 3)).astype(np.float32),
-              "actions": rng.uniform(-1, 1, size=(n, 1)).astype(np.float32),
-              "rewards": rng.normal(size=n).astype(np.float32),
-              "terminals": np.zeros(n, bool), "timeouts": (np.arange(n) % 20 == 19)}
+    arrays = {
+        "observations": rng.normal(size=(n, 3)).astype(np.float32),
+        "actions": rng.uniform(-1, 1, size=(n, 1)).astype(np.float32),
+        "rewards": rng.normal(size=n).astype(np.float32),
+        "terminals": np.zeros(n, bool),
+        "timeouts": (np.arange(n) % 20 == 19),
+    }
     a = arrays[key]
     if how == "drop":
         arrays.pop(key)

@@ -40,12 +40,21 @@ def o2o_script() -> str:
 def run_o2o(args: list[str], cwd: Path) -> subprocess.CompletedProcess[str]:
     """Run ``o2o ARGS`` in ``cwd``; never waits on a terminal (stdin closed, no colours)."""
     env = {**os.environ, "NO_COLOR": "1", "TERM": "dumb", "COLUMNS": "100"}
-    return subprocess.run([o2o_script(), *args], cwd=cwd, env=env, stdin=subprocess.DEVNULL,
-                          capture_output=True, text=True, timeout=120, check=False)
+    return subprocess.run(
+        [o2o_script(), *args],
+        cwd=cwd,
+        env=env,
+        stdin=subprocess.DEVNULL,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
 
 
-def _typer_commands(tapp: typer.Typer, path: tuple[str, ...] = ()
-                    ) -> Iterator[tuple[tuple[str, ...], Callable[..., Any] | None]]:
+def _typer_commands(
+    tapp: typer.Typer, path: tuple[str, ...] = ()
+) -> Iterator[tuple[tuple[str, ...], Callable[..., Any] | None]]:
     """(path, python function) of every command, groups as (path, None), depth first."""
     for info in tapp.registered_commands:
         fn = info.callback
@@ -92,8 +101,13 @@ def usage_cases() -> list[tuple[str, list[str], str]]:
         cases.append((f"{tag}:unknown-option", [*path, "--no-such-option"], "no such option"))
         if any(p.required for p in params):
             cases.append((f"{tag}:missing-required", list(path), "missing"))
-        options = [p for p in params if p.param_type_name == "option" and not getattr(p, "is_flag", False)
-                   and hints[p.name] is not bool]
+        options = [
+            p
+            for p in params
+            if p.param_type_name == "option"
+            and not getattr(p, "is_flag", False)
+            and hints[p.name] is not bool
+        ]
         if options:
             opt = max(options[0].opts, key=len)
             cases.append((f"{tag}:missing-value", [*path, opt], "requires an argument"))
@@ -109,13 +123,33 @@ CASES = usage_cases()
 
 def test_every_command_is_covered():
     ids = {c[0] for c in CASES}
-    for cmd in ("demo", "run", "replay", "compare", "plot", "evaluate", "export", "experiment", "dataset make",
-                "dataset info", "bank synth", "bank validate", "bank info", "bank build"):
+    for cmd in (
+        "demo",
+        "run",
+        "replay",
+        "compare",
+        "plot",
+        "evaluate",
+        "export",
+        "experiment",
+        "dataset make",
+        "dataset info",
+        "bank synth",
+        "bank validate",
+        "bank info",
+        "bank build",
+    ):
         assert f"{cmd}:unknown-option" in ids, cmd
     for cmd in ("bank", "dataset"):
         assert f"{cmd}:unknown-command" in ids
     kinds = {c[0].split(":")[1] for c in CASES}
-    assert kinds == {"unknown-command", "unknown-option", "missing-required", "missing-value", "wrong-type"}
+    assert kinds == {
+        "unknown-command",
+        "unknown-option",
+        "missing-required",
+        "missing-value",
+        "wrong-type",
+    }
 
 
 @pytest.mark.parametrize(("argv", "fragment"), [c[1:] for c in CASES], ids=[c[0] for c in CASES])
@@ -128,10 +162,13 @@ def test_usage_error_is_a_usage_message(argv, fragment, tmp_path):
     assert not any(tmp_path.iterdir()), "a usage error must fail before doing any work"
 
 
-@pytest.mark.parametrize(("argv", "message"), [
-    (["run"], "error: missing --env, --dataset, --budget"),  # --resume DIR may replace them
-    (["compare"], "error: give at least one curve bank"),  # --from-json may replace BANKS
-])
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["run"], "error: missing --env, --dataset, --budget"),  # --resume DIR may replace them
+        (["compare"], "error: give at least one curve bank"),  # --from-json may replace BANKS
+    ],
+)
 def test_inputs_optional_for_click_are_refused_before_work(argv, message, tmp_path):
     r = run_o2o(argv, tmp_path)
     assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr

@@ -29,8 +29,11 @@ def test_missing_distribution_reads_not_installed(monkeypatch):
 
 
 def test_version_imports_no_torch():
-    code = ("import sys; from o2o_select.cli import main; rc = main(['--version']); "
-            "print('torch' in sys.modules, 'd3rlpy' in sys.modules, rc)")
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
-                       check=True)
+    code = (
+        "import sys; from o2o_select.cli import main; rc = main(['--version']); "
+        "print('torch' in sys.modules, 'd3rlpy' in sys.modules, rc)"
+    )
+    r = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True
+    )
     assert r.stdout.strip().splitlines()[-1] == "False False 0"

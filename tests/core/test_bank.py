@@ -56,10 +56,16 @@ def make_dict() -> dict[str, Any]:
                 "color": "red",
                 "checkpoints": [
                     {"returns": [2.0, 4.0], "lengths": [1000, 500], "tag": "pre"},
-                    {"returns": [6.0], "lengths": [1000],
-                     "train": {"returns": [], "lengths": [], "why": "empty is fine"}},
-                    {"returns": [3.0, 3.0, 3.0], "lengths": [10, 20, 30],
-                     "train": {"returns": [1.5], "lengths": [7]}},
+                    {
+                        "returns": [6.0],
+                        "lengths": [1000],
+                        "train": {"returns": [], "lengths": [], "why": "empty is fine"},
+                    },
+                    {
+                        "returns": [3.0, 3.0, 3.0],
+                        "lengths": [10, 20, 30],
+                        "train": {"returns": [1.5], "lengths": [7]},
+                    },
                 ],
             },
             {
@@ -101,35 +107,209 @@ def ck(d: dict[str, Any], i: int, j: int) -> dict[str, Any]:
 CASES: list[tuple[str, Any, str, str | None, str | None]] = [
     ("format", lambda d: d.update(format="o2o-curve-bank/0"), "format is", None, None),
     ("format-missing", lambda d: d.pop("format"), "format is None", None, None),
-    ("finetune-zero", lambda d: d.update(finetune_steps=0), "finetune_steps must be a positive integer", None, None),
-    ("finetune-bool", lambda d: d.update(finetune_steps=True), "finetune_steps must be a positive integer", None, None),
-    ("finetune-float", lambda d: d.update(finetune_steps=100.0), "finetune_steps must be a positive integer", None, None),
-    ("eval-neg", lambda d: d.update(eval_steps=-5), "eval_steps must be a positive integer", None, None),
-    ("behavior-nan", lambda d: d.update(behavior_value=float("nan")), "behavior_value must be a finite number", None, None),
-    ("random-str", lambda d: d.update(random_value="1"), "random_value must be a finite number", None, None),
-    ("random-bool", lambda d: d.update(random_value=False), "random_value must be a finite number", None, None),
-    ("cands-empty", lambda d: d.update(candidates=[]), "candidates must be a non-empty list", None, None),
-    ("cands-dict", lambda d: d.update(candidates={"A": 1}), "candidates must be a non-empty list", None, None),
-    ("cand-not-obj", lambda d: d["candidates"].__setitem__(1, [1]), "not an object", "candidate 1 (?)", None),
-    ("name-empty", lambda d: d["candidates"][1].update(name=""), "name must be a non-empty string", "candidate 1 ()", None),
-    ("name-missing", lambda d: d["candidates"][1].pop("name"), "name must be a non-empty string", "candidate 1 (?)", None),
-    ("ope-inf", lambda d: d["candidates"][1].update(ope=float("inf")), "ope must be a finite number", "candidate 1 (B)", None),
-    ("ope-missing", lambda d: d["candidates"][0].pop("ope"), "ope must be a finite number", "candidate 0 (A)", None),
-    ("ckpts-empty", lambda d: d["candidates"][1].update(checkpoints=[]), "checkpoints must be a non-empty list", "candidate 1 (B)", None),
-    ("ckpts-count", lambda d: d["candidates"][1]["checkpoints"].pop(), "has 2 checkpoints, candidate 0 has 3", "candidate 1 (B)", None),
-    ("ckpt-no-episodes", lambda d: ck(d, 1, 2).update(returns=[], lengths=[]), "no episodes", "candidate 1 (B)", "checkpoint 2"),
-    ("ckpt-mismatch", lambda d: ck(d, 0, 2).update(lengths=[10, 20]), "3 returns but 2 lengths", "candidate 0 (A)", "checkpoint 2"),
-    ("ckpt-returns-missing", lambda d: ck(d, 1, 1).pop("returns"), "returns and lengths must be lists", "candidate 1 (B)", "checkpoint 1"),
-    ("ckpt-returns-nan", lambda d: ck(d, 0, 0)["returns"].__setitem__(1, float("nan")), "returns[1] = nan is not a finite number", "candidate 0 (A)", "checkpoint 0"),
-    ("ckpt-returns-str", lambda d: ck(d, 0, 0)["returns"].__setitem__(0, "2"), "returns[0] = '2' is not a finite number", "candidate 0 (A)", "checkpoint 0"),
-    ("ckpt-length-zero", lambda d: ck(d, 1, 2)["lengths"].__setitem__(1, 0), "lengths[1] = 0 is not a positive integer", "candidate 1 (B)", "checkpoint 2"),
-    ("ckpt-length-float", lambda d: ck(d, 1, 2)["lengths"].__setitem__(0, 1000.0), "lengths[0] = 1000.0 is not a positive integer", "candidate 1 (B)", "checkpoint 2"),
-    ("ckpt-length-bool", lambda d: ck(d, 1, 2)["lengths"].__setitem__(0, True), "lengths[0] = True is not a positive integer", "candidate 1 (B)", "checkpoint 2"),
-    ("train-at-0", lambda d: ck(d, 1, 0).update(train={"returns": [1.0], "lengths": [5]}), "train is only allowed for j >= 1", "candidate 1 (B)", "checkpoint 0 train"),
-    ("train-not-obj", lambda d: ck(d, 0, 1).update(train=[1.0]), "not an object", "candidate 0 (A)", "checkpoint 1 train"),
-    ("train-mismatch", lambda d: ck(d, 0, 2)["train"].update(lengths=[]), "1 returns but 0 lengths", "candidate 0 (A)", "checkpoint 2 train"),
-    ("train-length-neg", lambda d: ck(d, 0, 2)["train"].update(lengths=[-7]), "lengths[0] = -7 is not a positive integer", "candidate 0 (A)", "checkpoint 2 train"),
-    ("train-returns-inf", lambda d: ck(d, 0, 2)["train"].update(returns=[float("-inf")]), "returns[0] = -inf is not a finite number", "candidate 0 (A)", "checkpoint 2 train"),
+    (
+        "finetune-zero",
+        lambda d: d.update(finetune_steps=0),
+        "finetune_steps must be a positive integer",
+        None,
+        None,
+    ),
+    (
+        "finetune-bool",
+        lambda d: d.update(finetune_steps=True),
+        "finetune_steps must be a positive integer",
+        None,
+        None,
+    ),
+    (
+        "finetune-float",
+        lambda d: d.update(finetune_steps=100.0),
+        "finetune_steps must be a positive integer",
+        None,
+        None,
+    ),
+    (
+        "eval-neg",
+        lambda d: d.update(eval_steps=-5),
+        "eval_steps must be a positive integer",
+        None,
+        None,
+    ),
+    (
+        "behavior-nan",
+        lambda d: d.update(behavior_value=float("nan")),
+        "behavior_value must be a finite number",
+        None,
+        None,
+    ),
+    (
+        "random-str",
+        lambda d: d.update(random_value="1"),
+        "random_value must be a finite number",
+        None,
+        None,
+    ),
+    (
+        "random-bool",
+        lambda d: d.update(random_value=False),
+        "random_value must be a finite number",
+        None,
+        None,
+    ),
+    (
+        "cands-empty",
+        lambda d: d.update(candidates=[]),
+        "candidates must be a non-empty list",
+        None,
+        None,
+    ),
+    (
+        "cands-dict",
+        lambda d: d.update(candidates={"A": 1}),
+        "candidates must be a non-empty list",
+        None,
+        None,
+    ),
+    (
+        "cand-not-obj",
+        lambda d: d["candidates"].__setitem__(1, [1]),
+        "not an object",
+        "candidate 1 (?)",
+        None,
+    ),
+    (
+        "name-empty",
+        lambda d: d["candidates"][1].update(name=""),
+        "name must be a non-empty string",
+        "candidate 1 ()",
+        None,
+    ),
+    (
+        "name-missing",
+        lambda d: d["candidates"][1].pop("name"),
+        "name must be a non-empty string",
+        "candidate 1 (?)",
+        None,
+    ),
+    (
+        "ope-inf",
+        lambda d: d["candidates"][1].update(ope=float("inf")),
+        "ope must be a finite number",
+        "candidate 1 (B)",
+        None,
+    ),
+    (
+        "ope-missing",
+        lambda d: d["candidates"][0].pop("ope"),
+        "ope must be a finite number",
+        "candidate 0 (A)",
+        None,
+    ),
+    (
+        "ckpts-empty",
+        lambda d: d["candidates"][1].update(checkpoints=[]),
+        "checkpoints must be a non-empty list",
+        "candidate 1 (B)",
+        None,
+    ),
+    (
+        "ckpts-count",
+        lambda d: d["candidates"][1]["checkpoints"].pop(),
+        "has 2 checkpoints, candidate 0 has 3",
+        "candidate 1 (B)",
+        None,
+    ),
+    (
+        "ckpt-no-episodes",
+        lambda d: ck(d, 1, 2).update(returns=[], lengths=[]),
+        "no episodes",
+        "candidate 1 (B)",
+        "checkpoint 2",
+    ),
+    (
+        "ckpt-mismatch",
+        lambda d: ck(d, 0, 2).update(lengths=[10, 20]),
+        "3 returns but 2 lengths",
+        "candidate 0 (A)",
+        "checkpoint 2",
+    ),
+    (
+        "ckpt-returns-missing",
+        lambda d: ck(d, 1, 1).pop("returns"),
+        "returns and lengths must be lists",
+        "candidate 1 (B)",
+        "checkpoint 1",
+    ),
+    (
+        "ckpt-returns-nan",
+        lambda d: ck(d, 0, 0)["returns"].__setitem__(1, float("nan")),
+        "returns[1] = nan is not a finite number",
+        "candidate 0 (A)",
+        "checkpoint 0",
+    ),
+    (
+        "ckpt-returns-str",
+        lambda d: ck(d, 0, 0)["returns"].__setitem__(0, "2"),
+        "returns[0] = '2' is not a finite number",
+        "candidate 0 (A)",
+        "checkpoint 0",
+    ),
+    (
+        "ckpt-length-zero",
+        lambda d: ck(d, 1, 2)["lengths"].__setitem__(1, 0),
+        "lengths[1] = 0 is not a positive integer",
+        "candidate 1 (B)",
+        "checkpoint 2",
+    ),
+    (
+        "ckpt-length-float",
+        lambda d: ck(d, 1, 2)["lengths"].__setitem__(0, 1000.0),
+        "lengths[0] = 1000.0 is not a positive integer",
+        "candidate 1 (B)",
+        "checkpoint 2",
+    ),
+    (
+        "ckpt-length-bool",
+        lambda d: ck(d, 1, 2)["lengths"].__setitem__(0, True),
+        "lengths[0] = True is not a positive integer",
+        "candidate 1 (B)",
+        "checkpoint 2",
+    ),
+    (
+        "train-at-0",
+        lambda d: ck(d, 1, 0).update(train={"returns": [1.0], "lengths": [5]}),
+        "train is only allowed for j >= 1",
+        "candidate 1 (B)",
+        "checkpoint 0 train",
+    ),
+    (
+        "train-not-obj",
+        lambda d: ck(d, 0, 1).update(train=[1.0]),
+        "not an object",
+        "candidate 0 (A)",
+        "checkpoint 1 train",
+    ),
+    (
+        "train-mismatch",
+        lambda d: ck(d, 0, 2)["train"].update(lengths=[]),
+        "1 returns but 0 lengths",
+        "candidate 0 (A)",
+        "checkpoint 2 train",
+    ),
+    (
+        "train-length-neg",
+        lambda d: ck(d, 0, 2)["train"].update(lengths=[-7]),
+        "lengths[0] = -7 is not a positive integer",
+        "candidate 0 (A)",
+        "checkpoint 2 train",
+    ),
+    (
+        "train-returns-inf",
+        lambda d: ck(d, 0, 2)["train"].update(returns=[float("-inf")]),
+        "returns[0] = -inf is not a finite number",
+        "candidate 0 (A)",
+        "checkpoint 2 train",
+    ),
 ]
 
 
@@ -144,10 +324,12 @@ def test_valid_bank_has_no_problems(tmp_path: Path, checker: Any) -> None:
     assert list(checker.problems(str(p))) == []
 
 
-@pytest.mark.parametrize(("mutate", "fragment", "cand", "ckpt"),
-                         [c[1:] for c in CASES], ids=[c[0] for c in CASES])
-def test_each_rule_is_enforced(tmp_path: Path, checker: Any, mutate: Any, fragment: str,
-                               cand: str | None, ckpt: str | None) -> None:
+@pytest.mark.parametrize(
+    ("mutate", "fragment", "cand", "ckpt"), [c[1:] for c in CASES], ids=[c[0] for c in CASES]
+)
+def test_each_rule_is_enforced(
+    tmp_path: Path, checker: Any, mutate: Any, fragment: str, cand: str | None, ckpt: str | None
+) -> None:
     d = make_dict()
     mutate(d)
     path = dump(d, tmp_path / "bad.json")
@@ -207,7 +389,12 @@ def test_unreadable_files(tmp_path: Path) -> None:
 
 def test_load_reads_the_fields(tmp_path: Path) -> None:
     b = load_bank(dump(make_dict(), tmp_path / "b.json.gz"))
-    assert (b.env, b.dataset, b.seed, b.path) == ("TestEnv-v0", "medium", 3, str(tmp_path / "b.json.gz"))
+    assert (b.env, b.dataset, b.seed, b.path) == (
+        "TestEnv-v0",
+        "medium",
+        3,
+        str(tmp_path / "b.json.gz"),
+    )
     assert (b.n_candidates, b.n_checkpoints) == (2, 3)
     assert b.candidates[0].algo == "IQL" and b.candidates[1].ope == 5.0
     c0 = b.candidates[0].checkpoints
@@ -253,11 +440,19 @@ def test_written_files_pass_the_checker(tmp_path: Path) -> None:
     b.candidates[0].hparams["lr"] = np.float32(0.5)  # numpy scalars are written as numbers
     b.extra["seed_seq"] = np.arange(3)
     paths = [write_bank(b, tmp_path / "a.json"), write_bank(b, tmp_path / "a.json.gz")]
-    r = subprocess.run([sys.executable, str(CHECKER), *map(str, paths), "--budget", "200"],
-                       capture_output=True, text=True, timeout=60)
+    r = subprocess.run(
+        [sys.executable, str(CHECKER), *map(str, paths), "--budget", "200"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert r.returncode == 0, r.stderr
-    r = subprocess.run([sys.executable, str(CHECKER), str(paths[0]), "--budget", "300"],
-                       capture_output=True, text=True, timeout=60)
+    r = subprocess.run(
+        [sys.executable, str(CHECKER), str(paths[0]), "--budget", "300"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert r.returncode == 1 and "budget 300 needs 4 checkpoints, the bank has 3" in r.stderr
 
 
@@ -288,7 +483,9 @@ def test_check_budget_rule() -> None:
     assert b.max_iterations(299) == 2 and b.max_iterations(99) == 0
     for ok in (0, 99, 100, 299):
         b.check_budget(ok)
-    with pytest.raises(BankError, match=r"^b\.json: budget 300 needs 4 checkpoints, the bank has 3$"):
+    with pytest.raises(
+        BankError, match=r"^b\.json: budget 300 needs 4 checkpoints, the bank has 3$"
+    ):
         b.check_budget(300)
     with pytest.raises(BudgetError):
         b.check_budget(-1)
@@ -324,6 +521,8 @@ def test_degenerate_normaliser_names_the_file() -> None:
 
 # -- replay arena -----------------------------------------------------------------
 L = 149_999  # the largest budget the 3-checkpoint replay banks below allow
+
+
 def replay_bank(lengths: list[int], finetune_steps: int = 50_000) -> CurveBank:
     returns = np.arange(1.0, len(lengths) + 1.0)
     ckpts = [BankCheckpoint(Episodes(returns + 10.0 * j, np.array(lengths))) for j in range(3)]
@@ -408,9 +607,16 @@ def test_replay_evaluation_reports_sd_of_the_drawn_episodes():
     from o2o_select.core.ledger import BudgetLedger
 
     ck = BankCheckpoint(Episodes([1.0, 3.0, 7.0], [600, 600, 600]))
-    bank = CurveBank(env="E", dataset="d", seed=0, finetune_steps=1000, eval_steps=1000,
-                     behavior_value=0.0, random_value=-1.0,
-                     candidates=[BankCandidate("c", "X", {}, 0.0, [ck, ck])])
+    bank = CurveBank(
+        env="E",
+        dataset="d",
+        seed=0,
+        finetune_steps=1000,
+        eval_steps=1000,
+        behavior_value=0.0,
+        random_value=-1.0,
+        candidates=[BankCandidate("c", "X", {}, 0.0, [ck, ck])],
+    )
     ev = BankArena(bank, BudgetLedger(1000), np.random.default_rng(0)).evaluate(0)
     assert ev.n_episodes == 2  # 600 + 600 >= 1000
     drawn = {1.0, 3.0, 7.0}

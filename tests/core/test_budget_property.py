@@ -35,15 +35,38 @@ def banks_and_budgets(draw):
         for j in range(n_ckpt):
             m = int(rng.integers(1, 4))
             t = int(rng.integers(0, 3))  # 0: a fine-tuning iteration that completed no episode
-            train = Episodes(rng.normal(0, 10, t), rng.integers(1, 40, t)) if j and rng.random() < 0.7 else None
-            ckpts.append(BankCheckpoint(
-                eval=Episodes(rng.normal(0, 10, m), rng.integers(1, 40, m)), train=train))
-        cands.append(BankCandidate(name=f"c{i}", algo="X", hparams={}, ope=float(rng.normal()),
-                                   checkpoints=ckpts,
-                                   extra={"probe_actions": rng.normal(size=(3, 2)).tolist()}))
-    bank = CurveBank(env="E", dataset="d", seed=0, finetune_steps=ft, eval_steps=ev,
-                     behavior_value=float(rng.normal()), random_value=-100.0,
-                     candidates=cands, extra={}, path=None)
+            train = (
+                Episodes(rng.normal(0, 10, t), rng.integers(1, 40, t))
+                if j and rng.random() < 0.7
+                else None
+            )
+            ckpts.append(
+                BankCheckpoint(
+                    eval=Episodes(rng.normal(0, 10, m), rng.integers(1, 40, m)), train=train
+                )
+            )
+        cands.append(
+            BankCandidate(
+                name=f"c{i}",
+                algo="X",
+                hparams={},
+                ope=float(rng.normal()),
+                checkpoints=ckpts,
+                extra={"probe_actions": rng.normal(size=(3, 2)).tolist()},
+            )
+        )
+    bank = CurveBank(
+        env="E",
+        dataset="d",
+        seed=0,
+        finetune_steps=ft,
+        eval_steps=ev,
+        behavior_value=float(rng.normal()),
+        random_value=-100.0,
+        candidates=cands,
+        extra={},
+        path=None,
+    )
     return bank, budget, seed
 
 
@@ -62,7 +85,9 @@ def test_budget_never_exceeded(bb, name):
             res = run_strategy(make_strategy(name, **kw), arena, seed)
         except BudgetError:
             # Only a budget below the strategy's declared minimum is refused, before spending.
-            assert budget < minimum_budget(name, bank.finetune_steps, bank.eval_steps, len(bank.candidates))
+            assert budget < minimum_budget(
+                name, bank.finetune_steps, bank.eval_steps, len(bank.candidates)
+            )
             assert arena.ledger.spent == 0
             return
     assert res.spent == arena.ledger.spent <= budget

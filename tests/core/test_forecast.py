@@ -36,7 +36,9 @@ def test_max_ucb_empty_raises():
 def test_spectral_radius():
     assert ar_spectral_radius(np.array([0.5])) == pytest.approx(0.5)
     # v_t = 1.75 v_{t-1} - 0.7 v_{t-2}: roots of z^2 - 1.75 z + 0.7
-    assert ar_spectral_radius(np.array([1.75, -0.7])) == pytest.approx((1.75 + np.sqrt(1.75**2 - 2.8)) / 2)
+    assert ar_spectral_radius(np.array([1.75, -0.7])) == pytest.approx(
+        (1.75 + np.sqrt(1.75**2 - 2.8)) / 2
+    )
     assert ar_spectral_radius(np.array([])) == 0.0
 
 
@@ -64,7 +66,9 @@ def _noisy(seed=0, n=25):
     return np.r_[np.full(5, 100.0), 100 + rng.normal(0, 10, n)]
 
 
-@pytest.mark.parametrize("name", ["ar2-arch1", "ar2-const", "ar2-garch11", "ar1-arch1", "ar0-const"])
+@pytest.mark.parametrize(
+    "name", ["ar2-arch1", "ar2-const", "ar2-garch11", "ar1-arch1", "ar0-const"]
+)
 def test_each_model_gives_a_finite_ucb(name):
     y = _noisy()
     fc = forecaster_from_name(name).ucb(y, 6, np.random.default_rng(0))
@@ -94,8 +98,13 @@ def test_ucb_is_percentile_of_arch_simulations():
     scale, centre = y.std(), y.mean()
     res = ARX((y - centre) / scale, lags=2, volatility=ArchVol(p=1), rescale=False).fit(disp="off")
     g = np.random.default_rng(7)
-    sims = res.forecast(horizon=5, method="simulation", simulations=100, reindex=False,
-                        rng=lambda size: g.standard_normal(size)).simulations.values[-1]
+    sims = res.forecast(
+        horizon=5,
+        method="simulation",
+        simulations=100,
+        reindex=False,
+        rng=lambda size: g.standard_normal(size),
+    ).simulations.values[-1]
     expected = np.percentile(sims * scale + centre, 95, axis=0)
     got = Forecaster().ucb(y, 5, np.random.default_rng(7))
     np.testing.assert_allclose(got.ucb, expected, rtol=1e-6)

@@ -50,10 +50,14 @@ def test_copy_and_sha(tmp_path):
 # Direct ways of writing a file that bypass the helper.
 FORBIDDEN = re.compile(
     r"\.write_text\(|\.write_bytes\(|os\.replace\(|shutil\.copyfile\(|\.savefig\(|"
-    r"""open\([^)]*["'](?:w|wb|w\+b|x|xb)["']""")
+    r"""open\([^)]*["'](?:w|wb|w\+b|x|xb)["']"""
+)
 ALLOWED = {
     ("core/fsutil.py", None),
-    ("experiments/live_run.py", "shutil.copyfile(src, tmp)"),  # inside atomic_path (hard-link fallback)
+    (
+        "experiments/live_run.py",
+        "shutil.copyfile(src, tmp)",
+    ),  # inside atomic_path (hard-link fallback)
     ("rl/envs.py", 'open(os.devnull, "wb")'),
 }
 

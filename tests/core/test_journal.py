@@ -26,9 +26,11 @@ class Dying(ScriptedArena):
     def _tick(self):
         if len(self.calls) == self.die_at:
             raise Killed
+
     def _finetune(self, i):
         self._tick()
         super()._finetune(i)
+
     def _evaluate(self, i, j, steps):
         self._tick()
         return super()._evaluate(i, j, steps)
@@ -112,8 +114,10 @@ class Probed(ScriptedArena):
         from o2o_select.core.arena import CandidateInfo
 
         super().__init__(LONG, ope=[3, 1, 2, 0], **kw)
-        self.candidates = [CandidateInfo(c.index, c.name, c.ope, probe_actions=(float(c.index), 1.0))
-                           for c in self.candidates]
+        self.candidates = [
+            CandidateInfo(c.index, c.name, c.ope, probe_actions=(float(c.index), 1.0))
+            for c in self.candidates
+        ]
 
 
 class DyingAt(Probed):
@@ -160,7 +164,11 @@ def test_killed_inside_any_evaluation_resumes_to_a_result(tmp_path, name, budget
         assert Journal(path).spent == res.spent
         # and a second resume is a no-op that gives the same result
         again = go(Probed(budget=budget), Journal(path))
-        assert (again.candidate, again.checkpoint, again.spent) == (res.candidate, res.checkpoint, res.spent)
+        assert (again.candidate, again.checkpoint, again.spent) == (
+            res.candidate,
+            res.checkpoint,
+            res.spent,
+        )
 
 
 def _finished_journal(path, header=None):
@@ -168,21 +176,42 @@ def _finished_journal(path, header=None):
     return path.read_text().splitlines()
 
 
-@pytest.mark.parametrize("mutate, needle", [
-    (lambda ls: ls[:2] + ["[]"] + ls[3:], "not a JSON object"),
-    (lambda ls: ls[:2] + ['"x"'] + ls[3:], "not a JSON object"),
-    (lambda ls: ls[:2] + ['{"event": "outcome", "n": 1}'] + ls[3:], "outcome"),
-    (lambda ls: ls[:2] + ['{"event": "charge", "n": 1}'] + ls[3:], "unknown kind"),
-    (lambda ls: [ls[0]] + [ls[1].replace('"steps": 10', '"steps": -10')] + ls[2:], "not a positive integer"),
-    (lambda ls: [ls[0]] + [ls[1].replace('"steps": 10', '"steps": 0')] + ls[2:], "not a positive integer"),
-    (lambda ls: [ls[0]] + [ls[1].replace('"kind": "finetune"', '"kind": "free"')] + ls[2:], "unknown kind"),
-    (lambda ls: ls[:1] + ls[2:], "event number"),
-    (lambda ls: ls[:2] + [ls[2].replace('"candidate": 0', '"candidate": 9')] + ls[3:], "candidate"),
-    (lambda ls: ls[:2] + [ls[2].replace('"checkpoint": 1', '"checkpoint": "a"')] + ls[3:], "does not parse"),
-    (lambda ls: ls[1:], "no header"),
-    (lambda ls: [ls[0].replace('"budget": 200', '"budget": 400')] + ls[1:], "budget = 400"),
-    (lambda ls: [ls[0].replace('"pool_sha256": "p"', '"pool_sha256": "q"')] + ls[1:], "pool_sha256"),
-])
+@pytest.mark.parametrize(
+    "mutate, needle",
+    [
+        (lambda ls: ls[:2] + ["[]"] + ls[3:], "not a JSON object"),
+        (lambda ls: ls[:2] + ['"x"'] + ls[3:], "not a JSON object"),
+        (lambda ls: ls[:2] + ['{"event": "outcome", "n": 1}'] + ls[3:], "outcome"),
+        (lambda ls: ls[:2] + ['{"event": "charge", "n": 1}'] + ls[3:], "unknown kind"),
+        (
+            lambda ls: [ls[0]] + [ls[1].replace('"steps": 10', '"steps": -10')] + ls[2:],
+            "not a positive integer",
+        ),
+        (
+            lambda ls: [ls[0]] + [ls[1].replace('"steps": 10', '"steps": 0')] + ls[2:],
+            "not a positive integer",
+        ),
+        (
+            lambda ls: [ls[0]] + [ls[1].replace('"kind": "finetune"', '"kind": "free"')] + ls[2:],
+            "unknown kind",
+        ),
+        (lambda ls: ls[:1] + ls[2:], "event number"),
+        (
+            lambda ls: ls[:2] + [ls[2].replace('"candidate": 0', '"candidate": 9')] + ls[3:],
+            "candidate",
+        ),
+        (
+            lambda ls: ls[:2] + [ls[2].replace('"checkpoint": 1', '"checkpoint": "a"')] + ls[3:],
+            "does not parse",
+        ),
+        (lambda ls: ls[1:], "no header"),
+        (lambda ls: [ls[0].replace('"budget": 200', '"budget": 400')] + ls[1:], "budget = 400"),
+        (
+            lambda ls: [ls[0].replace('"pool_sha256": "p"', '"pool_sha256": "q"')] + ls[1:],
+            "pool_sha256",
+        ),
+    ],
+)
 def test_damaged_or_edited_journal_is_refused_with_one_line(tmp_path, mutate, needle):
     header = {"budget": 200, "config_sha256": "c", "pool_sha256": "p"}
     path = tmp_path / "j.jsonl"

@@ -11,7 +11,8 @@ def test_core_and_replay_import_no_rl_stack():
         "    importlib.import_module(m.name)\n"
         "import o2o_select.experiments.replay, o2o_select.experiments.tables\n"
         "from o2o_select.cli import main\n"
-        "bad = [m for m in ('torch', 'gymnasium', 'd3rlpy', 'pybullet', 'ray', 'matplotlib') if m in sys.modules]\n"
+        "bad = [m for m in ('torch', 'gymnasium', 'd3rlpy', "
+        "'pybullet', 'ray', 'matplotlib') if m in sys.modules]\n"
         "print(','.join(bad))\n"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)

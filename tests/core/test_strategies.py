@@ -43,7 +43,12 @@ def test_queue_key_orders_value_then_rank():
     h = [queue_key(5.0, 2, 2), queue_key(5.0, 0, 3), queue_key(6.0, 4, 4), queue_key(5.0, 1, 1)]
     heapq.heapify(h)
     order = [heapq.heappop(h) for _ in range(4)]
-    assert order == [queue_key(6.0, 4, 4), queue_key(5.0, 0, 3), queue_key(5.0, 1, 1), queue_key(5.0, 2, 2)]
+    assert order == [
+        queue_key(6.0, 4, 4),
+        queue_key(5.0, 0, 3),
+        queue_key(5.0, 1, 1),
+        queue_key(5.0, 2, 2),
+    ]
 
 
 def test_first_pop_is_best_ope_and_fine_tuned_wins_ties_at_vb():
@@ -93,18 +98,24 @@ def test_returns_best_estimated_policy_in_pi():
     res = run_strategy(s, arena)
     # c0 ft twice (3, 9), then third: 2 -> max-UCB -5 -> c1 pretrained (0) next: 5
     assert [(h["candidate"], h["checkpoint"]) for h in res.history] == [
-        ("c0", 1), ("c0", 2), ("c0", 3), ("c1", 1)]
+        ("c0", 1),
+        ("c0", 2),
+        ("c0", 3),
+        ("c1", 1),
+    ]
     assert (res.name, res.checkpoint, res.estimate) == ("c0", 2, 9.0)
 
 
 def test_real_forecaster_deterministic_under_seed():
     rng = np.random.default_rng(0)
     vals = np.cumsum(rng.normal(0, 1, (4, 12)), axis=1)
+
     def go(seed):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             a = ScriptedArena(vals, ope=[3, 1, 2, 0], budget=200, behavior_value=0.0)
             return run_strategy(Ours(), a, seed=seed)
+
     r1, r2 = go(1), go(1)
     assert r1.history == r2.history and r1.checkpoint == r2.checkpoint
 
@@ -127,6 +138,7 @@ def test_baselines():
 def test_best_needs_oracle():
     class Live(ScriptedArena):
         has_oracle = False
+
     with pytest.raises(O2OError, match="curve bank"):
         run_strategy(Best(), Live(np.zeros((1, 2)), [0], 10))
 
@@ -141,6 +153,7 @@ def test_ledger_refuses_a_rogue_strategy():
         def ask(self, remaining):
             self._remaining = remaining
             return FineTune(self.candidate)  # ignores the budget
+
     a = ScriptedArena(np.zeros((1, 10)), [0], budget=25)
     with pytest.raises(BudgetExceededError):
         run_strategy(Greedy(), a)
@@ -157,12 +170,15 @@ def test_ours_explore_uses_training_episodes_and_buys_evaluation_only_when_neede
     vals = np.array([[0, 3, 4, 5, 6]], dtype=float)
     arena = ScriptedArena(vals, ope=[0], budget=40, behavior_value=0.0)
     arena.train[(0, 1)] = (1.0, 3.0)  # mean 2
-    arena.train[(0, 3)] = (7.0,)      # checkpoint 2 completed no exploration episode
+    arena.train[(0, 3)] = (7.0,)  # checkpoint 2 completed no exploration episode
     s = OursExplore(OursConfig(forecaster=StubForecaster([9.0, 9.0, 9.0])))
     res = run_strategy(s, arena)
     assert arena.calls == [("finetune", 0), ("finetune", 0), ("evaluate", 0), ("finetune", 0)]
     assert [(h["checkpoint"], h["estimate"], h["source"]) for h in res.history] == [
-        (1, 2.0, "train"), (2, 4.0, "eval"), (3, 7.0, "train")]
+        (1, 2.0, "train"),
+        (2, 4.0, "eval"),
+        (3, 7.0, "train"),
+    ]
     assert res.spent == 40 and (res.checkpoint, res.estimate) == (3, 7.0)
     # horizons count fine-tuning iterations only: 40 - 10 = 30 -> 3, then 40-30 = 10 -> 1
     assert [h for _, h in s.config.forecaster.seen] == [3, 1]
@@ -183,8 +199,9 @@ def test_ours_repaired_priors_from_ope_and_capped_ucb():
     arena = ScriptedArena(vals, ope=[1, 9, 8], budget=40, behavior_value=0.0)
     # No random value known: the scale s is |v_B| = 0 -> 1.  Priors v_B + 1.0 * z * s with
     # z = (ope - 6) / sd(ope): c1 0.84, c2 0.56, c0 -1.40.
-    cfg = RepairedConfig(pseudo_observations=2, prior_scale=1.0, clip=0.25,
-                         forecaster=StubForecaster([100.0, 100.0]))
+    cfg = RepairedConfig(
+        pseudo_observations=2, prior_scale=1.0, clip=0.25, forecaster=StubForecaster([100.0, 100.0])
+    )
     s = OursRepaired(cfg)
     res = run_strategy(s, arena)
     z = (np.array([1, 9, 8]) - 6) / np.std([1, 9, 8])
@@ -208,10 +225,15 @@ def test_each_strategy_declares_its_budget_shortfall_in_one_line():
             assert repr(name) in msg or f"'{name} (" in msg, msg
     assert STRATEGIES["ours"].budget_shortfall(149, 100, 50, 4) == (
         "strategy 'ours': budget 149 is below its minimum 150, smaller than one iteration "
-        "(100 fine-tuning + 50 evaluation transitions)")
+        "(100 fine-tuning + 50 evaluation transitions)"
+    )
     assert STRATEGIES["oe"].budget_shortfall(3, 100, 50, 4) == (
-        "strategy 'oe': budget 3 is below its minimum 4: it cannot be split over 4 candidates")
-    assert STRATEGIES["recommended"].budget_shortfall(1, 100, 50, 4, label="recommended").startswith(
-        f"strategy 'recommended ({STRATEGIES['recommended'].name})': budget 1")
+        "strategy 'oe': budget 3 is below its minimum 4: it cannot be split over 4 candidates"
+    )
+    assert (
+        STRATEGIES["recommended"]
+        .budget_shortfall(1, 100, 50, 4, label="recommended")
+        .startswith(f"strategy 'recommended ({STRATEGIES['recommended'].name})': budget 1")
+    )
     assert {n for n, c in STRATEGIES.items() if c.takes_forecast_config} >= {"ours", "ours-explore"}
     assert not STRATEGIES["ours-repaired"].takes_forecast_config

@@ -45,8 +45,12 @@ def test_default_bank_is_valid_and_complete(tmp_path: Path) -> None:
     for p in ckpt[1:]:
         assert p.train is not None and p.train.lengths.sum() <= b.finetune_steps
     path = write_bank(b, tmp_path / "s.json.gz")
-    r = subprocess.run([sys.executable, str(CHECKER), str(path), "--budget", "320000"],
-                       capture_output=True, text=True, timeout=60)
+    r = subprocess.run(
+        [sys.executable, str(CHECKER), str(path), "--budget", "320000"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert r.returncode == 0, r.stderr
     assert bank_to_dict(load_bank(path)) == bank_to_dict(b)
 
@@ -61,8 +65,15 @@ def test_episode_lengths() -> None:
 
 
 def test_small_and_odd_sizes() -> None:
-    b = synth_bank("Custom-v3", "weird", n_candidates=3, n_checkpoints=1,
-                   episodes_per_checkpoint=1, episode_length=5, train_episodes=False)
+    b = synth_bank(
+        "Custom-v3",
+        "weird",
+        n_candidates=3,
+        n_checkpoints=1,
+        episodes_per_checkpoint=1,
+        episode_length=5,
+        train_episodes=False,
+    )
     assert (b.n_candidates, b.n_checkpoints) == (3, 1)
     assert validate_bank(bank_to_dict(b), "x") == []
     big = synth_bank(n_candidates=20, n_checkpoints=2, episodes_per_checkpoint=2)

@@ -28,10 +28,36 @@ POOL = [
 
 
 def _args(tmp: Path, *extra: str) -> list[str]:
-    return ["bank", "build", "--env", "Pendulum-v1", "--dataset", "random", "--dataset-size", "600",
-            "-J", str(J), "-M", str(M), "-o", str(tmp / "bank.json.gz"), "--out", str(tmp / "run"),
-            "--pool", str(tmp / "pool.json"), "--pretrain-steps", "50", "--ope-steps", "50",
-            "--finetune-steps", str(K), "--workers", "1", "-q", *extra]
+    return [
+        "bank",
+        "build",
+        "--env",
+        "Pendulum-v1",
+        "--dataset",
+        "random",
+        "--dataset-size",
+        "600",
+        "-J",
+        str(J),
+        "-M",
+        str(M),
+        "-o",
+        str(tmp / "bank.json.gz"),
+        "--out",
+        str(tmp / "run"),
+        "--pool",
+        str(tmp / "pool.json"),
+        "--pretrain-steps",
+        "50",
+        "--ope-steps",
+        "50",
+        "--finetune-steps",
+        str(K),
+        "--workers",
+        "1",
+        "-q",
+        *extra,
+    ]
 
 
 class _Counts:
@@ -70,8 +96,9 @@ def _bank(path: Path) -> dict[str, Any]:
 
 
 @pytest.mark.slow
-def test_build_resume_and_complete(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
-                                   capsys: pytest.CaptureFixture[str]) -> None:
+def test_build_resume_and_complete(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
     (tmp_path / "pool.json").write_text(json.dumps(POOL))
     out, run = tmp_path / "bank.json.gz", tmp_path / "run"
     n = _Counts(monkeypatch)
@@ -84,7 +111,9 @@ def test_build_resume_and_complete(tmp_path: Path, monkeypatch: pytest.MonkeyPat
     assert not (run / "bank" / "ReBRAC-a.json").exists() and not out.exists()
     assert n.finetunes == 2
     pretrained = run / "candidates" / "IQL-a" / "pretrained.d3"
-    stamps = {p: p.stat().st_mtime_ns for p in (pretrained, run / "bank" / "ft" / "IQL-a" / "ft_1.d3")}
+    stamps = {
+        p: p.stat().st_mtime_ns for p in (pretrained, run / "bank" / "ft" / "IQL-a" / "ft_1.d3")
+    }
 
     # 2. resumed: IQL-a only evaluates ft_2; ReBRAC-a is built from scratch
     n.reset()
@@ -139,11 +168,16 @@ def test_build_resume_and_complete(tmp_path: Path, monkeypatch: pytest.MonkeyPat
 
 @pytest.mark.parametrize(
     ("extra", "needle"),
-    [(["-J", "0"], "--iterations"), (["-M", "0"], "--eval-episodes"),
-     (["--finetune-steps", "0"], "--finetune-steps"), (["--dataset", "nope.h5"], "nope.h5")],
+    [
+        (["-J", "0"], "--iterations"),
+        (["-M", "0"], "--eval-episodes"),
+        (["--finetune-steps", "0"], "--finetune-steps"),
+        (["--dataset", "nope.h5"], "nope.h5"),
+    ],
 )
-def test_bad_input(tmp_path: Path, capsys: pytest.CaptureFixture[str], extra: list[str],
-                   needle: str) -> None:
+def test_bad_input(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], extra: list[str], needle: str
+) -> None:
     (tmp_path / "pool.json").write_text(json.dumps(POOL))
     assert main([*_args(tmp_path), *extra]) == 2
     err = capsys.readouterr().err.strip()

@@ -61,7 +61,10 @@ def test_bootstrap_ci_contains_the_point_and_is_reproducible():
         assert lo < point < hi
         assert point == pytest.approx(float(stat(scores.ravel())))
         assert stratified_bootstrap_ci(scores, stat, reps=1000, rng=np.random.default_rng(7)) == (
-            point, lo, hi)
+            point,
+            lo,
+            hi,
+        )
 
 
 def test_bootstrap_vectorised_and_row_by_row_agree():
@@ -77,7 +80,10 @@ def test_bootstrap_ci_of_two_runs_by_hand():
     assert (point, lo, hi) == (0.5, 0.0, 1.0)
     # The 30th and 70th percentiles both fall in the middle atom.
     assert stratified_bootstrap_ci([[0.0, 1.0]], np.mean, reps=4000, alpha=0.6, rng=0) == (
-        0.5, 0.5, 0.5)
+        0.5,
+        0.5,
+        0.5,
+    )
 
 
 def test_identical_runs_give_a_degenerate_interval():
@@ -123,19 +129,23 @@ def test_probability_of_improvement_ci():
 def test_performance_profile_by_hand():
     np.testing.assert_array_equal(performance_profile([10, 20, 30, 40], [0, 20, 40]), [1, 0.5, 0])
     np.testing.assert_array_equal(performance_profile([[10, 20], [30, 40]], [25]), [0.5])
-    prof, lo, hi = performance_profile_ci(np.random.default_rng(6).uniform(0, 100, (3, 6)),
-                                          np.linspace(0, 100, 11), reps=300, rng=0)
+    prof, lo, hi = performance_profile_ci(
+        np.random.default_rng(6).uniform(0, 100, (3, 6)), np.linspace(0, 100, 11), reps=300, rng=0
+    )
     assert (lo <= prof + 1e-12).all() and (prof <= hi + 1e-12).all()
     assert (np.diff(prof) <= 0).all()
 
 
-@pytest.mark.parametrize("call", [
-    lambda: stratified_bootstrap_ci([1, 2, 3], np.mean, rng=0),
-    lambda: stratified_bootstrap_ci([[1, 2]], np.mean, alpha=1.5, rng=0),
-    lambda: stratified_bootstrap_ci([[1, np.nan]], np.mean, rng=0),
-    lambda: probability_of_improvement([[1, 2]], [[1], [2]]),
-    lambda: performance_profile([], [0]),
-])
+@pytest.mark.parametrize(
+    "call",
+    [
+        lambda: stratified_bootstrap_ci([1, 2, 3], np.mean, rng=0),
+        lambda: stratified_bootstrap_ci([[1, 2]], np.mean, alpha=1.5, rng=0),
+        lambda: stratified_bootstrap_ci([[1, np.nan]], np.mean, rng=0),
+        lambda: probability_of_improvement([[1, 2]], [[1], [2]]),
+        lambda: performance_profile([], [0]),
+    ],
+)
 def test_bad_stats_input_is_an_o2o_error(call):
     with pytest.raises(O2OError):
         call()
@@ -150,14 +160,25 @@ def _records(scores: dict[str, list[list[float]]], budget: int = 1000) -> list[d
     for s, rows in scores.items():
         for t, row in enumerate(rows):
             for seed, v in enumerate(row):
-                out.append({"bank": f"b{t}.json", "env": "E-v0", "dataset": "medium",
-                            "strategy": s, "seed": seed, "budget": budget, "score": v})
+                out.append(
+                    {
+                        "bank": f"b{t}.json",
+                        "env": "E-v0",
+                        "dataset": "medium",
+                        "strategy": s,
+                        "seed": seed,
+                        "budget": budget,
+                        "score": v,
+                    }
+                )
     return out
 
 
-HAND = {"best": [[100, 100, 100], [100, 100, 100]],
-        "oe": [[10, 20, 30], [40, 50, 60]],
-        "ours": [[30, 30, 30], [60, 60, 60]]}
+HAND = {
+    "best": [[100, 100, 100], [100, 100, 100]],
+    "oe": [[10, 20, 30], [40, 50, 60]],
+    "ours": [[30, 30, 30], [60, 60, 60]],
+}
 
 
 def test_report_numbers_are_the_stats_of_the_records(tmp_path):
@@ -182,11 +203,17 @@ def test_report_numbers_are_the_stats_of_the_records(tmp_path):
     assert "Made by `o2o x`." in text and "| Best† | 6 | 100.0 [100.0, 100.0]" in text
     assert "| Ours | 0.83 [" in text and "P(X > OE)" in text
     assert {p.name for p in tmp_path.iterdir()} == {
-        "report.md", "compare.json", "records.json", "score_vs_budget.png",
-        "performance_profile.png"}
+        "report.md",
+        "compare.json",
+        "records.json",
+        "score_vs_budget.png",
+        "performance_profile.png",
+    }
     # same seed, same numbers
     compare_report(recs, tmp_path / "again", baselines=("oe",), reps=300, seed=3, command="o2o x")
-    assert (tmp_path / "again" / "compare.json").read_text() == (tmp_path / "compare.json").read_text()
+    assert (tmp_path / "again" / "compare.json").read_text() == (
+        tmp_path / "compare.json"
+    ).read_text()
 
 
 def test_report_refuses_bad_records(tmp_path):
@@ -196,8 +223,15 @@ def test_report_refuses_bad_records(tmp_path):
     with pytest.raises(O2OError, match="no records at budget 5"):
         compare_report(recs, tmp_path, budgets=(5,))
     with pytest.raises(O2OError, match="oe has no record for b1.json, seed 2"):
-        compare_report([r for r in recs if not (r["strategy"] == "oe" and r["seed"] == 2
-                                                and r["bank"] == "b1.json")], tmp_path, baselines=())
+        compare_report(
+            [
+                r
+                for r in recs
+                if not (r["strategy"] == "oe" and r["seed"] == 2 and r["bank"] == "b1.json")
+            ],
+            tmp_path,
+            baselines=(),
+        )
     with pytest.raises(O2OError, match="two records"):
         compare_report(recs + recs[:1], tmp_path, baselines=())
     with pytest.raises(O2OError, match="lacks score"):
@@ -224,15 +258,25 @@ def test_sweep_over_banks_with_different_steps_uses_iterations(tmp_path):
     paths = []
     for ft, ck in ((10_000, 9), (5_000, 13)):  # k <= 4 and k <= (13*5000-1)//15000 = 4
         p = tmp_path / f"SynthHopper-v0-medium-ft{ft}.json.gz"
-        write_bank(synth_bank(n_candidates=3, n_checkpoints=ck, finetune_steps=ft,
-                              episodes_per_checkpoint=5), p)
+        write_bank(
+            synth_bank(
+                n_candidates=3, n_checkpoints=ck, finetune_steps=ft, episodes_per_checkpoint=5
+            ),
+            p,
+        )
         paths.append(p)
     banks = [load_bank(p) for p in paths]
     spec = ReplaySpec(budgets=(40_000,), seeds=(0,), strategies=("ope", "oe"))
     recs, sweep = replay_with_sweep(banks, spec, workers=1)
     assert {r["budget"] for r in recs} == {40_000}
     assert sorted({(r["iterations"], r["budget"]) for r in sweep}) == [
-        (2, 30_000), (2, 40_000), (3, 45_000), (3, 60_000), (4, 60_000), (4, 80_000)]
+        (2, 30_000),
+        (2, 40_000),
+        (3, 45_000),
+        (3, 60_000),
+        (4, 60_000),
+        (4, 80_000),
+    ]
     compare_report(recs, tmp_path / "r", baselines=("oe",), sweep=sweep, reps=50)
     curve = json.loads((tmp_path / "r" / "compare.json").read_text())["score_vs_budget"]
     assert curve["x"] == "iterations" and [p["iterations"] for p in curve["points"]] == [2, 3, 4]

@@ -66,30 +66,65 @@ def test_shipped_configs_load() -> None:
     assert paper.pool.pretrain_steps == 200_000 and paper.dataset.n_transitions == 1_000_000
 
 
-@pytest.mark.parametrize(("text", "fragment"), [
-    ('name = "x"\n[suite]\nenvs = ["Pendulum-v1"]\n[bank]\niterationz = 3\n', "[bank] iterationz: unknown key"),
-    ('name = "x"\n[suite]\nenvs = ["Pendulum-v1"]\n[bank]\niterations = -3\n',
-     "[bank] iterations: must be a positive integer, got -3"),
-    ('name = "x"\n[suite]\nenvs = ["Pendulum-v1"]\n[bank]\nexplore_std = "a"\n', "[bank] explore_std: must be a number"),
-    ('name = "x"\n[suite]\nenvs = ["Pendulum-v1"]\nkinds = ["medium", "expertish"]\n', "[suite] kinds: unknown kind 'expertish'"),
-    ('name = "x"\n[suite]\nenvs = ["Pendulum-v1"]\n[replay]\nstrategies = ["ours", "magic"]\n',
-     "[replay] strategies: unknown strategy 'magic'"),
-    ('name = "x"\n[suite]\nenvs = ["Pendulum-v1"]\n[pool]\nalgos = ["SAC"]\n', "[pool] algos: unknown algorithm 'SAC'"),
-    ('name = "x"\n[suite]\nenvs = ["Pendulum-v1"]\n[[suite.extra]]\npairs = ["Hopper:medium"]\nseeds = [1]\n',
-     "[suite.extra] pairs: 'Hopper:medium' is not an ENV:KIND"),
-    ('name = "x"\n[suite]\nenvs = ["Pendulum-v1"]\n[bank]\niterations = 4\nfinetune_steps = 100\n'
-     '[replay]\nbudgets = [200, 800]\n', "[replay] budgets: 800 needs 8 fine-tuning iterations"),
-    ('name = "x"\n[suite]\nenvs = ["Pendulum-v1"]\n[bank]\nfinetune_steps = 100\n[replay]\nbudgets = [150]\n',
-     "cannot pay one iteration"),
-    ('name = "x"\n[sweet]\nenvs = ["Pendulum-v1"]\n', "unknown table or key 'sweet'"),
-    ('name = "x"\n[suite]\nenvs = "Pendulum-v1"\n', "[suite] envs: must be a non-empty list of strings"),
-    ('name = "x"\n[suite\n', "not valid TOML"),
-])
+@pytest.mark.parametrize(
+    ("text", "fragment"),
+    [
+        (
+            'name = "x"\n[suite]\nenvs = ["Pendulum-v1"]\n[bank]\niterationz = 3\n',
+            "[bank] iterationz: unknown key",
+        ),
+        (
+            'name = "x"\n[suite]\nenvs = ["Pendulum-v1"]\n[bank]\niterations = -3\n',
+            "[bank] iterations: must be a positive integer, got -3",
+        ),
+        (
+            'name = "x"\n[suite]\nenvs = ["Pendulum-v1"]\n[bank]\nexplore_std = "a"\n',
+            "[bank] explore_std: must be a number",
+        ),
+        (
+            'name = "x"\n[suite]\nenvs = ["Pendulum-v1"]\nkinds = ["medium", "expertish"]\n',
+            "[suite] kinds: unknown kind 'expertish'",
+        ),
+        (
+            'name = "x"\n[suite]\nenvs = ["Pendulum-v1"]\n'
+            '[replay]\nstrategies = ["ours", "magic"]\n',
+            "[replay] strategies: unknown strategy 'magic'",
+        ),
+        (
+            'name = "x"\n[suite]\nenvs = ["Pendulum-v1"]\n[pool]\nalgos = ["SAC"]\n',
+            "[pool] algos: unknown algorithm 'SAC'",
+        ),
+        (
+            'name = "x"\n[suite]\nenvs = ["Pendulum-v1"]\n'
+            '[[suite.extra]]\npairs = ["Hopper:medium"]\nseeds = [1]\n',
+            "[suite.extra] pairs: 'Hopper:medium' is not an ENV:KIND",
+        ),
+        (
+            'name = "x"\n[suite]\nenvs = ["Pendulum-v1"]\n'
+            "[bank]\niterations = 4\nfinetune_steps = 100\n"
+            "[replay]\nbudgets = [200, 800]\n",
+            "[replay] budgets: 800 needs 8 fine-tuning iterations",
+        ),
+        (
+            'name = "x"\n[suite]\nenvs = ["Pendulum-v1"]\n'
+            "[bank]\nfinetune_steps = 100\n[replay]\nbudgets = [150]\n",
+            "cannot pay one iteration",
+        ),
+        ('name = "x"\n[sweet]\nenvs = ["Pendulum-v1"]\n', "unknown table or key 'sweet'"),
+        (
+            'name = "x"\n[suite]\nenvs = "Pendulum-v1"\n',
+            "[suite] envs: must be a non-empty list of strings",
+        ),
+        ('name = "x"\n[suite\n', "not valid TOML"),
+    ],
+)
 def test_bad_config_is_one_line_naming_the_key(tmp_path: Path, text: str, fragment: str) -> None:
     assert fragment in _bad(tmp_path, text)
 
 
-def test_cli_refuses_bad_config_and_env_before_work(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_cli_refuses_bad_config_and_env_before_work(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     p = tmp_path / "bad.toml"
     p.write_text('name = "x"\n[suite]\nenvs = ["NoSuchEnv-v9"]\n[bank]\niterations = 32\n')
     assert main(["experiment", str(p), "--out", str(tmp_path / "o"), "--plan"]) == 2
@@ -143,8 +178,12 @@ def _bank_values(folder: Path) -> dict[str, Any]:
     out = {}
     for p in sorted((folder / "report" / "banks").glob("*.json.gz")):
         d = json.loads(gzip.decompress(p.read_bytes()))
-        out[p.name] = {"candidates": d["candidates"], "probe_states": d["probe_states"],
-                       "behavior_value": d["behavior_value"], "random_value": d["random_value"]}
+        out[p.name] = {
+            "candidates": d["candidates"],
+            "probe_states": d["probe_states"],
+            "behavior_value": d["behavior_value"],
+            "random_value": d["random_value"],
+        }
     return out
 
 
@@ -162,17 +201,29 @@ def tiny_run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
 def test_tiny_experiment_end_to_end(tiny_run: Path) -> None:
     rep = tiny_run / "report"
     banks = sorted((rep / "banks").glob("*.json.gz"))
-    assert [b.name for b in banks] == ["Pendulum-v1-medium-s0.json.gz", "Pendulum-v1-random-s0.json.gz"]
+    assert [b.name for b in banks] == [
+        "Pendulum-v1-medium-s0.json.gz",
+        "Pendulum-v1-random-s0.json.gz",
+    ]
     for budget in ("100", "150"):
-        r = subprocess.run([sys.executable, str(CHECKER), *map(str, banks), "--budget", budget],
-                           capture_output=True, text=True)
+        r = subprocess.run(
+            [sys.executable, str(CHECKER), *map(str, banks), "--budget", budget],
+            capture_output=True,
+            text=True,
+        )
         assert r.returncode == 0, r.stdout + r.stderr
     d = json.loads(gzip.decompress(banks[0].read_bytes()))
     assert len(d["candidates"]) == 8 and len(d["probe_states"]) == 16
-    assert all(len(c["checkpoints"]) == 4 and len(c["probe_actions"]) == 16 for c in d["candidates"])
+    assert all(
+        len(c["checkpoints"]) == 4 and len(c["probe_actions"]) == 16 for c in d["candidates"]
+    )
     assert all("train" in p for c in d["candidates"] for p in c["checkpoints"][1:])
-    assert all(max(p["lengths"]) <= 50 for c in d["candidates"] for p in c["checkpoints"])  # time limit
-    assert d["provenance"]["stage_keys"]["bank"] == bank_key(load_config(TINY), "Pendulum-v1", "medium", 0)
+    assert all(
+        max(p["lengths"]) <= 50 for c in d["candidates"] for p in c["checkpoints"]
+    )  # time limit
+    assert d["provenance"]["stage_keys"]["bank"] == bank_key(
+        load_config(TINY), "Pendulum-v1", "medium", 0
+    )
     page = (rep / "results.md").read_text()
     assert "## Budget 100" in page and "| Pendulum-v1 | medium |" in page and "## The banks" in page
     for f in ("table-100.md", "table-150.tex", "figures/Pendulum-v1-medium-s0.png"):
@@ -185,12 +236,16 @@ def test_tiny_experiment_end_to_end(tiny_run: Path) -> None:
 
 
 @pytest.mark.slow
-def test_new_replay_setting_reruns_only_replay_and_corrupt_bank_is_rebuilt(tiny_run: Path, tmp_path: Path) -> None:
+def test_new_replay_setting_reruns_only_replay_and_corrupt_bank_is_rebuilt(
+    tiny_run: Path, tmp_path: Path
+) -> None:
     raw = TINY.read_text().replace("seeds = 2\n", "seeds = 3\n")
     cfg = tmp_path / "tiny.toml"
     cfg.write_text(raw)
     before = {p: p.stat().st_mtime_ns for p in (tiny_run / "banks").rglob("bank.json.gz")}
-    r = _run(["experiment", str(cfg), "--out", str(tiny_run), "--report", str(tmp_path / "rep"), "-q"])
+    r = _run(
+        ["experiment", str(cfg), "--out", str(tiny_run), "--report", str(tmp_path / "rep"), "-q"]
+    )
     assert r.returncode == 0, r.stderr[-2000:]
     assert {p: p.stat().st_mtime_ns for p in before} == before
     assert "over 3 replay seeds" in (tmp_path / "rep" / "results.md").read_text()
@@ -200,17 +255,28 @@ def test_new_replay_setting_reruns_only_replay_and_corrupt_bank_is_rebuilt(tiny_
     bank.write_bytes(good[: len(good) // 2])
     r = _run(["experiment", str(cfg), "--out", str(tiny_run), "--plan"])
     plan = {ln.split()[0]: ln.split() for ln in r.stdout.splitlines()[2:]}
-    assert plan["assemble"][2] == "1" and plan["sweep"][2] == "0" and plan["pretrain"][2] == "0", r.stdout
-    r = _run(["experiment", str(cfg), "--out", str(tiny_run), "--report", str(tmp_path / "rep"), "-q"])
+    assert plan["assemble"][2] == "1" and plan["sweep"][2] == "0" and plan["pretrain"][2] == "0", (
+        r.stdout
+    )
+    r = _run(
+        ["experiment", str(cfg), "--out", str(tiny_run), "--report", str(tmp_path / "rep"), "-q"]
+    )
     assert r.returncode == 0, r.stderr[-2000:]
-    assert json.loads(gzip.decompress(bank.read_bytes()))["candidates"] == json.loads(gzip.decompress(good))["candidates"]
+    assert (
+        json.loads(gzip.decompress(bank.read_bytes()))["candidates"]
+        == json.loads(gzip.decompress(good))["candidates"]
+    )
 
 
 @pytest.mark.slow
 def test_killed_experiment_resumes_to_the_same_banks(tiny_run: Path, tmp_path: Path) -> None:
     out = tmp_path / "exp"
-    proc = subprocess.Popen([*O2O, "experiment", str(TINY), "--out", str(out), "--workers", "1", "-q"],
-                            cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        [*O2O, "experiment", str(TINY), "--out", str(out), "--workers", "1", "-q"],
+        cwd=ROOT,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     deadline = time.monotonic() + 300
     # Kill once the sweep has recorded some checkpoints (mid-stage), not at a stage boundary.
     while time.monotonic() < deadline and proc.poll() is None:
@@ -272,21 +338,51 @@ def test_two_node_ray_cluster_survives_a_lost_node(tiny_run: Path, tmp_path: Pat
 
     def start(args: list[str]) -> set[int]:
         before = set(_procs())
-        subprocess.run([ray_bin, "start", *args, "--num-cpus", "1", "--disable-usage-stats"],
-                       check=True, capture_output=True, timeout=120, env=env)
+        subprocess.run(
+            [ray_bin, "start", *args, "--num-cpus", "1", "--disable-usage-stats"],
+            check=True,
+            capture_output=True,
+            timeout=120,
+            env=env,
+        )
         return {p for p, (_, cmd) in _procs().items() if p not in before and str(temp) in cmd}
 
     try:
-        ours |= start(["--head", "--node-ip-address", "127.0.0.1", "--port", str(port),
-                       "--temp-dir", str(temp), "--include-dashboard", "false"])
+        ours |= start(
+            [
+                "--head",
+                "--node-ip-address",
+                "127.0.0.1",
+                "--port",
+                str(port),
+                "--temp-dir",
+                str(temp),
+                "--include-dashboard",
+                "false",
+            ]
+        )
         second = start(["--address", f"127.0.0.1:{port}", "--node-ip-address", "127.0.0.1"])
         ours |= second
         raylet = [p for p in second if "raylet" in _procs().get(p, (0, ""))[1].split(" ")[0]]
         assert len(raylet) == 1, second
         out = tmp_path / "exp"
-        proc = subprocess.Popen([*O2O, "experiment", str(TINY), "--out", str(out),
-                                 "--ray-address", f"127.0.0.1:{port}", "-q"],
-                                cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        proc = subprocess.Popen(
+            [
+                *O2O,
+                "experiment",
+                str(TINY),
+                "--out",
+                str(out),
+                "--ray-address",
+                f"127.0.0.1:{port}",
+                "-q",
+            ],
+            cwd=ROOT,
+            env=env,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
         deadline = time.monotonic() + 300
         while time.monotonic() < deadline and proc.poll() is None:
             if len(list(out.glob("offline/*/candidates/*/.pretrain.done.json"))) >= 4:
@@ -314,11 +410,16 @@ def test_per_env_dataset_overrides_change_only_that_env(tmp_path: Path) -> None:
     assert base.dataset_for("HopperBulletEnv-v0").sac_steps == 50_000
     assert base.dataset_for("AntBulletEnv-v0").max_episode_steps == 250  # shared
     plain = tmp_path / "plain.toml"
-    plain.write_text(raw.replace('\n[dataset.env."AntBulletEnv-v0"]\nsac_steps = 200000\nsnapshots = 20\n', "\n"))
+    plain.write_text(
+        raw.replace('\n[dataset.env."AntBulletEnv-v0"]\nsac_steps = 200000\nsnapshots = 20\n', "\n")
+    )
     other = load_config(plain)
     assert dataset_key(other, "HopperBulletEnv-v0", 0) == dataset_key(base, "HopperBulletEnv-v0", 0)
     assert dataset_key(other, "AntBulletEnv-v0", 0) != dataset_key(base, "AntBulletEnv-v0", 0)
-    assert "[dataset.env.\"AntBulletEnv-v0\"] max_episode_steps: the time limit is shared" in _bad(
-        tmp_path, raw.replace("snapshots = 20\n", "snapshots = 20\nmax_episode_steps = 100\n", 1))
+    assert '[dataset.env."AntBulletEnv-v0"] max_episode_steps: the time limit is shared' in _bad(
+        tmp_path, raw.replace("snapshots = 20\n", "snapshots = 20\nmax_episode_steps = 100\n", 1)
+    )
     assert "is not one of [suite] envs" in _bad(
-        tmp_path, raw.replace('[dataset.env."AntBulletEnv-v0"]\nsac', '[dataset.env."Nope-v0"]\nsac'))
+        tmp_path,
+        raw.replace('[dataset.env."AntBulletEnv-v0"]\nsac', '[dataset.env."Nope-v0"]\nsac'),
+    )

@@ -17,8 +17,22 @@ POOL = [
     {"name": "iql", "algo": "IQL", "hidden_units": [32, 32], "batch_size": 32},
     {"name": "rebrac", "algo": "ReBRAC", "hidden_units": [32, 32], "batch_size": 32},
 ]
-TINY = ["--pretrain-steps", "40", "--ope-steps", "40", "--fqe-hidden", "32,32",
-        "--finetune-steps", "200", "--eval-steps", "200", "--workers", "1", "--seed", "3"]
+TINY = [
+    "--pretrain-steps",
+    "40",
+    "--ope-steps",
+    "40",
+    "--fqe-hidden",
+    "32,32",
+    "--finetune-steps",
+    "200",
+    "--eval-steps",
+    "200",
+    "--workers",
+    "1",
+    "--seed",
+    "3",
+]
 
 
 @pytest.fixture(scope="module")
@@ -47,15 +61,32 @@ def dataset(tmp_path_factory):
             o, _ = env.reset()
     p = tmp_path_factory.mktemp("data") / "pendulum-random.hdf5"
     with h5py.File(p, "w") as f:
-        for k, v in (("observations", obs), ("actions", act), ("rewards", rew),
-                     ("terminals", term), ("timeouts", tout)):
+        for k, v in (
+            ("observations", obs),
+            ("actions", act),
+            ("rewards", rew),
+            ("terminals", term),
+            ("timeouts", tout),
+        ):
             f[k] = np.asarray(v)
     return p
 
 
 def run_args(dataset, pool, out, budget=1200, strategy=("ours",)):
-    args = ["run", "--env", "Pendulum-v1", "--dataset", str(dataset), "--budget", str(budget),
-            "--pool", str(pool), "--out", str(out), *TINY]
+    args = [
+        "run",
+        "--env",
+        "Pendulum-v1",
+        "--dataset",
+        str(dataset),
+        "--budget",
+        str(budget),
+        "--pool",
+        str(pool),
+        "--out",
+        str(out),
+        *TINY,
+    ]
     for s in strategy:
         args += ["--strategy", s]
     return args
@@ -114,8 +145,11 @@ def test_existing_run_is_never_overwritten(finished, dataset, pool, capsys):
 
 def test_sigkill_mid_run_then_resume_within_budget(dataset, pool, tmp_path):
     out = tmp_path / "killed"
-    proc = subprocess.Popen([sys.executable, "-m", "o2o_select", *run_args(dataset, pool, out, budget=2000)],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "o2o_select", *run_args(dataset, pool, out, budget=2000)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     journal = out / "online" / "ours" / "journal.jsonl"
     deadline = time.time() + 120
     while time.time() < deadline:
@@ -129,18 +163,24 @@ def test_sigkill_mid_run_then_resume_within_budget(dataset, pool, tmp_path):
     assert 0 < spent_before < 2000
     assert main(["run", "--resume", str(out)]) == 0
     rep = json.loads((out / "report.json").read_text())
-    total = sum(json.loads(x)["steps"] for x in journal.read_text().splitlines()
-                if json.loads(x)["event"] == "charge")
+    total = sum(
+        json.loads(x)["steps"]
+        for x in journal.read_text().splitlines()
+        if json.loads(x)["event"] == "charge"
+    )
     assert rep["spent"] == total <= 2000
     assert rep["spent"] >= spent_before
 
 
-@pytest.mark.parametrize("mutate, needle", [
-    (lambda a: a.__setitem__(a.index("--env") + 1, "NoSuchEnv-v9"), "unknown environment"),
-    (lambda a: a.__setitem__(a.index("--env") + 1, "HopperBulletEnv-v0"), "shape"),
-    (lambda a: a.__setitem__(a.index("--dataset") + 1, "/nonexistent/d.hdf5"), "d.hdf5"),
-    (lambda a: a.__setitem__(a.index("--budget") + 1, "300"), "smaller than one iteration"),
-])
+@pytest.mark.parametrize(
+    "mutate, needle",
+    [
+        (lambda a: a.__setitem__(a.index("--env") + 1, "NoSuchEnv-v9"), "unknown environment"),
+        (lambda a: a.__setitem__(a.index("--env") + 1, "HopperBulletEnv-v0"), "shape"),
+        (lambda a: a.__setitem__(a.index("--dataset") + 1, "/nonexistent/d.hdf5"), "d.hdf5"),
+        (lambda a: a.__setitem__(a.index("--budget") + 1, "300"), "smaller than one iteration"),
+    ],
+)
 def test_bad_input_writes_nothing(dataset, pool, tmp_path, capsys, mutate, needle):
     out = tmp_path / "bad"
     args = run_args(dataset, pool, out)
@@ -175,7 +215,9 @@ def test_resume_on_a_folder_that_is_not_a_run(tmp_path, capsys):
     assert "not a run folder" in capsys.readouterr().err
 
 
-def test_interrupted_then_resumed_equals_uninterrupted(dataset, pool, tmp_path, monkeypatch, capsys):
+def test_interrupted_then_resumed_equals_uninterrupted(
+    dataset, pool, tmp_path, monkeypatch, capsys
+):
     """Stopped between two actions (mid-iteration), a resumed run is the same run."""
     from o2o_select.core.journal import Journal
 
@@ -197,7 +239,9 @@ def test_interrupted_then_resumed_equals_uninterrupted(dataset, pool, tmp_path, 
     a = json.loads((ref / "report.json").read_text())
     b = json.loads((out / "report.json").read_text())
     assert b["selected"] == a["selected"] and b["spent"] == a["spent"] == 2000
-    strip = lambda hs: [{k: h[k] for k in ("candidate", "checkpoint", "estimate", "max_ucb", "spent")} for h in hs]  # noqa: E731
+    strip = lambda hs: [  # noqa: E731
+        {k: h[k] for k in ("candidate", "checkpoint", "estimate", "max_ucb", "spent")} for h in hs
+    ]
     assert strip(b["history"]) == strip(a["history"])
     assert b["strategies"]["ours"]["resumed_steps"] == 5
 
@@ -209,15 +253,33 @@ def test_live_ours_explore_monitors_with_exploration_episodes(dataset, pool, tmp
     hist = rep["history"]
     # 200-step Pendulum episodes: every 200-step fine-tuning iteration completes one
     assert len(hist) == 5 and {h["source"] for h in hist} == {"train"}
-    assert rep["spent"] == 1000 == sum(rep["strategies"]["ours-explore"]["env_steps_this_session"].values())
+    assert (
+        rep["spent"]
+        == 1000
+        == sum(rep["strategies"]["ours-explore"]["env_steps_this_session"].values())
+    )
     assert rep["strategies"]["ours-explore"]["env_steps_this_session"]["evaluate"] == 0
 
 
 def test_paper_bullet_env_runs_end_to_end(pool, tmp_path):
     """HopperBulletEnv-v0 (the paper's), a dataset the run makes itself, tiny sizes."""
     out = tmp_path / "hopper"
-    args = ["run", "--env", "HopperBulletEnv-v0", "--dataset", "random", "--dataset-size", "600",
-            "--budget", "800", "--pool", str(pool), "--out", str(out), *TINY]
+    args = [
+        "run",
+        "--env",
+        "HopperBulletEnv-v0",
+        "--dataset",
+        "random",
+        "--dataset-size",
+        "600",
+        "--budget",
+        "800",
+        "--pool",
+        str(pool),
+        "--out",
+        str(out),
+        *TINY,
+    ]
     assert main(args) == 0
     rep = json.loads((out / "report.json").read_text())
     assert rep["env"] == "HopperBulletEnv-v0" and rep["spent"] == 800
@@ -247,7 +309,9 @@ def test_killed_in_the_last_evaluation_resumes_to_a_report(finished, tmp_path, c
     shutil.copytree(finished, out)
     journal = out / "online" / "ours" / "journal.jsonl"
     lines = journal.read_text().splitlines()
-    assert json.loads(lines[-1])["event"] == "outcome" and json.loads(lines[-2])["event"] == "charge"
+    assert (
+        json.loads(lines[-1])["event"] == "outcome" and json.loads(lines[-2])["event"] == "charge"
+    )
     assert json.loads(lines[-2])["kind"] == "evaluate"
     journal.write_text("\n".join(lines[:-1]) + "\n")  # the last evaluation never completed
     (out / "report.json").unlink()
@@ -263,17 +327,25 @@ def test_a_second_process_on_a_run_folder_is_refused(dataset, pool, tmp_path):
     line naming the holder's pid; the first finishes with its journal intact."""
     out = tmp_path / "shared"
     cmd = [sys.executable, "-m", "o2o_select"]
-    first = subprocess.Popen([*cmd, *run_args(dataset, pool, out, budget=6000)],
-                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    first = subprocess.Popen(
+        [*cmd, *run_args(dataset, pool, out, budget=6000)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         journal = out / "online" / "ours" / "journal.jsonl"
         deadline = time.time() + 120
         while time.time() < deadline and not (journal.is_file() and journal.read_text().strip()):
             assert first.poll() is None, first.stderr.read()
             time.sleep(0.05)
-        for second_args, needle in ((["run", "--resume", str(out)], f"in use by another o2o process (pid {first.pid})"),
-                                    (run_args(dataset, pool, out, budget=6000), "already holds a run")):
-            second = subprocess.run([*cmd, *second_args], capture_output=True, text=True, timeout=120)
+        for second_args, needle in (
+            (["run", "--resume", str(out)], f"in use by another o2o process (pid {first.pid})"),
+            (run_args(dataset, pool, out, budget=6000), "already holds a run"),
+        ):
+            second = subprocess.run(
+                [*cmd, *second_args], capture_output=True, text=True, timeout=120
+            )
             err = second.stderr.strip().splitlines()
             assert second.returncode == 2, second.stderr
             assert len(err) == 1 and err[0].startswith("error:") and needle in err[0], second.stderr
@@ -297,13 +369,20 @@ def test_lock_is_reentrant_and_names_the_holder(tmp_path):
     d.mkdir()
     lock_run_dir(d)
     lock_run_dir(d)  # the same process may take it again
-    code = ("import sys; from pathlib import Path; from o2o_select.experiments.live_run import lock_run_dir\n"
-            "from o2o_select.core.errors import O2OError\n"
-            "try:\n    lock_run_dir(Path(sys.argv[1]))\nexcept O2OError as e:\n    print(e)\n")
-    res = subprocess.run([sys.executable, "-c", code, str(d)], capture_output=True, text=True, timeout=60)
+    code = (
+        "import sys; from pathlib import Path; "
+        "from o2o_select.experiments.live_run import lock_run_dir\n"
+        "from o2o_select.core.errors import O2OError\n"
+        "try:\n    lock_run_dir(Path(sys.argv[1]))\nexcept O2OError as e:\n    print(e)\n"
+    )
+    res = subprocess.run(
+        [sys.executable, "-c", code, str(d)], capture_output=True, text=True, timeout=60
+    )
     assert f"pid {os.getpid()}" in res.stdout
     release_run_dir(d)
-    res = subprocess.run([sys.executable, "-c", code, str(d)], capture_output=True, text=True, timeout=60)
+    res = subprocess.run(
+        [sys.executable, "-c", code, str(d)], capture_output=True, text=True, timeout=60
+    )
     assert res.stdout == "" and res.returncode == 0
 
 
@@ -321,20 +400,46 @@ def _edit_json(path, fn):
     path.write_text(json.dumps(d))
 
 
-@pytest.mark.parametrize("tamper, needle", [
-    (lambda d: (d / "online/ours/journal.jsonl").write_text(
-        (d / "online/ours/journal.jsonl").read_text().replace('"steps": 200', '"steps": -200', 1)),
-     "not a positive integer"),
-    (lambda d: (d / "online/ours/journal.jsonl").write_text(
-        "\n".join(ln if k != 3 else '{"event": "outcome", "n": 2}'
-                  for k, ln in enumerate((d / "online/ours/journal.jsonl").read_text().splitlines())) + "\n"),
-     "line 4"),
-    (lambda d: (d / "online/ours/journal.jsonl").unlink(), "its journal is missing"),
-    (lambda d: _edit_json(d / "config.json", lambda c: c["online"].__setitem__("budget", 2400)), "budget = 1200"),
-    (lambda d: _edit_json(d / "pool.json", lambda p: p[0].__setitem__("batch_size", 16)), "pool_sha256"),
-    (lambda d: (d / "pool.json").unlink(), "copy of its pool"),
-])
-def test_tampered_run_folder_refuses_resume_with_one_line(finished, tmp_path, capsys, tamper, needle):
+@pytest.mark.parametrize(
+    "tamper, needle",
+    [
+        (
+            lambda d: (d / "online/ours/journal.jsonl").write_text(
+                (d / "online/ours/journal.jsonl")
+                .read_text()
+                .replace('"steps": 200', '"steps": -200', 1)
+            ),
+            "not a positive integer",
+        ),
+        (
+            lambda d: (d / "online/ours/journal.jsonl").write_text(
+                "\n".join(
+                    ln if k != 3 else '{"event": "outcome", "n": 2}'
+                    for k, ln in enumerate(
+                        (d / "online/ours/journal.jsonl").read_text().splitlines()
+                    )
+                )
+                + "\n"
+            ),
+            "line 4",
+        ),
+        (lambda d: (d / "online/ours/journal.jsonl").unlink(), "its journal is missing"),
+        (
+            lambda d: _edit_json(
+                d / "config.json", lambda c: c["online"].__setitem__("budget", 2400)
+            ),
+            "budget = 1200",
+        ),
+        (
+            lambda d: _edit_json(d / "pool.json", lambda p: p[0].__setitem__("batch_size", 16)),
+            "pool_sha256",
+        ),
+        (lambda d: (d / "pool.json").unlink(), "copy of its pool"),
+    ],
+)
+def test_tampered_run_folder_refuses_resume_with_one_line(
+    finished, tmp_path, capsys, tamper, needle
+):
     out = _tampered(finished, tmp_path)
     tamper(out)
     capsys.readouterr()
@@ -366,20 +471,39 @@ def test_every_written_d3_has_its_sha256_next_to_it(finished):
 def test_swapped_or_unrecorded_d3_in_a_run_folder_is_refused(finished, tmp_path, capsys):
     rep = json.loads((finished / "report.json").read_text())
     sel = rep["selected"]
-    for mutate, needle in ((lambda p: _swap(p, p.read_bytes()[:-1] + b"x"), "differs from the recorded"),
-                           (lambda p: p.with_name(p.name + ".sha256").unlink(), "no recorded sha256")):
+    for mutate, needle in (
+        (lambda p: _swap(p, p.read_bytes()[:-1] + b"x"), "differs from the recorded"),
+        (lambda p: p.with_name(p.name + ".sha256").unlink(), "no recorded sha256"),
+    ):
         out = tmp_path / needle.replace(" ", "-")
         import shutil
 
         shutil.copytree(finished, out)
-        ckpt = out / "online" / "ours" / "candidates" / sel["candidate"] / f"ft_{sel['checkpoint']}.d3"
+        ckpt = (
+            out / "online" / "ours" / "candidates" / sel["candidate"] / f"ft_{sel['checkpoint']}.d3"
+        )
         mutate(ckpt)
         capsys.readouterr()
         assert main(["run", "--resume", str(out)]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert err[-1].startswith("error:") and needle in err[-1], err
-        assert main(["export", str(out), "--candidate", sel["candidate"], "--checkpoint",
-                     str(sel["checkpoint"]), "--strategy", "ours", "-o", str(out / "x.d3")]) == 2
+        assert (
+            main(
+                [
+                    "export",
+                    str(out),
+                    "--candidate",
+                    sel["candidate"],
+                    "--checkpoint",
+                    str(sel["checkpoint"]),
+                    "--strategy",
+                    "ours",
+                    "-o",
+                    str(out / "x.d3"),
+                ]
+            )
+            == 2
+        )
         assert needle in capsys.readouterr().err
         assert not (out / "x.d3").exists()
 
@@ -410,8 +534,11 @@ def _fault_targets():
     from o2o_select.core import fsutil
     from o2o_select.rl.live import LiveArena
 
-    return {"finetune": (LiveArena, "_finetune"), "evaluate": (LiveArena, "_evaluate"),
-            "write": (fsutil.os, "replace")}
+    return {
+        "finetune": (LiveArena, "_finetune"),
+        "evaluate": (LiveArena, "_evaluate"),
+        "write": (fsutil.os, "replace"),
+    }
 
 
 def _reference_counts(dataset, pool, out, monkeypatch):
@@ -423,6 +550,7 @@ def _reference_counts(dataset, pool, out, monkeypatch):
         def wrapper(*a, **kw):
             counts[name] += 1
             return real(*a, **kw)
+
         return wrapper
 
     for name, (obj, attr) in targets.items():
@@ -444,7 +572,9 @@ def _seeded_points(counts, n, seed):
 
 
 @pytest.mark.slow
-def test_seeded_kill_points_always_resume_within_budget(dataset, pool, tmp_path, monkeypatch, capsys):
+def test_seeded_kill_points_always_resume_within_budget(
+    dataset, pool, tmp_path, monkeypatch, capsys
+):
     """Fault injection: the run is stopped (as by Ctrl-C) at seeded random points -- inside
     fine-tuning and evaluations after their charge (the last evaluation always among them) and
     inside atomic writes before the rename (checkpoints, meta, results) -- then resumed to the
@@ -475,7 +605,9 @@ def test_seeded_kill_points_always_resume_within_budget(dataset, pool, tmp_path,
             continue
         assert main(["run", "--resume", str(out)]) == 0, (n, k, capsys.readouterr().err[-2000:])
         rep = json.loads((out / "report.json").read_text())
-        journal = [json.loads(x) for x in (out / "online/ours/journal.jsonl").read_text().splitlines()]
+        journal = [
+            json.loads(x) for x in (out / "online/ours/journal.jsonl").read_text().splitlines()
+        ]
         charged = sum(e["steps"] for e in journal if e.get("event") == "charge")
         assert rep["spent"] == charged <= 1200, (n, k)
         assert rep["selected"]["candidate"] in {p["name"] for p in POOL}
@@ -505,7 +637,9 @@ sys.exit(main(sys.argv[3:]))
 """
 
 
-def test_sigkilled_at_seeded_points_always_resumes_within_budget(dataset, pool, tmp_path, monkeypatch):
+def test_sigkilled_at_seeded_points_always_resumes_within_budget(
+    dataset, pool, tmp_path, monkeypatch
+):
     """As the fault-injection test above, but the process is SIGKILLed at each point (no
     exception unwinds, nothing is flushed or closed): every resume still ends in a report
     with spent <= budget and the ledger equal to the journal.  ``O2O_KILL_POINTS=12`` runs more."""
@@ -521,23 +655,36 @@ def test_sigkilled_at_seeded_points_always_resumes_within_budget(dataset, pool, 
     outcomes = []
     for n, k in sorted(points):
         out = tmp_path / f"{n}-{k}"
-        r = subprocess.run([sys.executable, "-c", _KILLER, n, str(k), *run_args(dataset, pool, out, budget=1200)],
-                           capture_output=True, text=True, timeout=600, env=env)
+        r = subprocess.run(
+            [sys.executable, "-c", _KILLER, n, str(k), *run_args(dataset, pool, out, budget=1200)],
+            capture_output=True,
+            text=True,
+            timeout=600,
+            env=env,
+        )
         assert r.returncode == -signal.SIGKILL, (n, k, r.returncode, r.stderr[-1500:])
         if not (out / "config.json").is_file():
             outcomes.append((n, k, "killed before the run folder existed"))
             continue  # nothing to resume, nothing spent
         assert main(["run", "--resume", str(out)]) == 0, (n, k)
         rep = json.loads((out / "report.json").read_text())
-        journal = [json.loads(x) for x in (out / "online/ours/journal.jsonl").read_text().splitlines()]
+        journal = [
+            json.loads(x) for x in (out / "online/ours/journal.jsonl").read_text().splitlines()
+        ]
         charged = sum(e["steps"] for e in journal if e.get("event") == "charge")
         assert rep["spent"] == charged <= 1200, (n, k)
         assert rep["selected"]["candidate"] in {p["name"] for p in POOL}
         # A kill inside an action after its charge leaves the charge spent (the interactions
         # happened), so the history can differ from the uninterrupted run's; say which did.
         same = steps(rep) == steps(ref) and rep["selected"] == ref["selected"]
-        outcomes.append((n, k, f"resumed, spent {rep['spent']}, "
-                               f"{'same history and pick as uninterrupted' if same else 'history differs'}"))
+        outcomes.append(
+            (
+                n,
+                k,
+                f"resumed, spent {rep['spent']}, "
+                f"{'same history and pick as uninterrupted' if same else 'history differs'}",
+            )
+        )
     print("\n".join(f"SIGKILL at {n} #{k}: {o}" for n, k, o in outcomes))
     assert len(outcomes) == len(points)
 
@@ -557,8 +704,21 @@ def test_safe_policy_format_loads_weights_only_and_is_preferred(finished, tmp_pa
     rep = json.loads((finished / "report.json").read_text())
     sel = rep["selected"]
     out = tmp_path / "exported.pt"
-    assert main(["export", str(finished), "--candidate", sel["candidate"], "--checkpoint",
-                 str(sel["checkpoint"]), "-o", str(out)]) == 0
+    assert (
+        main(
+            [
+                "export",
+                str(finished),
+                "--candidate",
+                sel["candidate"],
+                "--checkpoint",
+                str(sel["checkpoint"]),
+                "-o",
+                str(out),
+            ]
+        )
+        == 0
+    )
     assert np.allclose(load_safe(out).predict(x), a)
     # o2o evaluate prefers the safe pair next to a .d3: a tampered policy.pt is refused
     d = tmp_path / "copy"
@@ -584,7 +744,9 @@ def test_safe_policy_format_loads_weights_only_and_is_preferred(finished, tmp_pa
     assert "not a loadable o2o policy" in capsys.readouterr().err
 
 
-def test_strategies_run_at_once_on_ray_as_they_do_one_after_another(finished, dataset, pool, tmp_path):
+def test_strategies_run_at_once_on_ray_as_they_do_one_after_another(
+    finished, dataset, pool, tmp_path
+):
     """With workers, each strategy's online stage is a Ray task of its own; the outcome
     (every step, every pick) is that of the in-process run."""
     import ray
@@ -600,8 +762,9 @@ def test_strategies_run_at_once_on_ray_as_they_do_one_after_another(finished, da
     seq = json.loads((finished / "report.json").read_text())
     for s in ("ours", "oe", "ft"):
         keep = ("candidate", "checkpoint", "estimate", "spent")
-        assert [{k: h[k] for k in keep} for h in par["strategies"][s]["history"]] == \
-               [{k: h[k] for k in keep} for h in seq["strategies"][s]["history"]], s
+        assert [{k: h[k] for k in keep} for h in par["strategies"][s]["history"]] == [
+            {k: h[k] for k in keep} for h in seq["strategies"][s]["history"]
+        ], s
         assert par["strategies"][s]["selected"] == seq["strategies"][s]["selected"], s
     assert seq["strategies"]["ours"]["process"]["pid"] == os.getpid()
     assert os.getpid() not in {par["strategies"][s]["process"]["pid"] for s in ("ours", "oe", "ft")}
@@ -609,5 +772,6 @@ def test_strategies_run_at_once_on_ray_as_they_do_one_after_another(finished, da
     assert main(["run", "--resume", str(out), "--workers", "2"]) == 0
     assert not ray.is_initialized()
     again = json.loads((out / "report.json").read_text())
-    assert {s: again["strategies"][s]["selected"] for s in ("ours", "oe", "ft")} == \
-           {s: par["strategies"][s]["selected"] for s in ("ours", "oe", "ft")}
+    assert {s: again["strategies"][s]["selected"] for s in ("ours", "oe", "ft")} == {
+        s: par["strategies"][s]["selected"] for s in ("ours", "oe", "ft")
+    }

@@ -7,7 +7,10 @@ from pathlib import Path
 
 from o2o_select.experiments.replay import ReplaySpec, replay
 
-BANK = Path(__file__).resolve().parents[2] / "benchmarks/results/pendulum-bank/Pendulum-v1-medium-s0.json.gz"
+BANK = (
+    Path(__file__).resolve().parents[2]
+    / "benchmarks/results/pendulum-bank/Pendulum-v1-medium-s0.json.gz"
+)
 #: sha256 of the canonical records, identical at 6382c49 (before any strategy beyond the paper
 #: existed) and after they were added, with one BLAS thread (tests/conftest.py): arch's fits,
 #: and so the records, differ in later digits with other thread counts.
@@ -29,7 +32,9 @@ def _round(x):
 
 
 def digest(strategy: str) -> str:
-    recs = replay([str(BANK)], ReplaySpec(budgets=(8000, 16000), seeds=(0, 1, 2), strategies=(strategy,)))
+    recs = replay(
+        [str(BANK)], ReplaySpec(budgets=(8000, 16000), seeds=(0, 1, 2), strategies=(strategy,))
+    )
     keys = ("strategy", "seed", "budget", "selected", "spent", "estimate", "history")
     canon = _round(json.loads(json.dumps([{k: r[k] for k in keys} for r in recs], default=float)))
     return hashlib.sha256(json.dumps(canon, sort_keys=True).encode()).hexdigest()

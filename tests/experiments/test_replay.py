@@ -6,8 +6,19 @@ from o2o_select.core.strategies import OursConfig
 from o2o_select.core.synth import synth_bank
 from o2o_select.experiments.replay import ReplaySpec, replay
 
-KEYS = {"bank", "env", "dataset", "strategy", "seed", "score", "value", "selected", "spent",
-        "budget", "history"}
+KEYS = {
+    "bank",
+    "env",
+    "dataset",
+    "strategy",
+    "seed",
+    "score",
+    "value",
+    "selected",
+    "spent",
+    "budget",
+    "history",
+}
 
 
 @pytest.fixture(scope="module")
@@ -16,7 +27,9 @@ def banks(tmp_path_factory):
     out = []
     for ds in ("random", "medium-expert"):
         p = d / f"SynthHopper-v0-{ds}-s0.json.gz"
-        write_bank(synth_bank(dataset=ds, n_candidates=6, n_checkpoints=9, episodes_per_checkpoint=20), p)
+        write_bank(
+            synth_bank(dataset=ds, n_candidates=6, n_checkpoints=9, episodes_per_checkpoint=20), p
+        )
         out.append(str(p))
     return out
 
@@ -75,8 +88,9 @@ def test_rank_by_another_field(tmp_path):
     p = tmp_path / "b.json"
     write_bank(bank, p)
     by_ope = replay([str(p)], ReplaySpec(budgets=(20_000,), seeds=(0,), strategies=("ope",)))
-    by_critic = replay([str(p)], ReplaySpec(budgets=(20_000,), seeds=(0,), strategies=("ope",),
-                                            ope_field="critic"))
+    by_critic = replay(
+        [str(p)], ReplaySpec(budgets=(20_000,), seeds=(0,), strategies=("ope",), ope_field="critic")
+    )
     top_ope = max(bank.candidates, key=lambda c: c.ope).name
     bottom_ope = min(bank.candidates, key=lambda c: c.ope).name
     assert by_ope[0]["selected"]["candidate"] == top_ope != bottom_ope

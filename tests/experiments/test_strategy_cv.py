@@ -11,16 +11,20 @@ def test_grids_are_valid_and_labelled():
     assert len(v) == sum(len(g) for g in cv.GRIDS.values())
     name, cfg = v["halving/shortlist=4,monitor=train,window=0.5,lcb=1.0"]
     assert name == "halving" and cfg.shortlist == 4 and cfg.monitor == "train"
-    assert cv.config_of("etc/shortlist=0,explore_fraction=0.25,check_every=4,lcb=0.0")[1]["lcb"] == 0.0
+    assert (
+        cv.config_of("etc/shortlist=0,explore_fraction=0.25,check_every=4,lcb=0.0")[1]["lcb"] == 0.0
+    )
 
 
 def test_leave_one_env_out_by_hand(monkeypatch):
     # Two settings of one family, three banks over two envs.  Setting a wins on env A,
     # b on env B: held-out A uses the setting best on B (b), held-out B uses a.
     monkeypatch.setattr(cv, "GRIDS", {"fam": {"fam/a": ("etc", None), "fam/b": ("etc", None)}})
-    scores = {"fam/a": {"a1": 90.0, "a2": 80.0, "b1": 10.0},
-              "fam/b": {"a1": 50.0, "a2": 40.0, "b1": 30.0},
-              "oe": {"a1": 60.0, "a2": 60.0, "b1": 20.0}}
+    scores = {
+        "fam/a": {"a1": 90.0, "a2": 80.0, "b1": 10.0},
+        "fam/b": {"a1": 50.0, "a2": 40.0, "b1": 30.0},
+        "oe": {"a1": 60.0, "a2": 60.0, "b1": 20.0},
+    }
     bank_env = {"a1": "A", "a2": "A", "b1": "B"}
     out = cv.leave_one_env_out(scores, bank_env)
     assert out["fam"]["chosen"] == {"A": "fam/b", "B": "fam/a"}
@@ -41,8 +45,11 @@ def test_auto_may_choose_a_baseline(monkeypatch):
     """The meta-procedure chooses among the baselines too: where plain OE is best on the
     training envs, it is what auto deploys on the held-out one."""
     monkeypatch.setattr(cv, "GRIDS", {"fam": {"fam/a": ("etc", None)}})
-    scores = {"fam/a": {"a1": 50.0, "b1": 30.0}, "oe": {"a1": 70.0, "b1": 20.0},
-              "ft": {"a1": 10.0, "b1": 40.0}}
+    scores = {
+        "fam/a": {"a1": 50.0, "b1": 30.0},
+        "oe": {"a1": 70.0, "b1": 20.0},
+        "ft": {"a1": 10.0, "b1": 40.0},
+    }
     bank_env = {"a1": "A", "b1": "B"}
     out = cv.leave_one_env_out(scores, bank_env)
     # held out A: trained on B (fam 30, oe 20, ft 40) -> ft, scores 10; held out B: oe (70) -> 20

@@ -4,17 +4,31 @@ from o2o_select.experiments.tables import format_table, mean_sd, table_rows
 
 
 def rec(env, ds, strat, seed, score, budget=100):
-    return {"env": env, "dataset": ds, "strategy": strat, "seed": seed, "score": score, "budget": budget}
+    return {
+        "env": env,
+        "dataset": ds,
+        "strategy": strat,
+        "seed": seed,
+        "score": score,
+        "budget": budget,
+    }
 
 
 RECS = [
-    rec("hop", "medium", "ope", 0, 10), rec("hop", "medium", "ope", 1, 20),
-    rec("hop", "medium", "best", 0, 90), rec("hop", "medium", "best", 1, 90),
-    rec("hop", "medium", "ours", 0, 50), rec("hop", "medium", "ours", 1, 70),
-    rec("hop", "random", "ope", 0, 30), rec("hop", "random", "ope", 1, 30),
-    rec("hop", "random", "best", 0, 40), rec("hop", "random", "best", 1, 40),
-    rec("hop", "random", "ours", 0, 0), rec("hop", "random", "ours", 1, 20),
-    rec("ant", "medium", "ope", 0, 5), rec("ant", "medium", "best", 0, 5),
+    rec("hop", "medium", "ope", 0, 10),
+    rec("hop", "medium", "ope", 1, 20),
+    rec("hop", "medium", "best", 0, 90),
+    rec("hop", "medium", "best", 1, 90),
+    rec("hop", "medium", "ours", 0, 50),
+    rec("hop", "medium", "ours", 1, 70),
+    rec("hop", "random", "ope", 0, 30),
+    rec("hop", "random", "ope", 1, 30),
+    rec("hop", "random", "best", 0, 40),
+    rec("hop", "random", "best", 1, 40),
+    rec("hop", "random", "ours", 0, 0),
+    rec("hop", "random", "ours", 1, 20),
+    rec("ant", "medium", "ope", 0, 5),
+    rec("ant", "medium", "best", 0, 5),
     rec("ant", "medium", "ours", 0, 5),
     rec("hop", "medium", "ours", 0, 99, budget=200),
 ]
@@ -28,9 +42,14 @@ def test_rows_order_and_averages():
     strategies, rows = table_rows(RECS, 100)
     assert strategies == ["ope", "best", "ours"]
     kinds = [(r["env"], r["dataset"], r["kind"]) for r in rows]
-    assert kinds == [("ant", "medium", "cell"), ("ant", None, "env-average"),
-                     ("hop", "random", "cell"), ("hop", "medium", "cell"), ("hop", None, "env-average"),
-                     (None, None, "overall")]
+    assert kinds == [
+        ("ant", "medium", "cell"),
+        ("ant", None, "env-average"),
+        ("hop", "random", "cell"),
+        ("hop", "medium", "cell"),
+        ("hop", None, "env-average"),
+        (None, None, "overall"),
+    ]
     hop_avg = rows[4]["cells"]
     # mean of row means and of row s.d.s (the paper's convention)
     assert hop_avg["ope"] == pytest.approx(((30 + 15) / 2, (0 + 5) / 2))

@@ -199,8 +199,10 @@ def _set(d: dict, key: str, idx: tuple, val: float) -> None:
         (lambda d: _set(d, "actions", (0, 0), -np.inf), "'actions'"),
         (lambda d: _set(d, "next_observations", (3, 0), np.nan), "'next_observations'"),
         (lambda d: d.update(actions=d["actions"][:-1]), "'actions' has 11 rows"),
-        (lambda d: d.update(terminals=np.zeros(12, bool), timeouts=np.zeros(12, bool)),
-         "no episode boundary"),  # fmt: skip
+        (
+            lambda d: d.update(terminals=np.zeros(12, bool), timeouts=np.zeros(12, bool)),
+            "no episode boundary",
+        ),  # fmt: skip
         (lambda d: d.update({k: v[:0] for k, v in d.items()}), "no transitions"),
         (lambda d: d.update(observations=d["observations"][:, 0]), "expected (rows, dim)"),
     ],
@@ -360,10 +362,13 @@ def test_make_all_kinds_exact_counts_and_provenance(made: dict, tmp_path: Path) 
         assert back.behavior_value == pytest.approx(float(np.mean(keep)), rel=1e-5)
     sac = made["medium"].provenance["sac"]
     assert sac["snapshot_steps"] == [100, 200, 300] and len(sac["snapshot_returns"]) == 3
-    assert sac["medium_snapshot"]["index"] == pick_snapshots(
-        sac["snapshot_returns"], made["medium"].provenance["random_value"])[0]
+    assert (
+        sac["medium_snapshot"]["index"]
+        == pick_snapshots(sac["snapshot_returns"], made["medium"].provenance["random_value"])[0]
+    )
     assert made["expert"].provenance["sac"]["expert_snapshot"]["index"] == int(
-        np.argmax(sac["snapshot_returns"]))
+        np.argmax(sac["snapshot_returns"])
+    )
     # random: 50-step episode + 20-step cut one.
     assert made["random"].n_episodes == 2 and made["random"].partial_episodes == (1,)
     # medium-expert: 35 medium steps then 35 expert steps, both halves cut.

@@ -86,14 +86,22 @@ def pool(tmp_path_factory, pendulum_ds, tiny_spec):
 
 def _arena(pool, ds, budget, out=None, **kw):
     out_dir, specs = pool
-    args = {"finetune_steps": 70, "eval_steps": 60, "seed": 0, "ope": [1.0, 2.0], "env_kwargs": ENV_KW}
+    args = {
+        "finetune_steps": 70,
+        "eval_steps": 60,
+        "seed": 0,
+        "ope": [1.0, 2.0],
+        "env_kwargs": ENV_KW,
+    }
     args.update(kw)
     return LiveArena(specs, ds, "Pendulum-v1", out or out_dir, ledger=BudgetLedger(budget), **args)
 
 
 def test_finetune_and_evaluate_spend_exactly_what_is_charged(pool, pendulum_ds):
     ar = _arena(pool, pendulum_ds, 70 + 60 + 60 + 50)
-    assert ar.behavior_value == pytest.approx(np.mean([np.sum(e.rewards) for e in pendulum_ds.episodes]))
+    assert ar.behavior_value == pytest.approx(
+        np.mean([np.sum(e.rewards) for e in pendulum_ds.episodes])
+    )
     assert [c.ope for c in ar.candidates] == [1.0, 2.0] and ar.candidates[1].algo == "ReBRAC"
     assert ar.finetune(0) == 1
     assert ar.ledger.spent == ar.env_steps == 70
@@ -147,7 +155,11 @@ def test_checkpoints_restore_resume_and_export(pool, pendulum_ds, tmp_path):
     np.testing.assert_array_equal(again.algo(1).predict(s0), pred_1)
     assert again.algo(1).grad_step == 30 + 70
     n_buf = again._state(1).buffer.transition_count
-    assert n_buf == pendulum_ds.transition_count + json.loads((work / "ReBRAC-t" / "ft_1.json").read_text())["n_online_transitions"]
+    assert (
+        n_buf
+        == pendulum_ds.transition_count
+        + json.loads((work / "ReBRAC-t" / "ft_1.json").read_text())["n_online_transitions"]
+    )
     again.finetune(1)
     np.testing.assert_array_equal(again.algo(1).predict(s0), pred_2)
     assert again.evaluate(1).estimate == ev_2.estimate
@@ -164,8 +176,17 @@ def test_checkpoints_restore_resume_and_export(pool, pendulum_ds, tmp_path):
 
 def test_arena_input_errors(pool, pendulum_ds, tmp_path, tiny_spec):
     with pytest.raises(O2OError, match="no pretrained checkpoint"):
-        LiveArena([tiny_spec("ghost", "IQL")], pendulum_ds, "Pendulum-v1", tmp_path,
-                  finetune_steps=10, eval_steps=10, ledger=BudgetLedger(10), seed=0, ope=[0.0])
+        LiveArena(
+            [tiny_spec("ghost", "IQL")],
+            pendulum_ds,
+            "Pendulum-v1",
+            tmp_path,
+            finetune_steps=10,
+            eval_steps=10,
+            ledger=BudgetLedger(10),
+            seed=0,
+            ope=[0.0],
+        )
     with pytest.raises(O2OError, match="no OPE result"):
         _arena(pool, pendulum_ds, 10, ope=None)
     with pytest.raises(O2OError, match="finetune_steps"):
@@ -177,8 +198,18 @@ def test_all_paper_algorithms_finetune(tmp_path, pendulum_ds, tiny_spec):
     specs = [tiny_spec("AWAC-t", "AWAC"), tiny_spec("CalQL-t", "CalQL")]
     for s in specs:
         pretrain(s, pendulum_ds, 10, tmp_path, seed=0, action_bounds=bounds)
-    ar = LiveArena(specs, pendulum_ds, "Pendulum-v1", tmp_path, finetune_steps=40, eval_steps=EP,
-                   ledger=BudgetLedger(180), seed=0, ope=[0.0, 0.0], env_kwargs=ENV_KW)
+    ar = LiveArena(
+        specs,
+        pendulum_ds,
+        "Pendulum-v1",
+        tmp_path,
+        finetune_steps=40,
+        eval_steps=EP,
+        ledger=BudgetLedger(180),
+        seed=0,
+        ope=[0.0, 0.0],
+        env_kwargs=ENV_KW,
+    )
     for i in range(2):
         ar.finetune(i)
         assert np.isfinite(ar.evaluate(i).estimate) and not ar.needs_explorer(i)

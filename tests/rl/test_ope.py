@@ -55,8 +55,9 @@ def test_ope_with_algo_object_and_errors(pretrained, pendulum_ds, tmp_path):
 
     _, ckpt = pretrained
     algo = d3rlpy.load_learnable(ckpt)
-    r = estimate_ope(algo, pendulum_ds, 20, seed=0, fqe_hidden=(16,), batch_size=16,
-                     ope_path=tmp_path / "o.json")
+    r = estimate_ope(
+        algo, pendulum_ds, 20, seed=0, fqe_hidden=(16,), batch_size=16, ope_path=tmp_path / "o.json"
+    )
     assert math.isfinite(r["fqe"]) and (tmp_path / "o.json").is_file()
     s0 = np.stack([e.observations[0] for e in pendulum_ds.episodes])
     assert r["critic"] == pytest.approx(float(np.mean(algo.predict_value(s0, algo.predict(s0)))))

@@ -91,25 +91,50 @@ def _check_tiny_iql(cfg):
 
 def test_pool_file_json(tmp_path):
     p = tmp_path / "pool.json"
-    p.write_text(json.dumps({
-        "candidates": [
-            {"name": "small-iql", "algo": "iql", "hidden_units": [32, 32],
-             "overrides": {"batch_size": 64, "expectile": 0.8}},
-            {"name": "rb", "algo": "rebrac",
-             "overrides": {"critic_encoder_factory": {"type": "vector",
-                                                      "params": {"hidden_units": [16], "use_layer_norm": True}},
-                           "observation_scaler": "standard"}},
-        ],
-        "grid": {"algos": ["awac"], "batch_size": ["default", "half", 100], "learning_rate": ["half"]},
-    }))
+    p.write_text(
+        json.dumps(
+            {
+                "candidates": [
+                    {
+                        "name": "small-iql",
+                        "algo": "iql",
+                        "hidden_units": [32, 32],
+                        "overrides": {"batch_size": 64, "expectile": 0.8},
+                    },
+                    {
+                        "name": "rb",
+                        "algo": "rebrac",
+                        "overrides": {
+                            "critic_encoder_factory": {
+                                "type": "vector",
+                                "params": {"hidden_units": [16], "use_layer_norm": True},
+                            },
+                            "observation_scaler": "standard",
+                        },
+                    },
+                ],
+                "grid": {
+                    "algos": ["awac"],
+                    "batch_size": ["default", "half", 100],
+                    "learning_rate": ["half"],
+                },
+            }
+        )
+    )
     specs = load_pool_file(p)
     assert [s.name for s in specs][:2] == ["small-iql", "rb"]
-    assert [s.name for s in specs[2:]] == ["AWAC-bs1024-lrhalf", "AWAC-bs512-lrhalf", "AWAC-bs100-lrhalf"]
+    assert [s.name for s in specs[2:]] == [
+        "AWAC-bs1024-lrhalf",
+        "AWAC-bs512-lrhalf",
+        "AWAC-bs100-lrhalf",
+    ]
     cfg = spec_config(specs[0])
     _check_tiny_iql(cfg)
     assert cfg.batch_size == 64 and cfg.expectile == 0.8
     rb = spec_config(specs[1])
-    assert rb.critic_encoder_factory.hidden_units == [16] and rb.critic_encoder_factory.use_layer_norm
+    assert (
+        rb.critic_encoder_factory.hidden_units == [16] and rb.critic_encoder_factory.use_layer_norm
+    )
     assert type(rb.observation_scaler).__name__ == "StandardObservationScaler"
     assert spec_config(specs[4]).actor_learning_rate == pytest.approx(1.5e-4)
     # specs are plain JSON and round-trip
@@ -120,9 +145,10 @@ def test_pool_file_toml(tmp_path):
     p = tmp_path / "pool.toml"
     p.write_text(
         '[[candidates]]\nname = "a"\nalgo = "IQL"\nhidden_units = [32, 32]\n'
-        '[candidates.overrides]\nactor_learning_rate = 1e-3\n\n'
-        '[[grid]]\nalgos = ["calql", "ReBRAC"]\nbatch_size = ["half"]\nlearning_rate = ["default"]\n'
-        '[grid.overrides]\nhidden_units = [32, 32]\n'
+        "[candidates.overrides]\nactor_learning_rate = 1e-3\n\n"
+        '[[grid]]\nalgos = ["calql", "ReBRAC"]\n'
+        'batch_size = ["half"]\nlearning_rate = ["default"]\n'
+        "[grid.overrides]\nhidden_units = [32, 32]\n"
     )
     specs = load_pool_file(p)
     assert [s.name for s in specs] == ["a", "CalQL-bs128-lr1e-4", "ReBRAC-bs512-lr1e-3"]
@@ -135,11 +161,23 @@ def test_pool_file_toml(tmp_path):
     "entry, needle",
     [
         ({"name": "c1", "algo": "NoSuchAlgo"}, "candidate 'c1': unknown algorithm 'NoSuchAlgo'"),
-        ({"name": "c2", "algo": "iql", "overrides": {"expectyle": 0.5}}, "candidate 'c2': field 'expectyle'"),
+        (
+            {"name": "c2", "algo": "iql", "overrides": {"expectyle": 0.5}},
+            "candidate 'c2': field 'expectyle'",
+        ),
         ({"name": "c3", "algo": "iql", "batch_size": "big"}, "candidate 'c3': field 'batch_size'"),
-        ({"name": "c4", "algo": "iql", "actor_encoder_factory": {"type": "vector", "params": {"units": [3]}}},
-         "candidate 'c4': field 'actor_encoder_factory': unknown parameter"),
-        ({"name": "c5", "algo": "iql", "critic_encoder_factory": "resnet"}, "candidate 'c5': field 'critic_encoder_factory'"),
+        (
+            {
+                "name": "c4",
+                "algo": "iql",
+                "actor_encoder_factory": {"type": "vector", "params": {"units": [3]}},
+            },
+            "candidate 'c4': field 'actor_encoder_factory': unknown parameter",
+        ),
+        (
+            {"name": "c5", "algo": "iql", "critic_encoder_factory": "resnet"},
+            "candidate 'c5': field 'critic_encoder_factory'",
+        ),
         ({"name": "bad/name", "algo": "iql"}, "candidate name 'bad/name'"),
     ],
 )
@@ -156,7 +194,11 @@ def test_pool_file_shape_errors(tmp_path):
         ("a.yaml", "[]", "must end in .json or .toml"),
         ("b.json", "{", "not valid JSON"),
         ("c.json", '{"cands": []}', "unknown top-level key"),
-        ("d.json", '[{"name": "x", "algo": "iql"}, {"name": "x", "algo": "awac"}]', "appears twice"),
+        (
+            "d.json",
+            '[{"name": "x", "algo": "iql"}, {"name": "x", "algo": "awac"}]',
+            "appears twice",
+        ),
         ("e.toml", "[[grid]]\nalgos = []\n", "'algos' must be a non-empty list"),
     ]:
         p = tmp_path / name
@@ -178,8 +220,12 @@ def test_build_algo_scales_actions_only_when_needed(tiny_spec):
     ip = make_env("InvertedPendulumBulletEnv-v0", 0)
     assert build_algo(tiny_spec("q", "IQL"), ip, seed=0).config.action_scaler is None
     # shapes form, same seed -> same initial weights
-    b1 = build_algo(tiny_spec("r", "AWAC"), ((3,), 1), seed=3, action_bounds=env_action_bounds(pend))
-    b2 = build_algo(tiny_spec("r", "AWAC"), ((3,), 1), seed=3, action_bounds=env_action_bounds(pend))
+    b1 = build_algo(
+        tiny_spec("r", "AWAC"), ((3,), 1), seed=3, action_bounds=env_action_bounds(pend)
+    )
+    b2 = build_algo(
+        tiny_spec("r", "AWAC"), ((3,), 1), seed=3, action_bounds=env_action_bounds(pend)
+    )
     x = np.ones((2, 3), np.float32)
     np.testing.assert_array_equal(b1.predict(x), b2.predict(x))
     with pytest.raises(O2OError, match="needs data to fit"):
@@ -196,7 +242,11 @@ def test_pretrain_checkpoint_and_skip(tmp_path, pendulum_ds, tiny_spec):
     ckpt = tmp_path / "IQL-tiny" / "pretrained.d3"
     meta = json.loads((tmp_path / "IQL-tiny" / "meta.json").read_text())
     assert r.path == str(ckpt) and meta["n_steps"] == 40 and meta["grad_step"] == 40
-    assert meta["seed"] == 0 and meta["spec"] == spec.to_dict() and meta["d3rlpy"] == d3rlpy.__version__
+    assert (
+        meta["seed"] == 0
+        and meta["spec"] == spec.to_dict()
+        and meta["d3rlpy"] == d3rlpy.__version__
+    )
     assert not [f for f in os.listdir(ckpt.parent) if ".tmp" in f]
     algo = d3rlpy.load_learnable(str(ckpt), device="cpu:0")
     assert isinstance(algo.config.action_scaler, MinMaxActionScaler)

@@ -41,20 +41,37 @@ def buffer_path(tmp_path_factory: pytest.TempPathFactory, pendulum_ds: Any) -> s
     return str(p)
 
 
-def _tasks(tiny_spec: Any, buffer_path: str, out_dir: Path, steps: tuple[int, int] = (20, 20)) -> list[dict[str, Any]]:
+def _tasks(
+    tiny_spec: Any, buffer_path: str, out_dir: Path, steps: tuple[int, int] = (20, 20)
+) -> list[dict[str, Any]]:
     bounds = env_action_bounds(make_env("Pendulum-v1"))
     specs = [tiny_spec("iql", "IQL"), tiny_spec("rebrac", "ReBRAC")]
-    return [dict(spec=s, dataset=buffer_path, n_steps=n, out_dir=str(out_dir), seed=k,
-                 action_bounds=bounds) for k, (s, n) in enumerate(zip(specs, steps, strict=True))]
+    return [
+        dict(
+            spec=s,
+            dataset=buffer_path,
+            n_steps=n,
+            out_dir=str(out_dir),
+            seed=k,
+            action_bounds=bounds,
+        )
+        for k, (s, n) in enumerate(zip(specs, steps, strict=True))
+    ]
 
 
 @pytest.mark.slow
-def test_ray_matches_in_process(ray_scale: ScaleConfig, tiny_spec: Any, buffer_path: str,
-                                tmp_path: Path, pendulum_ds: Any) -> None:
-    here = map_tasks(pretrain, _tasks(tiny_spec, buffer_path, tmp_path / "a"), ScaleConfig(workers=1),
-                     progress=False)
-    there = map_tasks(pretrain, _tasks(tiny_spec, buffer_path, tmp_path / "b"), ray_scale,
-                      progress=False)
+def test_ray_matches_in_process(
+    ray_scale: ScaleConfig, tiny_spec: Any, buffer_path: str, tmp_path: Path, pendulum_ds: Any
+) -> None:
+    here = map_tasks(
+        pretrain,
+        _tasks(tiny_spec, buffer_path, tmp_path / "a"),
+        ScaleConfig(workers=1),
+        progress=False,
+    )
+    there = map_tasks(
+        pretrain, _tasks(tiny_spec, buffer_path, tmp_path / "b"), ray_scale, progress=False
+    )
     assert [r.name for r in here] == [r.name for r in there] == ["iql", "rebrac"]
     assert not any(r.skipped for r in here + there)
     obs = np.stack([np.asarray(e.observations[0], np.float32) for e in pendulum_ds.episodes])
@@ -70,13 +87,18 @@ def test_ray_matches_in_process(ray_scale: ScaleConfig, tiny_spec: Any, buffer_p
 
 
 @pytest.mark.slow
-def test_user_error_in_task_is_reraised(ray_scale: ScaleConfig, tiny_spec: Any, buffer_path: str,
-                                        tmp_path: Path) -> None:
+def test_user_error_in_task_is_reraised(
+    ray_scale: ScaleConfig, tiny_spec: Any, buffer_path: str, tmp_path: Path
+) -> None:
     msg = "pretraining steps must be a positive integer, got 0"
     for scale in (ScaleConfig(workers=1), ray_scale):
         with pytest.raises(O2OError, match=msg):
-            map_tasks(pretrain, _tasks(tiny_spec, buffer_path, tmp_path, steps=(0, 0)), scale,
-                      progress=False)
+            map_tasks(
+                pretrain,
+                _tasks(tiny_spec, buffer_path, tmp_path, steps=(0, 0)),
+                scale,
+                progress=False,
+            )
 
 
 def test_one_worker_never_imports_ray() -> None:
@@ -93,7 +115,7 @@ def test_one_worker_never_imports_ray() -> None:
     assert r.returncode == 0, r.stderr
 
 
-_LISTENERS = r'''
+_LISTENERS = r"""
 import os, subprocess, sys
 import ray
 from o2o_select.rl.scale import ScaleConfig, _ray_init
@@ -119,7 +141,7 @@ for line in ss.splitlines():
         print(line.split()[3])
 print("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER" in os.environ)
 ray.shutdown()
-'''
+"""
 
 
 def test_local_ray_listens_on_loopback_only(tmp_path: Path) -> None:
@@ -129,7 +151,9 @@ def test_local_ray_listens_on_loopback_only(tmp_path: Path) -> None:
     pytest.importorskip("ray")
     if shutil.which("ss") is None:
         pytest.skip("needs ss (iproute2)")
-    res = subprocess.run([sys.executable, "-c", _LISTENERS], capture_output=True, text=True, timeout=180)
+    res = subprocess.run(
+        [sys.executable, "-c", _LISTENERS], capture_output=True, text=True, timeout=180
+    )
     assert res.returncode == 0, res.stderr[-2000:]
     *addrs, leaked = res.stdout.split()
     assert addrs, res.stdout
@@ -138,15 +162,19 @@ def test_local_ray_listens_on_loopback_only(tmp_path: Path) -> None:
     assert leaked == "False"  # the start-up setting does not outlive ray.init
 
 
-
 def test_a_task_imports_d3rlpy_quietly() -> None:
     """A worker's task imports d3rlpy with the legacy-gym banner kept out of the terminal
     (Ray forwards each worker's stderr)."""
     banner = "Gym has been unmaintained"
-    r = subprocess.run([sys.executable, "-c", "import d3rlpy"], capture_output=True, text=True, timeout=120)
+    r = subprocess.run(
+        [sys.executable, "-c", "import d3rlpy"], capture_output=True, text=True, timeout=120
+    )
     assert banner in r.stderr  # the banner this guards against
-    code = ("import sys\nfrom o2o_select.rl.scale import _call\n"
-            "assert _call(dict, {'a': 1}) == (True, {'a': 1})\nassert 'd3rlpy' in sys.modules\nimport d3rlpy\n")
+    code = (
+        "import sys\nfrom o2o_select.rl.scale import _call\n"
+        "assert _call(dict, {'a': 1}) == (True, {'a': 1})\n"
+        "assert 'd3rlpy' in sys.modules\nimport d3rlpy\n"
+    )
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0 and banner not in r.stderr, r.stderr[-500:]
 

@@ -70,9 +70,15 @@ def _print_version(value: bool) -> None:
 
 @app.callback()
 def _root(
-    version: Annotated[bool, typer.Option("--version", is_eager=True, callback=_print_version,
-                                          help="Print the versions of o2o-select, d3rlpy, arch, torch "
-                                               "and gymnasium, and exit.")] = False,
+    version: Annotated[
+        bool,
+        typer.Option(
+            "--version",
+            is_eager=True,
+            callback=_print_version,
+            help="Print the versions of o2o-select, d3rlpy, arch, torch and gymnasium, and exit.",
+        ),
+    ] = False,
 ) -> None:
     # The group's own options; the help text is the app's.
     pass
@@ -106,8 +112,11 @@ def _click_classes(name: str) -> tuple[type[BaseException], ...]:
 
 def _is_click_exception(e: BaseException) -> bool:
     """A click ``ClickException`` (from any click present): it can ``show()`` itself."""
-    return (isinstance(e, _click_classes("ClickException")) and callable(getattr(e, "show", None))
-            and isinstance(getattr(e, "exit_code", None), int))
+    return (
+        isinstance(e, _click_classes("ClickException"))
+        and callable(getattr(e, "show", None))
+        and isinstance(getattr(e, "exit_code", None), int)
+    )
 
 
 def _register() -> None:

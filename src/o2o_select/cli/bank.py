@@ -19,35 +19,65 @@ app.add_typer(bank_app, name="bank")
 
 @bank_app.command("synth")
 def synth(
-    out: Annotated[Path, typer.Option("--out", "-o", help="Output file (.json or .json.gz); a directory with --grid.")],
+    out: Annotated[
+        Path,
+        typer.Option(
+            "--out", "-o", help="Output file (.json or .json.gz); a directory with --grid."
+        ),
+    ],
     env: Annotated[str, typer.Option(help="Environment name.")] = "SynthHopper-v0",
-    dataset: Annotated[str, typer.Option(help="Dataset name (random, medium-replay, medium, medium-expert).")] = "medium",
+    dataset: Annotated[
+        str, typer.Option(help="Dataset name (random, medium-replay, medium, medium-expert).")
+    ] = "medium",
     seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
     candidates: Annotated[int, typer.Option(help="Number of candidates K.")] = 16,
-    checkpoints: Annotated[int, typer.Option(help="Checkpoints per candidate J (j = 0 is pretrained).")] = 33,
+    checkpoints: Annotated[
+        int, typer.Option(help="Checkpoints per candidate J (j = 0 is pretrained).")
+    ] = 33,
     episodes: Annotated[int, typer.Option(help="Evaluation episodes per checkpoint.")] = 100,
-    grid: Annotated[bool, typer.Option("--grid", help="Write all 4 envs x 4 datasets into the directory OUT.")] = False,
-    bank_seeds: Annotated[int, typer.Option("--bank-seeds", help="With --grid: seeds seed..seed+n-1 per (env, dataset), like the paper's 4 training seeds.")] = 1,
+    grid: Annotated[
+        bool, typer.Option("--grid", help="Write all 4 envs x 4 datasets into the directory OUT.")
+    ] = False,
+    bank_seeds: Annotated[
+        int,
+        typer.Option(
+            "--bank-seeds",
+            help="With --grid: seeds seed..seed+n-1 per (env, dataset), "
+            "like the paper's 4 training seeds.",
+        ),
+    ] = 1,
 ) -> None:
     """Write a synthetic curve bank (or, with --grid, 16 of them per seed)."""
     if bank_seeds < 1:
         raise O2OError(f"--bank-seeds must be >= 1, got {bank_seeds}")
     if grid:
         out.mkdir(parents=True, exist_ok=True)
-        jobs = [(e, d, s, out / f"{e}-{d}-s{s}.json.gz") for e in SYNTH_ENVS for d in SYNTH_DATASETS
-                for s in range(seed, seed + bank_seeds)]
+        jobs = [
+            (e, d, s, out / f"{e}-{d}-s{s}.json.gz")
+            for e in SYNTH_ENVS
+            for d in SYNTH_DATASETS
+            for s in range(seed, seed + bank_seeds)
+        ]
     else:
         jobs = [(env, dataset, seed, out)]
     for e, d, sd, path in jobs:
-        bank = synth_bank(e, d, sd, n_candidates=candidates, n_checkpoints=checkpoints,
-                          episodes_per_checkpoint=episodes)
+        bank = synth_bank(
+            e,
+            d,
+            sd,
+            n_candidates=candidates,
+            n_checkpoints=checkpoints,
+            episodes_per_checkpoint=episodes,
+        )
         typer.echo(str(write_bank(bank, path)))
 
 
 @bank_app.command("validate")
 def validate(
     banks: Annotated[list[Path], typer.Argument(help="Curve bank files (.json or .json.gz).")],
-    budget: Annotated[int | None, typer.Option(help="Also require enough checkpoints for this budget.")] = None,
+    budget: Annotated[
+        int | None, typer.Option(help="Also require enough checkpoints for this budget.")
+    ] = None,
 ) -> None:
     """Check curve banks against o2o-curve-bank/1; exit 1 if any is invalid."""
     bad = 0
@@ -71,7 +101,9 @@ def validate(
 @bank_app.command("info")
 def info(
     bank_path: Annotated[Path, typer.Argument(metavar="BANK", help="Curve bank file.")],
-    budget: Annotated[int | None, typer.Option(help="Also show the oracle v* for this budget.")] = None,
+    budget: Annotated[
+        int | None, typer.Option(help="Also show the oracle v* for this budget.")
+    ] = None,
 ) -> None:
     """Summarise a curve bank: sizes, v_B, random value and every candidate."""
     bank = load_bank(bank_path)
@@ -90,15 +122,20 @@ def info(
     ]
     if budget is not None:
         i, j, vs = bank.oracle(budget)
-        lines.append(f"oracle v*       {vs:.1f} ({bank.candidates[i].name}, j={j}) at budget {budget}")
+        lines.append(
+            f"oracle v*       {vs:.1f} ({bank.candidates[i].name}, j={j}) at budget {budget}"
+        )
     width = max(len(c.name) for c in bank.candidates)
     lines.append("")
-    lines.append(f"{'i':>3}  {'name':<{width}}  {'ope':>10}  {'v_0':>8}  {'v_max':>8}  {'j_max':>5}  shape")
+    lines.append(
+        f"{'i':>3}  {'name':<{width}}  {'ope':>10}  {'v_0':>8}  {'v_max':>8}  {'j_max':>5}  shape"
+    )
     for i, c in enumerate(bank.candidates):
         jm = int(np.argmax(v[i]))
         shape = c.extra.get("shape", "-")
         lines.append(
-            f"{i:>3}  {c.name:<{width}}  {c.ope:>10.2f}  {v[i, 0]:>8.1f}  {v[i, jm]:>8.1f}  {jm:>5}  {shape}"
+            f"{i:>3}  {c.name:<{width}}  {c.ope:>10.2f}  "
+            f"{v[i, 0]:>8.1f}  {v[i, jm]:>8.1f}  {jm:>5}  {shape}"
         )
     typer.echo("\n".join(lines))
 
@@ -106,8 +143,12 @@ def info(
 @app.command("plot")
 def plot(
     bank_path: Annotated[Path, typer.Argument(metavar="BANK", help="Curve bank file.")],
-    out: Annotated[Path | None, typer.Option("--out", "-o", help="Image file (default: BANK with .png).")] = None,
-    budget: Annotated[int | None, typer.Option(help="Draw only checkpoints reachable within this budget.")] = None,
+    out: Annotated[
+        Path | None, typer.Option("--out", "-o", help="Image file (default: BANK with .png).")
+    ] = None,
+    budget: Annotated[
+        int | None, typer.Option(help="Draw only checkpoints reachable within this budget.")
+    ] = None,
 ) -> None:
     """Plot a curve bank's value curves (the paper's Figure 2)."""
     from o2o_select.experiments.plots import plot_bank

@@ -43,22 +43,74 @@ def _load_records(path: Path) -> list[dict[str, Any]]:
 
 @app.command("compare")
 def compare_cmd(
-    banks: Annotated[list[Path] | None, typer.Argument(help="Curve bank files (.json or .json.gz).")] = None,
-    budget: Annotated[list[int] | None, typer.Option("--budget", "-b", help="Online budget(s) N of the tables (with --from-json: default, every budget of the records).")] = None,
-    seeds: Annotated[int, typer.Option("--seeds", "-s", help="Number of replay seeds (0..S-1); with --from-json the records' seeds are used.")] = 4,
-    strategies: Annotated[list[str] | None, typer.Option("--strategies", help="Strategies (default: ope best oe ft ours; with --from-json: all in the records).")] = None,
-    baselines: Annotated[list[str] | None, typer.Option("--baselines", help="Baselines of the probability of improvement (default: oe,ft,ours, those replayed).")] = None,
-    out: Annotated[Path | None, typer.Option("--out", "-o", help="Report folder (default runs/compare-<time>).")] = None,
-    from_json: Annotated[Path | None, typer.Option("--from-json", help="Records of `o2o replay --json` (or a report's records.json) instead of replaying; BANKs, if given, are replayed only for the score-versus-budget sweep.")] = None,
+    banks: Annotated[
+        list[Path] | None, typer.Argument(help="Curve bank files (.json or .json.gz).")
+    ] = None,
+    budget: Annotated[
+        list[int] | None,
+        typer.Option(
+            "--budget",
+            "-b",
+            help="Online budget(s) N of the tables "
+            "(with --from-json: default, every budget of the records).",
+        ),
+    ] = None,
+    seeds: Annotated[
+        int,
+        typer.Option(
+            "--seeds",
+            "-s",
+            help="Number of replay seeds (0..S-1); with --from-json the records' seeds are used.",
+        ),
+    ] = 4,
+    strategies: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--strategies",
+            help="Strategies (default: ope best oe ft ours; with --from-json: all in the records).",
+        ),
+    ] = None,
+    baselines: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--baselines",
+            help="Baselines of the probability of improvement "
+            "(default: oe,ft,ours, those replayed).",
+        ),
+    ] = None,
+    out: Annotated[
+        Path | None,
+        typer.Option("--out", "-o", help="Report folder (default runs/compare-<time>)."),
+    ] = None,
+    from_json: Annotated[
+        Path | None,
+        typer.Option(
+            "--from-json",
+            help="Records of `o2o replay --json` (or a report's records.json) "
+            "instead of replaying; BANKs, if given, are replayed only for the "
+            "score-versus-budget sweep.",
+        ),
+    ] = None,
     reps: Annotated[int, typer.Option("--reps", help="Bootstrap replications.")] = 2000,
-    bootstrap_seed: Annotated[int, typer.Option("--bootstrap-seed", help="Seed of the bootstrap.")] = 0,
+    bootstrap_seed: Annotated[
+        int, typer.Option("--bootstrap-seed", help="Seed of the bootstrap.")
+    ] = 0,
     model: ModelOpt = "ar2-arch1",
     simulations: SimulationsOpt = 100,
     quantile: QuantileOpt = 95.0,
     pseudo: PseudoOpt = 5,
     max_root: MaxRootOpt = 1.0,
-    workers: Annotated[int | None, typer.Option("--workers", help="Processes (default: all cores).")] = None,
-    ope_field: Annotated[str, typer.Option("--ope-field", help="Candidate field that ranks the pool: ope, or an extra field such as fqe or critic.")] = "ope",
+    workers: Annotated[
+        int | None, typer.Option("--workers", help="Processes (default: all cores).")
+    ] = None,
+    ope_field: Annotated[
+        str,
+        typer.Option(
+            "--ope-field",
+            help="Candidate field that ranks the pool: "
+            "ope, or an extra field such as fqe or critic.",
+        ),
+    ] = "ope",
 ) -> None:
     """Compare strategies with IQM, bootstrap CIs, probability of improvement and profiles."""
     from o2o_select.core.bank import load_bank
@@ -103,8 +155,10 @@ def compare_cmd(
         present = sorted({int(r["budget"]) for r in records})
         for b in budget or []:
             if b not in present:
-                raise O2OError(f"--from-json {from_json}: no records at budget {b}; "
-                               f"they have {', '.join(map(str, present))}")
+                raise O2OError(
+                    f"--from-json {from_json}: no records at budget {b}; "
+                    f"they have {', '.join(map(str, present))}"
+                )
         table_budgets = tuple(budget) if budget else tuple(present)
     else:
         strats = strats or list(DEFAULT_STRATEGIES)
@@ -114,10 +168,14 @@ def compare_cmd(
         base = [b for b in DEFAULT_BASELINES if b in strats]
     for y in base:
         if y not in strats:
-            raise O2OError(f"baseline {y!r} is not among the strategies ({', '.join(strats)}); "
-                           "add it to --strategies or change --baselines")
+            raise O2OError(
+                f"baseline {y!r} is not among the strategies ({', '.join(strats)}); "
+                "add it to --strategies or change --baselines"
+            )
 
-    forecaster = forecaster_from_name(model, simulations=simulations, quantile=quantile, max_root=max_root)
+    forecaster = forecaster_from_name(
+        model, simulations=simulations, quantile=quantile, max_root=max_root
+    )
     spec = ReplaySpec(
         budgets=table_budgets,
         seeds=seed_list,
@@ -135,8 +193,10 @@ def compare_cmd(
         have = {r["bank"] for r in records}
         given = {p.name for p in bank_paths}
         if have != given:
-            raise O2OError(f"--from-json {from_json}: its records are of {', '.join(sorted(have))}, "
-                           f"the banks given are {', '.join(sorted(given))}")
+            raise O2OError(
+                f"--from-json {from_json}: its records are of {', '.join(sorted(have))}, "
+                f"the banks given are {', '.join(sorted(given))}"
+            )
 
     sweep = None
     if loaded:
@@ -148,9 +208,13 @@ def compare_cmd(
             done[0] += 1
             print(f"[{done[0]}/{n}] replayed {path}", file=sys.stderr)
 
-        main_recs, sweep = replay_with_sweep(loaded, spec, workers=workers,
-                                             progress=progress if n > 1 else None,
-                                             include_main=from_json is None)
+        main_recs, sweep = replay_with_sweep(
+            loaded,
+            spec,
+            workers=workers,
+            progress=progress if n > 1 else None,
+            include_main=from_json is None,
+        )
         if from_json is None:
             records = main_recs
         runs = {(r["bank"], r["budget"], r["strategy"], r["seed"]) for r in [*main_recs, *sweep]}
@@ -168,15 +232,31 @@ def compare_cmd(
     if base:
         argv += ["--baselines", ",".join(base)]
     argv += ["--reps", str(reps), "--bootstrap-seed", str(bootstrap_seed)]
-    defaults = {"--model": (model, "ar2-arch1"), "--simulations": (simulations, 100),
-                "--quantile": (quantile, 95.0), "--pseudo-obs": (pseudo, 5),
-                "--max-root": (max_root, 1.0), "--ope-field": (ope_field, "ope")}
+    defaults = {
+        "--model": (model, "ar2-arch1"),
+        "--simulations": (simulations, 100),
+        "--quantile": (quantile, 95.0),
+        "--pseudo-obs": (pseudo, 5),
+        "--max-root": (max_root, 1.0),
+        "--ope-field": (ope_field, "ope"),
+    }
     for opt, (v, d) in defaults.items():
         if v != d:
             argv += [opt, str(v)]
     argv += ["--out", str(out_dir)]
-    report = compare_report(records, out_dir, baselines=base, budgets=spec.budgets,
-                            seed=bootstrap_seed, sweep=sweep, reps=reps, command=shlex.join(argv))
-    print(f"wrote {report} (+ compare.json, records.json, score_vs_budget.png, "
-          f"performance_profile.png)", file=sys.stderr)
+    report = compare_report(
+        records,
+        out_dir,
+        baselines=base,
+        budgets=spec.budgets,
+        seed=bootstrap_seed,
+        sweep=sweep,
+        reps=reps,
+        command=shlex.join(argv),
+    )
+    print(
+        f"wrote {report} (+ compare.json, records.json, score_vs_budget.png, "
+        f"performance_profile.png)",
+        file=sys.stderr,
+    )
     print(report)

@@ -1,4 +1,5 @@
-"""``o2o dataset make|info``: make D4RL-style datasets with a behaviour SAC, inspect dataset files."""
+"""``o2o dataset make|info``: make D4RL-style datasets with a behaviour SAC, inspect dataset
+files."""
 
 from __future__ import annotations
 
@@ -15,8 +16,11 @@ from o2o_select.cli.options import parse_sizes
 from o2o_select.core.errors import O2OError
 from o2o_select.rl.kinds import KINDS  # imports nothing: `o2o --help` stays light
 
-dataset_app = typer.Typer(help="Offline datasets: make (behaviour SAC), inspect.", no_args_is_help=True)
+dataset_app = typer.Typer(
+    help="Offline datasets: make (behaviour SAC), inspect.", no_args_is_help=True
+)
 app.add_typer(dataset_app, name="dataset")
+
 
 def _parse_kinds(text: str) -> list[str]:
     kinds = [k.strip() for k in text.split(",") if k.strip()]
@@ -29,23 +33,44 @@ def _parse_kinds(text: str) -> list[str]:
 @dataset_app.command("make")
 def make(
     env: Annotated[str, typer.Argument(help="gymnasium env id, e.g. HopperBulletEnv-v0.")],
-    kind: Annotated[str, typer.Argument(help="random, medium, medium-replay, medium-expert or expert; "
-                                             "several comma-separated share one SAC run.")],
+    kind: Annotated[
+        str,
+        typer.Argument(
+            help="random, medium, medium-replay, medium-expert or expert; "
+            "several comma-separated share one SAC run."
+        ),
+    ],
     n: Annotated[int, typer.Option("-n", "--n-transitions", help="Transitions per dataset.")],
-    out: Annotated[str, typer.Option("--out", "-o", help="Output .hdf5 (D4RL format); with several "
-                                                         "kinds it must contain {kind}.")],
+    out: Annotated[
+        str,
+        typer.Option(
+            "--out",
+            "-o",
+            help="Output .hdf5 (D4RL format); with several kinds it must contain {kind}.",
+        ),
+    ],
     seed: Annotated[int, typer.Option(help="Master seed.")] = 0,
     sac_steps: Annotated[int, typer.Option(help="Behaviour-SAC training env steps.")] = 1_000_000,
     hidden: Annotated[str, typer.Option(help="SAC hidden sizes, comma-separated.")] = "256,256",
     batch_size: Annotated[int, typer.Option(help="SAC batch size.")] = 256,
     snapshots: Annotated[int, typer.Option(help="SAC snapshots taken evenly over training.")] = 10,
     eval_episodes: Annotated[int, typer.Option(help="Episodes per snapshot evaluation.")] = 5,
-    random_episodes: Annotated[int, typer.Option(help="Episodes for the random policy's value.")] = 10,
-    random_steps: Annotated[int | None, typer.Option(help="SAC uniform warm-up steps "
-                                                          "(default min(10000, sac_steps/10)).")] = None,
-    max_episode_steps: Annotated[int | None, typer.Option(help="Override the env's time limit.")] = None,
-    force: Annotated[bool, typer.Option("--force", help="Overwrite existing output files.")] = False,
-    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress lines on stderr.")] = False,
+    random_episodes: Annotated[
+        int, typer.Option(help="Episodes for the random policy's value.")
+    ] = 10,
+    random_steps: Annotated[
+        int | None,
+        typer.Option(help="SAC uniform warm-up steps (default min(10000, sac_steps/10))."),
+    ] = None,
+    max_episode_steps: Annotated[
+        int | None, typer.Option(help="Override the env's time limit.")
+    ] = None,
+    force: Annotated[
+        bool, typer.Option("--force", help="Overwrite existing output files.")
+    ] = False,
+    quiet: Annotated[
+        bool, typer.Option("--quiet", "-q", help="No progress lines on stderr.")
+    ] = False,
 ) -> None:
     """Make D4RL-style datasets the D4RL way (uniform random or a behaviour SAC's snapshots)."""
     kinds = _parse_kinds(kind)
@@ -53,7 +78,9 @@ def make(
     if n < 1:
         raise O2OError(f"-n: must be >= 1, got {n}")
     if len(kinds) > 1 and "{kind}" not in out:
-        raise O2OError(f"--out {out!r}: several kinds need a '{{kind}}' placeholder in the file name")
+        raise O2OError(
+            f"--out {out!r}: several kinds need a '{{kind}}' placeholder in the file name"
+        )
     paths = {k: Path(out.replace("{kind}", k)) for k in kinds}
     # Check the outputs before training, which may take hours.
     for p in paths.values():
@@ -77,8 +104,10 @@ def make(
             print(f"warning: {w.message}", file=sys.stderr)
     for k, ds in made.items():
         save_dataset(ds, paths[k], overwrite=force)
-        typer.echo(f"{paths[k]}: {ds.n_transitions} transitions, {ds.n_episodes} episodes, "
-                   f"v_B {ds.behavior_value:.4g}, random {ds.provenance['random_value']:.4g}")
+        typer.echo(
+            f"{paths[k]}: {ds.n_transitions} transitions, {ds.n_episodes} episodes, "
+            f"v_B {ds.behavior_value:.4g}, random {ds.provenance['random_value']:.4g}"
+        )
 
 
 def _fmt_value(v: Any) -> str:
@@ -91,7 +120,9 @@ def _fmt_value(v: Any) -> str:
 
 @dataset_app.command("info")
 def info(
-    file: Annotated[Path, typer.Argument(metavar="FILE", help="Dataset file (D4RL, Minari or d3rlpy HDF5).")],
+    file: Annotated[
+        Path, typer.Argument(metavar="FILE", help="Dataset file (D4RL, Minari or d3rlpy HDF5).")
+    ],
     env: Annotated[str | None, typer.Option(help="Also check shapes against this env id.")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
 ) -> None:
@@ -107,7 +138,8 @@ def info(
     lines = [
         f"file               {file}",
         f"format             {d['format']}",
-        f"episodes           {d['episodes']} ({d['partial_episodes']} partial, left out of returns)",
+        f"episodes           {d['episodes']} "
+        f"({d['partial_episodes']} partial, left out of returns)",
         f"transitions        {d['transitions']}",
         f"returns            mean {r['mean']:.6g}  std {r['std']:.6g}  "
         f"min {r['min']:.6g}  max {r['max']:.6g}",

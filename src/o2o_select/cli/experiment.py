@@ -19,26 +19,62 @@ def _only(values: list[str] | None) -> list[str] | None:
 
 @app.command("experiment")
 def experiment_cmd(
-    config: Annotated[Path, typer.Argument(metavar="CONFIG.toml", help="Experiment config "
-                                                                      "(configs/tiny.toml, small.toml, paper.toml).")],
-    out: Annotated[Path | None, typer.Option("--out", help="Experiment folder (resumable); "
-                                                            "default runs/<name>.")] = None,
-    plan: Annotated[bool, typer.Option("--plan", help="Print what exists and what would run, "
-                                                      "with an estimate of CPU-hours; run nothing.")] = False,
-    only: Annotated[list[str] | None, typer.Option("--only", help="Build only these pairs, ENV:KIND "
-                                                                  "or ENV:KIND:SEED (repeatable).")] = None,
-    workers: Annotated[int | None, typer.Option(help="Parallel tasks (1 = in-process, >1 = local Ray; "
-                                                     "default: all cores).")] = None,
-    ray_address: Annotated[str | None, typer.Option(help="Existing Ray cluster (auto, host:port).")] = None,
-    report: Annotated[Path | None, typer.Option("--report", help="Results folder (banks, tables, "
-                                                                 "figures, results.md); default OUT/report.")] = None,
-    report_only: Annotated[bool, typer.Option("--report-only", help="Build nothing; report on the "
-                                                                     "banks finished so far.")] = False,
-    until: Annotated[str | None, typer.Option("--until", help="Stop after this stage (dataset, pretrain, "
-                                                              "ope, sweep, assemble).")] = None,
-    list_pairs: Annotated[bool, typer.Option("--list-pairs", help="Print the config's pairs "
-                                                                   "(ENV:KIND:SEED) and exit.")] = False,
-    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress lines on stderr.")] = False,
+    config: Annotated[
+        Path,
+        typer.Argument(
+            metavar="CONFIG.toml",
+            help="Experiment config (configs/tiny.toml, small.toml, paper.toml).",
+        ),
+    ],
+    out: Annotated[
+        Path | None,
+        typer.Option("--out", help="Experiment folder (resumable); default runs/<name>."),
+    ] = None,
+    plan: Annotated[
+        bool,
+        typer.Option(
+            "--plan",
+            help="Print what exists and what would run, "
+            "with an estimate of CPU-hours; run nothing.",
+        ),
+    ] = False,
+    only: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--only", help="Build only these pairs, ENV:KIND or ENV:KIND:SEED (repeatable)."
+        ),
+    ] = None,
+    workers: Annotated[
+        int | None,
+        typer.Option(help="Parallel tasks (1 = in-process, >1 = local Ray; default: all cores)."),
+    ] = None,
+    ray_address: Annotated[
+        str | None, typer.Option(help="Existing Ray cluster (auto, host:port).")
+    ] = None,
+    report: Annotated[
+        Path | None,
+        typer.Option(
+            "--report",
+            help="Results folder (banks, tables, figures, results.md); default OUT/report.",
+        ),
+    ] = None,
+    report_only: Annotated[
+        bool,
+        typer.Option("--report-only", help="Build nothing; report on the banks finished so far."),
+    ] = False,
+    until: Annotated[
+        str | None,
+        typer.Option(
+            "--until", help="Stop after this stage (dataset, pretrain, ope, sweep, assemble)."
+        ),
+    ] = None,
+    list_pairs: Annotated[
+        bool,
+        typer.Option("--list-pairs", help="Print the config's pairs (ENV:KIND:SEED) and exit."),
+    ] = False,
+    quiet: Annotated[
+        bool, typer.Option("--quiet", "-q", help="No progress lines on stderr.")
+    ] = False,
 ) -> None:
     """The paper's Section 4 as one resumable pipeline, each stage keyed by its settings."""
     if workers is not None and workers < 1:
@@ -68,9 +104,13 @@ def experiment_cmd(
         failed = run_experiment(cfg, root, pairs, scale, progress=not quiet, until=until)
     from o2o_select.experiments.results_page import write_report
 
-    page = write_report(cfg, root, select_pairs(cfg, None), report or root / "report", progress=not quiet)
+    page = write_report(
+        cfg, root, select_pairs(cfg, None), report or root / "report", progress=not quiet
+    )
     typer.echo(str(page))
     if failed:
         first = next(iter(failed.items()))
-        raise O2OError(f"{len(failed)} task(s) failed; first: {first[0]}: {first[1]} "
-                       "(finished stages are kept; rerun the same command to resume)")
+        raise O2OError(
+            f"{len(failed)} task(s) failed; first: {first[0]}: {first[1]} "
+            "(finished stages are kept; rerun the same command to resume)"
+        )

@@ -8,11 +8,26 @@ import typer
 
 from o2o_select.core.errors import O2OError
 
-ModelOpt = Annotated[str, typer.Option("--model", help="Forecast model: ar<p>-const, ar<p>-arch<q>, ar<p>-garch<p><q> (paper: ar2-arch1).")]
-SimulationsOpt = Annotated[int, typer.Option("--simulations", help="R, simulated paths per forecast (paper: 100).")]
+ModelOpt = Annotated[
+    str,
+    typer.Option(
+        "--model",
+        help="Forecast model: ar<p>-const, ar<p>-arch<q>, ar<p>-garch<p><q> (paper: ar2-arch1).",
+    ),
+]
+SimulationsOpt = Annotated[
+    int, typer.Option("--simulations", help="R, simulated paths per forecast (paper: 100).")
+]
 QuantileOpt = Annotated[float, typer.Option("--quantile", help="UCB percentile (paper: 95).")]
-PseudoOpt = Annotated[int, typer.Option("--pseudo-obs", help="Pseudo-observations of v_B (paper: 5).")]
-MaxRootOpt = Annotated[float, typer.Option("--max-root", help="AR spectral radius above which the fallback bound is used (inf: never).")]
+PseudoOpt = Annotated[
+    int, typer.Option("--pseudo-obs", help="Pseudo-observations of v_B (paper: 5).")
+]
+MaxRootOpt = Annotated[
+    float,
+    typer.Option(
+        "--max-root", help="AR spectral radius above which the fallback bound is used (inf: never)."
+    ),
+]
 
 
 def parse_sizes(text: str, what: str = "--hidden") -> tuple[int, ...]:
@@ -35,5 +50,7 @@ def parse_sizes(text: str, what: str = "--hidden") -> tuple[int, ...]:
     except ValueError:
         sizes = ()
     if not sizes or any(s < 1 for s in sizes):
-        raise O2OError(f"{what}: expected comma-separated positive integers like 64,64, got {text!r}")
+        raise O2OError(
+            f"{what}: expected comma-separated positive integers like 64,64, got {text!r}"
+        )
     return sizes

@@ -21,7 +21,9 @@ from o2o_select.core.errors import O2OError
 MULTI_VALUE_OPTIONS = ("--budget", "--strategies", "--baselines")
 
 
-def expand_multi_options(argv: list[str], options: tuple[str, ...] = MULTI_VALUE_OPTIONS) -> list[str]:
+def expand_multi_options(
+    argv: list[str], options: tuple[str, ...] = MULTI_VALUE_OPTIONS
+) -> list[str]:
     """Rewrite ``--opt a b c`` as ``--opt a --opt b --opt c``.
 
     Values are taken greedily while they look like values of that option:
@@ -78,19 +80,44 @@ def _check_writable(path: Path, opt: str) -> None:
 @app.command("replay")
 def replay_cmd(
     banks: Annotated[list[Path], typer.Argument(help="Curve bank files (.json or .json.gz).")],
-    budget: Annotated[list[int], typer.Option("--budget", "-b", help="Online budget(s) N; several print several tables.")],
-    seeds: Annotated[int, typer.Option("--seeds", "-s", help="Number of replay seeds (0..S-1).")] = 4,
-    strategies: Annotated[list[str] | None, typer.Option("--strategies", help="Strategies (default: ope best oe ft ours).")] = None,
-    json_out: Annotated[Path | None, typer.Option("--json", help="Write one flat record per (bank, strategy, seed).")] = None,
-    fmt: Annotated[str, typer.Option("--format", help="Table format: markdown or latex.")] = "markdown",
-    plot: Annotated[Path | None, typer.Option("--plot", help="Draw the ours timeline (first seed) per bank into DIR.")] = None,
+    budget: Annotated[
+        list[int],
+        typer.Option("--budget", "-b", help="Online budget(s) N; several print several tables."),
+    ],
+    seeds: Annotated[
+        int, typer.Option("--seeds", "-s", help="Number of replay seeds (0..S-1).")
+    ] = 4,
+    strategies: Annotated[
+        list[str] | None,
+        typer.Option("--strategies", help="Strategies (default: ope best oe ft ours)."),
+    ] = None,
+    json_out: Annotated[
+        Path | None,
+        typer.Option("--json", help="Write one flat record per (bank, strategy, seed)."),
+    ] = None,
+    fmt: Annotated[
+        str, typer.Option("--format", help="Table format: markdown or latex.")
+    ] = "markdown",
+    plot: Annotated[
+        Path | None,
+        typer.Option("--plot", help="Draw the ours timeline (first seed) per bank into DIR."),
+    ] = None,
     model: ModelOpt = "ar2-arch1",
     simulations: SimulationsOpt = 100,
     quantile: QuantileOpt = 95.0,
     pseudo: PseudoOpt = 5,
     max_root: MaxRootOpt = 1.0,
-    workers: Annotated[int | None, typer.Option("--workers", help="Processes (default: all cores).")] = None,
-    ope_field: Annotated[str, typer.Option("--ope-field", help="Candidate field that ranks the pool: ope, or an extra field such as fqe or critic.")] = "ope",
+    workers: Annotated[
+        int | None, typer.Option("--workers", help="Processes (default: all cores).")
+    ] = None,
+    ope_field: Annotated[
+        str,
+        typer.Option(
+            "--ope-field",
+            help="Candidate field that ranks the pool: "
+            "ope, or an extra field such as fqe or critic.",
+        ),
+    ] = "ope",
 ) -> None:
     """Replay strategies on curve banks and print the paper's tables (one per budget)."""
     from o2o_select.core.forecast import forecaster_from_name
@@ -107,7 +134,9 @@ def replay_cmd(
     if json_out is not None:
         _check_writable(json_out, "--json")
     strats = _split_strategies(strategies) if strategies else ["ope", "best", "oe", "ft", "ours"]
-    forecaster = forecaster_from_name(model, simulations=simulations, quantile=quantile, max_root=max_root)
+    forecaster = forecaster_from_name(
+        model, simulations=simulations, quantile=quantile, max_root=max_root
+    )
     spec = ReplaySpec(
         budgets=tuple(budget),
         seeds=tuple(range(seeds)),
@@ -126,7 +155,9 @@ def replay_cmd(
         done[0] += 1
         print(f"[{done[0]}/{n}] replayed {path}", file=sys.stderr)
 
-    records = replay([str(b) for b in banks], spec, workers=workers, progress=progress if n > 1 else None)
+    records = replay(
+        [str(b) for b in banks], spec, workers=workers, progress=progress if n > 1 else None
+    )
     print(f"replayed {len(records)} runs in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
     for n_budget in spec.budgets:
         print(format_table(records, n_budget, fmt))
@@ -144,8 +175,14 @@ def replay_cmd(
         for path in banks:
             bank = load_bank(str(path))
             for n_budget in spec.budgets:
-                recs = [r for r in records if r["bank"] == path.name and r["budget"] == n_budget
-                        and r["strategy"] == "ours" and r["seed"] == spec.seeds[0]]
+                recs = [
+                    r
+                    for r in records
+                    if r["bank"] == path.name
+                    and r["budget"] == n_budget
+                    and r["strategy"] == "ours"
+                    and r["seed"] == spec.seeds[0]
+                ]
                 if recs:
                     stem = path.name.removesuffix(".gz").removesuffix(".json")
                     out = plot_ours_timeline(bank, recs[0], plot / f"{stem}-N{n_budget}-ours.png")

@@ -34,12 +34,22 @@ def demo_config() -> Any:
     from o2o_select.experiments.live_run import OnlineConfig, RunConfig
     from o2o_select.experiments.offline import OfflineConfig
 
-    off = OfflineConfig(env="Pendulum-v1", dataset="medium", dataset_size=10_000, sac_steps=6_000,
-                        sac_hidden=(64, 64), hidden_units=(64, 64), batch_size=64,
-                        pretrain_steps=1_500, ope_steps=1_000, fqe_hidden=(64, 64))
+    off = OfflineConfig(
+        env="Pendulum-v1",
+        dataset="medium",
+        dataset_size=10_000,
+        sac_steps=6_000,
+        sac_hidden=(64, 64),
+        hidden_units=(64, 64),
+        batch_size=64,
+        pretrain_steps=1_500,
+        ope_steps=1_000,
+        fqe_hidden=(64, 64),
+    )
     others = tuple(s for s in ("ours", "oe", "ft") if s != RECOMMENDED)
-    on = OnlineConfig(budget=16_000, strategies=("recommended", *others), finetune_steps=1_000,
-                      eval_steps=1_000)
+    on = OnlineConfig(
+        budget=16_000, strategies=("recommended", *others), finetune_steps=1_000, eval_steps=1_000
+    )
     return RunConfig(off, on)
 
 
@@ -49,7 +59,9 @@ def _ints(text: str | None, what: str) -> tuple[int, ...] | None:
     try:
         vals = tuple(int(x) for x in text.split(",") if x.strip())
     except ValueError:
-        raise O2OError(f"{what} must be comma-separated integers like 64,64, got {text!r}") from None
+        raise O2OError(
+            f"{what} must be comma-separated integers like 64,64, got {text!r}"
+        ) from None
     if not vals or any(v <= 0 for v in vals):
         raise O2OError(f"{what} must be positive integers, got {text!r}")
     return vals
@@ -62,7 +74,9 @@ def _strategies(values: list[str] | None) -> tuple[str, ...]:
     return tuple(dict.fromkeys(out))
 
 
-def _scale(workers: int | None, ray_address: str | None, gpus: float, device: str | None = None) -> Any:
+def _scale(
+    workers: int | None, ray_address: str | None, gpus: float, device: str | None = None
+) -> Any:
     from o2o_select.rl.scale import ScaleConfig
 
     if workers is not None and workers < 1:
@@ -88,41 +102,120 @@ def _finish(report: dict[str, Any], run_dir: Path) -> None:
 @app.command("run")
 def run_cmd(
     ctx: typer.Context,
-    env: Annotated[str | None, typer.Option("--env", help="Gymnasium env id (e.g. HopperBulletEnv-v0).")] = None,
-    dataset: Annotated[str | None, typer.Option("--dataset", help="Dataset file, or a kind to make: random, medium, medium-replay, medium-expert, expert.")] = None,
-    budget: Annotated[int | None, typer.Option("--budget", help="Online interaction budget N (transitions).")] = None,
-    strategy: Annotated[list[str] | None, typer.Option("--strategy", help="recommended (default), ours, ours-explore, ours-repaired, etc, cover, halving, rucbe, aops, oe, ft or ope; repeat or comma-separate for several (the first is the main one).")] = None,
-    pool: Annotated[str | None, typer.Option("--pool", help="Pool file (JSON/TOML); default: the paper's 16-candidate grid.")] = None,
-    out: Annotated[Path | None, typer.Option("--out", help="Run folder (default runs/<env>-<dataset>-<time>).")] = None,
-    resume: Annotated[Path | None, typer.Option("--resume", help="Continue the run in this folder.")] = None,
+    env: Annotated[
+        str | None, typer.Option("--env", help="Gymnasium env id (e.g. HopperBulletEnv-v0).")
+    ] = None,
+    dataset: Annotated[
+        str | None,
+        typer.Option(
+            "--dataset",
+            help="Dataset file, or a kind to make: "
+            "random, medium, medium-replay, medium-expert, expert.",
+        ),
+    ] = None,
+    budget: Annotated[
+        int | None, typer.Option("--budget", help="Online interaction budget N (transitions).")
+    ] = None,
+    strategy: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--strategy",
+            help="recommended (default), ours, ours-explore, ours-repaired, etc, cover, halving, "
+            "rucbe, aops, oe, ft or ope; repeat or comma-separate for several "
+            "(the first is the main one).",
+        ),
+    ] = None,
+    pool: Annotated[
+        str | None,
+        typer.Option(
+            "--pool", help="Pool file (JSON/TOML); default: the paper's 16-candidate grid."
+        ),
+    ] = None,
+    out: Annotated[
+        Path | None, typer.Option("--out", help="Run folder (default runs/<env>-<dataset>-<time>).")
+    ] = None,
+    resume: Annotated[
+        Path | None, typer.Option("--resume", help="Continue the run in this folder.")
+    ] = None,
     seed: Annotated[int, typer.Option("--seed")] = 0,
-    pretrain_steps: Annotated[int, typer.Option("--pretrain-steps", help="Offline gradient steps per candidate (paper: 200000).")] = 200_000,
-    ope_steps: Annotated[int, typer.Option("--ope-steps", help="FQE gradient steps per candidate.")] = 100_000,
-    ope_key: Annotated[str, typer.Option("--ope-key", help="Ranking estimate: fqe or critic.")] = "fqe",
-    finetune_steps: Annotated[int, typer.Option("--finetune-steps", help="Transitions per fine-tuning iteration (paper: 10000).")] = 10_000,
-    eval_steps: Annotated[int, typer.Option("--eval-steps", help="Transitions per evaluation (paper: 10000).")] = 10_000,
-    dataset_size: Annotated[int, typer.Option("--dataset-size", help="Transitions of a made dataset.")] = 1_000_000,
-    sac_steps: Annotated[int, typer.Option("--sac-steps", help="Behaviour-SAC steps for a made dataset.")] = 1_000_000,
-    sac_hidden: Annotated[str, typer.Option("--sac-hidden", help="Behaviour-SAC hidden sizes.")] = "256,256",
-    hidden: Annotated[str | None, typer.Option("--hidden", help="Hidden sizes of every candidate network, e.g. 64,64 (default grid only).")] = None,
-    batch_size: Annotated[int | None, typer.Option("--batch-size", help="Default batch size of the grid (halved in its 'half' settings).")] = None,
+    pretrain_steps: Annotated[
+        int,
+        typer.Option(
+            "--pretrain-steps", help="Offline gradient steps per candidate (paper: 200000)."
+        ),
+    ] = 200_000,
+    ope_steps: Annotated[
+        int, typer.Option("--ope-steps", help="FQE gradient steps per candidate.")
+    ] = 100_000,
+    ope_key: Annotated[
+        str, typer.Option("--ope-key", help="Ranking estimate: fqe or critic.")
+    ] = "fqe",
+    finetune_steps: Annotated[
+        int,
+        typer.Option(
+            "--finetune-steps", help="Transitions per fine-tuning iteration (paper: 10000)."
+        ),
+    ] = 10_000,
+    eval_steps: Annotated[
+        int, typer.Option("--eval-steps", help="Transitions per evaluation (paper: 10000).")
+    ] = 10_000,
+    dataset_size: Annotated[
+        int, typer.Option("--dataset-size", help="Transitions of a made dataset.")
+    ] = 1_000_000,
+    sac_steps: Annotated[
+        int, typer.Option("--sac-steps", help="Behaviour-SAC steps for a made dataset.")
+    ] = 1_000_000,
+    sac_hidden: Annotated[
+        str, typer.Option("--sac-hidden", help="Behaviour-SAC hidden sizes.")
+    ] = "256,256",
+    hidden: Annotated[
+        str | None,
+        typer.Option(
+            "--hidden",
+            help="Hidden sizes of every candidate network, e.g. 64,64 (default grid only).",
+        ),
+    ] = None,
+    batch_size: Annotated[
+        int | None,
+        typer.Option(
+            "--batch-size", help="Default batch size of the grid (halved in its 'half' settings)."
+        ),
+    ] = None,
     fqe_hidden: Annotated[str, typer.Option("--fqe-hidden", help="FQE hidden sizes.")] = "256,256",
     model: ModelOpt = "ar2-arch1",
     simulations: SimulationsOpt = 100,
     quantile: QuantileOpt = 95.0,
     pseudo: PseudoOpt = 5,
     max_root: MaxRootOpt = 1.0,
-    workers: Annotated[int | None, typer.Option("--workers", help="Parallel per-candidate tasks (1 = no Ray; default all cores).")] = None,
-    ray_address: Annotated[str | None, typer.Option("--ray-address", help="Existing Ray cluster (e.g. auto).")] = None,
-    gpus_per_task: Annotated[float, typer.Option("--gpus-per-task", help="GPUs per task on a cluster.")] = 0.0,
-    device: Annotated[str | None, typer.Option("--device", help="torch device (default cuda:0 with --gpus-per-task, else cpu:0).")] = None,
+    workers: Annotated[
+        int | None,
+        typer.Option(
+            "--workers", help="Parallel per-candidate tasks (1 = no Ray; default all cores)."
+        ),
+    ] = None,
+    ray_address: Annotated[
+        str | None, typer.Option("--ray-address", help="Existing Ray cluster (e.g. auto).")
+    ] = None,
+    gpus_per_task: Annotated[
+        float, typer.Option("--gpus-per-task", help="GPUs per task on a cluster.")
+    ] = 0.0,
+    device: Annotated[
+        str | None,
+        typer.Option(
+            "--device", help="torch device (default cuda:0 with --gpus-per-task, else cpu:0)."
+        ),
+    ] = None,
 ) -> None:
     """Offline stage, then the online stage under a budget; writes a run folder."""
     from o2o_select.experiments.live_run import OnlineConfig, RunConfig, prepare_run_dir, run
     from o2o_select.experiments.offline import OfflineConfig
 
     if resume is None:  # refused before any heavy import: a usage error costs no d3rlpy start-up
-        missing = [n for n, v in (("--env", env), ("--dataset", dataset), ("--budget", budget)) if v is None]
+        missing = [
+            n
+            for n, v in (("--env", env), ("--dataset", dataset), ("--budget", budget))
+            if v is None
+        ]
         if missing:
             raise O2OError(f"missing {', '.join(missing)} (or give --resume DIR)")
     elif out is not None and Path(out) != resume:
@@ -139,14 +232,31 @@ def run_cmd(
     if env is None or dataset is None or budget is None:  # pragma: no cover - refused above
         return
     off = OfflineConfig(
-        env=env, dataset=dataset, seed=seed, dataset_size=dataset_size, sac_steps=sac_steps,
-        sac_hidden=_ints(sac_hidden, "--sac-hidden") or (256, 256), pool=pool,
-        hidden_units=_ints(hidden, "--hidden"), batch_size=batch_size, pretrain_steps=pretrain_steps,
-        ope_steps=ope_steps, fqe_hidden=_ints(fqe_hidden, "--fqe-hidden") or (256, 256), ope_key=ope_key,
+        env=env,
+        dataset=dataset,
+        seed=seed,
+        dataset_size=dataset_size,
+        sac_steps=sac_steps,
+        sac_hidden=_ints(sac_hidden, "--sac-hidden") or (256, 256),
+        pool=pool,
+        hidden_units=_ints(hidden, "--hidden"),
+        batch_size=batch_size,
+        pretrain_steps=pretrain_steps,
+        ope_steps=ope_steps,
+        fqe_hidden=_ints(fqe_hidden, "--fqe-hidden") or (256, 256),
+        ope_key=ope_key,
     )
-    on = OnlineConfig(budget=budget, strategies=_strategies(strategy), finetune_steps=finetune_steps,
-                      eval_steps=eval_steps, pseudo_observations=pseudo, model=model,
-                      simulations=simulations, quantile=quantile, max_root=max_root)
+    on = OnlineConfig(
+        budget=budget,
+        strategies=_strategies(strategy),
+        finetune_steps=finetune_steps,
+        eval_steps=eval_steps,
+        pseudo_observations=pseudo,
+        model=model,
+        simulations=simulations,
+        quantile=quantile,
+        max_root=max_root,
+    )
     run_dir = out or Path("runs") / f"{env}-{Path(dataset).stem}-{time.strftime('%Y%m%d-%H%M%S')}"
     with _resume_hint(run_dir):
         report = run(RunConfig(off, on), run_dir, scale)
@@ -166,14 +276,23 @@ def _resume_hint(run_dir: Path) -> Iterator[None]:
 
 #: CLI option -> (config section, field) checked against config.json on --resume.
 _RESUME_FIELDS = {
-    "env": ("offline", "env"), "dataset": ("offline", "dataset"), "budget": ("online", "budget"),
-    "pool": ("offline", "pool"), "seed": ("offline", "seed"),
-    "pretrain_steps": ("offline", "pretrain_steps"), "ope_steps": ("offline", "ope_steps"),
-    "ope_key": ("offline", "ope_key"), "finetune_steps": ("online", "finetune_steps"),
-    "eval_steps": ("online", "eval_steps"), "dataset_size": ("offline", "dataset_size"),
-    "sac_steps": ("offline", "sac_steps"), "batch_size": ("offline", "batch_size"),
-    "model": ("online", "model"), "simulations": ("online", "simulations"),
-    "quantile": ("online", "quantile"), "pseudo": ("online", "pseudo_observations"),
+    "env": ("offline", "env"),
+    "dataset": ("offline", "dataset"),
+    "budget": ("online", "budget"),
+    "pool": ("offline", "pool"),
+    "seed": ("offline", "seed"),
+    "pretrain_steps": ("offline", "pretrain_steps"),
+    "ope_steps": ("offline", "ope_steps"),
+    "ope_key": ("offline", "ope_key"),
+    "finetune_steps": ("online", "finetune_steps"),
+    "eval_steps": ("online", "eval_steps"),
+    "dataset_size": ("offline", "dataset_size"),
+    "sac_steps": ("offline", "sac_steps"),
+    "batch_size": ("offline", "batch_size"),
+    "model": ("online", "model"),
+    "simulations": ("online", "simulations"),
+    "quantile": ("online", "quantile"),
+    "pseudo": ("online", "pseudo_observations"),
     "max_root": ("online", "max_root"),
 }
 
@@ -191,8 +310,10 @@ def _check_resume_options(ctx: typer.Context, stored: Any) -> None:
             continue
         given, have = ctx.params[opt], getattr(getattr(stored, section), name)
         if given != have:
-            raise O2OError(f"--resume: the run was made with {name}={have!r}, "
-                           f"not {given!r}; its configuration cannot change")
+            raise O2OError(
+                f"--resume: the run was made with {name}={have!r}, "
+                f"not {given!r}; its configuration cannot change"
+            )
     if _given(ctx, "strategy"):
         if _strategies(ctx.params["strategy"]) != stored.online.strategies:
             raise O2OError(f"--resume: the run's strategies are {list(stored.online.strategies)}")
@@ -200,8 +321,13 @@ def _check_resume_options(ctx: typer.Context, stored: Any) -> None:
 
 @app.command("demo")
 def demo_cmd(
-    out: Annotated[Path | None, typer.Option("--out", help="Run folder (default runs/demo-<time>).")] = None,
-    workers: Annotated[int | None, typer.Option("--workers", help="Parallel per-candidate tasks (default all cores).")] = None,
+    out: Annotated[
+        Path | None, typer.Option("--out", help="Run folder (default runs/demo-<time>).")
+    ] = None,
+    workers: Annotated[
+        int | None,
+        typer.Option("--workers", help="Parallel per-candidate tasks (default all cores)."),
+    ] = None,
 ) -> None:
     """A small end-to-end run (Pendulum-v1, 16 tiny candidates): ours vs OE and FT."""
     from o2o_select.experiments.live_run import run
@@ -211,33 +337,56 @@ def demo_cmd(
     cfg = demo_config()
     scale = _scale(workers, None, 0.0)
     machine = demo_machine(scale)
-    print(f"machine: {machine['cpus']} CPUs, {machine['workers']} parallel tasks, "
-          f"{machine['torch_threads']} torch thread(s) per task; "
-          + ", ".join(f"{k} {v}" for k, v in machine["versions"].items()), flush=True)
+    print(
+        f"machine: {machine['cpus']} CPUs, {machine['workers']} parallel tasks, "
+        f"{machine['torch_threads']} torch thread(s) per task; "
+        + ", ".join(f"{k} {v}" for k, v in machine["versions"].items()),
+        flush=True,
+    )
     from o2o_select.core.strategies import RECOMMENDED
 
-    print(f"recommended = {RECOMMENDED}: the strategy the committed cross-validation on real banks "
-          "favours (src/o2o_select/core/strategies/recommended.py)", flush=True)
+    print(
+        f"recommended = {RECOMMENDED}: the strategy the committed cross-validation on real banks "
+        "favours (src/o2o_select/core/strategies/recommended.py)",
+        flush=True,
+    )
     run_dir = out or Path("runs") / f"demo-{time.strftime('%Y%m%d-%H%M%S')}"
     with _resume_hint(run_dir):
         report = run(cfg, run_dir, scale)
     _finish(report, run_dir)
     n = DEMO_VERIFY_EPISODES
-    print(f"\nindependent check of each strategy's pick ({n} fresh greedy episodes each, same seeds; "
-          "a simulator check outside the online budget):")
+    print(
+        f"\nindependent check of each strategy's pick ({n} fresh greedy episodes each, same seeds; "
+        "a simulator check outside the online budget):"
+    )
     checks = {}
     for s, r in report["strategies"].items():
         v = evaluate_policy(run_dir / r["policy"], cfg.offline.env, n, seed=12345)
         checks[s] = v
         est = r["selected"]["estimate"]
         est_txt = "no online estimate" if est is None else f"run's estimate {est:.2f}"
-        h = next((h for h in r["history"] if h["candidate"] == r["selected"]["candidate"]
-                  and h["checkpoint"] == r["selected"]["checkpoint"] and h.get("sd") is not None), None)
+        h = next(
+            (
+                h
+                for h in r["history"]
+                if h["candidate"] == r["selected"]["candidate"]
+                and h["checkpoint"] == r["selected"]["checkpoint"]
+                and h.get("sd") is not None
+            ),
+            None,
+        )
         if est is not None and h is not None and h.get("n_episodes"):
-            est_txt += f" ± {h['sd'] / h['n_episodes'] ** 0.5:.2f} (s.e., {h['n_episodes']} episodes)"
-        print(f"  {s:<6} {r['selected']['candidate']} @ {r['selected']['checkpoint']:>2}: "
-              f"{v['mean']:9.2f} ± {v['sd'] / max(1, v['episodes']) ** 0.5:6.2f} (s.e.)   [{est_txt}]")
-    print("  (a run's estimate is the best of several short noisy evaluations, so it is biased upward)")
+            est_txt += (
+                f" ± {h['sd'] / h['n_episodes'] ** 0.5:.2f} (s.e., {h['n_episodes']} episodes)"
+            )
+        print(
+            f"  {s:<6} {r['selected']['candidate']} @ {r['selected']['checkpoint']:>2}: "
+            f"{v['mean']:9.2f} ± {v['sd'] / max(1, v['episodes']) ** 0.5:6.2f} (s.e.)   [{est_txt}]"
+        )
+    print(
+        "  (a run's estimate is the best of several short noisy evaluations, "
+        "so it is biased upward)"
+    )
     wall = time.perf_counter() - t0
     print(f"demo wall time: {wall:.0f} s (from the command's start, Python's start-up aside)")
     report["independent_check"] = checks
@@ -260,15 +409,21 @@ def demo_machine(scale: Any) -> dict[str, Any]:
 
     # Ray tasks run with one torch thread each (rl.scale); in-process runs keep torch's default.
     threads = 1 if scale.uses_ray() else torch.get_num_threads()
-    return {"cpus": os.cpu_count(), "workers": scale.resolved_workers(), "torch_threads": threads,
-            "versions": versions()}
+    return {
+        "cpus": os.cpu_count(),
+        "workers": scale.resolved_workers(),
+        "torch_threads": threads,
+        "versions": versions(),
+    }
 
 
 def evaluate_policy(path: Path, env_id: str, episodes: int, seed: int) -> dict[str, Any]:
     """:func:`o2o_select.rl.evaluate.evaluate_policy_file`, with its trust warning on stderr."""
     from o2o_select.rl.evaluate import evaluate_policy_file
 
-    return evaluate_policy_file(path, env_id, episodes, seed, warn=lambda m: print(m, file=sys.stderr))
+    return evaluate_policy_file(
+        path, env_id, episodes, seed, warn=lambda m: print(m, file=sys.stderr)
+    )
 
 
 @app.command("evaluate")
@@ -290,10 +445,28 @@ def evaluate_cmd(
 @app.command("export")
 def export_cmd(
     run_dir: Annotated[Path, typer.Argument(help="A run folder.")],
-    candidate: Annotated[str, typer.Option("--candidate", help="Candidate name (see report.json's ope table).")],
-    checkpoint: Annotated[int, typer.Option("--checkpoint", help="Fine-tuning iterations j (0 = pretrained).")],
-    out: Annotated[Path, typer.Option("--out", "-o", help="Destination: a .d3 file, or a .pt file for the safe format (weights .pt + config .json).")],
-    strategy: Annotated[str | None, typer.Option("--strategy", help="Whose fine-tuning (online/<strategy>); default: the run's main strategy.")] = None,
+    candidate: Annotated[
+        str, typer.Option("--candidate", help="Candidate name (see report.json's ope table).")
+    ],
+    checkpoint: Annotated[
+        int, typer.Option("--checkpoint", help="Fine-tuning iterations j (0 = pretrained).")
+    ],
+    out: Annotated[
+        Path,
+        typer.Option(
+            "--out",
+            "-o",
+            help="Destination: a .d3 file, "
+            "or a .pt file for the safe format (weights .pt + config .json).",
+        ),
+    ],
+    strategy: Annotated[
+        str | None,
+        typer.Option(
+            "--strategy",
+            help="Whose fine-tuning (online/<strategy>); default: the run's main strategy.",
+        ),
+    ] = None,
 ) -> None:
     """Export any policy pi^i_j a run produced (every fine-tuned state is checkpointed)."""
 
@@ -308,10 +481,15 @@ def export_cmd(
     if strategy is None:
         strategy = stored.online.strategies[0]
     if strategy not in stored.online.strategies:
-        raise O2OError(f"--strategy {strategy!r}: the run's strategies are {', '.join(stored.online.strategies)}")
+        raise O2OError(
+            f"--strategy {strategy!r}: the run's strategies are "
+            f"{', '.join(stored.online.strategies)}"
+        )
     if candidate not in names:
-        raise O2OError(f"--candidate {candidate!r}: the run's candidates are "
-                       f"{', '.join(names[:8])}{' ...' if len(names) > 8 else ''}")
+        raise O2OError(
+            f"--candidate {candidate!r}: the run's candidates are "
+            f"{', '.join(names[:8])}{' ...' if len(names) > 8 else ''}"
+        )
     cdir = run_dir / "online" / strategy / "candidates" / candidate
     if not cdir.is_dir():
         cdir = run_dir / "candidates" / candidate
@@ -319,7 +497,9 @@ def export_cmd(
             raise O2OError(f"{run_dir}: no candidate {candidate!r} fine-tuned by {strategy!r}")
     src = cdir / ("pretrained.d3" if checkpoint == 0 else f"ft_{checkpoint}.d3")
     if not src.is_file() or (checkpoint > 0 and not (cdir / f"ft_{checkpoint}.json").is_file()):
-        raise O2OError(f"{run_dir}: {candidate!r} has no complete checkpoint {checkpoint} under {cdir}")
+        raise O2OError(
+            f"{run_dir}: {candidate!r} has no complete checkpoint {checkpoint} under {cdir}"
+        )
     if out.exists():
         raise O2OError(f"{out} exists; not overwriting it")
     if out.suffix == ".pt":  # the safe format: weights + JSON config

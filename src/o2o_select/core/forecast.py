@@ -266,12 +266,16 @@ class Forecaster:
                 model = self.mean.build(z, self.volatility.build())
                 res = model.fit(disp="off", show_warning=False)
             if res.convergence_flag != 0:
-                return self._fallback(y, horizon, f"fit did not converge (flag {res.convergence_flag})")
+                return self._fallback(
+                    y, horizon, f"fit did not converge (flag {res.convergence_flag})"
+                )
             params = res.params
             coefs = np.array([params.iloc[1 + k] for k in range(self.mean.lags)])
             radius = ar_spectral_radius(coefs)
             if radius > self.max_root:
-                return self._fallback(y, horizon, f"explosive AR fit (spectral radius {radius:.3f})")
+                return self._fallback(
+                    y, horizon, f"explosive AR fit (spectral radius {radius:.3f})"
+                )
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 fc = res.forecast(

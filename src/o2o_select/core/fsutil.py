@@ -19,9 +19,21 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import IO, Any
 
-__all__ = ["SHA256_SUFFIX", "atomic_copy", "atomic_output", "atomic_path", "atomic_savefig", "atomic_write_bytes",
-           "atomic_write_text", "check_sha256", "copy_checked", "fsync_dir", "record_sha256", "sha256_file",
-           "sha256_sidecar"]
+__all__ = [
+    "SHA256_SUFFIX",
+    "atomic_copy",
+    "atomic_output",
+    "atomic_path",
+    "atomic_savefig",
+    "atomic_write_bytes",
+    "atomic_write_text",
+    "check_sha256",
+    "copy_checked",
+    "fsync_dir",
+    "record_sha256",
+    "sha256_file",
+    "sha256_sidecar",
+]
 
 
 def fsync_dir(folder: str | Path) -> None:
@@ -75,7 +87,9 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
 
 
 @contextlib.contextmanager
-def atomic_output(path: str | Path, mode: str = "wb", encoding: str | None = None) -> Iterator[IO[Any]]:
+def atomic_output(
+    path: str | Path, mode: str = "wb", encoding: str | None = None
+) -> Iterator[IO[Any]]:
     """Yield an open handle on a temporary sibling of ``path``; on success it becomes ``path``.
 
     Parameters
@@ -183,8 +197,10 @@ def check_sha256(path: str | Path, required: bool = True) -> str | None:
         text = side.read_text(encoding="ascii", errors="replace")
     except FileNotFoundError:
         if required:
-            raise O2OError(f"{p}: no recorded sha256 ({side.name} is missing); refusing to load a "
-                           "file this program did not write") from None
+            raise O2OError(
+                f"{p}: no recorded sha256 ({side.name} is missing); refusing to load a "
+                "file this program did not write"
+            ) from None
         return None
     except OSError as e:
         raise O2OError(f"{side}: unreadable ({e.strerror})") from None
@@ -196,8 +212,10 @@ def check_sha256(path: str | Path, required: bool = True) -> str | None:
     except OSError as e:
         raise O2OError(f"{p}: unreadable ({e.strerror})") from None
     if actual != recorded:
-        raise O2OError(f"{p}: sha256 {actual[:16]}... differs from the recorded {recorded[:16]}...; "
-                       "the file was changed or damaged since it was written, refusing to load it")
+        raise O2OError(
+            f"{p}: sha256 {actual[:16]}... differs from the recorded {recorded[:16]}...; "
+            "the file was changed or damaged since it was written, refusing to load it"
+        )
     return actual
 
 

@@ -38,22 +38,43 @@ def action_to_dict(a: Action) -> dict[str, Any]:
 
 
 def outcome_to_dict(o: Outcome) -> dict[str, Any]:
-    """The JSON form of an outcome (``finetuned`` or ``evaluation``); :func:`outcome_from_dict` inverts it."""
+    """The JSON form of an outcome (``finetuned`` or ``evaluation``); :func:`outcome_from_dict`
+    inverts it."""
     if isinstance(o, FineTuned):
-        return {"type": "finetuned", "candidate": o.candidate, "checkpoint": o.checkpoint,
-                "train_returns": list(o.train_returns)}
-    return {"type": "evaluation", "candidate": o.candidate, "checkpoint": o.checkpoint,
-            "estimate": o.estimate, "n_episodes": o.n_episodes, "steps": o.steps, "sd": o.sd}
+        return {
+            "type": "finetuned",
+            "candidate": o.candidate,
+            "checkpoint": o.checkpoint,
+            "train_returns": list(o.train_returns),
+        }
+    return {
+        "type": "evaluation",
+        "candidate": o.candidate,
+        "checkpoint": o.checkpoint,
+        "estimate": o.estimate,
+        "n_episodes": o.n_episodes,
+        "steps": o.steps,
+        "sd": o.sd,
+    }
 
 
 def outcome_from_dict(d: dict[str, Any]) -> Outcome:
     """The outcome of a journal entry written by :func:`outcome_to_dict`."""
     if d["type"] == "finetuned":
-        return FineTuned(int(d["candidate"]), int(d["checkpoint"]),
-                         tuple(float(x) for x in d.get("train_returns", ())))
+        return FineTuned(
+            int(d["candidate"]),
+            int(d["checkpoint"]),
+            tuple(float(x) for x in d.get("train_returns", ())),
+        )
     sd = d.get("sd")
-    return Evaluation(int(d["candidate"]), int(d["checkpoint"]), float(d["estimate"]),
-                      int(d["n_episodes"]), int(d["steps"]), None if sd is None else float(sd))
+    return Evaluation(
+        int(d["candidate"]),
+        int(d["checkpoint"]),
+        float(d["estimate"]),
+        int(d["n_episodes"]),
+        int(d["steps"]),
+        None if sd is None else float(sd),
+    )
 
 
 JOURNAL_FORMAT = "o2o-journal/1"
@@ -85,10 +106,16 @@ class Journal:
         the charges add up to more than the header's budget.
     """
 
-    def __init__(self, path: str | Path, header: dict[str, Any] | None = None,
-                 n_candidates: int | None = None) -> None:
+    def __init__(
+        self,
+        path: str | Path,
+        header: dict[str, Any] | None = None,
+        n_candidates: int | None = None,
+    ) -> None:
         self.path = Path(path)
-        self.header = None if header is None else {"event": "header", "format": JOURNAL_FORMAT, **header}
+        self.header = (
+            None if header is None else {"event": "header", "format": JOURNAL_FORMAT, **header}
+        )
         self.n_candidates = n_candidates
         self.charges: list[dict[str, Any]] = []
         self.outcomes: list[dict[str, Any]] = []
@@ -129,8 +156,11 @@ class Journal:
                 found_header = e
                 continue
             if e.get("n") != len(self.charges) + len(self.outcomes) or not is_int(e.get("n"), 0):
-                raise self._bad(n, f"has event number {e.get('n')!r}, expected "
-                                   f"{len(self.charges) + len(self.outcomes)}")
+                raise self._bad(
+                    n,
+                    f"has event number {e.get('n')!r}, expected "
+                    f"{len(self.charges) + len(self.outcomes)}",
+                )
             if kind == "charge":
                 self._check_charge(n, e)
                 self.charges.append(e)
@@ -143,26 +173,40 @@ class Journal:
             self._check_header(found_header)
             budget = self.header.get("budget")
             if isinstance(budget, int) and self.spent > budget:
-                raise O2OError(f"{self.path}: charges add up to {self.spent} transitions, more than "
-                               f"the budget {budget}; the journal is damaged or was edited")
+                raise O2OError(
+                    f"{self.path}: charges add up to {self.spent} transitions, more than "
+                    f"the budget {budget}; the journal is damaged or was edited"
+                )
         self.header = found_header if found_header is not None else self.header
         # Re-write without a torn tail so appends start on a fresh line.
         head = [] if self.header is None else [json.dumps(self.header) + "\n"]
-        atomic_write_text(self.path, "".join(head + [
-            json.dumps(e) + "\n" for e in sorted(self.charges + self.outcomes, key=lambda e: int(e["n"]))]))
+        atomic_write_text(
+            self.path,
+            "".join(
+                head
+                + [
+                    json.dumps(e) + "\n"
+                    for e in sorted(self.charges + self.outcomes, key=lambda e: int(e["n"]))
+                ]
+            ),
+        )
 
     def _check_header(self, found: dict[str, Any] | None) -> None:
         expected = self.header or {}
         if found is None:
             if self.charges or self.outcomes:
-                raise O2OError(f"{self.path}: the journal has no header line (made by an older "
-                               "o2o-select, or edited); cannot check it belongs to this run")
+                raise O2OError(
+                    f"{self.path}: the journal has no header line (made by an older "
+                    "o2o-select, or edited); cannot check it belongs to this run"
+                )
             return
         for k in sorted(set(expected) | set(found)):
             if found.get(k) != expected.get(k):
-                raise O2OError(f"{self.path}: the journal was written for {k} = {found.get(k)!r}, "
-                               f"but the run folder now has {expected.get(k)!r}; "
-                               "config.json or the pool was edited since")
+                raise O2OError(
+                    f"{self.path}: the journal was written for {k} = {found.get(k)!r}, "
+                    f"but the run folder now has {expected.get(k)!r}; "
+                    "config.json or the pool was edited since"
+                )
 
     def _check_charge(self, n: int, e: dict[str, Any]) -> None:
         if e.get("kind") not in CHARGE_KINDS:
@@ -181,7 +225,10 @@ class Journal:
         self._check_candidate(n, a.get("candidate"))
         if a["type"] == "evaluate" and not (a.get("steps") is None or is_int(a.get("steps"), 1)):
             raise self._bad(n, f"evaluates {a.get('steps')!r} transitions")
-        if not isinstance(o, dict) or o.get("type") != {"finetune": "finetuned", "evaluate": "evaluation"}[a["type"]]:
+        if (
+            not isinstance(o, dict)
+            or o.get("type") != {"finetune": "finetuned", "evaluate": "evaluation"}[a["type"]]
+        ):
             raise self._bad(n, "has an outcome that does not match its action")
         try:
             parsed = outcome_from_dict(o)
@@ -189,8 +236,9 @@ class Journal:
             raise self._bad(n, "has an outcome that does not parse") from None
         if parsed.candidate != a["candidate"] or parsed.checkpoint < 0:
             raise self._bad(n, "has an outcome for another candidate")
-        if isinstance(parsed, Evaluation) and (not math.isfinite(parsed.estimate) or parsed.steps < 1
-                                               or parsed.n_episodes < 0):
+        if isinstance(parsed, Evaluation) and (
+            not math.isfinite(parsed.estimate) or parsed.steps < 1 or parsed.n_episodes < 0
+        ):
             raise self._bad(n, "has an evaluation with a non-finite estimate or no transitions")
 
     def spent_before(self, seq: int) -> int:
@@ -221,15 +269,25 @@ class Journal:
 
     def record_charge(self, c: Charge) -> None:
         """Append a ledger charge to the journal (written and fsynced before it counts)."""
-        e = {"event": "charge", "kind": c.kind, "steps": c.steps,
-             "candidate": c.candidate, "checkpoint": c.checkpoint}
+        e = {
+            "event": "charge",
+            "kind": c.kind,
+            "steps": c.steps,
+            "candidate": c.candidate,
+            "checkpoint": c.checkpoint,
+        }
         self._write(e)
         self.charges.append(e)
 
     def record_outcome(self, seq: int, action: Action, outcome: Outcome) -> None:
-        """Append the outcome of step ``seq`` and its action (written and fsynced before it counts)."""
-        e = {"event": "outcome", "seq": seq, "action": action_to_dict(action),
-             "outcome": outcome_to_dict(outcome)}
+        """Append the outcome of step ``seq`` and its action (written and fsynced before it
+        counts)."""
+        e = {
+            "event": "outcome",
+            "seq": seq,
+            "action": action_to_dict(action),
+            "outcome": outcome_to_dict(outcome),
+        }
         self._write(e)
         self.outcomes.append(e)
 

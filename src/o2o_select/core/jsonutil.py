@@ -1,4 +1,5 @@
-"""JSON encoding of the values that sneak into records: numpy scalars and arrays, paths, dataclasses."""
+"""JSON encoding of the values that sneak into records: numpy scalars and arrays, paths,
+dataclasses."""
 
 from __future__ import annotations
 

@@ -37,7 +37,9 @@ class BudgetLedger:
     spent: int = 0
     charges: list[Charge] = field(default_factory=list)
     #: Called after every accepted charge (e.g. a resume journal).
-    listeners: list[Callable[[Charge], None]] = field(default_factory=list, repr=False, compare=False)
+    listeners: list[Callable[[Charge], None]] = field(
+        default_factory=list, repr=False, compare=False
+    )
 
     def __post_init__(self) -> None:
         if isinstance(self.limit, bool) or not isinstance(self.limit, int) or self.limit < 0:
@@ -75,8 +77,7 @@ class BudgetLedger:
         check_positive_int(steps, f"a {kind} charge", error=BudgetError)
         if steps > self.remaining:
             raise BudgetExceededError(
-                f"{kind} of {steps} transitions refused: only {self.remaining} of "
-                f"{self.limit} left"
+                f"{kind} of {steps} transitions refused: only {self.remaining} of {self.limit} left"
             )
         self.spent += steps
         c = Charge(kind, steps, candidate, checkpoint, self.spent)

@@ -98,8 +98,9 @@ def _env_spec(env: str) -> _EnvSpec:
     return _EnvSpec(1500.0 + h % 2500, float(h % 200) - 100.0, True, 1.0)
 
 
-def _curve(shape: str, tau: np.ndarray, s: float, c: float, slow: float,
-           rng: np.random.Generator) -> np.ndarray:
+def _curve(
+    shape: str, tau: np.ndarray, s: float, c: float, slow: float, rng: np.random.Generator
+) -> np.ndarray:
     """Noise-free value curve in normalised units at progress ``tau`` (0 = pretrained)."""
     if shape == "improve":
         rate = rng.uniform(0.15, 0.5) * slow
@@ -137,8 +138,9 @@ def _curve(shape: str, tau: np.ndarray, s: float, c: float, slow: float,
     raise O2OError(f"unknown curve shape {shape!r}; expected one of {SHAPES}")
 
 
-def _episodes(u: float, n: int, spec: _EnvSpec, sd: float, length: int,
-              rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+def _episodes(
+    u: float, n: int, spec: _EnvSpec, sd: float, length: int, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
     """``n`` episodes around normalised value ``u``: returns and lengths."""
     span = spec.expert - spec.random
     per_ep = rng.normal(u, sd, n)
@@ -217,8 +219,14 @@ def synth_bank(
         behavior_value=round(float(behavior), 2),
         random_value=espec.random,
         candidates=candidates,
-        extra={"generator": {"name": "o2o_select.core.synth", "version": 1,
-                             "train_episodes": train_episodes, **sizes}},
+        extra={
+            "generator": {
+                "name": "o2o_select.core.synth",
+                "version": 1,
+                "train_episodes": train_episodes,
+                **sizes,
+            }
+        },
     )
 
 
@@ -236,14 +244,17 @@ class _Plan:
 
 
 def _shape_slots(n_candidates: int, rng: np.random.Generator) -> list[str | None]:
-    """Every shape once when ``K`` allows, at random slots; ``None`` slots follow the dataset's odds."""
+    """Every shape once when ``K`` allows, at random slots; ``None`` slots follow the dataset's
+    odds."""
     shapes: list[str | None] = [None] * n_candidates
     for k, slot in enumerate(rng.permutation(n_candidates)[: len(SHAPES)]):
         shapes[int(slot)] = SHAPES[k]
     return shapes
 
 
-def _synth_candidate(i: int, shape: str | None, plan: _Plan, rng: np.random.Generator) -> BankCandidate:
+def _synth_candidate(
+    i: int, shape: str | None, plan: _Plan, rng: np.random.Generator
+) -> BankCandidate:
     """Candidate ``i`` of the paper-style grid: its value curve and its checkpoints' episodes."""
     algo = ALGOS[(i // 4) % 4]
     half_bs, half_lr = bool(i % 2), bool((i // 2) % 2)
@@ -270,8 +281,10 @@ def _synth_candidate(i: int, shape: str | None, plan: _Plan, rng: np.random.Gene
     return BankCandidate(
         name=name,
         algo=algo,
-        hparams={"batch_size": bs // 2 if half_bs else bs,
-                 "learning_rate": lr / 2 if half_lr else lr},
+        hparams={
+            "batch_size": bs // 2 if half_bs else bs,
+            "learning_rate": lr / 2 if half_lr else lr,
+        },
         ope=0.0,
         checkpoints=[_synth_checkpoint(u, j, noise, plan, rng) for j in range(n_checkpoints)],
         extra={"shape": shape},
@@ -280,7 +293,8 @@ def _synth_candidate(i: int, shape: str | None, plan: _Plan, rng: np.random.Gene
 
 def _synth_checkpoint(u: np.ndarray, j: int, noise: float, plan: _Plan,
                       rng: np.random.Generator) -> BankCheckpoint:  # fmt: skip
-    """Checkpoint ``j`` of a curve ``u``: evaluation episodes and, for ``j >= 1``, exploration ones."""
+    """Checkpoint ``j`` of a curve ``u``: evaluation episodes and, for ``j >= 1``, exploration
+    ones."""
     espec, length = plan.env, plan.episode_length
     sd = noise * (0.04 + 0.08 * abs(float(u[j])))
     r, ln = _episodes(float(u[j]), plan.episodes_per_checkpoint, espec, sd, length, rng)

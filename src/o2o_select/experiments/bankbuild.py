@@ -101,14 +101,22 @@ def _read_record(path: Path, settings: dict[str, Any]) -> dict[str, Any] | None:
     try:
         rec = json.loads(path.read_text())
     except (OSError, json.JSONDecodeError) as e:
-        raise O2OError(f"{path}: unreadable bank record ({e}); delete it to rebuild the candidate") from None
-    if not isinstance(rec, dict) or rec.get("format") != RECORD_FORMAT or not isinstance(rec.get("checkpoints"), list):
+        raise O2OError(
+            f"{path}: unreadable bank record ({e}); delete it to rebuild the candidate"
+        ) from None
+    if (
+        not isinstance(rec, dict)
+        or rec.get("format") != RECORD_FORMAT
+        or not isinstance(rec.get("checkpoints"), list)
+    ):
         raise O2OError(f"{path}: not a {RECORD_FORMAT} record; delete it to rebuild the candidate")
     old = rec.get("settings", {})
     for k, v in settings.items():
         if old.get(k) != v:
-            raise O2OError(f"{path}: recorded {k}={old.get(k)!r}, asked {v!r}; "
-                           "delete the record or use another run folder")
+            raise O2OError(
+                f"{path}: recorded {k}={old.get(k)!r}, asked {v!r}; "
+                "delete the record or use another run folder"
+            )
     return rec
 
 
@@ -123,7 +131,11 @@ def _install_pretrained(src: Path, dst: Path) -> None:
             if fname == META:
                 continue  # a pretrained .d3 made elsewhere may come without meta.json
             raise O2OError(f"{s}: no pretrained checkpoint; the offline stage did not finish")
-        if d.is_file() and d.stat().st_size == s.stat().st_size and file_sha256(d) == file_sha256(s):
+        if (
+            d.is_file()
+            and d.stat().st_size == s.stat().st_size
+            and file_sha256(d) == file_sha256(s)
+        ):
             if fname == PRETRAINED and not sha256_sidecar(d).is_file():
                 record_sha256(d)
             continue
@@ -195,7 +207,8 @@ def build_candidate(
         rec = _new_record(ftdir / name, name, settings)
     _install_pretrained(src, ftdir / name)
     arena, ledger = _candidate_arena(spec, buffer_path, env_id, ftdir, seed, iterations,
-                                     finetune_steps, ope, behavior_value, explore_std, env_kwargs)  # fmt: skip
+                                     finetune_steps, ope, behavior_value, explore_std,
+                                     env_kwargs)  # fmt: skip
     eval_env = make_env(env_id, **(env_kwargs or {}))
     limit = getattr(eval_env.spec, "max_episode_steps", None)
     max_steps = None if limit else eval_episodes * _NO_LIMIT_CAP
@@ -211,8 +224,10 @@ def build_candidate(
             rec["checkpoints"].append(ckpt)
             atomic_write_text(rec_path, json.dumps(rec, indent=1) + "\n")
             if progress:
-                _log(f"[bank] {name}: checkpoint {j}/{iterations}: mean return {res.estimate:.2f} "
-                     f"({res.n_episodes} episodes, {time.perf_counter() - t0:.1f} s)")
+                _log(
+                    f"[bank] {name}: checkpoint {j}/{iterations}: mean return {res.estimate:.2f} "
+                    f"({res.n_episodes} episodes, {time.perf_counter() - t0:.1f} s)"
+                )
     finally:
         arena.close()
         eval_env.close()
@@ -232,17 +247,26 @@ def _candidate_arena(
     explore_std: float,
     env_kwargs: dict[str, Any] | None,
 ) -> tuple[Any, Any]:
-    """``(arena, ledger)``: a one-candidate :class:`~o2o_select.rl.live.LiveArena` for ``iterations`` fine-tunings."""
+    """``(arena, ledger)``: a one-candidate :class:`~o2o_select.rl.live.LiveArena` for
+    ``iterations`` fine-tunings."""
     from o2o_select.core.ledger import BudgetLedger
     from o2o_select.rl.live import LiveArena, derive_seed
     from o2o_select.rl.pool import CandidateSpec
 
     ledger = BudgetLedger(limit=iterations * finetune_steps)
     arena = LiveArena(
-        [CandidateSpec.from_dict(spec)], buffer_path, env_id, ftdir,
-        finetune_steps=finetune_steps, eval_steps=finetune_steps, ledger=ledger,
-        seed=derive_seed(seed, "bank", str(spec["name"])), ope=[float(ope)],
-        behavior_value=float(behavior_value), explore_std=explore_std, max_loaded=1,
+        [CandidateSpec.from_dict(spec)],
+        buffer_path,
+        env_id,
+        ftdir,
+        finetune_steps=finetune_steps,
+        eval_steps=finetune_steps,
+        ledger=ledger,
+        seed=derive_seed(seed, "bank", str(spec["name"])),
+        ope=[float(ope)],
+        behavior_value=float(behavior_value),
+        explore_std=explore_std,
+        max_loaded=1,
         env_kwargs=env_kwargs,
     )
     return arena, ledger
@@ -258,7 +282,8 @@ def _candidate_settings(
     explore_std: float,
     env_kwargs: dict[str, Any] | None,
 ) -> dict[str, Any]:
-    """What a candidate's record must match to be resumed (the pretrained file's sha256 included)."""
+    """What a candidate's record must match to be resumed (the pretrained file's sha256
+    included)."""
     settings = {
         "env": env_id,
         "seed": int(seed),
@@ -283,14 +308,17 @@ def _check_resumable(arena: Any, done: int, rec_path: Path, folder: Path) -> int
     """The latest fine-tuning checkpoint on disk, refusing a record that is ahead of it."""
     latest = int(arena.latest_checkpoint(0))
     if done >= 1 and latest < done - 1:
-        raise O2OError(f"{rec_path}: records checkpoints 0..{done - 1} but fine-tuning "
-                       f"checkpoint {done - 1} is missing in {folder}; "
-                       "delete the record to rebuild the candidate")
+        raise O2OError(
+            f"{rec_path}: records checkpoints 0..{done - 1} but fine-tuning "
+            f"checkpoint {done - 1} is missing in {folder}; "
+            "delete the record to rebuild the candidate"
+        )
     return latest
 
 
 def _reach_checkpoint(arena: Any, ledger: Any, j: int, latest: int, finetune_steps: int) -> None:
-    """Put the arena's candidate at checkpoint ``j >= 1``: restore it if on disk, else fine-tune once."""
+    """Put the arena's candidate at checkpoint ``j >= 1``: restore it if on disk, else fine-tune
+    once."""
     if latest >= j:  # fine-tuned before an interruption, not yet evaluated
         arena.restore(0, j)
     else:
@@ -323,8 +351,10 @@ def _evaluate_checkpoint(
     res = evaluate_episodes(arena.algo(0), eval_env, eval_episodes,
                             derive_seed(seed, "bank-eval", name, j), max_steps)  # fmt: skip
     if res.n_episodes < eval_episodes:
-        raise O2OError(f"{env_id}: candidate {name!r} checkpoint {j}: only {res.n_episodes} "
-                       f"of {eval_episodes} evaluation episodes finished in {res.steps} steps")
+        raise O2OError(
+            f"{env_id}: candidate {name!r} checkpoint {j}: only {res.n_episodes} "
+            f"of {eval_episodes} evaluation episodes finished in {res.steps} steps"
+        )
     ckpt = _episodes_block(res.returns, res.lengths)
     if j >= 1:
         tr = arena.train_episodes(0, j)
@@ -396,29 +426,41 @@ def read_record(path: Path) -> dict[str, Any]:
     return rec
 
 
-def bank_candidate(spec: Any, rec: dict[str, Any], ope: dict[str, Any], ope_key: str,
-                   n_checkpoints: int | None = None) -> BankCandidate:
+def bank_candidate(
+    spec: Any,
+    rec: dict[str, Any],
+    ope: dict[str, Any],
+    ope_key: str,
+    n_checkpoints: int | None = None,
+) -> BankCandidate:
     """The bank entry of one candidate from its sweep record and OPE estimates."""
     from o2o_select.rl.pool import hparams
 
     ckpts = []
     points = rec["checkpoints"] if n_checkpoints is None else rec["checkpoints"][:n_checkpoints]
     if n_checkpoints is not None and len(points) < n_checkpoints:
-        raise O2OError(f"candidate {spec.name!r}: record has {len(points)} checkpoints, "
-                       f"need {n_checkpoints}")
+        raise O2OError(
+            f"candidate {spec.name!r}: record has {len(points)} checkpoints, need {n_checkpoints}"
+        )
     for p in points:
         tr = p.get("train")
-        ckpts.append(BankCheckpoint(
-            eval=Episodes(p["returns"], p["lengths"]),
-            train=None if tr is None else Episodes(tr["returns"], tr["lengths"]),
-        ))
+        ckpts.append(
+            BankCheckpoint(
+                eval=Episodes(p["returns"], p["lengths"]),
+                train=None if tr is None else Episodes(tr["returns"], tr["lengths"]),
+            )
+        )
     return BankCandidate(
         name=spec.name,
         algo=spec.algo,
         hparams=hparams(spec),
         ope=float(ope[ope_key]),
         checkpoints=ckpts,
-        extra={"fqe": float(ope["fqe"]), "critic": float(ope["critic"]), "overrides": spec.overrides},
+        extra={
+            "fqe": float(ope["fqe"]),
+            "critic": float(ope["critic"]),
+            "overrides": spec.overrides,
+        },
     )
 
 
@@ -446,24 +488,42 @@ def build_bank(
     bdir.mkdir(parents=True, exist_ok=True)
     oc = cfg.offline
     if progress:
-        _log(f"[bank] {len(off.specs)} candidates x {cfg.iterations} iterations of "
-             f"{cfg.finetune_steps} steps, {cfg.eval_episodes} evaluation episodes per checkpoint")
+        _log(
+            f"[bank] {len(off.specs)} candidates x {cfg.iterations} iterations of "
+            f"{cfg.finetune_steps} steps, {cfg.eval_episodes} evaluation episodes per checkpoint"
+        )
     records = map_tasks(
         build_candidate,
-        [dict(spec=s.to_dict(), candidates_dir=str(off.candidates_dir), bank_dir=str(bdir),
-              buffer_path=str(off.buffer_path), env_id=oc.env, seed=oc.seed,
-              iterations=cfg.iterations, eval_episodes=cfg.eval_episodes,
-              finetune_steps=cfg.finetune_steps, explore_std=cfg.explore_std,
-              ope=float(o[oc.ope_key]), behavior_value=off.behavior_value, progress=progress)
-         for s, o in zip(off.specs, off.ope, strict=True)],
-        scale, label="bank", progress=progress,
+        [
+            dict(
+                spec=s.to_dict(),
+                candidates_dir=str(off.candidates_dir),
+                bank_dir=str(bdir),
+                buffer_path=str(off.buffer_path),
+                env_id=oc.env,
+                seed=oc.seed,
+                iterations=cfg.iterations,
+                eval_episodes=cfg.eval_episodes,
+                finetune_steps=cfg.finetune_steps,
+                explore_std=cfg.explore_std,
+                ope=float(o[oc.ope_key]),
+                behavior_value=off.behavior_value,
+                progress=progress,
+            )
+            for s, o in zip(off.specs, off.ope, strict=True)
+        ],
+        scale,
+        label="bank",
+        progress=progress,
     )
     if off.random_value is not None:
         random_value, rv_source = off.random_value, "dataset"
     else:
         from o2o_select.rl.live import derive_seed
 
-        random_value = random_policy_value(oc.env, cfg.eval_episodes, derive_seed(oc.seed, "bank-random"))
+        random_value = random_policy_value(
+            oc.env, cfg.eval_episodes, derive_seed(oc.seed, "bank-random")
+        )
         rv_source = f"measured ({cfg.eval_episodes} episodes)"
     ds = off.dataset
     provenance = {
@@ -487,8 +547,10 @@ def build_bank(
         eval_steps=cfg.nominal_eval_steps,
         behavior_value=float(off.behavior_value),
         random_value=float(random_value),
-        candidates=[bank_candidate(s, r, o, oc.ope_key)
-                    for s, r, o in zip(off.specs, records, off.ope, strict=True)],
+        candidates=[
+            bank_candidate(s, r, o, oc.ope_key)
+            for s, r, o in zip(off.specs, records, off.ope, strict=True)
+        ],
         extra={"provenance": provenance},
     )
     write_bank(bank, out)

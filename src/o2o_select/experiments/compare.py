@@ -53,7 +53,11 @@ TAUS = np.linspace(0.0, 100.0, 101)
 ORACLE_MARK = "†"
 FORMAT = "o2o-compare/1"
 
-_AGGREGATES: dict[str, Callable[..., Any]] = {"mean": np.mean, "iqm": stats.iqm, "median": np.median}
+_AGGREGATES: dict[str, Callable[..., Any]] = {
+    "mean": np.mean,
+    "iqm": stats.iqm,
+    "median": np.median,
+}
 
 
 # -- records ------------------------------------------------------------------
@@ -150,15 +154,19 @@ def score_grid(
     for r in sel:
         cell = (r["bank"], int(r["seed"]))
         if cell in cells[r["strategy"]]:
-            raise O2OError(f"{key} {value}: two records for {r['strategy']} on {cell[0]}, seed {cell[1]}")
+            raise O2OError(
+                f"{key} {value}: two records for {r['strategy']} on {cell[0]}, seed {cell[1]}"
+            )
         cells[r["strategy"]][cell] = float(r["score"])
     out = {}
     for s in strategy_order(sel):
         missing = [(b, sd) for b in banks for sd in seeds if (b, sd) not in cells[s]]
         if missing:
             b, sd = missing[0]
-            raise O2OError(f"{key} {value}: {s} has no record for {b}, seed {sd} "
-                           f"({len(missing)} missing); every strategy needs every bank x seed")
+            raise O2OError(
+                f"{key} {value}: {s} has no record for {b}, seed {sd} "
+                f"({len(missing)} missing); every strategy needs every bank x seed"
+            )
         out[s] = np.array([[cells[s][(b, sd)] for sd in seeds] for b in banks])
     return banks, seeds, out
 
@@ -169,8 +177,9 @@ def max_budget(bank: CurveBank) -> int:
     return bank.n_checkpoints * bank.finetune_steps - 1
 
 
-def sweep_iterations(bank: CurveBank, strategies: Sequence[str],
-                     variants: dict[str, tuple[str, Any]] | None = None) -> list[int]:
+def sweep_iterations(
+    bank: CurveBank, strategies: Sequence[str], variants: dict[str, tuple[str, Any]] | None = None
+) -> list[int]:
     """Iteration counts ``k`` of the score-versus-budget sweep on ``bank``.
 
     Budgets are ``k * (finetune_steps + eval_steps)`` for ``k = 2 ..
@@ -235,7 +244,9 @@ def replay_with_sweep(
         ``(records, sweep)``: the records at ``spec.budgets``, and the sweep's
         records, each with an extra ``iterations`` key (``k``).
     """
-    ks = sorted(set.intersection(*(set(sweep_iterations(b, spec.strategies, spec.variants)) for b in banks)))
+    ks = sorted(
+        set.intersection(*(set(sweep_iterations(b, spec.strategies, spec.variants)) for b in banks))
+    )
     groups: dict[int, list[str]] = defaultdict(list)
     for b in banks:
         if not b.path:
@@ -248,8 +259,14 @@ def replay_with_sweep(
         budgets = tuple(sorted((set(spec.budgets) if include_main else set()) | set(k_of)))
         if not budgets:
             continue
-        sub = ReplaySpec(budgets=budgets, seeds=spec.seeds, strategies=spec.strategies,
-                         ours=spec.ours, ope_field=spec.ope_field, variants=spec.variants)
+        sub = ReplaySpec(
+            budgets=budgets,
+            seeds=spec.seeds,
+            strategies=spec.strategies,
+            ours=spec.ours,
+            ope_field=spec.ope_field,
+            variants=spec.variants,
+        )
         for r in replay(paths, sub, workers=workers, progress=progress):
             if include_main and r["budget"] in spec.budgets:
                 records.append(r)
@@ -268,43 +285,62 @@ def _ci(t: tuple[float, float, float]) -> dict[str, float]:
     return {"point": t[0], "lo": t[1], "hi": t[2]}
 
 
-def _aggregates(grid: dict[str, np.ndarray], budget: Any, seed: int, reps: int,
-                alpha: float) -> dict[str, dict[str, Any]]:
+def _aggregates(
+    grid: dict[str, np.ndarray], budget: Any, seed: int, reps: int, alpha: float
+) -> dict[str, dict[str, Any]]:
     out: dict[str, dict[str, Any]] = {}
     for s, a in grid.items():
-        row: dict[str, Any] = {"n_banks": int(a.shape[0]), "n_seeds": int(a.shape[1]),
-                               "oracle": is_oracle(s)}
+        row: dict[str, Any] = {
+            "n_banks": int(a.shape[0]),
+            "n_seeds": int(a.shape[1]),
+            "oracle": is_oracle(s),
+        }
         for name, fn in _AGGREGATES.items():
-            row[name] = _ci(stats.stratified_bootstrap_ci(
-                a, fn, reps=reps, alpha=alpha, rng=_rng(seed, "agg", budget, s, name)))
+            row[name] = _ci(
+                stats.stratified_bootstrap_ci(
+                    a, fn, reps=reps, alpha=alpha, rng=_rng(seed, "agg", budget, s, name)
+                )
+            )
         out[s] = row
     return out
 
 
-def _improvement(grid: dict[str, np.ndarray], baselines: Sequence[str], budget: int, seed: int,
-                 reps: int, alpha: float) -> dict[str, dict[str, dict[str, float]]]:
+def _improvement(
+    grid: dict[str, np.ndarray],
+    baselines: Sequence[str],
+    budget: int,
+    seed: int,
+    reps: int,
+    alpha: float,
+) -> dict[str, dict[str, dict[str, float]]]:
     out: dict[str, dict[str, dict[str, float]]] = {}
     for s, a in grid.items():
         out[s] = {}
         for b in baselines:
             if b != s:
-                out[s][b] = _ci(stats.probability_of_improvement_ci(
-                    a, grid[b], reps=reps, alpha=alpha, rng=_rng(seed, "poi", budget, s, b)))
+                out[s][b] = _ci(
+                    stats.probability_of_improvement_ci(
+                        a, grid[b], reps=reps, alpha=alpha, rng=_rng(seed, "poi", budget, s, b)
+                    )
+                )
     return out
 
 
-def _profiles(grid: dict[str, np.ndarray], budget: int, seed: int, reps: int,
-              alpha: float) -> dict[str, dict[str, list[float]]]:
+def _profiles(
+    grid: dict[str, np.ndarray], budget: int, seed: int, reps: int, alpha: float
+) -> dict[str, dict[str, list[float]]]:
     out = {}
     for s, a in grid.items():
-        p, lo, hi = stats.performance_profile_ci(a, TAUS, reps=reps, alpha=alpha,
-                                                 rng=_rng(seed, "profile", budget, s))
+        p, lo, hi = stats.performance_profile_ci(
+            a, TAUS, reps=reps, alpha=alpha, rng=_rng(seed, "profile", budget, s)
+        )
         out[s] = {"point": p.tolist(), "lo": lo.tolist(), "hi": hi.tolist()}
     return out
 
 
-def _sweep_numbers(sweep: Sequence[dict[str, Any]], seed: int, reps: int,
-                   alpha: float) -> dict[str, Any]:
+def _sweep_numbers(
+    sweep: Sequence[dict[str, Any]], seed: int, reps: int, alpha: float
+) -> dict[str, Any]:
     """Mean score with CI at each sweep point; x is the budget when all banks share it."""
     use_k = bool(sweep) and all("iterations" in r for r in sweep)
     key = "iterations" if use_k else "budget"
@@ -312,13 +348,20 @@ def _sweep_numbers(sweep: Sequence[dict[str, Any]], seed: int, reps: int,
     for x in sorted({r[key] for r in sweep}):
         _, _, grid = score_grid(sweep, key, x)
         budgets = sorted({int(r["budget"]) for r in sweep if r[key] == x})
-        points.append({
-            "iterations": int(x) if use_k else None,
-            "budgets": budgets,
-            "strategies": {s: _ci(stats.stratified_bootstrap_ci(
-                a, np.mean, reps=reps, alpha=alpha, rng=_rng(seed, "sweep", x, s)))
-                for s, a in grid.items()},
-        })
+        points.append(
+            {
+                "iterations": int(x) if use_k else None,
+                "budgets": budgets,
+                "strategies": {
+                    s: _ci(
+                        stats.stratified_bootstrap_ci(
+                            a, np.mean, reps=reps, alpha=alpha, rng=_rng(seed, "sweep", x, s)
+                        )
+                    )
+                    for s, a in grid.items()
+                },
+            }
+        )
     by_budget = all(len(p["budgets"]) == 1 for p in points)
     return {"x": "budget" if by_budget else "iterations", "points": points}
 
@@ -339,8 +382,9 @@ def _figure(width: float, height: float, ncols: int = 1) -> tuple[Any, Any]:
     return fig, fig.subplots(1, ncols, sharey=True, squeeze=False)[0]
 
 
-def plot_score_vs_budget(numbers: dict[str, Any], strategies: Sequence[str], path: Path,
-                         title: str) -> Path:
+def plot_score_vs_budget(
+    numbers: dict[str, Any], strategies: Sequence[str], path: Path, title: str
+) -> Path:
     """Mean normalised score and CI band per strategy against the budget (or iterations)."""
     fig, (ax,) = _figure(8, 4.8)
     pts = numbers["points"]
@@ -351,11 +395,21 @@ def plot_score_vs_budget(numbers: dict[str, Any], strategies: Sequence[str], pat
         lo = np.array([p["strategies"][s]["lo"] for p in pts])
         hi = np.array([p["strategies"][s]["hi"] for p in pts])
         st = _style(k, s)
-        ax.plot(x, m, marker="o", markersize=3.5, linewidth=1.6, label=label(s)
-                + (" (oracle)" if is_oracle(s) else ""), **st)
+        ax.plot(
+            x,
+            m,
+            marker="o",
+            markersize=3.5,
+            linewidth=1.6,
+            label=label(s) + (" (oracle)" if is_oracle(s) else ""),
+            **st,
+        )
         ax.fill_between(x, lo, hi, color=st["color"], alpha=0.18, linewidth=0)
-    ax.set_xlabel("online budget N (K transitions)" if by_budget
-                  else "budget in iterations k (N = k x (fine-tune + evaluation steps) per bank)")
+    ax.set_xlabel(
+        "online budget N (K transitions)"
+        if by_budget
+        else "budget in iterations k (N = k x (fine-tune + evaluation steps) per bank)"
+    )
     ax.set_ylabel("normalised score (mean, 95% CI)")
     ax.set_title(title)
     ax.grid(alpha=0.3)
@@ -364,8 +418,12 @@ def plot_score_vs_budget(numbers: dict[str, Any], strategies: Sequence[str], pat
     return path
 
 
-def plot_profiles(profiles: dict[int, dict[str, dict[str, list[float]]]], strategies: Sequence[str],
-                  path: Path, title: str) -> Path:
+def plot_profiles(
+    profiles: dict[int, dict[str, dict[str, list[float]]]],
+    strategies: Sequence[str],
+    path: Path,
+    title: str,
+) -> Path:
     """Performance profiles, one panel per budget, with CI bands."""
     budgets = list(profiles)
     fig, axes = _figure(4.2 * len(budgets) + 1.8, 4.2, ncols=len(budgets))
@@ -453,7 +511,9 @@ def compare_report(
     budgets = list(dict.fromkeys(int(b) for b in budgets)) if budgets else present
     for b in budgets:
         if b not in present:
-            raise O2OError(f"no records at budget {b}; the records have {', '.join(map(str, present))}")
+            raise O2OError(
+                f"no records at budget {b}; the records have {', '.join(map(str, present))}"
+            )
     recs = [r for r in recs if int(r["budget"]) in budgets]
     strategies = strategy_order(recs)
     for y in baselines:
@@ -471,13 +531,17 @@ def compare_report(
     curve = _sweep_numbers(sweep_recs, seed, reps, alpha)
     banks = sorted({r["bank"] for r in recs})
     seeds = sorted({int(r["seed"]) for r in recs})
-    shape = f"{len(banks)} bank{'s' * (len(banks) != 1)} x {len(seeds)} seed{'s' * (len(seeds) != 1)}"
+    shape = (
+        f"{len(banks)} bank{'s' * (len(banks) != 1)} x {len(seeds)} seed{'s' * (len(seeds) != 1)}"
+    )
 
     curve_strats = [s for s in strategies if all(s in p["strategies"] for p in curve["points"])]
-    plot_score_vs_budget(curve, curve_strats, out / "score_vs_budget.png",
-                         f"Score versus budget ({shape})")
-    plot_profiles(profiles, strategies, out / "performance_profile.png",
-                  f"Performance profiles ({shape})")
+    plot_score_vs_budget(
+        curve, curve_strats, out / "score_vs_budget.png", f"Score versus budget ({shape})"
+    )
+    plot_profiles(
+        profiles, strategies, out / "performance_profile.png", f"Performance profiles ({shape})"
+    )
 
     lines = ["# Strategy comparison", ""]
     if command:
@@ -494,45 +558,75 @@ def compare_report(
         lines += ["**Only one seed per bank: every interval is degenerate (lo = hi).**", ""]
     for b in budgets:
         _, _, grid = grids[b]
-        lines += [f"## Budget {b:,}", "", format_table(recs, b), "",
-                  f"Aggregates of normalised scores over {shape} ({level} CIs)", "",
-                  "| Strategy | runs | Mean | IQM | Median |", "|---|---|---|---|---|"]
+        lines += [
+            f"## Budget {b:,}",
+            "",
+            format_table(recs, b),
+            "",
+            f"Aggregates of normalised scores over {shape} ({level} CIs)",
+            "",
+            "| Strategy | runs | Mean | IQM | Median |",
+            "|---|---|---|---|---|",
+        ]
         for s in strategies:
             a = aggregates[b][s]
-            lines.append(f"| {label(s)} | {a['n_banks'] * a['n_seeds']} | {_fmt(a['mean'])} | "
-                         f"{_fmt(a['iqm'])} | {_fmt(a['median'])} |")
+            lines.append(
+                f"| {label(s)} | {a['n_banks'] * a['n_seeds']} | {_fmt(a['mean'])} | "
+                f"{_fmt(a['iqm'])} | {_fmt(a['median'])} |"
+            )
         lines += ["", f"Probability of improvement P(X > Y) ({level} CIs; 0.5: no difference)", ""]
         if not baselines:
             lines += ["No baselines to compare with.", ""]
             continue
-        lines += ["| X | " + " | ".join(f"P(X > {label(y)})" for y in baselines) + " |",
-                  "|---|" + "---|" * len(baselines)]
+        lines += [
+            "| X | " + " | ".join(f"P(X > {label(y)})" for y in baselines) + " |",
+            "|---|" + "---|" * len(baselines),
+        ]
         for s in strategies:
             cells = [_fmt(poi[b][s][y], 2) if y in poi[b][s] else "–" for y in baselines]
             lines.append(f"| {label(s)} | " + " | ".join(cells) + " |")
         lines.append("")
 
     by_budget = curve["x"] == "budget"
-    where = ("at every budget the banks afford, from 2 iterations (fine-tune + evaluation) "
-             "up to the largest" if sweep else "at the budgets of the records")
-    lines += ["## Score versus budget", "",
-              f"Mean normalised score with its {level} CI band {where}; each score is "
-              "normalised by the oracle at its budget.", "",
-              "![score versus budget](score_vs_budget.png)", ""]
+    where = (
+        "at every budget the banks afford, from 2 iterations (fine-tune + evaluation) "
+        "up to the largest"
+        if sweep
+        else "at the budgets of the records"
+    )
+    lines += [
+        "## Score versus budget",
+        "",
+        f"Mean normalised score with its {level} CI band {where}; each score is "
+        "normalised by the oracle at its budget.",
+        "",
+        "![score versus budget](score_vs_budget.png)",
+        "",
+    ]
     if curve["points"]:
-        lines += [("| Budget | " if by_budget else "| k | ")
-                  + " | ".join(label(s) for s in curve_strats) + " |",
-                  "|---|" + "---|" * len(curve_strats)]
+        lines += [
+            ("| Budget | " if by_budget else "| k | ")
+            + " | ".join(label(s) for s in curve_strats)
+            + " |",
+            "|---|" + "---|" * len(curve_strats),
+        ]
         for p in curve["points"]:
             x = f"{p['budgets'][0]:,}" if by_budget else str(p["iterations"])
-            lines.append(f"| {x} | " + " | ".join(_fmt(p["strategies"][s]) for s in curve_strats)
-                         + " |")
+            lines.append(
+                f"| {x} | " + " | ".join(_fmt(p["strategies"][s]) for s in curve_strats) + " |"
+            )
     else:
         lines.append("No budget of the sweep is usable on every bank.")
-    lines += ["", "## Performance profiles", "",
-              "Fraction of runs (banks x seeds) with normalised score above tau, "
-              f"tau = 0 .. 100, with pointwise {level} CI bands.", "",
-              "![performance profiles](performance_profile.png)", ""]
+    lines += [
+        "",
+        "## Performance profiles",
+        "",
+        "Fraction of runs (banks x seeds) with normalised score above tau, "
+        f"tau = 0 .. 100, with pointwise {level} CI bands.",
+        "",
+        "![performance profiles](performance_profile.png)",
+        "",
+    ]
 
     numbers = {
         "format": FORMAT,

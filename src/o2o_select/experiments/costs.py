@@ -1,4 +1,5 @@
-"""CPU-time estimates of the experiment's tasks, from throughput measured on this project's machines.
+"""CPU-time estimates of the experiment's tasks, from throughput measured on this project's
+machines.
 
 Figures are seconds of one CPU core (one torch thread) with d3rlpy 2.8.1,
 measured on a 2-core x86_64 machine (``../shared/notes/costs.md``,
@@ -16,12 +17,16 @@ from typing import Any
 #: (the small suite's [64, 64] bs 64 build measured ~70 ms/step with three processes on
 #: two cores, i.e. ~30 ms alone).
 FIT_OFFLINE_S = {
-    "AWAC": (0.0040, 1 / 37), "IQL": (0.0030, 1 / 97), "CalQL": (0.030, 1 / 17),
+    "AWAC": (0.0040, 1 / 37),
+    "IQL": (0.0030, 1 / 97),
+    "CalQL": (0.030, 1 / 17),
     "ReBRAC": (0.0035, 1 / 46),
 }
 #: ``fit_online`` seconds per transition (one update each, env step included).
 FIT_ONLINE_S = {
-    "AWAC": (0.0051, 0.025), "IQL": (0.0045, 0.0105), "CalQL": (0.0095, 0.057),
+    "AWAC": (0.0051, 0.025),
+    "IQL": (0.0045, 0.0105),
+    "CalQL": (0.0095, 0.057),
     "ReBRAC": (0.0036, 0.022),
 }
 #: Behaviour SAC seconds per env step (one update each): [64, 64] bs 256 / [256, 256].
@@ -52,11 +57,13 @@ def fqe_seconds(pool: Any, steps: int) -> float:
 
 
 def eval_seconds(env_steps: int) -> float:
-    """CPU seconds of ``env_steps`` greedy evaluation steps (an upper bound: full-length episodes)."""
+    """CPU seconds of ``env_steps`` greedy evaluation steps (an upper bound: full-length
+    episodes)."""
     return env_steps * EVAL_S
 
 
 def dataset_seconds(d: Any, n_kinds: int, env: str) -> float:
-    """CPU seconds of one dataset task: the behaviour SAC, its snapshot evaluations, the rollouts."""
+    """CPU seconds of one dataset task: the behaviour SAC, its snapshot evaluations, the
+    rollouts."""
     sac = d.sac_steps * (SAC_S[0] if max(d.sac_hidden) <= 64 else SAC_S[1])
     return sac + (n_kinds * d.n_transitions + d.snapshots * d.eval_episodes * 1000) * ROLLOUT_S

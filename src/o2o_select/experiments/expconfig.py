@@ -90,8 +90,10 @@ class SuiteConfig:
         for x in self.extra:
             for p in x.pairs:
                 if p not in known:
-                    raise O2OError(f"[suite.extra] pairs: {p!r} is not an ENV:KIND of [suite] "
-                                   f"(e.g. {self.envs[0]}:{self.kinds[0]})")
+                    raise O2OError(
+                        f"[suite.extra] pairs: {p!r} is not an ENV:KIND of [suite] "
+                        f"(e.g. {self.envs[0]}:{self.kinds[0]})"
+                    )
 
 
 @dataclass(frozen=True)
@@ -134,7 +136,9 @@ class PoolConfig:
     def __post_init__(self) -> None:
         for a in self.algos:
             if a not in PAPER_ALGOS:
-                raise O2OError(f"[pool] algos: unknown algorithm {a!r}; choose from {', '.join(PAPER_ALGOS)}")
+                raise O2OError(
+                    f"[pool] algos: unknown algorithm {a!r}; choose from {', '.join(PAPER_ALGOS)}"
+                )
         if self.ope_key not in ("fqe", "critic"):
             raise O2OError(f"[pool] ope_key: must be 'fqe' or 'critic', got {self.ope_key!r}")
 
@@ -159,11 +163,19 @@ class BankConfig:
     probe_states: int = 256
 
     def __post_init__(self) -> None:
-        if not (isinstance(self.explore_std, int | float) and not isinstance(self.explore_std, bool)
-                and math.isfinite(self.explore_std) and self.explore_std >= 0):
-            raise O2OError(f"[bank] explore_std: must be a finite number >= 0, got {self.explore_std!r}")
+        if not (
+            isinstance(self.explore_std, int | float)
+            and not isinstance(self.explore_std, bool)
+            and math.isfinite(self.explore_std)
+            and self.explore_std >= 0
+        ):
+            raise O2OError(
+                f"[bank] explore_std: must be a finite number >= 0, got {self.explore_std!r}"
+            )
         if self.probe_states > 1024:
-            raise O2OError(f"[bank] probe_states: at most 1024 (curve-bank format), got {self.probe_states}")
+            raise O2OError(
+                f"[bank] probe_states: at most 1024 (curve-bank format), got {self.probe_states}"
+            )
 
     @property
     def nominal_eval_steps(self) -> int:
@@ -184,8 +196,10 @@ class ReplayConfig:
 
         for s in self.strategies:
             if s not in STRATEGIES:
-                raise O2OError(f"[replay] strategies: unknown strategy {s!r}; "
-                               f"choose from {', '.join(sorted(STRATEGIES))}")
+                raise O2OError(
+                    f"[replay] strategies: unknown strategy {s!r}; "
+                    f"choose from {', '.join(sorted(STRATEGIES))}"
+                )
 
 
 @dataclass(frozen=True)
@@ -209,11 +223,15 @@ class ExperimentConfig:
         if need > b.iterations:
             raise O2OError(
                 f"[replay] budgets: {max(self.replay.budgets)} needs "
-                f"{need} fine-tuning iterations of {b.finetune_steps}, [bank] iterations is {b.iterations}")
+                f"{need} fine-tuning iterations of {b.finetune_steps}, "
+                f"[bank] iterations is {b.iterations}"
+            )
         one = b.finetune_steps + b.nominal_eval_steps
         if min(self.replay.budgets) < one:
-            raise O2OError(f"[replay] budgets: {min(self.replay.budgets)} cannot pay one iteration "
-                           f"of Algorithm 1 ({b.finetune_steps} + {b.nominal_eval_steps})")
+            raise O2OError(
+                f"[replay] budgets: {min(self.replay.budgets)} cannot pay one iteration "
+                f"of Algorithm 1 ({b.finetune_steps} + {b.nominal_eval_steps})"
+            )
 
     def dataset_for(self, env: str) -> DatasetConfig:
         """The dataset settings of ``env``: ``[dataset]`` with its per-env overrides."""
@@ -221,7 +239,9 @@ class ExperimentConfig:
 
     def triples(self) -> list[tuple[str, str, int]]:
         """Every (env, kind, seed) built, in table order, extra seeds included."""
-        out = [(e, k, s) for s in self.suite.seeds for e in self.suite.envs for k in self.suite.kinds]
+        out = [
+            (e, k, s) for s in self.suite.seeds for e in self.suite.envs for k in self.suite.kinds
+        ]
         for x in self.suite.extra:
             for p in x.pairs:
                 e, k = p.rsplit(":", 1)
@@ -238,8 +258,12 @@ class ExperimentConfig:
 
 
 # -- loading ---------------------------------------------------------------------------
-_TABLES: dict[str, type] = {"dataset": DatasetConfig, "pool": PoolConfig, "bank": BankConfig,
-                            "replay": ReplayConfig}
+_TABLES: dict[str, type] = {
+    "dataset": DatasetConfig,
+    "pool": PoolConfig,
+    "bank": BankConfig,
+    "replay": ReplayConfig,
+}
 
 
 def _typed(table: str, cls: type, raw: Any) -> Any:
@@ -288,10 +312,20 @@ def _suite(raw: Any) -> SuiteConfig:
         raise O2OError("[suite] envs: missing (a list of gymnasium env ids)")
     extra = []
     for k, x in enumerate(raw.get("extra", [])):
-        if not isinstance(x, dict) or set(x) - {"pairs", "seeds"} or not {"pairs", "seeds"} <= set(x):
-            raise O2OError(f"[[suite.extra]] entry {k}: needs exactly 'pairs' and 'seeds', got {x!r}")
-        extra.append(ExtraSeeds(_str_list("suite.extra", "pairs", x["pairs"]),
-                                _int_list("suite.extra", "seeds", x["seeds"], positive=False)))
+        if (
+            not isinstance(x, dict)
+            or set(x) - {"pairs", "seeds"}
+            or not {"pairs", "seeds"} <= set(x)
+        ):
+            raise O2OError(
+                f"[[suite.extra]] entry {k}: needs exactly 'pairs' and 'seeds', got {x!r}"
+            )
+        extra.append(
+            ExtraSeeds(
+                _str_list("suite.extra", "pairs", x["pairs"]),
+                _int_list("suite.extra", "seeds", x["seeds"], positive=False),
+            )
+        )
     return SuiteConfig(
         envs=_str_list("suite", "envs", raw["envs"]),
         kinds=_str_list("suite", "kinds", raw.get("kinds", list(PAPER_KINDS))),
@@ -326,7 +360,10 @@ def config_from_dict(raw: dict[str, Any], source: str = "<config>") -> Experimen
         if not isinstance(over, dict):
             raise O2OError(f"[{where}]: must be a table")
         if "max_episode_steps" in over:
-            raise O2OError(f"[{where}] max_episode_steps: the time limit is shared by every env; set it in [dataset]")
+            raise O2OError(
+                f"[{where}] max_episode_steps: the time limit is shared by every env; "
+                "set it in [dataset]"
+            )
         typed = _typed(where, DatasetConfig, over)
         dataset_env[env] = replace(base, **{k: getattr(typed, k) for k in over})
     return ExperimentConfig(name=name, suite=suite, source=source, dataset_env=dataset_env, **kw)
@@ -379,7 +416,9 @@ def settings(section: Any) -> dict[str, Any]:
 
 def dataset_key(cfg: ExperimentConfig, env: str, seed: int) -> str:
     """Key of the datasets of ``(env, seed)``: every kind comes from one SAC run."""
-    return slice_key("dataset/1", env, int(seed), sorted(cfg.suite.kinds), settings(cfg.dataset_for(env)))
+    return slice_key(
+        "dataset/1", env, int(seed), sorted(cfg.suite.kinds), settings(cfg.dataset_for(env))
+    )
 
 
 def offline_key(cfg: ExperimentConfig, env: str, kind: str, seed: int) -> str:

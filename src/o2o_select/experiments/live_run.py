@@ -96,15 +96,17 @@ class OnlineConfig:
         forecaster_from_name(self.model)  # validate the name early
 
     def ours_config(self) -> OursConfig:
-        f = forecaster_from_name(self.model, simulations=self.simulations, quantile=self.quantile,
-                                 max_root=self.max_root)
+        f = forecaster_from_name(
+            self.model, simulations=self.simulations, quantile=self.quantile, max_root=self.max_root
+        )
         return OursConfig(pseudo_observations=self.pseudo_observations, forecaster=f)
 
     def check_budget(self, n_candidates: int) -> None:
         """A budget below any chosen strategy's declared minimum is refused, naming the strategy."""
         for s in self.strategies:
-            msg = STRATEGIES[s].budget_shortfall(self.budget, self.finetune_steps, self.eval_steps,
-                                                 n_candidates, label=s)
+            msg = STRATEGIES[s].budget_shortfall(
+                self.budget, self.finetune_steps, self.eval_steps, n_candidates, label=s
+            )
             if msg is not None:
                 raise BudgetError(msg)
 
@@ -123,11 +125,17 @@ class RunConfig:
     @staticmethod
     def from_dict(d: dict[str, Any], where: str = "config") -> RunConfig:
         try:
-            off: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v for k, v in d["offline"].items()}
-            on: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v for k, v in d["online"].items()}
+            off: dict[str, Any] = {
+                k: tuple(v) if isinstance(v, list) else v for k, v in d["offline"].items()
+            }
+            on: dict[str, Any] = {
+                k: tuple(v) if isinstance(v, list) else v for k, v in d["online"].items()
+            }
             return RunConfig(OfflineConfig(**off), OnlineConfig(**on), d.get("format", FORMAT))
         except (KeyError, TypeError, AttributeError) as e:
-            raise O2OError(f"{where}: not an o2o run configuration ({type(e).__name__}: {e})") from None
+            raise O2OError(
+                f"{where}: not an o2o run configuration ({type(e).__name__}: {e})"
+            ) from None
 
 
 def _log(msg: str) -> None:
@@ -168,8 +176,10 @@ def lock_run_dir(run_dir: Path) -> None:
             holder = os.read(fd, 64).decode("ascii", "replace").strip() or "unknown"
         finally:
             os.close(fd)
-        raise O2OError(f"{run_dir} is in use by another o2o process (pid {holder}); "
-                       "wait for it to finish or stop it") from None
+        raise O2OError(
+            f"{run_dir} is in use by another o2o process (pid {holder}); "
+            "wait for it to finish or stop it"
+        ) from None
     os.ftruncate(fd, 0)
     os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
     os.fsync(fd)
@@ -236,7 +246,9 @@ def config_sha256(cfg: RunConfig) -> str:
 
 def pool_sha256(specs: list[Any]) -> str:
     """sha256 of the pool's candidate specs as the run reads them (canonical JSON)."""
-    text = json.dumps([s.to_dict() for s in specs], sort_keys=True, separators=(",", ":"), default=json_default)
+    text = json.dumps(
+        [s.to_dict() for s in specs], sort_keys=True, separators=(",", ":"), default=json_default
+    )
     return hashlib.sha256(text.encode()).hexdigest()
 
 
@@ -244,8 +256,10 @@ def _run_specs(cfg: RunConfig, run_dir: Path) -> list[Any]:
     """The run's candidates, read from the run folder's copy of the pool."""
     pool = pool_copy(cfg, run_dir)
     if pool is not None and not pool.is_file():
-        raise O2OError(f"{run_dir}: the run folder's copy of its pool ({pool.name}) is missing; "
-                       "it cannot be resumed safely")
+        raise O2OError(
+            f"{run_dir}: the run folder's copy of its pool ({pool.name}) is missing; "
+            "it cannot be resumed safely"
+        )
     return candidate_specs(cfg.offline, pool)
 
 
@@ -256,8 +270,12 @@ def run_candidate_names(cfg: RunConfig, run_dir: Path) -> list[str]:
 
 def journal_header(cfg: RunConfig, specs: list[Any], strategy: str) -> dict[str, Any]:
     """What each strategy's journal records about the run it belongs to."""
-    return {"strategy": strategy, "budget": cfg.online.budget, "config_sha256": config_sha256(cfg),
-            "pool_sha256": pool_sha256(specs)}
+    return {
+        "strategy": strategy,
+        "budget": cfg.online.budget,
+        "config_sha256": config_sha256(cfg),
+        "pool_sha256": pool_sha256(specs),
+    }
 
 
 def check_resumable(cfg: RunConfig, run_dir: Path, specs: list[Any]) -> None:
@@ -275,13 +293,16 @@ def check_resumable(cfg: RunConfig, run_dir: Path, specs: list[Any]) -> None:
         for f in sorted(cdir.glob("*/ft_*")) if cdir.is_dir() else []:
             m = re.fullmatch(r"ft_(\d+)\..*", f.name)
             if m and (f.parent.name, int(m.group(1))) not in paid:
-                raise O2OError(f"{sdir}: fine-tuned checkpoint {f.relative_to(run_dir)} exists but "
-                               f"{'its journal is missing' if not jpath.is_file() else 'the journal never paid for it'}; "
-                               "the spent budget is unknown, so the run cannot be resumed")
+                raise O2OError(
+                    f"{sdir}: fine-tuned checkpoint {f.relative_to(run_dir)} exists but "
+                    f"{'its journal is missing' if not jpath.is_file() else 'the journal never paid for it'}; "  # noqa: E501
+                    "the spent budget is unknown, so the run cannot be resumed"
+                )
 
 
 def load_run_config(run_dir: Path) -> RunConfig:
-    """The ``RunConfig`` in ``run_dir/config.json`` (refused in one line if missing or unreadable)."""
+    """The ``RunConfig`` in ``run_dir/config.json`` (refused in one line if missing or
+    unreadable)."""
     cpath = run_dir / CONFIG_FILE
     if not cpath.is_file():
         raise O2OError(f"{run_dir}: not a run folder (no {CONFIG_FILE})")
@@ -295,8 +316,10 @@ def _refuse_existing(run_dir: Path) -> None:
     if not run_dir.is_dir():
         raise O2OError(f"{run_dir} exists and is not a folder; choose another --out")
     if (run_dir / CONFIG_FILE).exists():
-        raise O2OError(f"{run_dir} already holds a run; continue it with --resume {run_dir} "
-                       "or choose another --out")
+        raise O2OError(
+            f"{run_dir} already holds a run; continue it with --resume {run_dir} "
+            "or choose another --out"
+        )
     if _foreign_entries(run_dir):
         raise O2OError(f"{run_dir} exists and is not empty; choose another --out")
 
@@ -337,13 +360,23 @@ def _stage_candidates(off: OfflineResult, dst: Path) -> None:
 
 def _history_entry(h: dict[str, Any]) -> dict[str, Any]:
     """The report's per-iteration keys for any strategy's history entry."""
-    return {"candidate": h.get("candidate"), "checkpoint": h.get("checkpoint"),
-            "estimate": h.get("estimate"), "max_ucb": h.get("max_ucb"), "spent": h.get("spent"),
-            **{k: v for k, v in h.items() if k not in ("candidate", "checkpoint", "estimate", "max_ucb", "spent")}}
+    return {
+        "candidate": h.get("candidate"),
+        "checkpoint": h.get("checkpoint"),
+        "estimate": h.get("estimate"),
+        "max_ucb": h.get("max_ucb"),
+        "spent": h.get("spent"),
+        **{
+            k: v
+            for k, v in h.items()
+            if k not in ("candidate", "checkpoint", "estimate", "max_ucb", "spent")
+        },
+    }
 
 
-def run_online(cfg: RunConfig, off: OfflineResult, run_dir: Path, strategy: str,
-               device: str = "cpu:0") -> dict[str, Any]:
+def run_online(
+    cfg: RunConfig, off: OfflineResult, run_dir: Path, strategy: str, device: str = "cpu:0"
+) -> dict[str, Any]:
     """One strategy's online stage in ``run_dir/online/<strategy>`` (resumable)."""
     from o2o_select.rl.live import LiveArena
 
@@ -353,18 +386,36 @@ def run_online(cfg: RunConfig, off: OfflineResult, run_dir: Path, strategy: str,
     _stage_candidates(off, cdir)
     ledger = BudgetLedger(on.budget)
     needs = STRATEGIES[strategy].needs
-    arena = LiveArena(off.specs, str(off.buffer_path), cfg.offline.env, cdir,
-                      probe_states=PROBE_STATES if "probe_actions" in needs else 0,
-                      finetune_steps=on.finetune_steps, eval_steps=on.eval_steps, ledger=ledger,
-                      seed=cfg.offline.seed, ope=off.ope_scores(cfg.offline.ope_key),
-                      behavior_value=off.behavior_value, device=device)
-    journal = Journal(sdir / "journal.jsonl", journal_header(cfg, off.specs, strategy),
-                      n_candidates=len(off.specs))
+    arena = LiveArena(
+        off.specs,
+        str(off.buffer_path),
+        cfg.offline.env,
+        cdir,
+        probe_states=PROBE_STATES if "probe_actions" in needs else 0,
+        finetune_steps=on.finetune_steps,
+        eval_steps=on.eval_steps,
+        ledger=ledger,
+        seed=cfg.offline.seed,
+        ope=off.ope_scores(cfg.offline.ope_key),
+        behavior_value=off.behavior_value,
+        device=device,
+    )
+    journal = Journal(
+        sdir / "journal.jsonl",
+        journal_header(cfg, off.specs, strategy),
+        n_candidates=len(off.specs),
+    )
     resumed = len(journal.outcomes)
     if resumed:
-        _log(f"[{strategy}] resuming: {resumed} recorded steps, {journal.spent} transitions already spent")
-    strat = (make_strategy(strategy, config=on.ours_config()) if STRATEGIES[strategy].takes_forecast_config
-             else make_strategy(strategy))
+        _log(
+            f"[{strategy}] resuming: {resumed} recorded steps, "
+            f"{journal.spent} transitions already spent"
+        )
+    strat = (
+        make_strategy(strategy, config=on.ours_config())
+        if STRATEGIES[strategy].takes_forecast_config
+        else make_strategy(strategy)
+    )
     t0 = time.perf_counter()
     step = [0]
 
@@ -379,14 +430,21 @@ def run_online(cfg: RunConfig, off: OfflineResult, run_dir: Path, strategy: str,
             extra = f" estimate {getattr(outcome, 'estimate', float('nan')):.2f}"
             if strat.history and strat.history[-1].get("max_ucb") is not None:
                 extra += f", max-UCB {strat.history[-1]['max_ucb']:.2f}"
-        _log(f"[{strategy}] {ledger.spent:>8}/{on.budget} {what} {name} -> checkpoint "
-             f"{outcome.checkpoint}{extra} ({time.perf_counter() - t0:.0f} s)")
+        _log(
+            f"[{strategy}] {ledger.spent:>8}/{on.budget} {what} {name} -> checkpoint "
+            f"{outcome.checkpoint}{extra} ({time.perf_counter() - t0:.0f} s)"
+        )
 
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", ForecastFallbackWarning)  # recorded in the history
-            res: SelectionResult = run_strategy(strat, arena, seed=np.random.default_rng([cfg.offline.seed, 7]),
-                                                on_event=on_event, journal=journal)
+            res: SelectionResult = run_strategy(
+                strat,
+                arena,
+                seed=np.random.default_rng([cfg.offline.seed, 7]),
+                on_event=on_event,
+                journal=journal,
+            )
         policy = arena.export(res.candidate, res.checkpoint, sdir / "policy.d3")
         env_steps = arena.env_steps_by_kind
     finally:
@@ -403,7 +461,10 @@ def run_online(cfg: RunConfig, off: OfflineResult, run_dir: Path, strategy: str,
         "resumed_steps": resumed,
         "policy": str(policy.relative_to(run_dir)),
         "wall_s": time.perf_counter() - t0,
-        "process": {"host": socket.gethostname(), "pid": os.getpid()},  # where it ran (Ray task or here)
+        "process": {
+            "host": socket.gethostname(),
+            "pid": os.getpid(),
+        },  # where it ran (Ray task or here)
     }
     if res.spent > on.budget:  # pragma: no cover - the ledger forbids it
         raise RuntimeError("budget exceeded")
@@ -411,8 +472,14 @@ def run_online(cfg: RunConfig, off: OfflineResult, run_dir: Path, strategy: str,
     return out
 
 
-def run_strategies(cfg: RunConfig, off: OfflineResult, run_dir: Path, scale: ScaleConfig,
-                   device: str = "cpu:0", progress: bool = True) -> dict[str, dict[str, Any]]:
+def run_strategies(
+    cfg: RunConfig,
+    off: OfflineResult,
+    run_dir: Path,
+    scale: ScaleConfig,
+    device: str = "cpu:0",
+    progress: bool = True,
+) -> dict[str, dict[str, Any]]:
     """Every strategy's online stage, at the same time where ``scale`` has workers for it.
 
     The strategies share nothing online (each has its own candidates, ledger and
@@ -422,17 +489,29 @@ def run_strategies(cfg: RunConfig, off: OfflineResult, run_dir: Path, scale: Sca
     lite = dataclasses.replace(off, dataset=None)
     kwargs: dict[str, dict[str, Any]] = {
         s: {"cfg": cfg, "off": lite, "run_dir": run_dir, "strategy": s, "device": device}
-        for s in cfg.online.strategies}
+        for s in cfg.online.strategies
+    }
     # A strategy that finished before (its result.json exists) only re-reads its journal:
     # in-process, so resuming a finished run does not start Ray for nothing.
     names = cfg.online.strategies
-    outs = cached_or_mapped(run_online, [kwargs[s] for s in names],
-                            [run_dir / "online" / s / "result.json" for s in names], scale, "online", progress)
+    outs = cached_or_mapped(
+        run_online,
+        [kwargs[s] for s in names],
+        [run_dir / "online" / s / "result.json" for s in names],
+        scale,
+        "online",
+        progress,
+    )
     return dict(zip(names, outs, strict=True))
 
 
-def run(cfg: RunConfig | None, run_dir: str | Path, scale: ScaleConfig | None = None,
-        resume: bool = False, progress: bool = True) -> dict[str, Any]:
+def run(
+    cfg: RunConfig | None,
+    run_dir: str | Path,
+    scale: ScaleConfig | None = None,
+    resume: bool = False,
+    progress: bool = True,
+) -> dict[str, Any]:
     """Offline stage, then each strategy's online stage; writes the report. Resumable."""
     run_dir = Path(run_dir)
     preloaded = None
@@ -444,7 +523,9 @@ def run(cfg: RunConfig | None, run_dir: str | Path, scale: ScaleConfig | None = 
     if resume:
         check_resumable(cfg, run_dir, specs)
     t0 = time.perf_counter()
-    off = run_offline(cfg.offline, run_dir, scale, progress, dataset=preloaded, pool_file=pool_copy(cfg, run_dir))
+    off = run_offline(
+        cfg.offline, run_dir, scale, progress, dataset=preloaded, pool_file=pool_copy(cfg, run_dir)
+    )
     cfg.online.check_budget(len(off.specs))
     device = (scale or ScaleConfig(workers=1)).resolved_device()
     results = run_strategies(cfg, off, run_dir, scale or ScaleConfig(workers=1), device, progress)
@@ -453,7 +534,13 @@ def run(cfg: RunConfig | None, run_dir: str | Path, scale: ScaleConfig | None = 
     from o2o_select.rl.pool import load_d3, save_safe
 
     save_safe(load_d3(run_dir / "policy.d3", required=True), run_dir / "policy.pt")  # + policy.json
-    ranks = np.argsort(np.argsort([-x for x in off.ope_scores(cfg.offline.ope_key)], kind="stable"), kind="stable") + 1
+    ranks = (
+        np.argsort(
+            np.argsort([-x for x in off.ope_scores(cfg.offline.ope_key)], kind="stable"),
+            kind="stable",
+        )
+        + 1
+    )
     report = {
         "format": FORMAT,
         "env": cfg.offline.env,
@@ -465,8 +552,16 @@ def run(cfg: RunConfig | None, run_dir: str | Path, scale: ScaleConfig | None = 
         "policy": "policy.d3",
         "behavior_value": off.behavior_value,
         "random_value": off.random_value,
-        "ope": [{"candidate": s.name, "algo": s.algo, "fqe": o["fqe"], "critic": o["critic"],
-                 "rank": int(r)} for s, o, r in zip(off.specs, off.ope, ranks, strict=True)],
+        "ope": [
+            {
+                "candidate": s.name,
+                "algo": s.algo,
+                "fqe": o["fqe"],
+                "critic": o["critic"],
+                "rank": int(r),
+            }
+            for s, o, r in zip(off.specs, off.ope, ranks, strict=True)
+        ],
         "ope_key": cfg.offline.ope_key,
         "strategies": results,
         "dataset": off.info.get("dataset"),

@@ -102,14 +102,19 @@ def resolve_dataset(cfg: OfflineConfig, run_dir: Path, progress: bool = True) ->
         sac = "" if cfg.dataset == "random" else f", behaviour SAC {cfg.sac_steps} steps"
         if progress:
             _log(f"[dataset] making {cfg.env} {cfg.dataset} ({cfg.dataset_size} transitions{sac})")
-        ds = make_dataset(cfg.env, cfg.dataset, cfg.dataset_size, seed=cfg.seed,
-                          sac_steps=cfg.sac_steps, hidden=cfg.sac_hidden, progress=progress)
+        ds = make_dataset(
+            cfg.env,
+            cfg.dataset,
+            cfg.dataset_size,
+            seed=cfg.seed,
+            sac_steps=cfg.sac_steps,
+            hidden=cfg.sac_hidden,
+            progress=progress,
+        )
         save_dataset(ds, made)
         return load_dataset(made, cfg.env)
     if not p.exists():
-        raise O2OError(
-            f"dataset {cfg.dataset!r} is neither a file nor a kind ({', '.join(KINDS)})"
-        )
+        raise O2OError(f"dataset {cfg.dataset!r} is neither a file nor a kind ({', '.join(KINDS)})")
     return load_dataset(p, cfg.env)
 
 
@@ -118,11 +123,18 @@ def _dataset_identity(cfg: OfflineConfig, ds: Any) -> dict[str, Any]:
     from o2o_select.rl.datasets import KINDS
     from o2o_select.rl.pool import dataset_fingerprint
 
-    ident: dict[str, Any] = {"env": cfg.env, "source": cfg.dataset,
-                             "fingerprint": dataset_fingerprint(ds.buffer)}
+    ident: dict[str, Any] = {
+        "env": cfg.env,
+        "source": cfg.dataset,
+        "fingerprint": dataset_fingerprint(ds.buffer),
+    }
     if cfg.dataset in KINDS and not Path(cfg.dataset).exists():
-        ident.update(dataset_size=cfg.dataset_size, sac_steps=cfg.sac_steps,
-                     sac_hidden=list(cfg.sac_hidden), seed=cfg.seed)
+        ident.update(
+            dataset_size=cfg.dataset_size,
+            sac_steps=cfg.sac_steps,
+            sac_hidden=list(cfg.sac_hidden),
+            seed=cfg.seed,
+        )
     return json.loads(json.dumps(ident, default=str))
 
 
@@ -136,7 +148,9 @@ def candidate_specs(cfg: OfflineConfig, pool_file: str | Path | None = None) -> 
 
     if cfg.pool is not None:
         if cfg.hidden_units is not None or cfg.batch_size is not None:
-            raise O2OError("--hidden/--batch-size apply to the default grid; put them in the pool file")
+            raise O2OError(
+                "--hidden/--batch-size apply to the default grid; put them in the pool file"
+            )
         return load_pool_file(cfg.pool if pool_file is None else pool_file)
     overrides: dict[str, Any] = {}
     if cfg.hidden_units is not None:
@@ -146,26 +160,56 @@ def candidate_specs(cfg: OfflineConfig, pool_file: str | Path | None = None) -> 
     return default_grid(overrides=overrides)
 
 
-def _pretrain_task(spec: dict[str, Any], buffer_path: str, n_steps: int, out_dir: str, seed: int,
-                   action_bounds: Any, device: str = "cpu:0", progress: bool = False) -> dict[str, Any]:
+def _pretrain_task(
+    spec: dict[str, Any],
+    buffer_path: str,
+    n_steps: int,
+    out_dir: str,
+    seed: int,
+    action_bounds: Any,
+    device: str = "cpu:0",
+    progress: bool = False,
+) -> dict[str, Any]:
     from o2o_select.rl.pool import CandidateSpec, pretrain
 
-    res = pretrain(CandidateSpec.from_dict(spec), buffer_path, n_steps, out_dir, seed,
-                   progress=progress, action_bounds=action_bounds, device=device)
+    res = pretrain(
+        CandidateSpec.from_dict(spec),
+        buffer_path,
+        n_steps,
+        out_dir,
+        seed,
+        progress=progress,
+        action_bounds=action_bounds,
+        device=device,
+    )
     return {"name": res.name, "skipped": res.skipped, "wall_s": res.meta.get("wall_s")}
 
 
-def _ope_task(name: str, out_dir: str, buffer_path: str, n_steps: int, seed: int,
-              fqe_hidden: list[int], device: str = "cpu:0") -> dict[str, Any]:
+def _ope_task(
+    name: str,
+    out_dir: str,
+    buffer_path: str,
+    n_steps: int,
+    seed: int,
+    fqe_hidden: list[int],
+    device: str = "cpu:0",
+) -> dict[str, Any]:
     from o2o_select.rl.ope import estimate_candidate_ope
 
-    return estimate_candidate_ope(name, out_dir, buffer_path, n_steps, seed,
-                                  fqe_hidden=tuple(fqe_hidden), device=device)
+    return estimate_candidate_ope(
+        name, out_dir, buffer_path, n_steps, seed, fqe_hidden=tuple(fqe_hidden), device=device
+    )
 
 
-def cached_or_mapped(fn: Any, kwargs: list[dict[str, Any]], marks: list[Path],
-                      scale: ScaleConfig | None, label: str, progress: bool,
-                      costs: list[float] | None = None) -> list[Any]:
+def cached_or_mapped(
+    fn: Any,
+    kwargs: list[dict[str, Any]],
+    marks: list[Path],
+    scale: ScaleConfig | None,
+    label: str,
+    progress: bool,
+    costs: list[float] | None = None,
+) -> list[Any]:
     """Tasks whose output file exists run in-process (a cheap cache check that
     still refuses mismatched settings); only the rest are dispatched, so a
     resumed run does not start Ray for nothing."""
@@ -176,17 +220,25 @@ def cached_or_mapped(fn: Any, kwargs: list[dict[str, Any]], marks: list[Path],
             out[k] = fn(**kwargs[k])
     if todo:
         todo_costs = None if costs is None else [costs[k] for k in todo]
-        for k, r in zip(todo, map_tasks(fn, [kwargs[k] for k in todo], scale, label, progress, todo_costs),
-                        strict=True):
+        for k, r in zip(
+            todo,
+            map_tasks(fn, [kwargs[k] for k in todo], scale, label, progress, todo_costs),
+            strict=True,
+        ):
             out[k] = r
     elif progress:
         _log(f"[{label}] all {len(kwargs)} reused from the run folder")
     return out
 
 
-def run_offline(cfg: OfflineConfig, run_dir: str | Path, scale: ScaleConfig | None = None,
-                progress: bool = True, dataset: Any = None,
-                pool_file: str | Path | None = None) -> OfflineResult:
+def run_offline(
+    cfg: OfflineConfig,
+    run_dir: str | Path,
+    scale: ScaleConfig | None = None,
+    progress: bool = True,
+    dataset: Any = None,
+    pool_file: str | Path | None = None,
+) -> OfflineResult:
     """Run (or resume) the offline stage in ``run_dir``.
 
     ``dataset``: ``cfg.dataset`` already loaded (and checked) by the caller;
@@ -207,8 +259,11 @@ def run_offline(cfg: OfflineConfig, run_dir: str | Path, scale: ScaleConfig | No
     if buf.is_file() and ident_path.is_file():
         stored = json.loads(ident_path.read_text())
         if stored != ident:
-            diff = ", ".join(f"{k}: {stored.get(k)!r} there, {ident.get(k)!r} now"
-                             for k in sorted(set(stored) | set(ident)) if stored.get(k) != ident.get(k))
+            diff = ", ".join(
+                f"{k}: {stored.get(k)!r} there, {ident.get(k)!r} now"
+                for k in sorted(set(stored) | set(ident))
+                if stored.get(k) != ident.get(k)
+            )
             raise O2OError(f"{run_dir}: was built from another dataset ({diff}); use a new folder")
     else:
         with atomic_output(buf, "w+b") as f:  # h5py needs a readable handle
@@ -218,26 +273,75 @@ def run_offline(cfg: OfflineConfig, run_dir: str | Path, scale: ScaleConfig | No
     cdir = run_dir / CANDIDATES
     device = (scale or ScaleConfig(workers=1)).resolved_device()
     if progress:
-        _log(f"[offline] {len(specs)} candidates, {cfg.pretrain_steps} pretraining steps each; "
-             f"D: {ds.n_episodes} episodes, {ds.n_transitions} transitions, v_B = {ds.behavior_value:.2f}")
-    pre = [dict(spec=s.to_dict(), buffer_path=str(buf), n_steps=cfg.pretrain_steps,
-                out_dir=str(cdir), seed=cfg.seed + k, action_bounds=bounds, device=device,
-                progress=progress)
-           for k, s in enumerate(specs)]
+        _log(
+            f"[offline] {len(specs)} candidates, {cfg.pretrain_steps} pretraining steps each; "
+            f"D: {ds.n_episodes} episodes, {ds.n_transitions} transitions, "
+            f"v_B = {ds.behavior_value:.2f}"
+        )
+    pre = [
+        dict(
+            spec=s.to_dict(),
+            buffer_path=str(buf),
+            n_steps=cfg.pretrain_steps,
+            out_dir=str(cdir),
+            seed=cfg.seed + k,
+            action_bounds=bounds,
+            device=device,
+            progress=progress,
+        )
+        for k, s in enumerate(specs)
+    ]
     from o2o_select.experiments.costs import fit_seconds
 
-    cached_or_mapped(_pretrain_task, pre, [cdir / s.name / "pretrained.d3" for s in specs],
-                      scale, "pretrain", progress,
-                      costs=[fit_seconds(s, cfg.pretrain_steps, "offline") for s in specs])
-    ope_kw = [dict(name=s.name, out_dir=str(cdir), buffer_path=str(buf), n_steps=cfg.ope_steps,
-                   seed=cfg.seed + k, fqe_hidden=list(cfg.fqe_hidden), device=device)
-              for k, s in enumerate(specs)]
-    ope = cached_or_mapped(_ope_task, ope_kw, [cdir / s.name / "ope.json" for s in specs],
-                            scale, "ope", progress)
+    cached_or_mapped(
+        _pretrain_task,
+        pre,
+        [cdir / s.name / "pretrained.d3" for s in specs],
+        scale,
+        "pretrain",
+        progress,
+        costs=[fit_seconds(s, cfg.pretrain_steps, "offline") for s in specs],
+    )
+    ope_kw = [
+        dict(
+            name=s.name,
+            out_dir=str(cdir),
+            buffer_path=str(buf),
+            n_steps=cfg.ope_steps,
+            seed=cfg.seed + k,
+            fqe_hidden=list(cfg.fqe_hidden),
+            device=device,
+        )
+        for k, s in enumerate(specs)
+    ]
+    ope = cached_or_mapped(
+        _ope_task, ope_kw, [cdir / s.name / "ope.json" for s in specs], scale, "ope", progress
+    )
     random_value = ds.provenance.get("random_value")
     info = {"dataset": ds.info(), "config": asdict(cfg)}
-    atomic_write_text(run_dir / "offline.json", json.dumps(
-        {"ope": [{"candidate": s.name, **{k: o[k] for k in ("fqe", "critic")}} for s, o in zip(specs, ope, strict=True)],
-         "behavior_value": ds.behavior_value, "random_value": random_value}, indent=1, default=str))
-    return OfflineResult(specs, ds, buf, cdir, ope, float(ds.behavior_value),
-                         None if random_value is None else float(random_value), bounds, info)
+    atomic_write_text(
+        run_dir / "offline.json",
+        json.dumps(
+            {
+                "ope": [
+                    {"candidate": s.name, **{k: o[k] for k in ("fqe", "critic")}}
+                    for s, o in zip(specs, ope, strict=True)
+                ],
+                "behavior_value": ds.behavior_value,
+                "random_value": random_value,
+            },
+            indent=1,
+            default=str,
+        ),
+    )
+    return OfflineResult(
+        specs,
+        ds,
+        buf,
+        cdir,
+        ope,
+        float(ds.behavior_value),
+        None if random_value is None else float(random_value),
+        bounds,
+        info,
+    )

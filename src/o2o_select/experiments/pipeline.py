@@ -53,13 +53,19 @@ class Layout:
         return self.root / "datasets" / f"{env}-s{seed}-{dataset_key(self.cfg, env, seed)[:_SHORT]}"
 
     def offline_dir(self, p: Pair) -> Path:
-        return self.root / "offline" / f"{p.label}-{offline_key(self.cfg, p.env, p.kind, p.seed)[:_SHORT]}"
+        return (
+            self.root
+            / "offline"
+            / f"{p.label}-{offline_key(self.cfg, p.env, p.kind, p.seed)[:_SHORT]}"
+        )
 
     def candidates_dir(self, p: Pair) -> Path:
         return self.offline_dir(p) / "candidates"
 
     def bank_dir(self, p: Pair) -> Path:
-        return self.root / "banks" / f"{p.label}-{bank_key(self.cfg, p.env, p.kind, p.seed)[:_SHORT]}"
+        return (
+            self.root / "banks" / f"{p.label}-{bank_key(self.cfg, p.env, p.kind, p.seed)[:_SHORT]}"
+        )
 
     def bank_file(self, p: Pair) -> Path:
         return self.bank_dir(p) / "bank.json.gz"
@@ -103,11 +109,18 @@ def select_pairs(cfg: ExperimentConfig, only: list[str] | None) -> list[Pair]:
         parts = sel.split(":")
         if len(parts) not in (2, 3):
             raise O2OError(f"--only {sel!r}: expected ENV:KIND or ENV:KIND:SEED")
-        match = [p for p in pairs if p.env == parts[0] and p.kind == parts[1]
-                 and (len(parts) == 2 or str(p.seed) == parts[2])]
+        match = [
+            p
+            for p in pairs
+            if p.env == parts[0]
+            and p.kind == parts[1]
+            and (len(parts) == 2 or str(p.seed) == parts[2])
+        ]
         if not match:
-            raise O2OError(f"--only {sel!r}: no such pair in {cfg.source or cfg.name} "
-                           f"(pairs look like {pairs[0].env}:{pairs[0].kind})")
+            raise O2OError(
+                f"--only {sel!r}: no such pair in {cfg.source or cfg.name} "
+                f"(pairs look like {pairs[0].env}:{pairs[0].kind})"
+            )
         keep.extend(match)
     return list(dict.fromkeys(keep))
 
@@ -134,15 +147,22 @@ def _env_facts(envs: list[str], max_episode_steps: int | None) -> dict[str, dict
         try:
             limit = getattr(env.spec, "max_episode_steps", None)
             if limit is None:
-                raise O2OError(f"[suite] envs: {e!r} has no time limit; set [dataset] max_episode_steps")
+                raise O2OError(
+                    f"[suite] envs: {e!r} has no time limit; set [dataset] max_episode_steps"
+                )
             out[e] = {"bounds": env_action_bounds(env), "limit": int(limit)}
         finally:
             env.close()
     return out
 
 
-def build_graph(cfg: ExperimentConfig, root: Path, pairs: list[Pair],
-                scale: ScaleConfig | None = None, progress: bool = True) -> Graph:
+def build_graph(
+    cfg: ExperimentConfig,
+    root: Path,
+    pairs: list[Pair],
+    scale: ScaleConfig | None = None,
+    progress: bool = True,
+) -> Graph:
     """Every task the pairs still need, after their dependencies, with the plan of each stage."""
     from o2o_select.experiments import costs
 
@@ -157,8 +177,17 @@ def build_graph(cfg: ExperimentConfig, root: Path, pairs: list[Pair],
 
     queued: set[str] = set()  # keys of the tasks to run; finished stages are no dependency
 
-    def add(stage: str, key: str, done: bool, fn: Any, kw: dict[str, Any], deps: list[str],
-            grad: int, env_steps: int, cpu_s: float) -> None:
+    def add(
+        stage: str,
+        key: str,
+        done: bool,
+        fn: Any,
+        kw: dict[str, Any],
+        deps: list[str],
+        grad: int,
+        env_steps: int,
+        cpu_s: float,
+    ) -> None:
         sp = g.plan[stage]
         sp.total += 1
         if done:
@@ -178,10 +207,25 @@ def build_graph(cfg: ExperimentConfig, root: Path, pairs: list[Pair],
         needs_sac = any(k != "random" for k in kinds)
         sac = d.sac_steps if needs_sac else 0
         env_steps = sac + d.n_transitions * len(kinds)
-        add("dataset", f"dataset:{env}:{seed}", stages.is_done(folder, dk), stages.dataset_task,
-            dict(env=env, seed=seed, kinds=kinds, settings=asdict(d), folder=str(folder), key=dk,
-                 progress=progress),
-            [], sac, env_steps, costs.dataset_seconds(d, len(kinds), env))
+        add(
+            "dataset",
+            f"dataset:{env}:{seed}",
+            stages.is_done(folder, dk),
+            stages.dataset_task,
+            dict(
+                env=env,
+                seed=seed,
+                kinds=kinds,
+                settings=asdict(d),
+                folder=str(folder),
+                key=dk,
+                progress=progress,
+            ),
+            [],
+            sac,
+            env_steps,
+            costs.dataset_seconds(d, len(kinds), env),
+        )
     for p in pairs:
         ok = offline_key(cfg, p.env, p.kind, p.seed)
         bk = bank_key(cfg, p.env, p.kind, p.seed)
@@ -192,26 +236,75 @@ def build_graph(cfg: ExperimentConfig, root: Path, pairs: list[Pair],
         sweep_keys = []
         for k, s in enumerate(specs):
             pk = f"pretrain:{p.label}:{s.name}"
-            add("pretrain", pk, stages.is_done(cdir / s.name, ok, "pretrain"), stages.pretrain_task,
-                dict(spec=s.to_dict(), buffer_path=str(lay.buffer(p)), n_steps=pc.pretrain_steps,
-                     candidates=str(cdir), seed=p.seed + k, action_bounds=facts[p.env]["bounds"],
-                     key=ok, device=device),
-                [dtask], pc.pretrain_steps, 0, costs.fit_seconds(s, pc.pretrain_steps, "offline"))
+            add(
+                "pretrain",
+                pk,
+                stages.is_done(cdir / s.name, ok, "pretrain"),
+                stages.pretrain_task,
+                dict(
+                    spec=s.to_dict(),
+                    buffer_path=str(lay.buffer(p)),
+                    n_steps=pc.pretrain_steps,
+                    candidates=str(cdir),
+                    seed=p.seed + k,
+                    action_bounds=facts[p.env]["bounds"],
+                    key=ok,
+                    device=device,
+                ),
+                [dtask],
+                pc.pretrain_steps,
+                0,
+                costs.fit_seconds(s, pc.pretrain_steps, "offline"),
+            )
             qk = f"ope:{p.label}:{s.name}"
-            add("ope", qk, stages.is_done(cdir / s.name, ok, "ope"), stages.ope_task,
-                dict(name=s.name, buffer_path=str(lay.buffer(p)), n_steps=pc.ope_steps,
-                     candidates=str(cdir), seed=p.seed + k, fqe_hidden=list(pc.fqe_hidden), key=ok,
-                     device=device),
-                [pk], pc.ope_steps, 0, costs.fqe_seconds(pc, pc.ope_steps))
+            add(
+                "ope",
+                qk,
+                stages.is_done(cdir / s.name, ok, "ope"),
+                stages.ope_task,
+                dict(
+                    name=s.name,
+                    buffer_path=str(lay.buffer(p)),
+                    n_steps=pc.ope_steps,
+                    candidates=str(cdir),
+                    seed=p.seed + k,
+                    fqe_hidden=list(pc.fqe_hidden),
+                    key=ok,
+                    device=device,
+                ),
+                [pk],
+                pc.ope_steps,
+                0,
+                costs.fqe_seconds(pc, pc.ope_steps),
+            )
             wk = f"sweep:{p.label}:{s.name}"
             ft = b.iterations * b.finetune_steps
             ev = (b.iterations + 1) * b.eval_episodes * limit
-            add("sweep", wk, stages.is_done(bdir / "records", bk, s.name), stages.sweep_task,
-                dict(spec=s.to_dict(), candidates=str(cdir), bank_folder=str(bdir),
-                     buffer_path=str(lay.buffer(p)), env=p.env, kind=p.kind, seed=p.seed,
-                     bank=asdict(b), ope_key=pc.ope_key, dataset_folder=str(lay.dataset_dir(p.env, p.seed)),
-                     max_episode_steps=cfg.dataset.max_episode_steps, key=bk, progress=progress),
-                [qk], ft, ft + ev, costs.fit_seconds(s, ft, "online") + costs.eval_seconds(ev))
+            add(
+                "sweep",
+                wk,
+                stages.is_done(bdir / "records", bk, s.name),
+                stages.sweep_task,
+                dict(
+                    spec=s.to_dict(),
+                    candidates=str(cdir),
+                    bank_folder=str(bdir),
+                    buffer_path=str(lay.buffer(p)),
+                    env=p.env,
+                    kind=p.kind,
+                    seed=p.seed,
+                    bank=asdict(b),
+                    ope_key=pc.ope_key,
+                    dataset_folder=str(lay.dataset_dir(p.env, p.seed)),
+                    max_episode_steps=cfg.dataset.max_episode_steps,
+                    key=bk,
+                    progress=progress,
+                ),
+                [qk],
+                ft,
+                ft + ev,
+                costs.fit_seconds(s, ft, "online") + costs.eval_seconds(ev),
+            )
             sweep_keys.append(wk)
         provenance = {
             "tool": "o2o experiment",
@@ -220,12 +313,28 @@ def build_graph(cfg: ExperimentConfig, root: Path, pairs: list[Pair],
             "stage_keys": {"dataset": dataset_key(cfg, p.env, p.seed), "offline": ok, "bank": bk},
             "versions": _versions(),
         }
-        add("assemble", f"assemble:{p.label}", stages.is_done(bdir, bk), stages.assemble_task,
-            dict(pair={"env": p.env, "kind": p.kind, "seed": p.seed}, specs=[s.to_dict() for s in specs],
-                 candidates=str(cdir), bank_folder=str(bdir), buffer_path=str(lay.buffer(p)),
-                 dataset_folder=str(lay.dataset_dir(p.env, p.seed)), provenance=provenance,
-                 bank=asdict(b), ope_key=pc.ope_key, key=bk),
-            sweep_keys, 0, 0, len(specs) * 0.5)
+        add(
+            "assemble",
+            f"assemble:{p.label}",
+            stages.is_done(bdir, bk),
+            stages.assemble_task,
+            dict(
+                pair={"env": p.env, "kind": p.kind, "seed": p.seed},
+                specs=[s.to_dict() for s in specs],
+                candidates=str(cdir),
+                bank_folder=str(bdir),
+                buffer_path=str(lay.buffer(p)),
+                dataset_folder=str(lay.dataset_dir(p.env, p.seed)),
+                provenance=provenance,
+                bank=asdict(b),
+                ope_key=pc.ope_key,
+                key=bk,
+            ),
+            sweep_keys,
+            0,
+            0,
+            len(specs) * 0.5,
+        )
     return g
 
 
@@ -238,31 +347,46 @@ def _versions() -> dict[str, str]:
 # -- plan ------------------------------------------------------------------------------------
 def format_plan(cfg: ExperimentConfig, g: Graph, workers: int) -> str:
     """Per stage: what exists, what will run, its tasks, gradient and env steps, CPU-hours."""
-    lines = [f"experiment {cfg.name}: {len(g.pairs)} pairs, "
-             f"{len(_specs(cfg))} candidates each, J = {cfg.bank.iterations}",
-             f"{'stage':<10} {'exist':>6} {'to run':>7} {'grad steps':>12} {'env steps':>12} {'CPU-h':>8}"]
+    lines = [
+        f"experiment {cfg.name}: {len(g.pairs)} pairs, "
+        f"{len(_specs(cfg))} candidates each, J = {cfg.bank.iterations}",
+        f"{'stage':<10} {'exist':>6} {'to run':>7} "
+        f"{'grad steps':>12} {'env steps':>12} {'CPU-h':>8}",
+    ]
     tot = StagePlan()
     for s in STAGES:
         sp = g.plan[s]
-        lines.append(f"{s:<10} {sp.done:>6} {sp.todo:>7} {sp.grad_steps:>12,} {sp.env_steps:>12,} "
-                     f"{sp.cpu_s / 3600:>8.1f}")
+        lines.append(
+            f"{s:<10} {sp.done:>6} {sp.todo:>7} {sp.grad_steps:>12,} {sp.env_steps:>12,} "
+            f"{sp.cpu_s / 3600:>8.1f}"
+        )
         tot.total += sp.total
         tot.done += sp.done
         tot.grad_steps += sp.grad_steps
         tot.env_steps += sp.env_steps
         tot.cpu_s += sp.cpu_s
-    lines.append(f"{'total':<10} {tot.done:>6} {tot.todo:>7} {tot.grad_steps:>12,} {tot.env_steps:>12,} "
-                 f"{tot.cpu_s / 3600:>8.1f}")
-    lines.append(f"estimate: {tot.cpu_s / 3600:.1f} CPU-hours, about {tot.cpu_s / 3600 / max(1, workers):.1f} h "
-                 f"of wall time on {workers} workers (CPU throughput measured on a 2-core machine, "
-                 "see o2o_select/experiments/costs.py; +-30 %)")
+    lines.append(
+        f"{'total':<10} {tot.done:>6} {tot.todo:>7} {tot.grad_steps:>12,} {tot.env_steps:>12,} "
+        f"{tot.cpu_s / 3600:>8.1f}"
+    )
+    lines.append(
+        f"estimate: {tot.cpu_s / 3600:.1f} CPU-hours, "
+        f"about {tot.cpu_s / 3600 / max(1, workers):.1f} h "
+        f"of wall time on {workers} workers (CPU throughput measured on a 2-core machine, "
+        "see o2o_select/experiments/costs.py; +-30 %)"
+    )
     return "\n".join(lines)
 
 
 # -- run ---------------------------------------------------------------------------------------
-def run_experiment(cfg: ExperimentConfig, root: Path, pairs: list[Pair],
-                   scale: ScaleConfig | None = None, progress: bool = True,
-                   until: str | None = None) -> dict[str, str]:
+def run_experiment(
+    cfg: ExperimentConfig,
+    root: Path,
+    pairs: list[Pair],
+    scale: ScaleConfig | None = None,
+    progress: bool = True,
+    until: str | None = None,
+) -> dict[str, str]:
     """Run every task the pairs still need (up to stage ``until``); returns the failures.
 
     Failures map a task key to its one-line error; the other tasks ran on.
@@ -277,8 +401,10 @@ def run_experiment(cfg: ExperimentConfig, root: Path, pairs: list[Pair],
             raise O2OError(f"--until {until!r}: choose from {', '.join(STAGES)}")
         g.tasks = [t for t in g.tasks if STAGES.index(t.stage) <= STAGES.index(until)]
     if progress:
-        _log(f"[experiment] {len(g.tasks)} tasks to run "
-             f"({', '.join(f'{s} {g.plan[s].todo}' for s in STAGES)})")
+        _log(
+            f"[experiment] {len(g.tasks)} tasks to run "
+            f"({', '.join(f'{s} {g.plan[s].todo}' for s in STAGES)})"
+        )
     res = run_graph(g.tasks, scale, progress)
     return res.failed
 

@@ -73,15 +73,33 @@ def plot_bank(
     FigureCanvasAgg(fig)
     ax = fig.add_subplot()
     for i, c in enumerate(bank.candidates):
-        ax.plot(x, values[i, : last + 1], color=colours[_family(c)],
-                linestyle=styles[_setting(c)], linewidth=1.4, label=c.name)
-    ax.axhline(bank.behavior_value, color="black", linestyle="--", linewidth=1.0,
-               label=r"behaviour value $\hat v_B$")
+        ax.plot(
+            x,
+            values[i, : last + 1],
+            color=colours[_family(c)],
+            linestyle=styles[_setting(c)],
+            linewidth=1.4,
+            label=c.name,
+        )
+    ax.axhline(
+        bank.behavior_value,
+        color="black",
+        linestyle="--",
+        linewidth=1.0,
+        label=r"behaviour value $\hat v_B$",
+    )
     if budget is not None:
         i, j, v = bank.oracle(budget)
-        ax.plot([x[j]], [v], marker="*", markersize=14, color="gold",
-                markeredgecolor="black", linestyle="none",
-                label=f"oracle $v^*$ ({bank.candidates[i].name}, j={j})")
+        ax.plot(
+            [x[j]],
+            [v],
+            marker="*",
+            markersize=14,
+            color="gold",
+            markeredgecolor="black",
+            linestyle="none",
+            label=f"oracle $v^*$ ({bank.candidates[i].name}, j={j})",
+        )
     ax.set_xlabel("online fine-tuning transitions (K)")
     ax.set_ylabel("mean return")
     title = f"{bank.env} {bank.dataset}".strip() or Path(bank.where).name

@@ -53,13 +53,13 @@ class ReplaySpec:
     def __post_init__(self) -> None:
         for label, (name, _) in self.variants.items():
             if name not in STRATEGIES:
-                raise O2OError(f"variant {label!r}: unknown strategy {name!r}; "
-                               f"choose from {', '.join(STRATEGIES)}")
+                raise O2OError(
+                    f"variant {label!r}: unknown strategy {name!r}; "
+                    f"choose from {', '.join(STRATEGIES)}"
+                )
         for s in self.strategies:
             if s not in STRATEGIES and s not in self.variants:
-                raise O2OError(
-                    f"unknown strategy {s!r}; choose from {', '.join(STRATEGIES)}"
-                )
+                raise O2OError(f"unknown strategy {s!r}; choose from {', '.join(STRATEGIES)}")
         if not self.budgets:
             raise O2OError("give at least one --budget")
         if not self.seeds:
@@ -78,28 +78,40 @@ def replay_seed(seed: int, bank_name: str, stream: int = 0) -> np.random.Generat
     return np.random.default_rng([int(seed), zlib.crc32(bank_name.encode()), stream])
 
 
-def check_bank_for(bank: CurveBank, budget: int, strategies: Sequence[str],
-                   variants: dict[str, tuple[str, Any]] | None = None) -> None:
+def check_bank_for(
+    bank: CurveBank,
+    budget: int,
+    strategies: Sequence[str],
+    variants: dict[str, tuple[str, Any]] | None = None,
+) -> None:
     """Refuse a (bank, budget) pair that the format or a strategy cannot use."""
     where = bank.path or bank.env
     bank.check_budget(budget)
     for s in strategies:
         name = (variants or {}).get(s, (s, None))[0]
-        msg = STRATEGIES[name].budget_shortfall(budget, bank.finetune_steps, bank.eval_steps,
-                                                len(bank.candidates), label=s)
+        msg = STRATEGIES[name].budget_shortfall(
+            budget, bank.finetune_steps, bank.eval_steps, len(bank.candidates), label=s
+        )
         if msg is not None:
             raise BudgetError(f"{where}: {msg}")
         if "probe_actions" in STRATEGIES[name].needs and any(
-                "probe_actions" not in c.extra for c in bank.candidates):
-            raise BankError(f"{where}: strategy {s!r} needs probe_actions (greedy actions on dataset "
-                            "states), which this bank does not record")
+            "probe_actions" not in c.extra for c in bank.candidates
+        ):
+            raise BankError(
+                f"{where}: strategy {s!r} needs probe_actions (greedy actions on dataset "
+                "states), which this bank does not record"
+            )
 
 
 def _strategy(label: str, spec: ReplaySpec) -> Strategy:
     if label in spec.variants:
         name, config = spec.variants[label]
         return make_strategy(name, config=config)
-    return make_strategy(label, config=spec.ours) if STRATEGIES[label].takes_forecast_config else make_strategy(label)
+    return (
+        make_strategy(label, config=spec.ours)
+        if STRATEGIES[label].takes_forecast_config
+        else make_strategy(label)
+    )
 
 
 def rank_by(bank: CurveBank, field_name: str) -> CurveBank:
@@ -111,8 +123,10 @@ def rank_by(bank: CurveBank, field_name: str) -> CurveBank:
     for i, c in enumerate(bank.candidates):
         v = c.extra.get(field_name)
         if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-            raise BankError(f"{bank.where}: candidate {i} ({c.name}): no finite number in field "
-                            f"{field_name!r} to rank by (got {v!r})")
+            raise BankError(
+                f"{bank.where}: candidate {i} ({c.name}): no finite number in field "
+                f"{field_name!r} to rank by (got {v!r})"
+            )
         cc = copy.copy(c)
         cc.ope = float(v)
         ranked.candidates.append(cc)

@@ -23,8 +23,12 @@ from o2o_select.experiments.expconfig import ExperimentConfig, slice_key
 from o2o_select.experiments.stages import Pair
 
 #: Short names of the paper's environments.
-SHORT = {"HopperBulletEnv-v0": "hopper", "HalfCheetahBulletEnv-v0": "cheetah",
-         "Walker2DBulletEnv-v0": "walker", "AntBulletEnv-v0": "ant"}
+SHORT = {
+    "HopperBulletEnv-v0": "hopper",
+    "HalfCheetahBulletEnv-v0": "cheetah",
+    "Walker2DBulletEnv-v0": "walker",
+    "AntBulletEnv-v0": "ant",
+}
 #: Relative change of a curve (last 4 checkpoints vs j = 0, in units of v* - random)
 #: beyond which a candidate counts as improving or collapsing.
 TREND_BAND = 0.05
@@ -58,7 +62,7 @@ def bank_stats(bank: CurveBank) -> dict[str, Any]:
     """What makes a bank meaningful: v_B vs random, spread of the true curves, oracle vs Best."""
     v = bank.values()
     scale = float(v.max() - bank.random_value) or 1.0
-    tail = v[:, -min(4, v.shape[1]):].mean(axis=1)
+    tail = v[:, -min(4, v.shape[1]) :].mean(axis=1)
     delta = (tail - v[:, 0]) / scale
     ope = np.array([c.ope for c in bank.candidates])
     pick = int(np.argmax(ope))
@@ -86,15 +90,18 @@ def _f(x: float) -> str:
 
 def stats_table(stats: dict[str, dict[str, Any]]) -> str:
     """Markdown: one row per bank."""
-    head = ("| bank | v_B | random | Best v_0 | oracle v* | best v_J | OPE pick v_0 → v_J "
-            "| improve / stagnate / collapse | ρ(OPE, v_0) | ρ(OPE, v_J) |\n|" + "---|" * 10)
+    head = (
+        "| bank | v_B | random | Best v_0 | oracle v* | best v_J | OPE pick v_0 → v_J "
+        "| improve / stagnate / collapse | ρ(OPE, v_0) | ρ(OPE, v_J) |\n|" + "---|" * 10
+    )
     rows = [head]
     for name, s in stats.items():
         rows.append(
             f"| {name} | {_f(s['behavior_value'])} | {_f(s['random_value'])} | {_f(s['best_v0'])} "
             f"| {_f(s['oracle'])} | {_f(s['best_final'])} | {_f(s['ope_pick_v0'])} → "
             f"{_f(s['ope_pick_final'])} | {s['improve']} / {s['stagnate']} / {s['collapse']} "
-            f"| {s['rank_corr_v0']:+.2f} | {s['rank_corr_final']:+.2f} |")
+            f"| {s['rank_corr_v0']:+.2f} | {s['rank_corr_final']:+.2f} |"
+        )
     return "\n".join(rows)
 
 
@@ -116,16 +123,23 @@ def replay_code_sha256() -> str:
     return h.hexdigest()
 
 
-def replay_records(cfg: ExperimentConfig, root: Path, banks: list[Path],
-                   progress: bool = True) -> list[dict[str, Any]]:
+def replay_records(
+    cfg: ExperimentConfig, root: Path, banks: list[Path], progress: bool = True
+) -> list[dict[str, Any]]:
     """Replay records of every strategy at every budget (cached by banks and ``[replay]``)."""
     from o2o_select.core.fsutil import atomic_write_text
     from o2o_select.experiments.replay import ReplaySpec, replay
     from o2o_select.rl.ope import file_sha256
 
     r = cfg.replay
-    key = slice_key("replay/2", sorted(file_sha256(b) for b in banks), r.budgets, r.seeds, r.strategies,
-                    replay_code_sha256())
+    key = slice_key(
+        "replay/2",
+        sorted(file_sha256(b) for b in banks),
+        r.budgets,
+        r.seeds,
+        r.strategies,
+        replay_code_sha256(),
+    )
     cache = root / "replay" / f"{key[:16]}.json"
     if cache.is_file():
         try:
@@ -134,10 +148,15 @@ def replay_records(cfg: ExperimentConfig, root: Path, banks: list[Path],
                 return list(doc["records"])
         except (OSError, json.JSONDecodeError, KeyError):
             pass
-    spec = ReplaySpec(budgets=tuple(r.budgets), seeds=tuple(range(r.seeds)), strategies=tuple(r.strategies))
+    spec = ReplaySpec(
+        budgets=tuple(r.budgets), seeds=tuple(range(r.seeds)), strategies=tuple(r.strategies)
+    )
     if progress:
-        _log(f"[replay] {len(banks)} banks x {len(r.strategies)} strategies x {len(r.budgets)} budgets "
-             f"x {r.seeds} seeds")
+        _log(
+            f"[replay] {len(banks)} banks x {len(r.strategies)} strategies "
+            f"x {len(r.budgets)} budgets "
+            f"x {r.seeds} seeds"
+        )
     recs = replay([str(b) for b in banks], spec)
     for rec in recs:
         rec.pop("history", None)  # the page needs scores; histories stay reproducible by replay
@@ -184,15 +203,22 @@ def paper_budget(budget: int, budgets: tuple[int, ...]) -> str:
     return ""
 
 
-def paper_comparison(records: list[dict[str, Any]], budget: int, budgets: tuple[int, ...] = ()) -> str:
-    """Markdown: ours vs the paper's numbers (at the budget of the same rank), for the rows we have."""
+def paper_comparison(
+    records: list[dict[str, Any]], budget: int, budgets: tuple[int, ...] = ()
+) -> str:
+    """Markdown: ours vs the paper's numbers (at the budget of the same rank), for the rows we
+    have."""
     from o2o_select.experiments.tables import LABELS
 
     ours = _cells(records, budget)
     paper = paper_tables().get(paper_budget(budget, budgets or (budget,)), {})
     cols = ("ope", "best", "oe", "ft", "ours")
-    head = ("| row | " + " | ".join(f"{LABELS[c]} (here / paper)" for c in cols)
-            + " | winner here / paper |\n|" + "---|" * (len(cols) + 2))
+    head = (
+        "| row | "
+        + " | ".join(f"{LABELS[c]} (here / paper)" for c in cols)
+        + " | winner here / paper |\n|"
+        + "---|" * (len(cols) + 2)
+    )
     lines = [head]
     for row, cells in ours.items():
         p = paper.get(row)
@@ -201,15 +227,22 @@ def paper_comparison(records: list[dict[str, Any]], budget: int, budgets: tuple[
             here = f"{cells[c][0]:.1f}" if c in cells else "–"
             there = f"{p[c][0]:.1f}" if p else "–"
             parts.append(f"{here} / {there}")
-        name = row if row == "overall" else f"{SHORT.get(row.split(':')[0], row.split(':')[0])} {row.split(':')[1]}"
+        name = (
+            row
+            if row == "overall"
+            else f"{SHORT.get(row.split(':')[0], row.split(':')[0])} {row.split(':')[1]}"
+        )
         pw = _winner({c: v for c, v in p.items()}) if p else "–"
-        lines.append(f"| {name} | " + " | ".join(parts) + f" | {LABELS.get(_winner(cells), '–')} / "
-                     f"{LABELS.get(pw, '–')} |")
+        lines.append(
+            f"| {name} | " + " | ".join(parts) + f" | {LABELS.get(_winner(cells), '–')} / "
+            f"{LABELS.get(pw, '–')} |"
+        )
     return "\n".join(lines)
 
 
-def env_findings(records: list[dict[str, Any]], stats: dict[str, dict[str, Any]],
-                 budgets: tuple[int, ...]) -> str:
+def env_findings(
+    records: list[dict[str, Any]], stats: dict[str, dict[str, Any]], budgets: tuple[int, ...]
+) -> str:
     """Per env: who wins here and in the paper, and the bank facts that explain the difference."""
     from o2o_select.experiments.tables import LABELS
 
@@ -229,11 +262,17 @@ def env_findings(records: list[dict[str, Any]], stats: dict[str, dict[str, Any]]
             here = _cells(records, b).get(f"{env}:average", {})
             there = paper.get(paper_budget(b, budgets), {}).get(f"{env}:average")
             w = _winner(here)
-            txt = (f"{kfmt(b)}: {LABELS.get(w, w)} wins here ({here[w][0]:.1f}; Ours "
-                   f"{here['ours'][0]:.1f}, OE {here['oe'][0]:.1f}, FT {here['ft'][0]:.1f})"
-                   if w in here and {"ours", "oe", "ft"} <= set(here) else f"{kfmt(b)}: –")
+            txt = (
+                f"{kfmt(b)}: {LABELS.get(w, w)} wins here ({here[w][0]:.1f}; Ours "
+                f"{here['ours'][0]:.1f}, OE {here['oe'][0]:.1f}, FT {here['ft'][0]:.1f})"
+                if w in here and {"ours", "oe", "ft"} <= set(here)
+                else f"{kfmt(b)}: –"
+            )
             if there:
-                txt += f", {LABELS.get(_winner(there), '–')} in the paper ({there[_winner(there)][0]:.1f})"
+                txt += (
+                    f", {LABELS.get(_winner(there), '–')} in the paper "
+                    f"({there[_winner(there)][0]:.1f})"
+                )
             d = deploy.get((env, b))
             if d:
                 txt += f"; Ours deploys {np.mean(d):.1f} policies on average"
@@ -242,19 +281,27 @@ def env_findings(records: list[dict[str, Any]], stats: dict[str, dict[str, Any]]
         col = sum(s["collapse"] for s in ss)
         tot = sum(s["candidates"] for s in ss)
         rho = [s["rank_corr_v0"] for s in ss if s["rank_corr_v0"] == s["rank_corr_v0"]]
-        gain = [(s["ope_pick_final"] - s["ope_pick_v0"]) / ((s["oracle"] - s["random_value"]) or 1.0)
-                for s in ss]
-        facts = (f"{imp} of {tot} candidates improve with fine-tuning, {col} collapse; "
-                 f"the OPE pick gains {100 * float(np.mean(gain)):+.0f} points of the normaliser "
-                 f"over J iterations; ρ(OPE, v_0) averages {np.mean(rho):+.2f}" if rho else "")
+        gain = [
+            (s["ope_pick_final"] - s["ope_pick_v0"]) / ((s["oracle"] - s["random_value"]) or 1.0)
+            for s in ss
+        ]
+        facts = (
+            f"{imp} of {tot} candidates improve with fine-tuning, {col} collapse; "
+            f"the OPE pick gains {100 * float(np.mean(gain)):+.0f} points of the normaliser "
+            f"over J iterations; ρ(OPE, v_0) averages {np.mean(rho):+.2f}"
+            if rho
+            else ""
+        )
         out.append(f"- **{short}** ({len(ss)} banks). " + "; ".join(wins) + ". " + facts + ".")
     return "\n".join(out)
 
 
 # -- the page --------------------------------------------------------------------------------------
-def write_report(cfg: ExperimentConfig, root: Path, pairs: list[Pair], report: Path,
-                 progress: bool = True) -> Path:
-    """Copy the finished banks into ``report/banks``, replay them, write tables, figures, results.md."""
+def write_report(
+    cfg: ExperimentConfig, root: Path, pairs: list[Pair], report: Path, progress: bool = True
+) -> Path:
+    """Copy the finished banks into ``report/banks``, replay them, write tables, figures,
+    results.md."""
     from o2o_select.experiments.pipeline import finished_banks
     from o2o_select.experiments.tables import format_table
     from o2o_select.rl.ope import file_sha256
@@ -277,37 +324,64 @@ def write_report(cfg: ExperimentConfig, root: Path, pairs: list[Pair], report: P
             from o2o_select.experiments.plots import plot_bank
 
             plot_bank(bank, fig)
-    lines = [f"# Results: `{cfg.name}`", "",
-             f"{len(done)} of {len(pairs)} (env, dataset, seed) banks built "
-             f"({cfg.bank.iterations} iterations of {cfg.bank.finetune_steps} fine-tuning transitions, "
-             f"{cfg.bank.eval_episodes} evaluation episodes per checkpoint, "
-             f"{_n_specs(cfg)} candidates).",
-             "Remake: `o2o experiment " + (cfg.source or "CONFIG") + " --out RUN_DIR --report DIR` "
-             "(builds what is missing, then this page; `--report-only` reports on what exists)"
-             + (". For this suite: `bash benchmarks/suite_small.sh`." if cfg.name == "small" else "."), ""]
+    lines = [
+        f"# Results: `{cfg.name}`",
+        "",
+        f"{len(done)} of {len(pairs)} (env, dataset, seed) banks built "
+        f"({cfg.bank.iterations} iterations of {cfg.bank.finetune_steps} fine-tuning transitions, "
+        f"{cfg.bank.eval_episodes} evaluation episodes per checkpoint, "
+        f"{_n_specs(cfg)} candidates).",
+        "Remake: `o2o experiment " + (cfg.source or "CONFIG") + " --out RUN_DIR --report DIR` "
+        "(builds what is missing, then this page; `--report-only` reports on what exists)"
+        + (". For this suite: `bash benchmarks/suite_small.sh`." if cfg.name == "small" else "."),
+        "",
+    ]
     if len(done) < len(pairs):
-        lines += ["**A partial suite**: average rows cover only the pairs built so far, the paper's "
-                  "all four datasets of an env; compare cell rows.", ""]
+        lines += [
+            "**A partial suite**: average rows cover only the pairs built so far, the paper's "
+            "all four datasets of an env; compare cell rows.",
+            "",
+        ]
     if banks:
         recs = replay_records(cfg, root, banks, progress)
         for b in cfg.replay.budgets:
             md = format_table(recs, b, "markdown")
             atomic_write_text(report / f"table-{kfmt(b).lower()}.md", md + "\n")
-            atomic_write_text(report / f"table-{kfmt(b).lower()}.tex", format_table(recs, b, "latex") + "\n")
-            lines += [f"## Budget {kfmt(b)} ({b // (cfg.bank.finetune_steps + cfg.bank.nominal_eval_steps)} "
-                      f"iterations of fine-tune + evaluate)", "",
-                      f"Normalised scores, mean ± s.d. over {cfg.replay.seeds} replay seeds "
-                      "and the banks of a row (the paper's protocol).", "", md, "",
-                      f"Beside the paper's numbers at {int(paper_budget(b, cfg.replay.budgets) or 0) // 1000}K, "
-                      "the budget of the same rank (mean only; the paper's scale is 1M-transition datasets, "
-                      "200K pretraining steps and 10K + 10K per iteration):", "",
-                      paper_comparison(recs, b, cfg.replay.budgets), ""]
+            atomic_write_text(
+                report / f"table-{kfmt(b).lower()}.tex", format_table(recs, b, "latex") + "\n"
+            )
+            lines += [
+                f"## Budget {kfmt(b)} "
+                f"({b // (cfg.bank.finetune_steps + cfg.bank.nominal_eval_steps)} "
+                f"iterations of fine-tune + evaluate)",
+                "",
+                f"Normalised scores, mean ± s.d. over {cfg.replay.seeds} replay seeds "
+                "and the banks of a row (the paper's protocol).",
+                "",
+                md,
+                "",
+                "Beside the paper's numbers at "
+                f"{int(paper_budget(b, cfg.replay.budgets) or 0) // 1000}K, "
+                "the budget of the same rank (mean only; "
+                "the paper's scale is 1M-transition datasets, "
+                "200K pretraining steps and 10K + 10K per iteration):",
+                "",
+                paper_comparison(recs, b, cfg.replay.budgets),
+                "",
+            ]
         lines += ["## Per environment", "", env_findings(recs, stats, cfg.replay.budgets), ""]
-    lines += ["## The banks", "",
-              "Improve / stagnate / collapse: the mean of the last 4 checkpoints against j = 0, "
-              f"beyond ±{TREND_BAND:.0%} of (v* − random). ρ: Spearman rank correlation of the "
-              "OPE estimate with the true value.", "", stats_table(stats) if stats else "(none yet)", "",
-              "Figures (value curves, as in the paper's Figure 2): `figures/`.", ""]
+    lines += [
+        "## The banks",
+        "",
+        "Improve / stagnate / collapse: the mean of the last 4 checkpoints against j = 0, "
+        f"beyond ±{TREND_BAND:.0%} of (v* − random). ρ: Spearman rank correlation of the "
+        "OPE estimate with the true value.",
+        "",
+        stats_table(stats) if stats else "(none yet)",
+        "",
+        "Figures (value curves, as in the paper's Figure 2): `figures/`.",
+        "",
+    ]
     page = report / "results.md"
     atomic_write_text(page, "\n".join(lines))
     if progress:

@@ -46,13 +46,18 @@ def marker_path(folder: Path, name: str = "") -> Path:
     return folder / (f".{name}{MARKER}" if name else MARKER)
 
 
-def write_marker(folder: Path, key: str, files: list[str], info: dict[str, Any] | None = None,
-                 name: str = "") -> None:
+def write_marker(
+    folder: Path, key: str, files: list[str], info: dict[str, Any] | None = None, name: str = ""
+) -> None:
     """Record that ``files`` (relative to ``folder``) are the stage output of ``key``."""
     from o2o_select.core.fsutil import atomic_write_text
 
-    doc = {"format": MARKER_FORMAT, "key": key,
-           "files": {f: _sha(folder / f) for f in files}, "info": info or {}}
+    doc = {
+        "format": MARKER_FORMAT,
+        "key": key,
+        "files": {f: _sha(folder / f) for f in files},
+        "info": info or {},
+    }
     atomic_write_text(marker_path(folder, name), json.dumps(doc, indent=1, sort_keys=True) + "\n")
 
 
@@ -109,8 +114,15 @@ def env_kwargs(max_episode_steps: int | None) -> dict[str, Any]:
 
 
 # -- stage 1: datasets --------------------------------------------------------------------
-def dataset_task(env: str, seed: int, kinds: list[str], settings: dict[str, Any], folder: str,
-                 key: str, progress: bool = True) -> dict[str, Any]:
+def dataset_task(
+    env: str,
+    seed: int,
+    kinds: list[str],
+    settings: dict[str, Any],
+    folder: str,
+    key: str,
+    progress: bool = True,
+) -> dict[str, Any]:
     """Make every kind of ``(env, seed)`` from one behaviour-SAC run; D4RL HDF5 + d3rlpy dump.
 
     Returns the marker's info: per kind ``behavior_value``, ``random_value``,
@@ -126,16 +138,25 @@ def dataset_task(env: str, seed: int, kinds: list[str], settings: dict[str, Any]
         return done
     out.mkdir(parents=True, exist_ok=True)
     if progress:
-        _log(f"[dataset] {env} seed {seed}: {', '.join(kinds)} from one behaviour SAC "
-             f"({settings['sac_steps']} steps), {settings['n_transitions']} transitions each")
+        _log(
+            f"[dataset] {env} seed {seed}: {', '.join(kinds)} from one behaviour SAC "
+            f"({settings['sac_steps']} steps), {settings['n_transitions']} transitions each"
+        )
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", UserWarning)
         made = make_datasets(
-            env, kinds, settings["n_transitions"], seed=seed, sac_steps=settings["sac_steps"],
-            hidden=settings["sac_hidden"], batch_size=settings["sac_batch_size"],
-            n_snapshots=settings["snapshots"], eval_episodes=settings["eval_episodes"],
+            env,
+            kinds,
+            settings["n_transitions"],
+            seed=seed,
+            sac_steps=settings["sac_steps"],
+            hidden=settings["sac_hidden"],
+            batch_size=settings["sac_batch_size"],
+            n_snapshots=settings["snapshots"],
+            eval_episodes=settings["eval_episodes"],
             random_episodes=settings["random_episodes"],
-            max_episode_steps=settings["max_episode_steps"], progress=progress,
+            max_episode_steps=settings["max_episode_steps"],
+            progress=progress,
         )
     warned = [str(w.message) for w in caught if issubclass(w.category, UserWarning)]
     files: list[str] = []
@@ -162,8 +183,16 @@ def dataset_task(env: str, seed: int, kinds: list[str], settings: dict[str, Any]
 
 
 # -- stage 2, 3: pretraining and OPE --------------------------------------------------------
-def pretrain_task(spec: dict[str, Any], buffer_path: str, n_steps: int, candidates: str, seed: int,
-                  action_bounds: Any, key: str, device: str = "cpu:0") -> dict[str, Any]:
+def pretrain_task(
+    spec: dict[str, Any],
+    buffer_path: str,
+    n_steps: int,
+    candidates: str,
+    seed: int,
+    action_bounds: Any,
+    key: str,
+    device: str = "cpu:0",
+) -> dict[str, Any]:
     """Pretrain one candidate (``candidates/<name>/pretrained.d3``), marked by ``key``."""
     from o2o_select.rl.pool import CandidateSpec, pretrain
 
@@ -174,15 +203,30 @@ def pretrain_task(spec: dict[str, Any], buffer_path: str, n_steps: int, candidat
     # A checkpoint without a valid marker is of unknown integrity: retrain it.
     for f in ("pretrained.d3", "meta.json", "ope.json"):
         (folder / f).unlink(missing_ok=True)
-    res = pretrain(CandidateSpec.from_dict(spec), buffer_path, n_steps, candidates, seed,
-                   action_bounds=action_bounds, device=device)
+    res = pretrain(
+        CandidateSpec.from_dict(spec),
+        buffer_path,
+        n_steps,
+        candidates,
+        seed,
+        action_bounds=action_bounds,
+        device=device,
+    )
     info = {"wall_s": res.meta.get("wall_s"), "grad_steps": n_steps}
     write_marker(folder, key, ["pretrained.d3", "meta.json"], info, "pretrain")
     return info
 
 
-def ope_task(name: str, buffer_path: str, n_steps: int, candidates: str, seed: int,
-             fqe_hidden: list[int], key: str, device: str = "cpu:0") -> dict[str, Any]:
+def ope_task(
+    name: str,
+    buffer_path: str,
+    n_steps: int,
+    candidates: str,
+    seed: int,
+    fqe_hidden: list[int],
+    key: str,
+    device: str = "cpu:0",
+) -> dict[str, Any]:
     """FQE and critic estimates of one pretrained candidate (``ope.json``), marked by ``key``."""
     from o2o_select.rl.ope import estimate_candidate_ope
 
@@ -191,8 +235,9 @@ def ope_task(name: str, buffer_path: str, n_steps: int, candidates: str, seed: i
     if done is not None:
         return done
     (folder / "ope.json").unlink(missing_ok=True)
-    est = estimate_candidate_ope(name, candidates, buffer_path, n_steps, seed,
-                                 fqe_hidden=tuple(fqe_hidden), device=device)
+    est = estimate_candidate_ope(
+        name, candidates, buffer_path, n_steps, seed, fqe_hidden=tuple(fqe_hidden), device=device
+    )
     info = {"fqe": float(est["fqe"]), "critic": float(est["critic"]), "grad_steps": n_steps}
     write_marker(folder, key, ["ope.json"], info, "ope")
     return info
@@ -205,12 +250,26 @@ def dataset_info(folder: str | Path, kind: str) -> dict[str, Any]:
     try:
         return dict(json.loads(p.read_text())["info"]["kinds"][kind])
     except (OSError, json.JSONDecodeError, KeyError, TypeError) as e:
-        raise O2OError(f"{p}: no dataset record for {kind!r} ({e}); the dataset stage did not finish") from None
+        raise O2OError(
+            f"{p}: no dataset record for {kind!r} ({e}); the dataset stage did not finish"
+        ) from None
 
 
-def sweep_task(spec: dict[str, Any], candidates: str, bank_folder: str, buffer_path: str, env: str,
-               kind: str, seed: int, bank: dict[str, Any], ope_key: str, dataset_folder: str,
-               max_episode_steps: int | None, key: str, progress: bool = True) -> dict[str, Any]:
+def sweep_task(
+    spec: dict[str, Any],
+    candidates: str,
+    bank_folder: str,
+    buffer_path: str,
+    env: str,
+    kind: str,
+    seed: int,
+    bank: dict[str, Any],
+    ope_key: str,
+    dataset_folder: str,
+    max_episode_steps: int | None,
+    key: str,
+    progress: bool = True,
+) -> dict[str, Any]:
     """Fine-tune one candidate J times and evaluate every checkpoint (resumable per checkpoint).
 
     The OPE score comes from the candidate's ``ope.json`` and ``v_B`` from the
@@ -227,9 +286,20 @@ def sweep_task(spec: dict[str, Any], candidates: str, bank_folder: str, buffer_p
     score = load_ope(candidates, name, ope_key)
     behavior_value = dataset_info(dataset_folder, kind)["behavior_value"]
     build_candidate(
-        spec, candidates, str(folder / "records"), buffer_path, env, seed, bank["iterations"],
-        bank["eval_episodes"], bank["finetune_steps"], bank["explore_std"], score,
-        behavior_value, progress=progress, env_kwargs=env_kwargs(max_episode_steps),
+        spec,
+        candidates,
+        str(folder / "records"),
+        buffer_path,
+        env,
+        seed,
+        bank["iterations"],
+        bank["eval_episodes"],
+        bank["finetune_steps"],
+        bank["explore_std"],
+        score,
+        behavior_value,
+        progress=progress,
+        env_kwargs=env_kwargs(max_episode_steps),
     )
     info = {"grad_steps": bank["iterations"] * bank["finetune_steps"]}
     write_marker(folder / "records", key, [f"{name}.json"], info, name)
@@ -237,10 +307,18 @@ def sweep_task(spec: dict[str, Any], candidates: str, bank_folder: str, buffer_p
 
 
 # -- stage 5: assembly ------------------------------------------------------------------------
-def assemble_task(pair: dict[str, Any], specs: list[dict[str, Any]], candidates: str,
-                  bank_folder: str, buffer_path: str, dataset_folder: str,
-                  provenance: dict[str, Any], bank: dict[str, Any], ope_key: str,
-                  key: str) -> dict[str, Any]:
+def assemble_task(
+    pair: dict[str, Any],
+    specs: list[dict[str, Any]],
+    candidates: str,
+    bank_folder: str,
+    buffer_path: str,
+    dataset_folder: str,
+    provenance: dict[str, Any],
+    bank: dict[str, Any],
+    ope_key: str,
+    key: str,
+) -> dict[str, Any]:
     """Write the pair's curve bank (``bank.json.gz``) from the sweep records, with probes."""
     from o2o_select.core.bank import CurveBank, write_bank
     from o2o_select.experiments.bankbuild import bank_candidate, read_record
@@ -252,7 +330,11 @@ def assemble_task(pair: dict[str, Any], specs: list[dict[str, Any]], candidates:
     if done is not None:
         return done
     dinfo = dataset_info(dataset_folder, pair["kind"])
-    states = probe_sample(buffer_path, bank["probe_states"], pair["seed"]) if bank["probe_states"] else None
+    states = (
+        probe_sample(buffer_path, bank["probe_states"], pair["seed"])
+        if bank["probe_states"]
+        else None
+    )
     cands = []
     for s in specs:
         spec = CandidateSpec.from_dict(s)
@@ -260,16 +342,24 @@ def assemble_task(pair: dict[str, Any], specs: list[dict[str, Any]], candidates:
         ope = json.loads((Path(candidates) / spec.name / "ope.json").read_text())
         c = bank_candidate(spec, rec, ope, ope_key, bank["iterations"] + 1)
         if states is not None:
-            c.extra["probe_actions"] = probe_actions(Path(candidates) / spec.name / PRETRAINED, states)
+            c.extra["probe_actions"] = probe_actions(
+                Path(candidates) / spec.name / PRETRAINED, states
+            )
         cands.append(c)
     extra: dict[str, Any] = {"provenance": dict(provenance, dataset=dinfo)}
     if states is not None:
         extra["probe_states"] = states
-    cb = CurveBank(env=pair["env"], dataset=pair["kind"], seed=int(pair["seed"]),
-                   finetune_steps=bank["finetune_steps"],
-                   eval_steps=bank["eval_steps"] or bank["finetune_steps"],
-                   behavior_value=float(dinfo["behavior_value"]),
-                   random_value=float(dinfo["random_value"]), candidates=cands, extra=extra)
+    cb = CurveBank(
+        env=pair["env"],
+        dataset=pair["kind"],
+        seed=int(pair["seed"]),
+        finetune_steps=bank["finetune_steps"],
+        eval_steps=bank["eval_steps"] or bank["finetune_steps"],
+        behavior_value=float(dinfo["behavior_value"]),
+        random_value=float(dinfo["random_value"]),
+        candidates=cands,
+        extra=extra,
+    )
     write_bank(cb, folder / "bank.json.gz")
     values = cb.values()
     info = {"v0_best": float(values[:, 0].max()), "oracle": float(values.max())}

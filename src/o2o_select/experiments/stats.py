@@ -213,7 +213,9 @@ def _pairwise_gt(x: np.ndarray, y: np.ndarray) -> np.ndarray:
 def _pair(x: Any, y: Any) -> tuple[np.ndarray, np.ndarray]:
     a, b = _as_scores(x, "x"), _as_scores(y, "y")
     if a.shape[0] != b.shape[0]:
-        raise O2OError(f"x and y must have the same tasks (rows), got {a.shape[0]} and {b.shape[0]}")
+        raise O2OError(
+            f"x and y must have the same tasks (rows), got {a.shape[0]} and {b.shape[0]}"
+        )
     return a, b
 
 

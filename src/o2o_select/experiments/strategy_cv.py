@@ -46,20 +46,62 @@ def _grid(name: str, cls: Any, axes: dict[str, Sequence[Any]]) -> dict[str, tupl
 
 #: The settings each family may choose from (kept small: every one is replayed on every bank).
 GRIDS: dict[str, dict[str, tuple[str, Any]]] = {
-    "etc": _grid("etc", ETCConfig, {"shortlist": [0, 4, 8], "explore_fraction": [0.125, 0.25, 0.5],
-                                    "check_every": [0, 4], "lcb": [0.0, 1.0]}),
-    "cover": _grid("cover", CoverConfig, {"shortlist": [0, 8], "min_commit": [1, 4],
-                                          "check_every": [0, 4], "lcb": [0.0, 1.0]}),
-    "halving": _grid("halving", HalvingConfig, {"shortlist": [4, 8, 16], "monitor": ["train", "eval"],
-                                                "window": [0.25, 0.5, 1.0], "lcb": [0.0, 1.0]}),
-    "rucbe": _grid("rucbe", RUCBEConfig, {"shortlist": [4, 8, 16], "monitor": ["train", "eval"],
-                                          "window": [0.25, 0.5], "exploration": [0.1, 1.0]}),
-    "ours-repaired": _grid("ours-repaired", RepairedConfig, {
-        "pseudo_observations": [1, 5], "prior_scale": [0.0, 0.5, 1.0], "clip": [None, 0.25, 1.0],
-        "monitor": ["eval", "train"]}),
+    "etc": _grid(
+        "etc",
+        ETCConfig,
+        {
+            "shortlist": [0, 4, 8],
+            "explore_fraction": [0.125, 0.25, 0.5],
+            "check_every": [0, 4],
+            "lcb": [0.0, 1.0],
+        },
+    ),
+    "cover": _grid(
+        "cover",
+        CoverConfig,
+        {"shortlist": [0, 8], "min_commit": [1, 4], "check_every": [0, 4], "lcb": [0.0, 1.0]},
+    ),
+    "halving": _grid(
+        "halving",
+        HalvingConfig,
+        {
+            "shortlist": [4, 8, 16],
+            "monitor": ["train", "eval"],
+            "window": [0.25, 0.5, 1.0],
+            "lcb": [0.0, 1.0],
+        },
+    ),
+    "rucbe": _grid(
+        "rucbe",
+        RUCBEConfig,
+        {
+            "shortlist": [4, 8, 16],
+            "monitor": ["train", "eval"],
+            "window": [0.25, 0.5],
+            "exploration": [0.1, 1.0],
+        },
+    ),
+    "ours-repaired": _grid(
+        "ours-repaired",
+        RepairedConfig,
+        {
+            "pseudo_observations": [1, 5],
+            "prior_scale": [0.0, 0.5, 1.0],
+            "clip": [None, 0.25, 1.0],
+            "monitor": ["eval", "train"],
+        },
+    ),
     # Needs probe actions: used only where every bank records them.
-    "aops": _grid("aops", AOPSConfig, {"explore_fraction": [0.125, 0.25, 0.5], "beta": [0.5, 2.0],
-                                       "check_every": [0, 4], "lcb": [0.0, 1.0]}),
+    "aops": _grid(
+        "aops",
+        AOPSConfig,
+        {
+            "explore_fraction": [0.125, 0.25, 0.5],
+            "beta": [0.5, 2.0],
+            "check_every": [0, 4],
+            "lcb": [0.0, 1.0],
+        },
+    ),
 }
 
 
@@ -84,8 +126,9 @@ def _mean_over(scores: dict[str, float], banks: Sequence[str]) -> float:
     return float(np.mean([scores[b] for b in banks]))
 
 
-def leave_one_env_out(scores: dict[str, dict[str, float]], bank_env: dict[str, str]
-                      ) -> dict[str, dict[str, Any]]:
+def leave_one_env_out(
+    scores: dict[str, dict[str, float]], bank_env: dict[str, str]
+) -> dict[str, dict[str, Any]]:
     """Cross-validated score per family (and ``auto``: the family chosen too), per held-out env.
 
     Returns ``family -> {"cv": mean over envs, "per_env": {env: score}, "chosen": {env: label}}``.
@@ -95,8 +138,12 @@ def leave_one_env_out(scores: dict[str, dict[str, float]], bank_env: dict[str, s
     if len(envs) < 2:
         raise O2OError(f"leave-one-env-out needs banks of at least 2 envs, got {envs}")
     banks_of = {e: [b for b, x in bank_env.items() if x == e] for e in envs}
-    families: dict[str, list[str]] = {f: _covering(list(g), scores, bank_env) for f, g in GRIDS.items()}
-    families["auto"] = [lab for labs in families.values() for lab in labs] + _covering(FIXED, scores, bank_env)
+    families: dict[str, list[str]] = {
+        f: _covering(list(g), scores, bank_env) for f, g in GRIDS.items()
+    }
+    families["auto"] = [lab for labs in families.values() for lab in labs] + _covering(
+        FIXED, scores, bank_env
+    )
     out: dict[str, dict[str, Any]] = {}
     for fam, labels in families.items():
         if not labels:
@@ -107,11 +154,19 @@ def leave_one_env_out(scores: dict[str, dict[str, float]], bank_env: dict[str, s
             best = max(labels, key=lambda lab: (_mean_over(scores[lab], train), lab))
             chosen[e] = best
             per_env[e] = _mean_over(scores[best], banks_of[e])
-        out[fam] = {"cv": float(np.mean(list(per_env.values()))), "per_env": per_env, "chosen": chosen}
+        out[fam] = {
+            "cv": float(np.mean(list(per_env.values()))),
+            "per_env": per_env,
+            "chosen": chosen,
+        }
     for s in FIXED:
         if s in scores:
             per_env = {e: _mean_over(scores[s], banks_of[e]) for e in envs}
-            out[s] = {"cv": float(np.mean(list(per_env.values()))), "per_env": per_env, "chosen": {}}
+            out[s] = {
+                "cv": float(np.mean(list(per_env.values()))),
+                "per_env": per_env,
+                "chosen": {},
+            }
     return out
 
 
@@ -122,8 +177,11 @@ def fit_all(scores: dict[str, dict[str, float]], bank_env: dict[str, str], famil
     labels = _covering(pool, scores, bank_env)
 
     def balanced(lab: str) -> float:
-        return float(np.mean([_mean_over(scores[lab], [b for b, x in bank_env.items() if x == e])
-                              for e in envs]))
+        return float(
+            np.mean(
+                [_mean_over(scores[lab], [b for b, x in bank_env.items() if x == e]) for e in envs]
+            )
+        )
 
     return max(labels, key=lambda lab: (balanced(lab), lab))
 
@@ -136,6 +194,8 @@ def config_of(label: str) -> tuple[str, dict[str, Any]]:
     return name, asdict(cfg)
 
 
-def _covering(labels: Sequence[str], scores: dict[str, dict[str, float]], bank_env: dict[str, str]) -> list[str]:
+def _covering(
+    labels: Sequence[str], scores: dict[str, dict[str, float]], bank_env: dict[str, str]
+) -> list[str]:
     """The labels scored on every bank."""
     return [lab for lab in labels if lab in scores and set(bank_env) <= set(scores[lab])]

@@ -21,9 +21,20 @@ from o2o_select.core.strategies import PAPER_ORDER, STRATEGIES
 #: The paper's dataset order; other datasets follow alphabetically.
 DATASET_ORDER = ("random", "medium-replay", "medium", "medium-expert", "expert")
 
-LABELS = {"ope": "OPE", "best": "Best", "oe": "OE", "ft": "FT", "ours": "Ours", "etc": "ETC",
-          "halving": "SH", "rucbe": "R-UCBE", "aops": "A-OPS", "ours-repaired": "Ours-R", "recommended": "Rec.",
-          "ours-explore": "Ours-X"}
+LABELS = {
+    "ope": "OPE",
+    "best": "Best",
+    "oe": "OE",
+    "ft": "FT",
+    "ours": "Ours",
+    "etc": "ETC",
+    "halving": "SH",
+    "rucbe": "R-UCBE",
+    "aops": "A-OPS",
+    "ours-repaired": "Ours-R",
+    "recommended": "Rec.",
+    "ours-explore": "Ours-X",
+}
 
 
 def mean_sd(xs: Sequence[float]) -> tuple[float, float]:
@@ -36,7 +47,9 @@ def _dataset_key(d: str) -> tuple[int, str]:
     return (DATASET_ORDER.index(d) if d in DATASET_ORDER else len(DATASET_ORDER), d)
 
 
-def table_rows(records: Sequence[dict[str, Any]], budget: int) -> tuple[list[str], list[dict[str, Any]]]:
+def table_rows(
+    records: Sequence[dict[str, Any]], budget: int
+) -> tuple[list[str], list[dict[str, Any]]]:
     """Aggregate records of one budget into rows.
 
     Returns ``(strategies, rows)``; each row has ``env``, ``dataset`` (``None``
@@ -58,18 +71,32 @@ def table_rows(records: Sequence[dict[str, Any]], budget: int) -> tuple[list[str
             cells = {s: mean_sd(v) for s, v in by_cell[(env, ds)].items()}
             rows.append({"env": env, "dataset": ds, "kind": "cell", "cells": cells})
             env_cells.append(cells)
-        rows.append({"env": env, "dataset": None, "kind": "env-average", "cells": _average(env_cells, strategies)})
+        rows.append(
+            {
+                "env": env,
+                "dataset": None,
+                "kind": "env-average",
+                "cells": _average(env_cells, strategies),
+            }
+        )
         all_cells.extend(env_cells)
-    rows.append({"env": None, "dataset": None, "kind": "overall", "cells": _average(all_cells, strategies)})
+    rows.append(
+        {"env": None, "dataset": None, "kind": "overall", "cells": _average(all_cells, strategies)}
+    )
     return strategies, rows
 
 
-def _average(cells: list[dict[str, tuple[float, float]]], strategies: Sequence[str]) -> dict[str, tuple[float, float]]:
+def _average(
+    cells: list[dict[str, tuple[float, float]]], strategies: Sequence[str]
+) -> dict[str, tuple[float, float]]:
     out = {}
     for s in strategies:
         pairs = [c[s] for c in cells if s in c]
         if pairs:
-            out[s] = (float(np.mean([m for m, _ in pairs])), float(np.mean([sd for _, sd in pairs])))
+            out[s] = (
+                float(np.mean([m for m, _ in pairs])),
+                float(np.mean([sd for _, sd in pairs])),
+            )
     return out
 
 
@@ -102,8 +129,12 @@ def _cell(m: float, sd: float) -> str:
 
 def _markdown(strategies: list[str], rows: list[dict[str, Any]], budget: int) -> str:
     head = ["Environment", "Dataset"] + [LABELS.get(s, s) for s in strategies]
-    lines = [f"Normalised scores (mean ± s.d. over seeds), budget {budget:,} transitions", "",
-             "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    lines = [
+        f"Normalised scores (mean ± s.d. over seeds), budget {budget:,} transitions",
+        "",
+        "| " + " | ".join(head) + " |",
+        "|" + "---|" * len(head),
+    ]
     for r in rows:
         bold = _bold_set(r["cells"])
         env = r["env"] or ""
@@ -126,8 +157,10 @@ def _latex(strategies: list[str], rows: list[dict[str, Any]], budget: int) -> st
     online = [s for s in strategies if s not in offline]
     cols = "cc|" + "c" * len(offline) + ("|" if offline and online else "") + "c" * len(online)
     out = [
-        r"\begin{table}[htbp]", r"\begin{center}",
-        rf"\caption{{Results for O2O-RL baselines and our approach under a {budget:,} online interaction budget.}}",
+        r"\begin{table}[htbp]",
+        r"\begin{center}",
+        rf"\caption{{Results for O2O-RL baselines and our approach under a "
+        rf"{budget:,} online interaction budget.}}",
         rf"\begin{{tabular}}{{{cols}}}",
     ]
     grp = [r"\multicolumn{2}{c|}{Environment}"]
@@ -136,7 +169,11 @@ def _latex(strategies: list[str], rows: list[dict[str, Any]], budget: int) -> st
     if online:
         grp.append(rf"\multicolumn{{{len(online)}}}{{c}}{{Online}}")
     out.append(" & ".join(grp) + r" \\")
-    out.append(" & & " + " & ".join(rf"\texttt{{{LABELS.get(s, s)}}}" for s in offline + online) + r" \\ \hline\hline")
+    out.append(
+        " & & "
+        + " & ".join(rf"\texttt{{{LABELS.get(s, s)}}}" for s in offline + online)
+        + r" \\ \hline\hline"
+    )
     order = offline + online
     for r in rows:
         bold = _bold_set(r["cells"])

@@ -36,16 +36,33 @@ def plot_ours_timeline(bank: Any, record: dict[str, Any], path: str | Path) -> P
         est = [h["estimate"] for h in own]
         ax.plot(its, est, "o-", color=colour[name], ms=7, lw=1, label=name)
         if bank is not None and name in index:
-            ax.plot(its, [bank.true_value(index[name], h["checkpoint"]) for h in own], "o",
-                    mfc="none", color=colour[name], ms=11)
+            ax.plot(
+                its,
+                [bank.true_value(index[name], h["checkpoint"]) for h in own],
+                "o",
+                mfc="none",
+                color=colour[name],
+                ms=11,
+            )
         banded = [h for h in own if h.get("max_ucb") is not None]
         if banded:
             # The band: from the estimate up to the max-UCB it was re-queued with.
-            ax.fill_between([h["iteration"] for h in banded], [h["estimate"] for h in banded],
-                            [h["max_ucb"] for h in banded], color=colour[name], alpha=0.15,
-                            lw=0, step="mid")
-            ax.plot([h["iteration"] for h in banded], [h["max_ucb"] for h in banded], "^",
-                    color=colour[name], ms=6)
+            ax.fill_between(
+                [h["iteration"] for h in banded],
+                [h["estimate"] for h in banded],
+                [h["max_ucb"] for h in banded],
+                color=colour[name],
+                alpha=0.15,
+                lw=0,
+                step="mid",
+            )
+            ax.plot(
+                [h["iteration"] for h in banded],
+                [h["max_ucb"] for h in banded],
+                "^",
+                color=colour[name],
+                ms=6,
+            )
     for h in hist:
         if h.get("ucb"):
             xs = [h["iteration"] + 1 + k for k in range(len(h["ucb"]))]
@@ -59,11 +76,18 @@ def plot_ours_timeline(bank: Any, record: dict[str, Any], path: str | Path) -> P
             ax.plot(h["iteration"], h["estimate"], "*", color="black", ms=16, label="selected")
             break
     ax.set_ylabel("value")
-    title = f"{record.get('env', '')} {record.get('dataset', '')}  budget {record.get('budget', '')}"
+    title = (
+        f"{record.get('env', '')} {record.get('dataset', '')}  budget {record.get('budget', '')}"
+    )
     if "score" in record:
         title += f"  score {record['score']:.1f}"
     legend = "● estimate  " + ("○ true value  " if bank is not None else "")
-    ax.set_title(title.strip() + "\n" + legend + "▲ max-UCB (shaded: band up to it)  dotted: per-step UCB forecasts")
+    ax.set_title(
+        title.strip()
+        + "\n"
+        + legend
+        + "▲ max-UCB (shaded: band up to it)  dotted: per-step UCB forecasts"
+    )
     ax.legend(loc="upper left", fontsize=7, ncol=2)
     rows = {n: k for k, n in enumerate(names)}
     for h in hist:

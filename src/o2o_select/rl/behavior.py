@@ -110,7 +110,11 @@ def _concat(parts: Sequence[Rollout]) -> Rollout:
 
 
 def rollout(
-    env: Any, policy: Callable[[np.ndarray], np.ndarray], n: int, seed: int, status: _Status,
+    env: Any,
+    policy: Callable[[np.ndarray], np.ndarray],
+    n: int,
+    seed: int,
+    status: _Status,
     label: str = "collect",
 ) -> Rollout:
     """Run ``policy`` for exactly ``n`` steps; the last episode ends as a timeout.
@@ -400,11 +404,17 @@ def _env_factory(env_id: str, max_episode_steps: int | None) -> Callable[[int], 
     return new_env
 
 
-def _base_provenance(job: _Job, random_episodes: int, max_episode_steps: int | None) -> dict[str, Any]:
+def _base_provenance(
+    job: _Job, random_episodes: int, max_episode_steps: int | None
+) -> dict[str, Any]:
     """The provenance every kind shares, ``random_value`` (step 1 of the recipe) included."""
     renv = job.new_env(job.seed + 2)
-    job.status(f"{job.env_id}: evaluating the uniform-random policy ({random_episodes} episodes)", True)
-    random_value = evaluate(renv, lambda _o: renv.action_space.sample(), random_episodes, job.seed + 2)
+    job.status(
+        f"{job.env_id}: evaluating the uniform-random policy ({random_episodes} episodes)", True
+    )
+    random_value = evaluate(
+        renv, lambda _o: renv.action_space.sample(), random_episodes, job.seed + 2
+    )
     action_low, action_high = renv.action_space.low.tolist(), renv.action_space.high.tolist()
     renv.close()
     return {
@@ -455,13 +465,15 @@ def _pick_levels(job: _Job, snaps: Sequence[Snapshot], random_value: float,
     )
     job.status(
         f"medium = snapshot {mi} (step {snaps[mi].step}, return {snaps[mi].value:.4g}; "
-        f"target {target:.4g}), expert = snapshot {ei} (return {snaps[ei].value:.4g})", True
+        f"target {target:.4g}), expert = snapshot {ei} (return {snaps[ei].value:.4g})",
+        True,
     )
     return mi, ei
 
 
 def _snapshot_rollouts(job: _Job, algo: Any, medium: Snapshot, expert: Snapshot,
-                       recorder: _Recorder | None, sac_info: dict[str, Any]) -> dict[str, Rollout]:  # fmt: skip
+                       recorder: _Recorder | None,
+                       sac_info: dict[str, Any]) -> dict[str, Rollout]:  # fmt: skip
     """The SAC kinds' rollouts (step 4 of the recipe), in the order of ``job.kinds``."""
 
     def policy_of(snap: Snapshot) -> Callable[[np.ndarray], np.ndarray]:
@@ -493,7 +505,9 @@ def _snapshot_rollouts(job: _Job, algo: Any, medium: Snapshot, expert: Snapshot,
     return rollouts
 
 
-def _replay_rollout(n: int, m: int, recorder: _Recorder | None, sac_info: dict[str, Any]) -> Rollout:
+def _replay_rollout(
+    n: int, m: int, recorder: _Recorder | None, sac_info: dict[str, Any]
+) -> Rollout:
     """``medium-replay``: the last ``n`` SAC steps before the medium snapshot's step ``m``."""
     if m < n:
         # D4RL's medium-replay holds everything SAC saw before the medium
@@ -501,7 +515,9 @@ def _replay_rollout(n: int, m: int, recorder: _Recorder | None, sac_info: dict[s
         warnings.warn(
             f"medium-replay: the medium snapshot is at SAC step {m} < "
             f"n_transitions {n}; the dataset has the {m} transitions "
-            "SAC collected before it", DataWarning, stacklevel=4,  # the caller of make_datasets
+            "SAC collected before it",
+            DataWarning,
+            stacklevel=4,  # the caller of make_datasets
         )
     if recorder is None:  # pragma: no cover - recorded whenever medium-replay is asked
         raise O2OError("internal: SAC experience was not recorded")
@@ -523,7 +539,11 @@ def _finish_kind(job: _Job, kind: str, ro: Rollout, base: dict[str, Any],
         source=f"{env_id}-{kind}", fmt="generated",
     )  # fmt: skip
     n_got = ds.n_transitions
-    n_want = min(n_transitions, sac_info["replay_window"][1]) if kind == "medium-replay" else n_transitions
+    n_want = (
+        min(n_transitions, sac_info["replay_window"][1])
+        if kind == "medium-replay"
+        else n_transitions
+    )
     if n_got != n_want:  # pragma: no cover - guards the counting invariant
         raise O2OError(f"internal: {kind} has {n_got} transitions, wanted {n_want}")
     ds.provenance["behavior_value"] = ds.behavior_value

@@ -28,9 +28,11 @@ def check_env_id(env_id: object) -> str:
         One line naming the id.
     """
     if not isinstance(env_id, str) or len(env_id) > 200 or not _ENV_ID_RE.fullmatch(env_id):
-        raise O2OError(f"environment id {env_id!r} is not a plain gymnasium id like Pendulum-v1 "
-                       "(the module:Name form would import and run a module); register the env "
-                       "and pass its id")
+        raise O2OError(
+            f"environment id {env_id!r} is not a plain gymnasium id like Pendulum-v1 "
+            "(the module:Name form would import and run a module); register the env "
+            "and pass its id"
+        )
     return env_id
 
 

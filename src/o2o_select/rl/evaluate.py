@@ -184,19 +184,23 @@ def evaluate_episodes(
     if not is_positive_int(n_episodes, numpy_ints=True):
         raise O2OError(f"evaluation needs a positive number of episodes, got {n_episodes!r}")
     returns, lengths, ret, length, steps = _rollout(
-        algo, env, seed,
+        algo,
+        env,
+        seed,
         lambda steps, eps: eps >= n_episodes or (max_steps is not None and steps >= max_steps),
     )
-    res = EvalResult(returns=returns, lengths=lengths, estimate=float("nan"), n_episodes=0, steps=steps)
+    res = EvalResult(
+        returns=returns, lengths=lengths, estimate=float("nan"), n_episodes=0, steps=steps
+    )
     res.partial_return, res.partial_length = ret, length
     res.n_episodes = len(res.returns)
     res.estimate = float(np.mean(res.returns)) if res.returns else ret
     return res
 
 
-
-def evaluate_policy_file(path: Path, env_id: str, episodes: int, seed: int,
-                         warn: Callable[[str], None] | None = None) -> dict[str, Any]:
+def evaluate_policy_file(
+    path: Path, env_id: str, episodes: int, seed: int, warn: Callable[[str], None] | None = None
+) -> dict[str, Any]:
     """Load a saved policy and roll it out greedily for ``episodes`` full episodes.
 
     The safe format (``x.pt`` + ``x.json``: tensors and JSON, no code) is
@@ -224,8 +228,10 @@ def evaluate_policy_file(path: Path, env_id: str, episodes: int, seed: int,
         if not path.is_file():
             raise O2OError(f"{path}: no such policy file")
         if check_sha256(path, required=False) is None and warn is not None:
-            warn(f"warning: {path} has no recorded sha256; a .d3 is a pickle that can run code, "
-                 "load only files you trust")
+            warn(
+                f"warning: {path} has no recorded sha256; a .d3 is a pickle that can run code, "
+                "load only files you trust"
+            )
         algo = load_d3(path, "cpu:0", required=False)
     env = make_env(env_id, seed)
     try:
@@ -233,4 +239,9 @@ def evaluate_policy_file(path: Path, env_id: str, episodes: int, seed: int,
     finally:
         env.close()
     r = np.asarray(res.returns, dtype=float)
-    return {"episodes": int(r.size), "mean": float(r.mean()), "sd": float(r.std()), "returns": r.tolist()}
+    return {
+        "episodes": int(r.size),
+        "mean": float(r.mean()),
+        "sd": float(r.std()),
+        "returns": r.tolist(),
+    }

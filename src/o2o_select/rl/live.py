@@ -135,8 +135,11 @@ class LiveArena(Arena):
         probe_states: int = 0,
     ) -> None:
         quiet_d3rlpy()
-        for what, v in (("finetune_steps", finetune_steps), ("eval_steps", eval_steps),
-                        ("max_loaded", max_loaded)):
+        for what, v in (
+            ("finetune_steps", finetune_steps),
+            ("eval_steps", eval_steps),
+            ("max_loaded", max_loaded),
+        ):
             check_positive_int(v, what)
         self.specs = list(specs)
         self.out_dir = Path(out_dir)
@@ -147,16 +150,30 @@ class LiveArena(Arena):
         for s in self.specs:
             p = candidate_dir(self.out_dir, s.name) / PRETRAINED
             if not p.is_file():
-                raise O2OError(f"candidate {s.name!r}: no pretrained checkpoint at {p}; pretrain first")
+                raise O2OError(
+                    f"candidate {s.name!r}: no pretrained checkpoint at {p}; pretrain first"
+                )
         self.dataset = load_dataset_arg(dataset)
-        scores = list(ope) if ope is not None else [load_ope(self.out_dir, s.name, ope_key) for s in self.specs]
+        scores = (
+            list(ope)
+            if ope is not None
+            else [load_ope(self.out_dir, s.name, ope_key) for s in self.specs]
+        )
         probes: list[tuple[float, ...] | None] = [None] * len(self.specs)
         if probe_states:
             from o2o_select.rl.probes import probe_actions, probe_sample
 
             states = probe_sample(self.dataset, probe_states, int(seed))
-            probes = [tuple(x for row in probe_actions(candidate_dir(self.out_dir, s.name) / PRETRAINED, states)
-                            for x in row) for s in self.specs]
+            probes = [
+                tuple(
+                    x
+                    for row in probe_actions(
+                        candidate_dir(self.out_dir, s.name) / PRETRAINED, states
+                    )
+                    for x in row
+                )
+                for s in self.specs
+            ]
         infos = [
             CandidateInfo(i, s.name, float(scores[i]), s.algo, hparams(s), probes[i])
             for i, s in enumerate(self.specs)
@@ -206,7 +223,9 @@ class LiveArena(Arena):
         try:
             meta = json.loads(p.read_text())
         except (OSError, json.JSONDecodeError) as e:
-            raise O2OError(f"candidate {self.specs[i].name!r}: checkpoint {j} unusable: {p} ({e})") from None
+            raise O2OError(
+                f"candidate {self.specs[i].name!r}: checkpoint {j} unusable: {p} ({e})"
+            ) from None
         if not isinstance(meta, dict):
             raise O2OError(f"{p}: not a checkpoint record")
         return meta
@@ -255,7 +274,9 @@ class LiveArena(Arena):
                 with bp.open("rb") as f:
                     eps = load_episodes(Episode, f)
             except OSError as e:
-                raise O2OError(f"candidate {name!r}: online buffer {bp} unreadable ({e.strerror})") from None
+                raise O2OError(
+                    f"candidate {name!r}: online buffer {bp} unreadable ({e.strerror})"
+                ) from None
             for ep in eps:
                 buffer.append_episode(ep)
         return _Live(algo, buffer, j, self._deterministic(algo))
@@ -351,7 +372,9 @@ class LiveArena(Arena):
         st = self._state(i)
         k = self._eval_count.get((i, j), 0)
         self._eval_count[(i, j)] = k + 1
-        res = evaluate_transitions(st.algo, self._eval_env, steps, derive_seed(self.seed, "eval", k))
+        res = evaluate_transitions(
+            st.algo, self._eval_env, steps, derive_seed(self.seed, "eval", k)
+        )
         self._last_eval[i] = res
         sd = float(np.std(res.returns)) if res.returns else 0.0
         return res.estimate, res.n_episodes, sd
@@ -398,8 +421,10 @@ class LiveArena(Arena):
             raise O2OError(f"checkpoint index must be a non-negative integer, got {j!r}")
         latest = self.latest_checkpoint(i)
         if j > latest:
-            raise O2OError(f"candidate {self.specs[i].name!r}: checkpoint {j} not on disk "
-                           f"(complete up to {latest}) in {self._dir(i)}")
+            raise O2OError(
+                f"candidate {self.specs[i].name!r}: checkpoint {j} not on disk "
+                f"(complete up to {latest}) in {self._dir(i)}"
+            )
         self._loaded.pop(i, None)
         self._checkpoint[i] = j
         self._state(i)
@@ -411,8 +436,10 @@ class LiveArena(Arena):
         """Resume hook: the journal puts candidate ``i`` at ``j``; load it lazily on next use."""
         latest = self.latest_checkpoint(i)
         if j > latest:
-            raise O2OError(f"candidate {self.specs[i].name!r}: the journal says checkpoint {j} but "
-                           f"only {latest} are complete in {self._dir(i)}")
+            raise O2OError(
+                f"candidate {self.specs[i].name!r}: the journal says checkpoint {j} but "
+                f"only {latest} are complete in {self._dir(i)}"
+            )
         self._loaded.pop(i, None)
         self._last_train.pop(i, None)
         if j >= 1:

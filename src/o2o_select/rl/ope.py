@@ -140,14 +140,19 @@ def estimate_ope(
     }
     if not (np.isfinite(result["fqe"]) and np.isfinite(result["critic"])):
         where = f" of {ckpt}" if ckpt is not None else ""
-        raise O2OError(f"OPE{where} gave a non-finite value (fqe={fqe_v}, critic={result['critic']})")
+        raise O2OError(
+            f"OPE{where} gave a non-finite value (fqe={fqe_v}, critic={result['critic']})"
+        )
     if cache and out is not None:
         atomic_write_text(out, json.dumps(result, indent=2) + "\n")
     return result
 
 
-def _checkpoint_and_cache_file(algo_or_path: Any, ope_path: str | Path | None) -> tuple[Path | None, Path | None]:
-    """``(checkpoint path or None, cache file or None)``; a checkpoint's cache defaults to ``ope.json`` beside it."""
+def _checkpoint_and_cache_file(
+    algo_or_path: Any, ope_path: str | Path | None
+) -> tuple[Path | None, Path | None]:
+    """``(checkpoint path or None, cache file or None)``; a checkpoint's cache defaults to
+    ``ope.json`` beside it."""
     ckpt: Path | None = None
     if isinstance(algo_or_path, str | Path):
         ckpt = Path(algo_or_path)
@@ -172,7 +177,8 @@ def _cached_result(out: Path, settings: dict[str, Any]) -> dict[str, Any] | None
 
 
 def _fqe_value(algo: Any, ds: Any, s0: np.ndarray, n_steps: int, seed: int, hidden: list[int],
-               batch_size: int, learning_rate: float, device: str, progress: bool) -> float:  # fmt: skip
+               batch_size: int, learning_rate: float, device: str,
+               progress: bool) -> float:  # fmt: skip
     """Mean FQE ``Q(s0, pi(s0))`` after exactly ``n_steps`` FQE updates on ``ds``."""
     import d3rlpy
     from d3rlpy.models import VectorEncoderFactory

@@ -21,8 +21,12 @@ def probe_sample(dataset: Any, n: int, seed: int) -> list[list[float]]:
     from o2o_select.rl.pool import load_dataset_arg
 
     ds = load_dataset_arg(dataset)
-    obs = np.concatenate([np.asarray(e.observations, dtype=np.float64).reshape(len(e.observations), -1)
-                          for e in ds.episodes])
+    obs = np.concatenate(
+        [
+            np.asarray(e.observations, dtype=np.float64).reshape(len(e.observations), -1)
+            for e in ds.episodes
+        ]
+    )
     rng = np.random.default_rng([int(seed), 0x9B0BE])
     idx = np.sort(rng.choice(len(obs), size=min(n, len(obs)), replace=False))
     return obs[idx].tolist()

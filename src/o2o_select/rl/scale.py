@@ -49,7 +49,11 @@ class ScaleConfig:
 
 
 def _status(label: str, done: int, total: int, t0: float) -> None:
-    print(f"[{label}] {done}/{total} done ({time.perf_counter() - t0:.0f} s)", file=sys.stderr, flush=True)
+    print(
+        f"[{label}] {done}/{total} done ({time.perf_counter() - t0:.0f} s)",
+        file=sys.stderr,
+        flush=True,
+    )
 
 
 def map_tasks(
@@ -164,7 +168,9 @@ class GraphResult:
     failed: dict[str, str]
 
 
-def _call_after(fn: Callable[..., Any], kw: dict[str, Any], *deps: tuple[bool, Any]) -> tuple[bool, Any]:
+def _call_after(
+    fn: Callable[..., Any], kw: dict[str, Any], *deps: tuple[bool, Any]
+) -> tuple[bool, Any]:
     # Ray passes finished dependencies' results here; a failed one fails its dependents.
     for ok, value in deps:
         if not ok:
@@ -225,7 +231,9 @@ def run_graph(
     _ray_init(scale)
     import ray
 
-    remote = ray.remote(num_cpus=1, num_gpus=scale.gpus_per_task, max_retries=max_retries)(_call_after)
+    remote = ray.remote(num_cpus=1, num_gpus=scale.gpus_per_task, max_retries=max_retries)(
+        _call_after
+    )
     refs: dict[str, Any] = {}
     for t in tasks:
         refs[t.key] = remote.remote(t.fn, t.kwargs, *[refs[d] for d in t.deps])
@@ -251,13 +259,17 @@ def _ray_init(scale: ScaleConfig) -> None:
     try:
         import ray
     except ImportError:
-        raise O2OError("parallel workers need Ray: pip install 'o2o-select[ray]' "
-                       "(or pass --workers 1)") from None
+        raise O2OError(
+            "parallel workers need Ray: pip install 'o2o-select[ray]' (or pass --workers 1)"
+        ) from None
     if ray.is_initialized():
         return
     # log_to_driver: workers' status lines (stderr) reach this terminal.
-    init_kw: dict[str, Any] = {"include_dashboard": False, "log_to_driver": True,
-                               "configure_logging": False}
+    init_kw: dict[str, Any] = {
+        "include_dashboard": False,
+        "log_to_driver": True,
+        "configure_logging": False,
+    }
     if scale.ray_address is not None:
         init_kw["address"] = scale.ray_address
         ray.init(**init_kw)

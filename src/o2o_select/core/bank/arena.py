@@ -47,7 +47,9 @@ class BankArena(Arena):
     ) -> None:
         bank.check_budget(ledger.limit)
         infos = [
-            CandidateInfo(i, c.name, c.ope, c.algo, dict(c.hparams), _probe(c.extra.get("probe_actions")))
+            CandidateInfo(
+                i, c.name, c.ope, c.algo, dict(c.hparams), _probe(c.extra.get("probe_actions"))
+            )
             for i, c in enumerate(bank.candidates)
         ]
         super().__init__(infos, bank.behavior_value, bank.finetune_steps, bank.eval_steps, ledger)

@@ -34,8 +34,11 @@ _EPISODE_KEYS = ("returns", "lengths")
 
 def _episodes_from(block: dict[str, Any], keep_extra: bool) -> Episodes:
     extra = {k: v for k, v in block.items() if k not in _EPISODE_KEYS} if keep_extra else {}
-    return Episodes(np.array(block["returns"], dtype=np.float64),
-                    np.array(block["lengths"], dtype=np.int64), extra)
+    return Episodes(
+        np.array(block["returns"], dtype=np.float64),
+        np.array(block["lengths"], dtype=np.int64),
+        extra,
+    )
 
 
 def _episodes_to(ep: Episodes) -> dict[str, Any]:
@@ -164,7 +167,9 @@ def read_bank_json(path: str | os.PathLike[str]) -> Any:
     except RecursionError:
         raise BankError(f"{p}: cannot read: JSON nested too deeply") from None
     except UnicodeDecodeError as e:
-        raise BankError(f"{p}: cannot read: not UTF-8 text ({e.reason} at byte {e.start})") from None
+        raise BankError(
+            f"{p}: cannot read: not UTF-8 text ({e.reason} at byte {e.start})"
+        ) from None
     except json.JSONDecodeError as e:
         raise BankError(
             f"{p}: cannot read: not valid JSON ({e.msg} at line {e.lineno} column {e.colno})"

@@ -48,8 +48,10 @@ def _episode_problems(label: str, block: Any, required: bool) -> list[str]:
     for k, x in enumerate(ln):
         if not _is_pos_int(x):
             big = is_int(x, MAX_COUNT + 1)
-            out.append(f"{label}: lengths[{k}] = {x!r} is "
-                       + (f"larger than {MAX_COUNT}" if big else "not a positive integer"))
+            out.append(
+                f"{label}: lengths[{k}] = {x!r} is "
+                + (f"larger than {MAX_COUNT}" if big else "not a positive integer")
+            )
             break
     return out
 
@@ -71,7 +73,10 @@ def validate_bank(obj: Any, path: str | os.PathLike[str], budget: int | None = N
         v = obj.get(key)
         if not _is_pos_int(v):
             big = is_int(v, MAX_COUNT + 1)
-            out.append(f"{path}: {key} must be a positive integer{f' <= {MAX_COUNT}' if big else ''}, got {v!r}")
+            out.append(
+                f"{path}: {key} must be a positive integer"
+                f"{f' <= {MAX_COUNT}' if big else ''}, got {v!r}"
+            )
     for key in ("behavior_value", "random_value"):
         if not _is_number(obj.get(key)):
             out.append(f"{path}: {key} must be a finite number, got {obj.get(key)!r}")
@@ -84,8 +89,10 @@ def validate_bank(obj: Any, path: str | os.PathLike[str], budget: int | None = N
     for i, c in enumerate(cands):
         if isinstance(c, dict) and isinstance(c.get("name"), str):
             if c["name"] in seen:
-                out.append(f"{path}: candidate {i} ({c['name']}): name already used by candidate "
-                           f"{seen[c['name']]}")
+                out.append(
+                    f"{path}: candidate {i} ({c['name']}): name already used by candidate "
+                    f"{seen[c['name']]}"
+                )
             seen.setdefault(c["name"], i)
         name = c.get("name", "?") if isinstance(c, dict) else "?"
         where = f"{path}: candidate {i} ({name})"

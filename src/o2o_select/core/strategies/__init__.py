@@ -42,8 +42,21 @@ from o2o_select.core.strategies.recommended import RECOMMENDED, RECOMMENDED_CONF
 
 #: Registry: name -> class.  ``best`` needs an oracle (curve banks only).
 STRATEGIES: dict[str, type[Strategy]] = {
-    c.name: c for c in (OPE, Best, OE, FT, Ours, OursExplore, OursRepaired, ExploreThenCommit,
-                        CoverThenCommit, SuccessiveHalving, RUCBE, AOPS)
+    c.name: c
+    for c in (
+        OPE,
+        Best,
+        OE,
+        FT,
+        Ours,
+        OursExplore,
+        OursRepaired,
+        ExploreThenCommit,
+        CoverThenCommit,
+        SuccessiveHalving,
+        RUCBE,
+        AOPS,
+    )
 }
 #: ``recommended`` always names the strategy (and settings) the evidence favours;
 #: scripts that use it keep working when a better one replaces it.
@@ -61,9 +74,7 @@ def make_strategy(name: str, **kwargs: Any) -> Strategy:
     try:
         cls = STRATEGIES[name.lower()]
     except KeyError:
-        raise O2OError(
-            f"unknown strategy {name!r}; choose from {', '.join(STRATEGIES)}"
-        ) from None
+        raise O2OError(f"unknown strategy {name!r}; choose from {', '.join(STRATEGIES)}") from None
     if name.lower() == "recommended" and "config" not in kwargs and RECOMMENDED_CONFIG is not None:
         kwargs["config"] = RECOMMENDED_CONFIG
     return cls(**kwargs)
@@ -76,9 +87,41 @@ def minimum_budget(name: str, finetune_steps: int, eval_steps: int, n_candidates
 
 
 __all__ = [
-    "AOPS", "AOPSConfig", "CoverConfig", "CoverThenCommit", "FT", "OE", "OPE", "RECOMMENDED", "RECOMMENDED_CONFIG", "RUCBE", "STRATEGIES", "PAPER_ORDER", "Action",
-    "Best", "ETCConfig", "Evaluate", "ExploreThenCommit", "HalvingConfig", "RUCBEConfig", "SuccessiveHalving",
-    "minimum_budget", "OursRepaired", "RepairedConfig",
-    "FineTune", "FineTuned", "Ours", "OursConfig", "OursExplore", "Outcome", "Problem",
-    "SelectionResult", "Strategy", "deployments", "make_strategy", "problem_for", "queue_key", "run_strategy",
+    "AOPS",
+    "AOPSConfig",
+    "CoverConfig",
+    "CoverThenCommit",
+    "FT",
+    "OE",
+    "OPE",
+    "RECOMMENDED",
+    "RECOMMENDED_CONFIG",
+    "RUCBE",
+    "STRATEGIES",
+    "PAPER_ORDER",
+    "Action",
+    "Best",
+    "ETCConfig",
+    "Evaluate",
+    "ExploreThenCommit",
+    "HalvingConfig",
+    "RUCBEConfig",
+    "SuccessiveHalving",
+    "minimum_budget",
+    "OursRepaired",
+    "RepairedConfig",
+    "FineTune",
+    "FineTuned",
+    "Ours",
+    "OursConfig",
+    "OursExplore",
+    "Outcome",
+    "Problem",
+    "SelectionResult",
+    "Strategy",
+    "deployments",
+    "make_strategy",
+    "problem_for",
+    "queue_key",
+    "run_strategy",
 ]

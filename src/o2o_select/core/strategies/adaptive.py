@@ -41,8 +41,12 @@ def _check_monitor(m: str) -> None:
 
 
 def _check_frac(name: str, v: float, lo_open: bool = True) -> None:
-    ok = isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) and (
-        0 < v <= 1 if lo_open else 0 <= v <= 1)
+    ok = (
+        isinstance(v, int | float)
+        and not isinstance(v, bool)
+        and math.isfinite(v)
+        and (0 < v <= 1 if lo_open else 0 <= v <= 1)
+    )
     if not ok:
         raise O2OError(f"{name} must be in {'(0, 1]' if lo_open else '[0, 1]'}, got {v!r}")
 
@@ -137,10 +141,14 @@ class Tracked(Strategy):
 
     @classmethod
     def _minimum_reason(cls, finetune_steps: int, eval_steps: int, n_candidates: int) -> str:
-        return f" (one fine-tuning iteration of {finetune_steps} plus an evaluation of {eval_steps})"
+        return (
+            f" (one fine-tuning iteration of {finetune_steps} plus an evaluation of {eval_steps})"
+        )
 
     def _check_budget(self) -> None:
-        msg = self.budget_shortfall(self.p.budget, self.p.finetune_steps, self.p.eval_steps, self.p.n_candidates)
+        msg = self.budget_shortfall(
+            self.p.budget, self.p.finetune_steps, self.p.eval_steps, self.p.n_candidates
+        )
         if msg is not None:
             raise BudgetError(msg)
 
@@ -172,8 +180,12 @@ class Tracked(Strategy):
             left = self._remaining - self.p.finetune_steps
             if self.monitor == "train" and outcome.train_returns:
                 r = outcome.train_returns
-                self._record(_Obs(i, outcome.checkpoint, float(np.mean(r)), len(r), float(np.std(r)), "train"),
-                             left)
+                self._record(
+                    _Obs(
+                        i, outcome.checkpoint, float(np.mean(r)), len(r), float(np.std(r)), "train"
+                    ),
+                    left,
+                )
             elif left >= self.p.eval_steps:
                 self._pending_eval = i
             else:
@@ -182,8 +194,17 @@ class Tracked(Strategy):
         if not isinstance(outcome, Evaluation):  # pragma: no cover
             raise TypeError(f"unexpected outcome {outcome!r}")
         self._pending_eval = None
-        self._record(_Obs(outcome.candidate, outcome.checkpoint, outcome.estimate, outcome.n_episodes,
-                          outcome.sd, "eval"), self._remaining - outcome.steps)
+        self._record(
+            _Obs(
+                outcome.candidate,
+                outcome.checkpoint,
+                outcome.estimate,
+                outcome.n_episodes,
+                outcome.sd,
+                "eval",
+            ),
+            self._remaining - outcome.steps,
+        )
 
     def _record(self, ob: _Obs, left: int) -> None:
         self.obs.append(ob)
@@ -191,23 +212,30 @@ class Tracked(Strategy):
         self._observed(ob)
         self._log_step(ob.candidate, ob.checkpoint, ob, left, ob.source)
 
-    def _log_step(self, i: int, j: int, ob: _Obs | None, left: int, source: str, **extra: Any) -> None:
-        self.history.append({
-            "iteration": len(self.history) + 1,
-            "candidate": self.p.candidates[i].name,
-            "index": i,
-            "checkpoint": j,
-            "estimate": None if ob is None else ob.estimate,
-            "n_episodes": 0 if ob is None else ob.n,
-            "sd": None if ob is None else ob.sd,
-            "source": source,
-            "phase": self._phase_label(),
-            "spent": self.p.budget - left,
-            **extra,
-        })
+    def _log_step(
+        self, i: int, j: int, ob: _Obs | None, left: int, source: str, **extra: Any
+    ) -> None:
+        self.history.append(
+            {
+                "iteration": len(self.history) + 1,
+                "candidate": self.p.candidates[i].name,
+                "index": i,
+                "checkpoint": j,
+                "estimate": None if ob is None else ob.estimate,
+                "n_episodes": 0 if ob is None else ob.n,
+                "sd": None if ob is None else ob.sd,
+                "source": source,
+                "phase": self._phase_label(),
+                "spent": self.p.budget - left,
+                **extra,
+            }
+        )
 
     def _evaluated_now(self, i: int) -> bool:
-        return any(o.candidate == i and o.checkpoint == self.ckpt[i] and o.source == "eval" for o in self.obs)
+        return any(
+            o.candidate == i and o.checkpoint == self.ckpt[i] and o.source == "eval"
+            for o in self.obs
+        )
 
     # -- hooks for the subclasses -------------------------------------------------
     def _next(self, remaining: int) -> Action | None:
@@ -226,8 +254,13 @@ class Tracked(Strategy):
     def recommend(self) -> tuple[int, int, float | None]:
         greedy = [o for o in self.obs if o.source == "eval"]
         if greedy:
-            best = max(range(len(greedy)),
-                       key=lambda k: (lower_bound(greedy[k].estimate, greedy[k].sd, greedy[k].n, self.lcb), -k))
+            best = max(
+                range(len(greedy)),
+                key=lambda k: (
+                    lower_bound(greedy[k].estimate, greedy[k].sd, greedy[k].n, self.lcb),
+                    -k,
+                ),
+            )
             o = greedy[best]
             return o.candidate, o.checkpoint, o.estimate
         i = self._final_candidate()
@@ -305,15 +338,27 @@ class ExploreThenCommit(Tracked):
                 return Evaluate(self.todo.pop(0), self.per_eval)
             seen = [o for o in self.obs if o.checkpoint == 0]
             order = self.ope_order()
-            self.committed = (max(seen, key=lambda o: (lower_bound(o.estimate, o.sd, o.n, self.lcb),
-                                                       -order.index(o.candidate))).candidate
-                              if seen else order[0])
+            self.committed = (
+                max(
+                    seen,
+                    key=lambda o: (
+                        lower_bound(o.estimate, o.sd, o.n, self.lcb),
+                        -order.index(o.candidate),
+                    ),
+                ).candidate
+                if seen
+                else order[0]
+            )
         i = self.committed
         if remaining < self.p.finetune_steps + self.reserve:
             return None
         c = self.config
-        if c.check_every and self.since_check >= c.check_every and not self._evaluated_now(i) \
-                and remaining >= self.p.eval_steps + self.p.finetune_steps + self.reserve:
+        if (
+            c.check_every
+            and self.since_check >= c.check_every
+            and not self._evaluated_now(i)
+            and remaining >= self.p.eval_steps + self.p.finetune_steps + self.reserve
+        ):
             self.since_check = 0
             return Evaluate(i)
         self.since_check += 1
@@ -323,8 +368,13 @@ class ExploreThenCommit(Tracked):
         if isinstance(outcome, FineTuned):
             # Between checks the committed candidate is not monitored (no charge).
             self.ckpt[outcome.candidate] = outcome.checkpoint
-            self._log_step(outcome.candidate, outcome.checkpoint, None,
-                           self._remaining - self.p.finetune_steps, "none")
+            self._log_step(
+                outcome.candidate,
+                outcome.checkpoint,
+                None,
+                self._remaining - self.p.finetune_steps,
+                "none",
+            )
             return
         super().tell(action, outcome)
 
@@ -377,8 +427,12 @@ class CoverThenCommit(ExploreThenCommit):
     def __init__(self, config: CoverConfig | None = None) -> None:
         Tracked.__init__(self)
         self.cover = config or CoverConfig()
-        self.config = ETCConfig(shortlist=self.cover.shortlist, explore_fraction=1.0,
-                                check_every=self.cover.check_every, lcb=self.cover.lcb)
+        self.config = ETCConfig(
+            shortlist=self.cover.shortlist,
+            explore_fraction=1.0,
+            check_every=self.cover.check_every,
+            lcb=self.cover.lcb,
+        )
         self.lcb = self.cover.lcb
 
     @classmethod
@@ -412,7 +466,9 @@ class CoverThenCommit(ExploreThenCommit):
             return Evaluate(self.todo.pop(0), self.per_eval)
         seen = [o for o in self.obs if o.checkpoint == 0]
         if seen and self.committed is None:
-            self.committed = max(seen, key=lambda o: lower_bound(o.estimate, o.sd, o.n, self.lcb)).candidate
+            self.committed = max(
+                seen, key=lambda o: lower_bound(o.estimate, o.sd, o.n, self.lcb)
+            ).candidate
         return None
 
 
@@ -504,7 +560,9 @@ class SuccessiveHalving(Tracked):
         if len(self.survivors) == 1:
             return self.survivors[0]
         c = self.config
-        scored = [(recent_mean(self.series[i], c.window), i) for i in self.survivors if self.series.get(i)]
+        scored = [
+            (recent_mean(self.series[i], c.window), i) for i in self.survivors if self.series.get(i)
+        ]
         return max(scored)[1] if scored else self.survivors[0]
 
 
@@ -561,18 +619,36 @@ class RUCBE(Tracked):
         sigma = self._sigma()
         order = self.ope_order()
         c = self.config
-        best = max(self.arms, key=lambda i: (rucbe_index(self.series.get(i, []), future, c.window, sigma,
-                                                         c.exploration), -order.index(i)))
+        best = max(
+            self.arms,
+            key=lambda i: (
+                rucbe_index(self.series.get(i, []), future, c.window, sigma, c.exploration),
+                -order.index(i),
+            ),
+        )
         self.pulls[best] += 1
         return FineTune(best)
 
     def _final_candidate(self) -> int | None:
         c = self.config
-        scored = [(recent_mean(xs, c.window), self.pulls.get(i, 0), i) for i, xs in self.series.items() if xs]
+        scored = [
+            (recent_mean(xs, c.window), self.pulls.get(i, 0), i)
+            for i, xs in self.series.items()
+            if xs
+        ]
         if not scored:
             return None
         return max(scored)[2]
 
 
-__all__ = ["ETCConfig", "ExploreThenCommit", "HalvingConfig", "RUCBE", "RUCBEConfig", "SuccessiveHalving",
-           "lower_bound", "recent_mean", "rucbe_index"]
+__all__ = [
+    "ETCConfig",
+    "ExploreThenCommit",
+    "HalvingConfig",
+    "RUCBE",
+    "RUCBEConfig",
+    "SuccessiveHalving",
+    "lower_bound",
+    "recent_mean",
+    "rucbe_index",
+]

@@ -1,4 +1,5 @@
-"""Cross-candidate sharing (the paper's second open direction): a Gaussian-process prior over policies.
+"""Cross-candidate sharing (the paper's second open direction): a Gaussian-process prior over
+policies.
 
 As in active offline policy selection (A-OPS; Konyushova et al., NeurIPS
 2021), the pretrained policies' values are modelled jointly by a GP whose
@@ -48,8 +49,9 @@ class AOPSConfig:
         ETCConfig(check_every=self.check_every, lcb=self.lcb)  # same checks
 
 
-def gp_posterior(features: np.ndarray, observed: list[int], y: list[float],
-                 seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+def gp_posterior(
+    features: np.ndarray, observed: list[int], y: list[float], seed: int = 0
+) -> tuple[np.ndarray, np.ndarray]:
     """Posterior mean and s.d. of every candidate's value given evaluations ``y`` of ``observed``.
 
     Features are standardised; the RBF length scale starts at the median
@@ -71,9 +73,12 @@ def gp_posterior(features: np.ndarray, observed: list[int], y: list[float],
         return np.full(len(x), yv.mean()), sd
     d = np.sqrt(((x[:, None, :] - x[None, :, :]) ** 2).sum(-1))
     scale = float(np.median(d[d > 0])) if (d > 0).any() else 1.0
-    kernel = ConstantKernel(1.0) * RBF(length_scale=scale, length_scale_bounds=(scale / 100, scale * 100)) \
-        + WhiteKernel(0.1, noise_level_bounds=(1e-4, 10.0))
-    gp = GaussianProcessRegressor(kernel=kernel, normalize_y=True, random_state=seed, n_restarts_optimizer=0)
+    kernel = ConstantKernel(1.0) * RBF(
+        length_scale=scale, length_scale_bounds=(scale / 100, scale * 100)
+    ) + WhiteKernel(0.1, noise_level_bounds=(1e-4, 10.0))
+    gp = GaussianProcessRegressor(
+        kernel=kernel, normalize_y=True, random_state=seed, n_restarts_optimizer=0
+    )
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ConvergenceWarning)
         gp.fit(x[observed], yv)
@@ -89,22 +94,32 @@ class AOPS(ExploreThenCommit):
 
     def __init__(self, config: AOPSConfig | None = None) -> None:
         self.aops = config or AOPSConfig()
-        super().__init__(ETCConfig(shortlist=0, explore_fraction=self.aops.explore_fraction,
-                                   check_every=self.aops.check_every, lcb=self.aops.lcb))
+        super().__init__(
+            ETCConfig(
+                shortlist=0,
+                explore_fraction=self.aops.explore_fraction,
+                check_every=self.aops.check_every,
+                lcb=self.aops.lcb,
+            )
+        )
 
     def _start(self) -> None:
         missing = [c.name for c in self.p.candidates if c.probe_actions is None]
         if missing:
-            raise O2OError(f"strategy 'aops' needs each candidate's probe_actions (greedy actions on "
-                           f"dataset states); missing for {', '.join(missing[:3])}"
-                           + (f" and {len(missing) - 3} more" if len(missing) > 3 else ""))
+            raise O2OError(
+                f"strategy 'aops' needs each candidate's probe_actions (greedy actions on "
+                f"dataset states); missing for {', '.join(missing[:3])}"
+                + (f" and {len(missing) - 3} more" if len(missing) > 3 else "")
+            )
         widths = {len(c.probe_actions or ()) for c in self.p.candidates}
         if len(widths) != 1:
             raise O2OError(f"strategy 'aops': probe_actions of different lengths {sorted(widths)}")
         super()._start()
         self.features = np.array([c.probe_actions for c in self.p.candidates], dtype=float)
-        explore = min(int(self.aops.explore_fraction * self.p.budget),
-                      self.p.budget - self.p.finetune_steps - self.p.eval_steps)
+        explore = min(
+            int(self.aops.explore_fraction * self.p.budget),
+            self.p.budget - self.p.finetune_steps - self.p.eval_steps,
+        )
         self.n_evals = max(1, explore // self.p.eval_steps)
         self.todo = []  # the explore phase is GP-driven, not a fixed list
 

@@ -122,9 +122,7 @@ class Strategy(ABC):
     def start(self, problem: Problem, rng: np.random.Generator) -> None:
         """Reset all state for a new online stage."""
         if self.needs_oracle and problem.true_value is None:
-            raise O2OError(
-                f"strategy {self.name!r} needs true values, which only a curve bank has"
-            )
+            raise O2OError(f"strategy {self.name!r} needs true values, which only a curve bank has")
         self.problem = problem
         self.rng = rng
         self.history = []
@@ -146,8 +144,14 @@ class Strategy(ABC):
         return 0
 
     @classmethod
-    def budget_shortfall(cls, budget: int, finetune_steps: int, eval_steps: int, n_candidates: int,
-                         label: str | None = None) -> str | None:
+    def budget_shortfall(
+        cls,
+        budget: int,
+        finetune_steps: int,
+        eval_steps: int,
+        n_candidates: int,
+        label: str | None = None,
+    ) -> str | None:
         """Why ``budget`` is below :meth:`minimum_budget`, in one line naming the strategy
         (as ``label``, e.g. the alias or variant the user gave), or ``None`` when it is not."""
         need = cls.minimum_budget(finetune_steps, eval_steps, n_candidates)

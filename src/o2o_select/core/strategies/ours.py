@@ -34,15 +34,16 @@ class OursConfig:
 
     def __post_init__(self) -> None:
         if self.pseudo_observations < 1:
-            raise O2OError(
-                f"pseudo_observations must be >= 1, got {self.pseudo_observations}"
-            )
+            raise O2OError(f"pseudo_observations must be >= 1, got {self.pseudo_observations}")
         if self.monitor not in ("eval", "train"):
             raise O2OError(f"monitor must be 'eval' or 'train', got {self.monitor!r}")
 
     def to_dict(self) -> dict[str, Any]:
-        return {"pseudo_observations": self.pseudo_observations,
-                "forecaster": self.forecaster.to_dict(), "monitor": self.monitor}
+        return {
+            "pseudo_observations": self.pseudo_observations,
+            "forecaster": self.forecaster.to_dict(),
+            "monitor": self.monitor,
+        }
 
 
 def queue_key(max_ucb: float, rank: int, ope_rank: int) -> tuple[float, int, int]:
@@ -79,8 +80,10 @@ class Ours(Strategy):
 
     @classmethod
     def _minimum_reason(cls, finetune_steps: int, eval_steps: int, n_candidates: int) -> str:
-        return (f", smaller than one iteration ({finetune_steps} fine-tuning + {eval_steps} "
-                "evaluation transitions)")
+        return (
+            f", smaller than one iteration ({finetune_steps} fine-tuning + {eval_steps} "
+            "evaluation transitions)"
+        )
 
     def _start(self) -> None:
         p = self.p
@@ -129,8 +132,15 @@ class Ours(Strategy):
                 self._awaiting_eval = True
             elif outcome.train_returns:
                 est = float(np.mean(outcome.train_returns))
-                self._observe(outcome.candidate, outcome.checkpoint, est, len(outcome.train_returns),
-                              after_ft, "train", float(np.std(outcome.train_returns)))
+                self._observe(
+                    outcome.candidate,
+                    outcome.checkpoint,
+                    est,
+                    len(outcome.train_returns),
+                    after_ft,
+                    "train",
+                    float(np.std(outcome.train_returns)),
+                )
             elif after_ft >= self.p.eval_steps:
                 self._awaiting_eval = True  # no exploration episode completed: buy an evaluation
             else:
@@ -141,16 +151,37 @@ class Ours(Strategy):
         self._awaiting_eval = False
         # What is left after this evaluation, counted from the budget seen when
         # it was asked (a killed earlier attempt's charge stays spent).
-        self._observe(outcome.candidate, outcome.checkpoint, outcome.estimate, outcome.n_episodes,
-                      self._remaining_at_eval - outcome.steps, "eval", outcome.sd)
+        self._observe(
+            outcome.candidate,
+            outcome.checkpoint,
+            outcome.estimate,
+            outcome.n_episodes,
+            self._remaining_at_eval - outcome.steps,
+            "eval",
+            outcome.sd,
+        )
 
-    def _observe(self, i: int, j: int, estimate: float | None, n_episodes: int,
-                 remaining_after: int, source: str, sd: float | None = None) -> None:
+    def _observe(
+        self,
+        i: int,
+        j: int,
+        estimate: float | None,
+        n_episodes: int,
+        remaining_after: int,
+        source: str,
+        sd: float | None = None,
+    ) -> None:
         """Record ``pi^i_j``'s estimate, refit, and push it back (Algorithm 1, lines 10-17)."""
         if estimate is None:
             # Nothing observed and nothing affordable: keep its series and old priority.
-            prev = next((e["max_ucb"] for e in reversed(self.history)
-                         if e["index"] == i and e["max_ucb"] is not None), self.p.behavior_value)
+            prev = next(
+                (
+                    e["max_ucb"]
+                    for e in reversed(self.history)
+                    if e["index"] == i and e["max_ucb"] is not None
+                ),
+                self.p.behavior_value,
+            )
             heapq.heappush(self.heap, (queue_key(prev, 0, self.ranks[i]), i))
             self._log(i, j, None, 0, None, [], "no estimate", remaining_after, source)
             return
@@ -180,9 +211,19 @@ class Ours(Strategy):
         """The forecast's UCB path and max-UCB, unchanged (the paper); a hook for variants."""
         return ucb, m_ucb
 
-    def _log(self, i: int, j: int, estimate: float | None, n_episodes: int, m_ucb: float | None,
-             ucb: list[float], fallback: str | None, remaining_after: int, source: str,
-             sd: float | None = None) -> None:
+    def _log(
+        self,
+        i: int,
+        j: int,
+        estimate: float | None,
+        n_episodes: int,
+        m_ucb: float | None,
+        ucb: list[float],
+        fallback: str | None,
+        remaining_after: int,
+        source: str,
+        sd: float | None = None,
+    ) -> None:
         entry = {
             "iteration": len(self.history) + 1,
             "candidate": self.p.candidates[i].name,
@@ -207,6 +248,7 @@ class Ours(Strategy):
         best = max(range(len(self.policies)), key=lambda k: (self.policies[k][0], -k))
         est, i, j = self.policies[best]
         return i, j, est
+
 
 class OursExplore(Ours):
     """Algorithm 1 monitored by exploration rollouts (``monitor="train"``).
@@ -285,7 +327,9 @@ class OursRepaired(Ours):
         ope = np.array([c.ope for c in self.p.candidates], dtype=float)
         sd = float(ope.std())
         z = (ope - ope.mean()) / sd if sd > 0 else np.zeros_like(ope)
-        return [float(self.p.behavior_value + self.repair.prior_scale * zi * self._scale()) for zi in z]
+        return [
+            float(self.p.behavior_value + self.repair.prior_scale * zi * self._scale()) for zi in z
+        ]
 
     def _bound(self, ucb: list[float], m_ucb: float) -> tuple[list[float], float]:
         if self.repair.clip is None:

@@ -166,9 +166,7 @@ def dataset_from_arrays(
         arrays["next_observations"] = nxt
     for key, arr in arrays.items():
         if arr.shape[0] != n:
-            raise O2OError(
-                f"{src}: key {key!r} has {arr.shape[0]} rows but 'observations' has {n}"
-            )
+            raise O2OError(f"{src}: key {key!r} has {arr.shape[0]} rows but 'observations' has {n}")
         check_finite(src, key, arr)
     if nxt is not None and nxt.shape[1:] != obs.shape[1:]:
         raise O2OError(

@@ -45,10 +45,11 @@ def _read_provenance(src: str, attrs: Any) -> dict[str, Any]:
         raise O2OError(f"{src}: attribute {PROVENANCE_ATTR!r} is not a JSON object")
     for key in ("partial_episodes", "cut_start_episodes"):
         v = prov.get(key, [])
-        if not isinstance(v, list) or not all(is_int(i, 0)
-                                              for i in v):
-            raise O2OError(f"{src}: provenance {key} must be a list of episode indices (integers >= 0), "
-                           f"got {str(v)[:60]}")
+        if not isinstance(v, list) or not all(is_int(i, 0) for i in v):
+            raise O2OError(
+                f"{src}: provenance {key} must be a list of episode indices (integers >= 0), "
+                f"got {str(v)[:60]}"
+            )
     return prov
 
 
@@ -72,11 +73,19 @@ def _dataset(src: str, h5: Any, key: str) -> np.ndarray:
         raise O2OError(f"{src}: missing key {key!r}")
     obj = h5[key]
     if not isinstance(obj, h5py.Dataset):
-        raise O2OError(f"{src}: key {key!r} is a group, not an array (only Box spaces are supported)")
-    declared = int(np.prod(obj.shape, dtype=np.float64) * obj.dtype.itemsize) if obj.shape else obj.dtype.itemsize
+        raise O2OError(
+            f"{src}: key {key!r} is a group, not an array (only Box spaces are supported)"
+        )
+    declared = (
+        int(np.prod(obj.shape, dtype=np.float64) * obj.dtype.itemsize)
+        if obj.shape
+        else obj.dtype.itemsize
+    )
     if declared > max_dataset_bytes():
-        raise O2OError(f"{src}: key {key!r} declares shape {tuple(obj.shape)} ({declared / 2**30:.1f} GiB), "
-                       f"more than this machine can load ({max_dataset_bytes() / 2**30:.1f} GiB per array)")
+        raise O2OError(
+            f"{src}: key {key!r} declares shape {tuple(obj.shape)} ({declared / 2**30:.1f} GiB), "
+            f"more than this machine can load ({max_dataset_bytes() / 2**30:.1f} GiB per array)"
+        )
     return np.asarray(obj[()])
 
 
@@ -93,9 +102,7 @@ def _load_d4rl(src: str, h5: Any, path: Path) -> LoadedDataset:
 
 
 def _load_minari(src: str, h5: Any, path: Path) -> LoadedDataset:
-    names = sorted(
-        (k for k in h5 if _EPISODE_GROUP.match(k)), key=lambda s: int(s.split("_")[1])
-    )
+    names = sorted((k for k in h5 if _EPISODE_GROUP.match(k)), key=lambda s: int(s.split("_")[1]))
     prov = _read_provenance(src, h5.attrs)
     p_set = set(prov.get("partial_episodes", ()))
     c_set = set(prov.get("cut_start_episodes", ()))
@@ -149,7 +156,9 @@ def _load_d3rlpy(src: str, h5: Any, path: Path) -> LoadedDataset:
     episodes, part, cut = [], [], []
     for i in range(n_eps):
         if f"observations_{i}" not in h5 and f"observations_{i}_0" in h5:
-            raise O2OError(f"{src}: tuple observations (key 'observations_{i}_0') are not supported")
+            raise O2OError(
+                f"{src}: tuple observations (key 'observations_{i}_0') are not supported"
+            )
         obs = as_2d(src, f"observations_{i}", _dataset(src, h5, f"observations_{i}"))
         act = as_2d(src, f"actions_{i}", _dataset(src, h5, f"actions_{i}"))
         rew = as_rewards(src, f"rewards_{i}", _dataset(src, h5, f"rewards_{i}"))

@@ -1,4 +1,5 @@
-"""New datasets of a kind in :data:`~o2o_select.rl.kinds.KINDS` (see :mod:`o2o_select.rl.behavior`)."""
+"""New datasets of a kind in :data:`~o2o_select.rl.kinds.KINDS` (see
+:mod:`o2o_select.rl.behavior`)."""
 
 from __future__ import annotations
 

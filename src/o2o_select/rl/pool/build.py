@@ -33,7 +33,9 @@ def spec_config(spec: CandidateSpec, action_bounds: ActionBounds | None = None) 
         if low.shape != high.shape or not np.all(np.isfinite(low)) or not np.all(np.isfinite(high)):
             raise O2OError(f"action bounds must be finite and of equal shape, got {low} / {high}")
         if not (np.allclose(low, -1.0) and np.allclose(high, 1.0)):
-            cfg = dataclasses.replace(cfg, action_scaler=MinMaxActionScaler(minimum=low, maximum=high))
+            cfg = dataclasses.replace(
+                cfg, action_scaler=MinMaxActionScaler(minimum=low, maximum=high)
+            )
     return cfg
 
 
@@ -41,7 +43,11 @@ def hparams(spec: CandidateSpec) -> dict[str, Any]:
     """Resolved batch size and learning rates of ``spec`` (for reports and banks)."""
     cfg = spec_config(spec)
     out: dict[str, Any] = {"batch_size": cfg.batch_size}
-    lrs = {f.name: getattr(cfg, f.name) for f in dataclasses.fields(cfg) if f.name.endswith("learning_rate")}
+    lrs = {
+        f.name: getattr(cfg, f.name)
+        for f in dataclasses.fields(cfg)
+        if f.name.endswith("learning_rate")
+    }
     if "actor_learning_rate" in lrs:
         out["learning_rate"] = lrs["actor_learning_rate"]
     out.update(lrs)
@@ -98,11 +104,15 @@ def build_algo(
             obs_shape = tuple(int(s) for s in obs_shape)
             action_size = int(action_size)
         except (TypeError, ValueError):
-            raise O2OError("build_algo needs an env, a d3rlpy dataset or "
-                           f"(observation_shape, action_size), got {env_or_shapes!r}") from None
+            raise O2OError(
+                "build_algo needs an env, a d3rlpy dataset or "
+                f"(observation_shape, action_size), got {env_or_shapes!r}"
+            ) from None
         for s in (algo.observation_scaler, algo.action_scaler, algo.reward_scaler):
             if s is not None and not s.built:
-                raise O2OError(f"candidate {spec.name!r}: {type(s).__name__} needs data to fit; "
-                               "pass the dataset instead of shapes")
+                raise O2OError(
+                    f"candidate {spec.name!r}: {type(s).__name__} needs data to fit; "
+                    "pass the dataset instead of shapes"
+                )
         algo.create_impl(obs_shape, action_size)
     return algo

@@ -32,7 +32,8 @@ SAFE_FORMAT = "o2o-policy/1"
 
 
 def safe_paths(path: str | Path) -> tuple[Path, Path]:
-    """The two files of the safe policy format: ``<stem>.pt`` (weights) and ``<stem>.json`` (config)."""
+    """The two files of the safe policy format: ``<stem>.pt`` (weights) and ``<stem>.json``
+    (config)."""
     p = Path(path)
     return p.with_suffix(".pt"), p.with_suffix(".json")
 
@@ -51,12 +52,20 @@ def save_safe(algo: Any, path: str | Path) -> Path:
     buf = io.BytesIO()
     algo.impl.save_model(buf)
     data = buf.getvalue()
-    config = LearnableConfigWithShape(observation_shape=algo.impl.observation_shape,
-                                      action_size=algo.impl.action_size, config=algo.config)
+    config = LearnableConfigWithShape(
+        observation_shape=algo.impl.observation_shape,
+        action_size=algo.impl.action_size,
+        config=algo.config,
+    )
     import hashlib
 
-    doc = {"format": SAFE_FORMAT, "d3rlpy": d3_version, "config": json.loads(config.serialize()),
-           "weights": pt.name, "weights_sha256": hashlib.sha256(data).hexdigest()}
+    doc = {
+        "format": SAFE_FORMAT,
+        "d3rlpy": d3_version,
+        "config": json.loads(config.serialize()),
+        "weights": pt.name,
+        "weights_sha256": hashlib.sha256(data).hexdigest(),
+    }
     atomic_write_bytes(pt, data)
     atomic_write_text(js, json.dumps(doc, indent=1) + "\n")
     return pt
@@ -83,17 +92,27 @@ def load_safe(path: str | Path, device: str = "cpu:0") -> Any:
         data = pt.read_bytes()
     except (OSError, ValueError, RecursionError) as e:
         raise O2OError(f"{js}: not a readable o2o policy ({type(e).__name__})") from None
-    if not isinstance(doc, dict) or doc.get("format") != SAFE_FORMAT or not isinstance(doc.get("config"), dict):
+    if (
+        not isinstance(doc, dict)
+        or doc.get("format") != SAFE_FORMAT
+        or not isinstance(doc.get("config"), dict)
+    ):
         raise O2OError(f"{js}: not an {SAFE_FORMAT} policy description")
     if hashlib.sha256(data).hexdigest() != doc.get("weights_sha256"):
-        raise O2OError(f"{pt}: sha256 differs from the one recorded in {js.name}; refusing to load it")
+        raise O2OError(
+            f"{pt}: sha256 differs from the one recorded in {js.name}; refusing to load it"
+        )
     try:
-        torch.load(io.BytesIO(data), map_location="cpu", weights_only=True)  # tensors only, or refuse
+        torch.load(
+            io.BytesIO(data), map_location="cpu", weights_only=True
+        )  # tensors only, or refuse
         config = LearnableConfigWithShape.deserialize(json.dumps(doc["config"]))
         algo = config.create(device)
         algo.impl.load_model(io.BytesIO(data))
     except Exception as e:  # noqa: BLE001 - torch/d3rlpy raise assorted errors on foreign files
-        raise O2OError(f"{pt}: not a loadable o2o policy ({type(e).__name__}: {str(e)[:80]})") from None
+        raise O2OError(
+            f"{pt}: not a loadable o2o policy ({type(e).__name__}: {str(e)[:80]})"
+        ) from None
     return algo
 
 
@@ -118,4 +137,6 @@ def load_d3(path: str | Path, device: str = "cpu:0", required: bool = True) -> A
     try:
         return d3rlpy.load_learnable(str(p), device=device)
     except Exception as e:  # noqa: BLE001 - pickle/torch raise assorted errors on damaged files
-        raise O2OError(f"{p}: not a d3rlpy policy, or a damaged one ({type(e).__name__}: {str(e)[:80]})") from None
+        raise O2OError(
+            f"{p}: not a d3rlpy policy, or a damaged one ({type(e).__name__}: {str(e)[:80]})"
+        ) from None

@@ -49,7 +49,10 @@ def load_pool_file(path: str | Path) -> list[CandidateSpec]:
     elif isinstance(data, dict):
         unknown = set(data) - {"candidates", "grid"}
         if unknown:
-            raise O2OError(f"{p}: unknown top-level key(s) {sorted(unknown)}; expected 'candidates' and/or 'grid'")
+            raise O2OError(
+                f"{p}: unknown top-level key(s) {sorted(unknown)}; "
+                "expected 'candidates' and/or 'grid'"
+            )
         cands = data.get("candidates", [])
         if not isinstance(cands, list):
             raise O2OError(f"{p}: 'candidates' must be a list")

@@ -75,11 +75,18 @@ def _expand(algo: str, overrides: Mapping[str, Any]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     hidden = overrides.get("hidden_units")
     if hidden is not None:
-        if not (isinstance(hidden, Sequence) and not isinstance(hidden, str) and hidden
-                and len(hidden) <= 64
-                and all(is_positive_int(h) and h <= MAX_HIDDEN for h in hidden)):
-            raise FieldError("hidden_units", f"expected a list of at most 64 integers in [1, {MAX_HIDDEN}], "
-                                              f"got {str(hidden)[:60]}")
+        if not (
+            isinstance(hidden, Sequence)
+            and not isinstance(hidden, str)
+            and hidden
+            and len(hidden) <= 64
+            and all(is_positive_int(h) and h <= MAX_HIDDEN for h in hidden)
+        ):
+            raise FieldError(
+                "hidden_units",
+                f"expected a list of at most 64 integers in [1, {MAX_HIDDEN}], "
+                f"got {str(hidden)[:60]}",
+            )
         for k in ser:
             if k.endswith("encoder_factory"):
                 out[k] = {"type": "vector", "params": {"hidden_units": list(hidden)}}
@@ -125,7 +132,11 @@ def make_config(algo: str, overrides: Mapping[str, Any]) -> Any:
                 raise FieldError(k, f"unknown type {v['type']!r}") from None
             except Exception as e:
                 raise FieldError(k, str(e)) from None
-            known = {f.name for f in dataclasses.fields(obj)} if dataclasses.is_dataclass(obj) else set()
+            known = (
+                {f.name for f in dataclasses.fields(obj)}
+                if dataclasses.is_dataclass(obj)
+                else set()
+            )
             bad = set(v["params"]) - known
             if bad:
                 raise FieldError(k, f"unknown parameter(s) {sorted(bad)} of type {v['type']!r}")

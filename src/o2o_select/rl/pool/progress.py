@@ -22,8 +22,12 @@ class StatusLine:
         now = time.perf_counter()
         if now - self.last >= self.interval:
             self.last = now
-            print(f"[{self.desc}] {self.n}/{self.total} ({100 * self.n / max(1, self.total):.0f}%) "
-                  f"{now - self.t0:.0f} s", file=sys.stderr, flush=True)
+            print(
+                f"[{self.desc}] {self.n}/{self.total} ({100 * self.n / max(1, self.total):.0f}%) "
+                f"{now - self.t0:.0f} s",
+                file=sys.stderr,
+                flush=True,
+            )
 
     def close(self) -> None:
         """Nothing to release (the tqdm interface)."""

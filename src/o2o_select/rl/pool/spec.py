@@ -53,8 +53,9 @@ def validate_spec(spec: CandidateSpec, where: str = "") -> None:
     """Raise :class:`O2OError` if the spec's name, algorithm or overrides are unusable."""
     at = f"{where}: " if where else ""
     if not isinstance(spec.name, str) or len(spec.name) > 100 or not _NAME_RE.fullmatch(spec.name):
-        raise O2OError(f"{at}candidate name {spec.name!r} must match {_NAME_RE.pattern} "
-                       "(it names a folder)")
+        raise O2OError(
+            f"{at}candidate name {spec.name!r} must match {_NAME_RE.pattern} (it names a folder)"
+        )
     try:
         name, _ = resolve_algo(spec.algo)
     except O2OError as e:
@@ -62,7 +63,9 @@ def validate_spec(spec: CandidateSpec, where: str = "") -> None:
     try:
         json.dumps(spec.overrides)
     except (TypeError, ValueError) as e:
-        raise O2OError(f"{at}candidate {spec.name!r}: overrides are not JSON-serialisable ({e})") from None
+        raise O2OError(
+            f"{at}candidate {spec.name!r}: overrides are not JSON-serialisable ({e})"
+        ) from None
     try:
         make_config(name, spec.overrides)
     except FieldError as e:
@@ -86,8 +89,14 @@ def default_grid(
         name, _ = resolve_algo(a)
         for lr_half in (False, True):
             for bs_half in (False, True):
-                specs.append(grid_spec(name, "half" if bs_half else "default",
-                                        "half" if lr_half else "default", overrides or {}))
+                specs.append(
+                    grid_spec(
+                        name,
+                        "half" if bs_half else "default",
+                        "half" if lr_half else "default",
+                        overrides or {},
+                    )
+                )
     return specs
 
 
@@ -103,7 +112,9 @@ def grid_spec(algo: str, bs: Any, lr: Any, overrides: Mapping[str, Any]) -> Cand
     elif is_positive_int(bs):
         bs_val = ov["batch_size"] = bs
     else:
-        raise O2OError(f"grid batch_size entry {bs!r} must be 'default', 'half' or a positive integer")
+        raise O2OError(
+            f"grid batch_size entry {bs!r} must be 'default', 'half' or a positive integer"
+        )
     lr_fields = [k for k in defaults if k.endswith("learning_rate")]
     if lr == "default":
         lr_tag = _fmt_num(ov.get(lr_fields[0], defaults[lr_fields[0]])) if lr_fields else "default"
@@ -116,5 +127,7 @@ def grid_spec(algo: str, bs: Any, lr: Any, overrides: Mapping[str, Any]) -> Cand
             ov[k] = float(lr)
         lr_tag = _fmt_num(lr)
     else:
-        raise O2OError(f"grid learning_rate entry {lr!r} must be 'default', 'half' or a positive number")
+        raise O2OError(
+            f"grid learning_rate entry {lr!r} must be 'default', 'half' or a positive number"
+        )
     return CandidateSpec(f"{algo}-bs{bs_val}-lr{lr_tag}", algo, ov)

@@ -75,7 +75,10 @@ def candidate_dir(out_dir: str | Path, name: str) -> Path:
 def _bounds_json(action_bounds: ActionBounds | None) -> Any:
     if action_bounds is None:
         return None
-    return [[float(x) for x in np.ravel(action_bounds[0])], [float(x) for x in np.ravel(action_bounds[1])]]
+    return [
+        [float(x) for x in np.ravel(action_bounds[0])],
+        [float(x) for x in np.ravel(action_bounds[1])],
+    ]
 
 
 def fit_exactly(learner: Any, dataset: Any, n_steps: int, label: str, progress: bool) -> None:
@@ -159,13 +162,15 @@ def pretrain(
         raise O2OError(f"candidate {spec.name!r}: fit ran {algo.grad_step} steps, asked {n_steps}")
     atomic_save_algo(algo, ckpt)
     meta = dict(want)
-    meta.update({
-        "format": "o2o-pretrained/1",
-        "grad_step": int(algo.grad_step),
-        "wall_s": round(time.perf_counter() - t0, 3),
-        "d3rlpy": d3rlpy.__version__,
-        "hparams": hparams(spec),
-    })
+    meta.update(
+        {
+            "format": "o2o-pretrained/1",
+            "grad_step": int(algo.grad_step),
+            "wall_s": round(time.perf_counter() - t0, 3),
+            "d3rlpy": d3rlpy.__version__,
+            "hparams": hparams(spec),
+        }
+    )
     atomic_write_text(meta_path, json.dumps(meta, indent=2) + "\n")
     return PretrainResult(spec.name, str(ckpt), meta, skipped=False)
 
