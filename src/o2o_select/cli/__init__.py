@@ -125,6 +125,7 @@ def _register() -> None:
         bank,
         bankbuild,
         compare,
+        config,
         dataset,
         experiment,
         replay,

@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+from dataclasses import MISSING, fields
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
 from o2o_select.cli.bank import bank_app
-from o2o_select.cli.options import parse_sizes
+from o2o_select.cli.options import OFFLINE_OPTIONS, OFFLINE_PARSERS, ConfigOptions, flag
+from o2o_select.core.configio import field_default
 from o2o_select.core.errors import O2OError
 from o2o_select.rl.kinds import KINDS  # imports nothing: `o2o --help` stays light
 
@@ -19,57 +21,131 @@ def default_run_dir(bank: Path) -> Path:
     return bank.with_name(name + ".run")
 
 
+#: ``o2o bank build``'s config options: parameter -> (table, key) of
+#: :class:`~o2o_select.experiments.bankbuild.BankBuildConfig`'s tables, whose dataclasses
+#: hold every default (``explore_std`` is set in a ``--config`` file).
+BUILD_OPTIONS: dict[str, tuple[str, str]] = {
+    **OFFLINE_OPTIONS,
+    "iterations": ("bank", "iterations"),
+    "eval_episodes": ("bank", "eval_episodes"),
+    "finetune_steps": ("bank", "finetune_steps"),
+    "eval_steps": ("bank", "eval_steps"),
+}
+
+
+def _defaults() -> dict[str, dict[str, Any]]:
+    from o2o_select.experiments.bankbuild import BankBuildConfig
+    from o2o_select.experiments.runconfig import default_tables
+
+    bank = {
+        f.name: None if (v := field_default(f)) is MISSING else v
+        for f in fields(BankBuildConfig)
+        if f.name != "offline"
+    }
+    return {"offline": default_tables()["offline"], "bank": bank}
+
+
+OPTIONS = ConfigOptions(
+    BUILD_OPTIONS,
+    _defaults(),
+    {
+        "offline.pool": "unset: the paper's grid",
+        "offline.hidden_units": "unset: d3rlpy's default networks",
+        "offline.batch_size": "unset: d3rlpy's default batch sizes",
+        "bank.eval_steps": "unset: --finetune-steps",
+    },
+    parsers=OFFLINE_PARSERS,
+)
+_h = OPTIONS.help
+
+
 @bank_app.command("build")
 def build(
-    env: Annotated[str, typer.Option(help="gymnasium env id, e.g. HopperBulletEnv-v0.")],
-    dataset: Annotated[
-        str,
-        typer.Option(
-            help="Dataset file (D4RL/Minari HDF5, d3rlpy dump) or a kind "
-            "(random, medium, medium-replay, medium-expert, expert) "
-            "to make in the run folder."
-        ),
-    ],
-    iterations: Annotated[
-        int, typer.Option("--iterations", "-J", help="Fine-tuning iterations J (checkpoints 0..J).")
-    ],
-    eval_episodes: Annotated[
-        int, typer.Option("--eval-episodes", "-M", help="Full evaluation episodes per checkpoint.")
-    ],
+    ctx: typer.Context,
     out: Annotated[Path, typer.Option("--output", "-o", help="Bank file (.json or .json.gz).")],
+    config: Annotated[
+        Path | None,
+        typer.Option(
+            "--config",
+            help="Bank-build config: a TOML file with tables offline (as in a run config) and "
+            "bank (iterations, eval_episodes, finetune_steps, eval_steps, explore_std). "
+            "Options given beside it override its keys.",
+        ),
+    ] = None,
+    env: Annotated[
+        str | None, typer.Option(help=_h("env", "gymnasium env id, e.g. HopperBulletEnv-v0."))
+    ] = None,
+    dataset: Annotated[
+        str | None,
+        typer.Option(
+            help=_h(
+                "dataset",
+                "Dataset file (D4RL/Minari HDF5, d3rlpy dump) or a kind "
+                "(random, medium, medium-replay, medium-expert, expert) "
+                "to make in the run folder.",
+            )
+        ),
+    ] = None,
+    iterations: Annotated[
+        int | None,
+        typer.Option(
+            "--iterations",
+            "-J",
+            help=_h("iterations", "Fine-tuning iterations J (checkpoints 0..J)."),
+        ),
+    ] = None,
+    eval_episodes: Annotated[
+        int | None,
+        typer.Option(
+            "--eval-episodes",
+            "-M",
+            help=_h("eval_episodes", "Full evaluation episodes per checkpoint."),
+        ),
+    ] = None,
     run_dir: Annotated[
         Path | None,
         typer.Option(
             "--out", help="Run folder (resumable; shared with `o2o run`); default BANK.run."
         ),
     ] = None,
-    pool: Annotated[
-        str | None, typer.Option(help="Pool file (.json/.toml); default: the paper's grid.")
-    ] = None,
+    pool: Annotated[str | None, typer.Option(help=_h("pool", "Pool file (.json/.toml)."))] = None,
     hidden: Annotated[
-        str | None, typer.Option(help="Grid networks' hidden sizes, e.g. 32,32.")
+        str | None, typer.Option(help=_h("hidden", "Grid networks' hidden sizes, e.g. 32,32."))
     ] = None,
-    batch_size: Annotated[int | None, typer.Option(help="Grid batch size.")] = None,
+    batch_size: Annotated[
+        int | None, typer.Option(help=_h("batch_size", "Grid batch size."))
+    ] = None,
     pretrain_steps: Annotated[
-        int, typer.Option(help="Offline pretraining gradient steps.")
-    ] = 200_000,
-    ope_steps: Annotated[int, typer.Option(help="FQE gradient steps.")] = 100_000,
+        int | None, typer.Option(help=_h("pretrain_steps", "Offline pretraining gradient steps."))
+    ] = None,
+    ope_steps: Annotated[
+        int | None, typer.Option(help=_h("ope_steps", "FQE gradient steps."))
+    ] = None,
     finetune_steps: Annotated[
-        int, typer.Option(help="Online transitions per fine-tuning iteration.")
-    ] = 10_000,
+        int | None,
+        typer.Option(help=_h("finetune_steps", "Online transitions per fine-tuning iteration.")),
+    ] = None,
     eval_steps: Annotated[
         int | None,
-        typer.Option(
-            help="Nominal transitions a replay charges per evaluation; default --finetune-steps."
-        ),
+        typer.Option(help=_h("eval_steps", "Nominal transitions a replay charges per evaluation.")),
     ] = None,
     dataset_size: Annotated[
-        int, typer.Option(help="Transitions of a dataset made from a kind.")
-    ] = 1_000_000,
+        int | None,
+        typer.Option(help=_h("dataset_size", "Transitions of a dataset made from a kind.")),
+    ] = None,
     sac_steps: Annotated[
-        int, typer.Option(help="Behaviour-SAC steps for a made dataset.")
-    ] = 1_000_000,
-    seed: Annotated[int, typer.Option(help="Master seed.")] = 0,
+        int | None, typer.Option(help=_h("sac_steps", "Behaviour-SAC steps for a made dataset."))
+    ] = None,
+    seed: Annotated[int | None, typer.Option(help=_h("seed", "Master seed."))] = None,
+    sac_hidden: Annotated[
+        str | None, typer.Option(help=_h("sac_hidden", "Behaviour-SAC hidden sizes."))
+    ] = None,
+    fqe_hidden: Annotated[
+        str | None, typer.Option(help=_h("fqe_hidden", "FQE hidden sizes."))
+    ] = None,
+    ope_key: Annotated[
+        str | None, typer.Option(help=_h("ope_key", "Ranking estimate: fqe or critic."))
+    ] = None,
     workers: Annotated[
         int | None,
         typer.Option(
@@ -84,54 +160,21 @@ def build(
     ] = False,
 ) -> None:
     """Pretrain (or reuse) the pool, fine-tune every candidate J times, record every checkpoint."""
-    for opt, v in (
-        ("--iterations", iterations),
-        ("--eval-episodes", eval_episodes),
-        ("--pretrain-steps", pretrain_steps),
-        ("--ope-steps", ope_steps),
-        ("--finetune-steps", finetune_steps),
-        ("--dataset-size", dataset_size),
-        ("--sac-steps", sac_steps),
-    ):
-        if v < 1:
-            raise O2OError(f"{opt}: must be >= 1, got {v}")
-    for opt, w in (
-        ("--eval-steps", eval_steps),
-        ("--batch-size", batch_size),
-        ("--workers", workers),
-    ):
-        if w is not None and w < 1:
-            raise O2OError(f"{opt}: must be >= 1, got {w}")
-    if dataset not in KINDS and not Path(dataset).exists():
-        raise O2OError(f"--dataset {dataset!r}: no such file, and not a kind ({', '.join(KINDS)})")
-    if pool is not None and not Path(pool).is_file():
-        raise O2OError(f"--pool {pool!r}: no such file")
+    cfg = _build_config(ctx, config)
+    if workers is not None and workers < 1:
+        raise O2OError(f"--workers: must be >= 1, got {workers}")
+    off = cfg.offline
+    if off.dataset not in KINDS and not Path(off.dataset).exists():
+        raise O2OError(
+            f"--dataset {off.dataset!r}: no such file, and not a kind ({', '.join(KINDS)})"
+        )
+    if off.pool is not None and not Path(off.pool).is_file():
+        raise O2OError(f"--pool {off.pool!r}: no such file")
     if not out.parent.is_dir():
         raise O2OError(f"--output {out}: folder {out.parent} does not exist")
-    sizes = parse_sizes(hidden) if hidden is not None else None
-
-    from o2o_select.experiments.bankbuild import BankBuildConfig, build_bank
-    from o2o_select.experiments.offline import OfflineConfig
+    from o2o_select.experiments.bankbuild import build_bank
     from o2o_select.rl.scale import ScaleConfig
 
-    cfg = BankBuildConfig(
-        offline=OfflineConfig(
-            env=env,
-            dataset=dataset,
-            seed=seed,
-            dataset_size=dataset_size,
-            sac_steps=sac_steps,
-            pool=pool,
-            hidden_units=sizes,
-            batch_size=batch_size,
-            pretrain_steps=pretrain_steps,
-            ope_steps=ope_steps,
-        ),
-        iterations=iterations,
-        eval_episodes=eval_episodes,
-        finetune_steps=finetune_steps,
-        eval_steps=eval_steps,
-    )
     scale = ScaleConfig(workers=workers, ray_address=ray_address)
     build_bank(
         cfg,
@@ -141,3 +184,22 @@ def build(
         progress=not quiet,
     )
     typer.echo(str(out))
+
+
+def _build_config(ctx: typer.Context, config: Path | None) -> Any:
+    """The ``--config`` file's tables (if any) with the given options over them."""
+    from o2o_select.core.configio import load_toml
+    from o2o_select.experiments.bankbuild import BankBuildConfig
+    from o2o_select.experiments.runconfig import merge
+
+    given = OPTIONS.overrides(ctx.params)
+    if config is None:
+        need = ("env", "dataset", "iterations", "eval_episodes")
+        missing = [flag(ctx, p) for p in need if ctx.params[p] is None]
+        if missing:
+            raise O2OError(f"missing {', '.join(missing)} (or give --config FILE)")
+    raw = merge(load_toml(config), given) if config is not None else given
+    try:
+        return BankBuildConfig.from_dict(raw, str(config) if config is not None else "options")
+    except O2OError as e:
+        raise OPTIONS.name_option(ctx, e) from None

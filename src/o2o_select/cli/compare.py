@@ -12,7 +12,15 @@ from typing import Annotated, Any
 import typer
 
 from o2o_select.cli import app
-from o2o_select.cli.options import MaxRootOpt, ModelOpt, PseudoOpt, QuantileOpt, SimulationsOpt
+from o2o_select.cli.options import (
+    FORECAST,
+    MaxRootOpt,
+    ModelOpt,
+    PseudoOpt,
+    QuantileOpt,
+    SimulationsOpt,
+    forecast_settings,
+)
 from o2o_select.cli.replay import _split_strategies
 from o2o_select.core.errors import O2OError
 
@@ -95,11 +103,11 @@ def compare_cmd(
     bootstrap_seed: Annotated[
         int, typer.Option("--bootstrap-seed", help="Seed of the bootstrap.")
     ] = 0,
-    model: ModelOpt = "ar2-arch1",
-    simulations: SimulationsOpt = 100,
-    quantile: QuantileOpt = 95.0,
-    pseudo: PseudoOpt = 5,
-    max_root: MaxRootOpt = 1.0,
+    model: ModelOpt = FORECAST.model,
+    simulations: SimulationsOpt = FORECAST.simulations,
+    quantile: QuantileOpt = FORECAST.quantile,
+    pseudo: PseudoOpt = FORECAST.pseudo_observations,
+    max_root: MaxRootOpt = FORECAST.max_root,
     workers: Annotated[
         int | None, typer.Option("--workers", help="Processes (default: all cores).")
     ] = None,
@@ -114,8 +122,6 @@ def compare_cmd(
 ) -> None:
     """Compare strategies with IQM, bootstrap CIs, probability of improvement and profiles."""
     from o2o_select.core.bank import load_bank
-    from o2o_select.core.forecast import forecaster_from_name
-    from o2o_select.core.strategies import OursConfig
     from o2o_select.experiments.compare import compare_report, replay_with_sweep
     from o2o_select.experiments.replay import ReplaySpec, check_bank_for, rank_by
 
@@ -173,14 +179,11 @@ def compare_cmd(
                 "add it to --strategies or change --baselines"
             )
 
-    forecaster = forecaster_from_name(
-        model, simulations=simulations, quantile=quantile, max_root=max_root
-    )
     spec = ReplaySpec(
         budgets=table_budgets,
         seeds=seed_list,
         strategies=tuple(strats),
-        ours=OursConfig(pseudo_observations=pseudo, forecaster=forecaster),
+        ours=forecast_settings(model, simulations, quantile, pseudo, max_root),
         ope_field=ope_field,
     )
     loaded = [load_bank(str(p)) for p in bank_paths]
@@ -233,11 +236,11 @@ def compare_cmd(
         argv += ["--baselines", ",".join(base)]
     argv += ["--reps", str(reps), "--bootstrap-seed", str(bootstrap_seed)]
     defaults = {
-        "--model": (model, "ar2-arch1"),
-        "--simulations": (simulations, 100),
-        "--quantile": (quantile, 95.0),
-        "--pseudo-obs": (pseudo, 5),
-        "--max-root": (max_root, 1.0),
+        "--model": (model, FORECAST.model),
+        "--simulations": (simulations, FORECAST.simulations),
+        "--quantile": (quantile, FORECAST.quantile),
+        "--pseudo-obs": (pseudo, FORECAST.pseudo_observations),
+        "--max-root": (max_root, FORECAST.max_root),
         "--ope-field": (ope_field, "ope"),
     }
     for opt, (v, d) in defaults.items():

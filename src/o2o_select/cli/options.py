@@ -2,11 +2,17 @@
 
 from __future__ import annotations
 
-from typing import Annotated
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Annotated, Any
 
 import typer
 
 from o2o_select.core.errors import O2OError
+from o2o_select.core.forecast_settings import ForecastSettings
+
+#: The paper's forecast settings: every command's defaults for the options below.
+FORECAST = ForecastSettings()
 
 ModelOpt = Annotated[
     str,
@@ -28,6 +34,19 @@ MaxRootOpt = Annotated[
         "--max-root", help="AR spectral radius above which the fallback bound is used (inf: never)."
     ),
 ]
+
+
+def forecast_settings(
+    model: str, simulations: int, quantile: float, pseudo: int, max_root: float
+) -> Any:
+    """The ``OursConfig`` of the forecast options (refused in one line when out of range)."""
+    return ForecastSettings(
+        pseudo_observations=pseudo,
+        model=model,
+        simulations=simulations,
+        quantile=quantile,
+        max_root=max_root,
+    ).ours_config()
 
 
 def parse_sizes(text: str, what: str = "--hidden") -> tuple[int, ...]:
@@ -54,3 +73,97 @@ def parse_sizes(text: str, what: str = "--hidden") -> tuple[int, ...]:
             f"{what}: expected comma-separated positive integers like 64,64, got {text!r}"
         )
     return sizes
+
+
+#: Options that set the ``[offline]`` table (``OfflineConfig``), shared by ``o2o run`` and
+#: ``o2o bank build``: parameter -> (table, key).
+OFFLINE_OPTIONS: dict[str, tuple[str, str]] = {
+    "env": ("offline", "env"),
+    "dataset": ("offline", "dataset"),
+    "seed": ("offline", "seed"),
+    "pool": ("offline", "pool"),
+    "dataset_size": ("offline", "dataset_size"),
+    "sac_steps": ("offline", "sac_steps"),
+    "sac_hidden": ("offline", "sac_hidden"),
+    "hidden": ("offline", "hidden_units"),
+    "batch_size": ("offline", "batch_size"),
+    "pretrain_steps": ("offline", "pretrain_steps"),
+    "ope_steps": ("offline", "ope_steps"),
+    "fqe_hidden": ("offline", "fqe_hidden"),
+    "ope_key": ("offline", "ope_key"),
+}
+#: How the ``[offline]`` options given as text become config values.
+OFFLINE_PARSERS: dict[str, Callable[[Any], Any]] = {
+    "sac_hidden": lambda v: parse_sizes(v, "--sac-hidden"),
+    "hidden": lambda v: parse_sizes(v, "--hidden"),
+    "fqe_hidden": lambda v: parse_sizes(v, "--fqe-hidden"),
+}
+
+
+def given(value: Any) -> bool:
+    """Whether an option was given (typer passes an absent list option as ``()``)."""
+    return value is not None and value != () and value != []
+
+
+@dataclass(frozen=True)
+class ConfigOptions:
+    """A command's options that set config keys, without defaults of their own.
+
+    Each option defaults to "not given"; the dataclass behind its table holds
+    the default, which the help shows.  Given options override a ``--config``
+    file's keys, which override the defaults.
+
+    Parameters
+    ----------
+    keys
+        Parameter name -> ``(table, key)``.
+    defaults
+        Table -> key -> default (``None``: unset or required).
+    notes
+        ``table.key`` -> what an unset key means (``"unset: ..."``).
+    parsers
+        Parameter name -> function turning the option's text into the value.
+    """
+
+    keys: dict[str, tuple[str, str]]
+    defaults: dict[str, dict[str, Any]]
+    notes: dict[str, str] = field(default_factory=dict)
+    parsers: dict[str, Callable[[Any], Any]] = field(default_factory=dict)
+
+    def help(self, param: str, text: str) -> str:
+        """``text`` with the option's default, read from the config dataclass."""
+        table, key = self.keys[param]
+        v = self.defaults[table][key]
+        if v is None:
+            note = self.notes.get(f"{table}.{key}")
+            if note is None:
+                return f"{text} (required, here or in --config)"
+            shown = note.removeprefix("unset: ")
+        else:
+            shown = ",".join(map(str, v)) if isinstance(v, list) else str(v)
+        return f"{text} (default: {shown})"  # not [...]: rich would read it as markup
+
+    def overrides(self, params: dict[str, Any]) -> dict[str, dict[str, Any]]:
+        """The keys the command line sets: ``{"online": {"budget": 8000}, ...}``."""
+        out: dict[str, dict[str, Any]] = {t: {} for t, _ in self.keys.values()}
+        for param, (table, key) in self.keys.items():
+            v = params.get(param)
+            if given(v):
+                out[table][key] = self.parsers[param](v) if param in self.parsers else v
+        return out
+
+    def name_option(self, ctx: typer.Context, error: O2OError) -> O2OError:
+        """``error`` about ``[table] key`` reworded to name the option that set the key."""
+        msg = str(error)
+        for param, (table, key) in self.keys.items():
+            at = f"[{table}] {key}"
+            if given(ctx.params.get(param)) and at in msg:
+                tail = msg.split(at, 1)[1].lstrip(":")
+                return type(error)(f"{flag(ctx, param)}:{tail}")
+        return error
+
+
+def flag(ctx: typer.Context, param: str) -> str:
+    """The long option of parameter ``param`` (``pseudo`` -> ``--pseudo-obs``)."""
+    opt = next(p for p in ctx.command.params if p.name == param)
+    return max(opt.opts, key=len)

@@ -11,7 +11,15 @@ from typing import Annotated
 import typer
 
 from o2o_select.cli import app
-from o2o_select.cli.options import MaxRootOpt, ModelOpt, PseudoOpt, QuantileOpt, SimulationsOpt
+from o2o_select.cli.options import (
+    FORECAST,
+    MaxRootOpt,
+    ModelOpt,
+    PseudoOpt,
+    QuantileOpt,
+    SimulationsOpt,
+    forecast_settings,
+)
 from o2o_select.core.errors import O2OError
 
 #: Options that take several space-separated values (``--budget 160000 320000``;
@@ -102,11 +110,11 @@ def replay_cmd(
         Path | None,
         typer.Option("--plot", help="Draw the ours timeline (first seed) per bank into DIR."),
     ] = None,
-    model: ModelOpt = "ar2-arch1",
-    simulations: SimulationsOpt = 100,
-    quantile: QuantileOpt = 95.0,
-    pseudo: PseudoOpt = 5,
-    max_root: MaxRootOpt = 1.0,
+    model: ModelOpt = FORECAST.model,
+    simulations: SimulationsOpt = FORECAST.simulations,
+    quantile: QuantileOpt = FORECAST.quantile,
+    pseudo: PseudoOpt = FORECAST.pseudo_observations,
+    max_root: MaxRootOpt = FORECAST.max_root,
     workers: Annotated[
         int | None, typer.Option("--workers", help="Processes (default: all cores).")
     ] = None,
@@ -120,8 +128,6 @@ def replay_cmd(
     ] = "ope",
 ) -> None:
     """Replay strategies on curve banks and print the paper's tables (one per budget)."""
-    from o2o_select.core.forecast import forecaster_from_name
-    from o2o_select.core.strategies import OursConfig
     from o2o_select.experiments.replay import ReplaySpec, replay
     from o2o_select.experiments.tables import format_table
 
@@ -134,14 +140,11 @@ def replay_cmd(
     if json_out is not None:
         _check_writable(json_out, "--json")
     strats = _split_strategies(strategies) if strategies else ["ope", "best", "oe", "ft", "ours"]
-    forecaster = forecaster_from_name(
-        model, simulations=simulations, quantile=quantile, max_root=max_root
-    )
     spec = ReplaySpec(
         budgets=tuple(budget),
         seeds=tuple(range(seeds)),
         strategies=tuple(dict.fromkeys(strats)),
-        ours=OursConfig(pseudo_observations=pseudo, forecaster=forecaster),
+        ours=forecast_settings(model, simulations, quantile, pseudo, max_root),
         ope_field=ope_field,
     )
     for b in banks:

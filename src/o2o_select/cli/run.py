@@ -13,9 +13,10 @@ from typing import Annotated, Any
 import typer
 
 from o2o_select.cli import app
-from o2o_select.cli.options import MaxRootOpt, ModelOpt, PseudoOpt, QuantileOpt, SimulationsOpt
+from o2o_select.cli.options import OFFLINE_OPTIONS, OFFLINE_PARSERS, ConfigOptions, flag
 from o2o_select.core.errors import O2OError
 from o2o_select.core.fsutil import atomic_write_text, copy_checked
+from o2o_select.experiments.runconfig import UNSET_NOTES, default_tables
 
 #: Episodes of the demo's independent check of the exported policy.
 DEMO_VERIFY_EPISODES = 20
@@ -53,23 +54,9 @@ def demo_config() -> Any:
     return RunConfig(off, on)
 
 
-def _ints(text: str | None, what: str) -> tuple[int, ...] | None:
-    if text is None:
-        return None
-    try:
-        vals = tuple(int(x) for x in text.split(",") if x.strip())
-    except ValueError:
-        raise O2OError(
-            f"{what} must be comma-separated integers like 64,64, got {text!r}"
-        ) from None
-    if not vals or any(v <= 0 for v in vals):
-        raise O2OError(f"{what} must be positive integers, got {text!r}")
-    return vals
-
-
-def _strategies(values: list[str] | None) -> tuple[str, ...]:
+def _strategies(values: list[str]) -> tuple[str, ...]:
     out: list[str] = []
-    for v in values or ["recommended"]:
+    for v in values:
         out.extend(t.strip().lower() for t in v.split(",") if t.strip())
     return tuple(dict.fromkeys(out))
 
@@ -99,94 +86,176 @@ def _finish(report: dict[str, Any], run_dir: Path) -> None:
     print(f"\nrun folder: {run_dir}  (report.json, summary.md, policy.d3, figures/)")
 
 
+#: ``o2o run``'s config options: parameter -> (table, key) of the run config.  Their
+#: defaults are the config dataclasses' (``experiments/runconfig.py``), never repeated here:
+#: an option left out keeps the ``--config`` file's value, or the dataclass default.
+RUN_OPTIONS: dict[str, tuple[str, str]] = {
+    **OFFLINE_OPTIONS,
+    "budget": ("online", "budget"),
+    "strategy": ("online", "strategies"),
+    "finetune_steps": ("online", "finetune_steps"),
+    "eval_steps": ("online", "eval_steps"),
+    "pseudo": ("online", "pseudo_observations"),
+    "model": ("online", "model"),
+    "simulations": ("online", "simulations"),
+    "quantile": ("online", "quantile"),
+    "max_root": ("online", "max_root"),
+}
+OPTIONS = ConfigOptions(
+    RUN_OPTIONS,
+    default_tables(),
+    UNSET_NOTES,
+    parsers={**OFFLINE_PARSERS, "strategy": _strategies},
+)
+_h = OPTIONS.help
+
+
+def run_overrides(params: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    """The run-config keys the command line sets: ``{"online": {"budget": 8000}, ...}``."""
+    return OPTIONS.overrides(params)
+
+
 @app.command("run")
 def run_cmd(
     ctx: typer.Context,
+    config: Annotated[
+        Path | None,
+        typer.Option(
+            "--config",
+            help="Run config: a TOML file with tables offline, online and strategy.NAME "
+            "(o2o config show prints one). Options given beside it override its keys.",
+        ),
+    ] = None,
     env: Annotated[
-        str | None, typer.Option("--env", help="Gymnasium env id (e.g. HopperBulletEnv-v0).")
+        str | None,
+        typer.Option("--env", help=_h("env", "Gymnasium env id (e.g. HopperBulletEnv-v0).")),
     ] = None,
     dataset: Annotated[
         str | None,
         typer.Option(
             "--dataset",
-            help="Dataset file, or a kind to make: "
-            "random, medium, medium-replay, medium-expert, expert.",
+            help=_h(
+                "dataset",
+                "Dataset file, or a kind to make: "
+                "random, medium, medium-replay, medium-expert, expert.",
+            ),
         ),
     ] = None,
     budget: Annotated[
-        int | None, typer.Option("--budget", help="Online interaction budget N (transitions).")
+        int | None,
+        typer.Option("--budget", help=_h("budget", "Online interaction budget N (transitions).")),
     ] = None,
     strategy: Annotated[
         list[str] | None,
         typer.Option(
             "--strategy",
-            help="recommended (default), ours, ours-explore, ours-repaired, etc, cover, halving, "
-            "rucbe, aops, oe, ft or ope; repeat or comma-separate for several "
-            "(the first is the main one).",
+            help=_h(
+                "strategy",
+                "recommended, ours, ours-explore, ours-repaired, etc, cover, halving, "
+                "rucbe, aops, oe, ft or ope; repeat or comma-separate for several "
+                "(the first is the main one).",
+            ),
         ),
     ] = None,
     pool: Annotated[
-        str | None,
-        typer.Option(
-            "--pool", help="Pool file (JSON/TOML); default: the paper's 16-candidate grid."
-        ),
+        str | None, typer.Option("--pool", help=_h("pool", "Pool file (JSON/TOML)."))
     ] = None,
     out: Annotated[
-        Path | None, typer.Option("--out", help="Run folder (default runs/<env>-<dataset>-<time>).")
+        Path | None,
+        typer.Option("--out", help="Run folder (default runs/<env>-<dataset>-<time>)."),
     ] = None,
     resume: Annotated[
         Path | None, typer.Option("--resume", help="Continue the run in this folder.")
     ] = None,
-    seed: Annotated[int, typer.Option("--seed")] = 0,
+    seed: Annotated[int | None, typer.Option("--seed", help=_h("seed", "Seed."))] = None,
     pretrain_steps: Annotated[
-        int,
+        int | None,
         typer.Option(
-            "--pretrain-steps", help="Offline gradient steps per candidate (paper: 200000)."
+            "--pretrain-steps",
+            help=_h("pretrain_steps", "Offline gradient steps per candidate (paper: 200000)."),
         ),
-    ] = 200_000,
+    ] = None,
     ope_steps: Annotated[
-        int, typer.Option("--ope-steps", help="FQE gradient steps per candidate.")
-    ] = 100_000,
+        int | None,
+        typer.Option("--ope-steps", help=_h("ope_steps", "FQE gradient steps per candidate.")),
+    ] = None,
     ope_key: Annotated[
-        str, typer.Option("--ope-key", help="Ranking estimate: fqe or critic.")
-    ] = "fqe",
+        str | None,
+        typer.Option("--ope-key", help=_h("ope_key", "Ranking estimate: fqe or critic.")),
+    ] = None,
     finetune_steps: Annotated[
-        int,
+        int | None,
         typer.Option(
-            "--finetune-steps", help="Transitions per fine-tuning iteration (paper: 10000)."
+            "--finetune-steps",
+            help=_h("finetune_steps", "Transitions per fine-tuning iteration (paper: 10000)."),
         ),
-    ] = 10_000,
+    ] = None,
     eval_steps: Annotated[
-        int, typer.Option("--eval-steps", help="Transitions per evaluation (paper: 10000).")
-    ] = 10_000,
+        int | None,
+        typer.Option(
+            "--eval-steps", help=_h("eval_steps", "Transitions per evaluation (paper: 10000).")
+        ),
+    ] = None,
     dataset_size: Annotated[
-        int, typer.Option("--dataset-size", help="Transitions of a made dataset.")
-    ] = 1_000_000,
+        int | None,
+        typer.Option("--dataset-size", help=_h("dataset_size", "Transitions of a made dataset.")),
+    ] = None,
     sac_steps: Annotated[
-        int, typer.Option("--sac-steps", help="Behaviour-SAC steps for a made dataset.")
-    ] = 1_000_000,
+        int | None,
+        typer.Option(
+            "--sac-steps", help=_h("sac_steps", "Behaviour-SAC steps for a made dataset.")
+        ),
+    ] = None,
     sac_hidden: Annotated[
-        str, typer.Option("--sac-hidden", help="Behaviour-SAC hidden sizes.")
-    ] = "256,256",
+        str | None,
+        typer.Option("--sac-hidden", help=_h("sac_hidden", "Behaviour-SAC hidden sizes.")),
+    ] = None,
     hidden: Annotated[
         str | None,
         typer.Option(
             "--hidden",
-            help="Hidden sizes of every candidate network, e.g. 64,64 (default grid only).",
+            help=_h(
+                "hidden", "Hidden sizes of every candidate network, e.g. 64,64 (default grid only)."
+            ),
         ),
     ] = None,
     batch_size: Annotated[
         int | None,
         typer.Option(
-            "--batch-size", help="Default batch size of the grid (halved in its 'half' settings)."
+            "--batch-size",
+            help=_h(
+                "batch_size", "Default batch size of the grid (halved in its 'half' settings)."
+            ),
         ),
     ] = None,
-    fqe_hidden: Annotated[str, typer.Option("--fqe-hidden", help="FQE hidden sizes.")] = "256,256",
-    model: ModelOpt = "ar2-arch1",
-    simulations: SimulationsOpt = 100,
-    quantile: QuantileOpt = 95.0,
-    pseudo: PseudoOpt = 5,
-    max_root: MaxRootOpt = 1.0,
+    fqe_hidden: Annotated[
+        str | None, typer.Option("--fqe-hidden", help=_h("fqe_hidden", "FQE hidden sizes."))
+    ] = None,
+    model: Annotated[
+        str | None,
+        typer.Option(
+            "--model",
+            help=_h("model", "Forecast model: ar<p>-const, ar<p>-arch<q>, ar<p>-garch<p><q>."),
+        ),
+    ] = None,
+    simulations: Annotated[
+        int | None,
+        typer.Option("--simulations", help=_h("simulations", "R, simulated paths per forecast.")),
+    ] = None,
+    quantile: Annotated[
+        float | None, typer.Option("--quantile", help=_h("quantile", "UCB percentile."))
+    ] = None,
+    pseudo: Annotated[
+        int | None,
+        typer.Option("--pseudo-obs", help=_h("pseudo", "Pseudo-observations of v_B.")),
+    ] = None,
+    max_root: Annotated[
+        float | None,
+        typer.Option(
+            "--max-root",
+            help=_h("max_root", "AR spectral radius above which the fallback bound is used."),
+        ),
+    ] = None,
     workers: Annotated[
         int | None,
         typer.Option(
@@ -207,60 +276,58 @@ def run_cmd(
     ] = None,
 ) -> None:
     """Offline stage, then the online stage under a budget; writes a run folder."""
-    from o2o_select.experiments.live_run import OnlineConfig, RunConfig, prepare_run_dir, run
-    from o2o_select.experiments.offline import OfflineConfig
+    from o2o_select.experiments.live_run import prepare_run_dir, run
 
+    given = run_overrides(ctx.params)
     if resume is None:  # refused before any heavy import: a usage error costs no d3rlpy start-up
-        missing = [
-            n
-            for n, v in (("--env", env), ("--dataset", dataset), ("--budget", budget))
-            if v is None
-        ]
-        if missing:
-            raise O2OError(f"missing {', '.join(missing)} (or give --resume DIR)")
+        cfg = _run_config(ctx, config, given)
     elif out is not None and Path(out) != resume:
         raise O2OError("give either --out or --resume, not both")
     _quiet()
     scale = _scale(workers, ray_address, gpus_per_task, device)
     if resume is not None:
         stored = prepare_run_dir(resume, None, resume=True)
-        _check_resume_options(ctx, stored)
+        _check_resume(stored, config, given)
         with _resume_hint(resume):
             report = run(stored, resume, scale, resume=True)
         _finish(report, resume)
         return
-    if env is None or dataset is None or budget is None:  # pragma: no cover - refused above
-        return
-    off = OfflineConfig(
-        env=env,
-        dataset=dataset,
-        seed=seed,
-        dataset_size=dataset_size,
-        sac_steps=sac_steps,
-        sac_hidden=_ints(sac_hidden, "--sac-hidden") or (256, 256),
-        pool=pool,
-        hidden_units=_ints(hidden, "--hidden"),
-        batch_size=batch_size,
-        pretrain_steps=pretrain_steps,
-        ope_steps=ope_steps,
-        fqe_hidden=_ints(fqe_hidden, "--fqe-hidden") or (256, 256),
-        ope_key=ope_key,
-    )
-    on = OnlineConfig(
-        budget=budget,
-        strategies=_strategies(strategy),
-        finetune_steps=finetune_steps,
-        eval_steps=eval_steps,
-        pseudo_observations=pseudo,
-        model=model,
-        simulations=simulations,
-        quantile=quantile,
-        max_root=max_root,
-    )
-    run_dir = out or Path("runs") / f"{env}-{Path(dataset).stem}-{time.strftime('%Y%m%d-%H%M%S')}"
+    off = cfg.offline
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    run_dir = out or Path("runs") / f"{off.env}-{Path(off.dataset).stem}-{stamp}"
     with _resume_hint(run_dir):
-        report = run(RunConfig(off, on), run_dir, scale)
+        report = run(cfg, run_dir, scale)
     _finish(report, run_dir)
+
+
+def _run_config(ctx: typer.Context, config: Path | None, given: dict[str, dict[str, Any]]) -> Any:
+    """The run config of a new run: the ``--config`` file (if any) with the options over it.
+
+    A refusal of a key the command line set names the option (``--budget``), not the key.
+    """
+    from o2o_select.experiments.runconfig import RunConfig, load_run_toml
+
+    if config is None:
+        missing = [flag(ctx, p) for p in ("env", "dataset", "budget") if ctx.params[p] is None]
+        if missing:
+            raise O2OError(f"missing {', '.join(missing)} (or give --config FILE or --resume DIR)")
+    try:
+        if config is not None:
+            return load_run_toml(config, given)
+        return RunConfig.from_dict(given, "options")
+    except O2OError as e:
+        raise OPTIONS.name_option(ctx, e) from None
+
+
+def _check_resume(stored: Any, config: Path | None, given: dict[str, dict[str, Any]]) -> None:
+    """``--config`` and options given with ``--resume`` must agree with the stored run."""
+    from o2o_select.core.configio import load_toml
+    from o2o_select.experiments.runconfig import differences, merge
+
+    tables = merge(load_toml(config), given) if config is not None else given
+    diffs = differences(stored, tables)
+    if diffs:
+        raise O2OError(f"--resume: the run's configuration cannot change ({'; '.join(diffs)})")
 
 
 @contextlib.contextmanager
@@ -272,51 +339,6 @@ def _resume_hint(run_dir: Path) -> Iterator[None]:
         if (run_dir / "config.json").is_file():
             print(f"\nstopped; continue with: o2o run --resume {run_dir}", file=sys.stderr)
         raise
-
-
-#: CLI option -> (config section, field) checked against config.json on --resume.
-_RESUME_FIELDS = {
-    "env": ("offline", "env"),
-    "dataset": ("offline", "dataset"),
-    "budget": ("online", "budget"),
-    "pool": ("offline", "pool"),
-    "seed": ("offline", "seed"),
-    "pretrain_steps": ("offline", "pretrain_steps"),
-    "ope_steps": ("offline", "ope_steps"),
-    "ope_key": ("offline", "ope_key"),
-    "finetune_steps": ("online", "finetune_steps"),
-    "eval_steps": ("online", "eval_steps"),
-    "dataset_size": ("offline", "dataset_size"),
-    "sac_steps": ("offline", "sac_steps"),
-    "batch_size": ("offline", "batch_size"),
-    "model": ("online", "model"),
-    "simulations": ("online", "simulations"),
-    "quantile": ("online", "quantile"),
-    "pseudo": ("online", "pseudo_observations"),
-    "max_root": ("online", "max_root"),
-}
-
-
-def _given(ctx: typer.Context, name: str) -> bool:
-    # By name: typer may vendor its own click, whose enum is not click's.
-    src = ctx.get_parameter_source(name)
-    return src is not None and src.name == "COMMANDLINE"
-
-
-def _check_resume_options(ctx: typer.Context, stored: Any) -> None:
-    """Options given with --resume must agree with the stored configuration."""
-    for opt, (section, name) in _RESUME_FIELDS.items():
-        if not _given(ctx, opt):
-            continue
-        given, have = ctx.params[opt], getattr(getattr(stored, section), name)
-        if given != have:
-            raise O2OError(
-                f"--resume: the run was made with {name}={have!r}, "
-                f"not {given!r}; its configuration cannot change"
-            )
-    if _given(ctx, "strategy"):
-        if _strategies(ctx.params["strategy"]) != stored.online.strategies:
-            raise O2OError(f"--resume: the run's strategies are {list(stored.online.strategies)}")
 
 
 @app.command("demo")

@@ -43,6 +43,7 @@ from typing import Any
 import numpy as np
 
 from o2o_select.core.errors import ForecastFallbackWarning, O2OError
+from o2o_select.core.forecast_settings import ForecastSettings
 
 # --------------------------------------------------------------------------
 # pure math
@@ -218,9 +219,9 @@ class Forecaster:
 
     mean: AR = field(default_factory=AR)
     volatility: Volatility = field(default_factory=ARCH)
-    simulations: int = 100
-    quantile: float = 95.0
-    max_root: float = 1.0
+    simulations: int = ForecastSettings.simulations
+    quantile: float = ForecastSettings.quantile
+    max_root: float = ForecastSettings.max_root
 
     def __post_init__(self) -> None:
         if self.simulations < 1:

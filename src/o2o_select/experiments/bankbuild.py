@@ -88,6 +88,36 @@ class BankBuildConfig:
         """``eval_steps`` with its default applied."""
         return self.finetune_steps if self.eval_steps is None else self.eval_steps
 
+    @staticmethod
+    def from_dict(raw: Any, where: str = "config") -> BankBuildConfig:
+        """A bank build from tables ``[offline]`` (:class:`OfflineConfig`) and ``[bank]``.
+
+        Raises
+        ------
+        O2OError
+            One line naming ``where``, the table and the key at fault.
+        """
+        from o2o_select.core.configio import ConfigError, from_table
+
+        if not isinstance(raw, dict):
+            raise ConfigError(f"{where}: not a bank-build config")
+        unknown = sorted(set(raw) - {"offline", "bank"})
+        if unknown:
+            raise ConfigError(f"{where}: unknown table {unknown[0]!r}; known: offline, bank")
+        try:
+            off = from_table(OfflineConfig, raw.get("offline", {}), "offline")
+            bank = raw.get("bank", {})
+            return from_table(  # type: ignore[no-any-return]
+                BankBuildConfig, bank, "bank", skip=("offline",), extra={"offline": off}
+            )
+        except O2OError as e:
+            raise type(e)(f"{where}: {e}") from None
+
+    def to_tables(self) -> dict[str, Any]:
+        """The ``[offline]`` and ``[bank]`` tables :meth:`from_dict` reads."""
+        d = asdict(self)
+        return {"offline": d.pop("offline"), "bank": d}
+
 
 def _log(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)

@@ -20,12 +20,12 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import tomllib
 from dataclasses import MISSING, asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
-from o2o_select.core.checks import check_positive_int, is_int
+from o2o_select.core.checks import is_int
+from o2o_select.core.configio import convert, from_table, load_toml, where
 from o2o_select.core.errors import O2OError
 from o2o_select.experiments.bankbuild import BankBuildConfig
 from o2o_select.experiments.offline import OfflineConfig
@@ -35,32 +35,20 @@ from o2o_select.rl.pool import PAPER_ALGOS
 PAPER_KINDS = ("random", "medium-replay", "medium", "medium-expert")
 
 
-def _where(table: str, key: str) -> str:
-    return f"[{table}] {key}"
-
-
-def _pos_int(table: str, key: str, v: Any) -> int:
-    return check_positive_int(v, f"{_where(table, key)}:")
-
-
 def _int_list(table: str, key: str, v: Any, positive: bool = True) -> tuple[int, ...]:
     if not isinstance(v, list | tuple) or not v:
-        raise O2OError(f"{_where(table, key)}: must be a non-empty list of integers, got {v!r}")
+        raise O2OError(f"{where(table, key)}: must be a non-empty list of integers, got {v!r}")
     out = []
     for x in v:
         if not is_int(x, 1 if positive else 0):
             sign = "positive" if positive else "non-negative"
-            raise O2OError(f"{_where(table, key)}: entries must be {sign} integers, got {x!r}")
+            raise O2OError(f"{where(table, key)}: entries must be {sign} integers, got {x!r}")
         out.append(x)
     return tuple(out)
 
 
 def _str_list(table: str, key: str, v: Any) -> tuple[str, ...]:
-    if not isinstance(v, list | tuple) or not v or not all(isinstance(x, str) and x for x in v):
-        raise O2OError(f"{_where(table, key)}: must be a non-empty list of strings, got {v!r}")
-    if len(set(v)) != len(v):
-        raise O2OError(f"{_where(table, key)}: has duplicates: {list(v)!r}")
-    return tuple(v)
+    return convert(tuple[str, ...], v, where(table, key))  # type: ignore[no-any-return]
 
 
 @dataclass(frozen=True)
@@ -267,38 +255,8 @@ _TABLES: dict[str, type] = {
 
 
 def _typed(table: str, cls: type, raw: Any) -> Any:
-    """``cls(**raw)`` with every key checked against the dataclass's fields and types."""
-    if not isinstance(raw, dict):
-        raise O2OError(f"[{table}]: must be a table, got {type(raw).__name__}")
-    flds = {f.name: f for f in fields(cls)}
-    kw: dict[str, Any] = {}
-    for key, v in raw.items():
-        if key not in flds:
-            raise O2OError(f"{_where(table, key)}: unknown key; known: {', '.join(flds)}")
-        t = str(flds[key].type)
-        if "tuple[int" in t:
-            if v is None and "None" in t:
-                kw[key] = None
-            else:
-                kw[key] = _int_list(table, key, v)
-        elif "tuple[str" in t:
-            kw[key] = _str_list(table, key, v)
-        elif t.startswith("int"):
-            if v is None and "None" in t:
-                kw[key] = None
-            else:
-                kw[key] = _pos_int(table, key, v)
-        elif t == "float":
-            if isinstance(v, bool) or not isinstance(v, int | float):
-                raise O2OError(f"{_where(table, key)}: must be a number, got {v!r}")
-            kw[key] = float(v)
-        elif t == "str":
-            if not isinstance(v, str):
-                raise O2OError(f"{_where(table, key)}: must be a string, got {v!r}")
-            kw[key] = v
-        else:  # pragma: no cover - a field type this loader does not know
-            raise O2OError(f"{_where(table, key)}: internal: unsupported type {t}")
-    return cls(**kw)
+    """``cls(**raw)`` with every key checked (:func:`~o2o_select.core.configio.from_table`)."""
+    return from_table(cls, raw, table, positive_ints=True)
 
 
 def _suite(raw: Any) -> SuiteConfig:
@@ -378,12 +336,7 @@ def load_config(path: str | Path) -> ExperimentConfig:
         One line naming the file and the key at fault.
     """
     p = Path(path)
-    try:
-        raw = tomllib.loads(p.read_text())
-    except OSError as e:
-        raise O2OError(f"{p}: cannot read ({e.strerror or e})") from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
-        raise O2OError(f"{p}: not valid TOML ({e})") from None
+    raw = load_toml(p)
     try:
         return config_from_dict(raw, str(p))
     except O2OError as e:

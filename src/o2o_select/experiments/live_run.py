@@ -28,14 +28,12 @@ import socket
 import sys
 import time
 import warnings
-from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from o2o_select.core.errors import BudgetError, ForecastFallbackWarning, O2OError
-from o2o_select.core.forecast import forecaster_from_name
+from o2o_select.core.errors import ForecastFallbackWarning, O2OError
 from o2o_select.core.fsutil import atomic_copy, atomic_path, atomic_write_text, copy_checked
 from o2o_select.core.journal import Journal
 from o2o_select.core.jsonutil import json_default
@@ -45,7 +43,6 @@ from o2o_select.core.strategies import (
     Action,
     Evaluate,
     FineTune,
-    OursConfig,
     Outcome,
     SelectionResult,
     deployments,
@@ -59,83 +56,12 @@ from o2o_select.experiments.offline import (
     candidate_specs,
     run_offline,
 )
+from o2o_select.experiments.runconfig import FORMAT, OnlineConfig, RunConfig
 from o2o_select.rl.scale import ScaleConfig
 
 CONFIG_FILE = "config.json"
 #: Dataset states on which live runs compare candidates' actions (strategies that need it).
 PROBE_STATES = 256
-FORMAT = "o2o-run/1"
-
-
-@dataclass(frozen=True)
-class OnlineConfig:
-    """The online stage: budget, costs and Algorithm 1's constants (paper defaults)."""
-
-    budget: int
-    strategies: tuple[str, ...] = ("recommended",)
-    finetune_steps: int = 10_000
-    eval_steps: int = 10_000
-    pseudo_observations: int = 5
-    model: str = "ar2-arch1"
-    simulations: int = 100
-    quantile: float = 95.0
-    max_root: float = 1.0
-
-    def __post_init__(self) -> None:
-        for s in self.strategies:
-            if s not in STRATEGIES:
-                raise O2OError(f"unknown strategy {s!r}; choose from {', '.join(STRATEGIES)}")
-            if STRATEGIES[s].needs_oracle:
-                raise O2OError(f"strategy {s!r} needs true values, which only a curve bank has")
-        if not self.strategies:
-            raise O2OError("give at least one strategy")
-        for name in ("budget", "finetune_steps", "eval_steps"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v <= 0:
-                raise BudgetError(f"{name} must be a positive integer, got {v!r}")
-        forecaster_from_name(self.model)  # validate the name early
-
-    def ours_config(self) -> OursConfig:
-        f = forecaster_from_name(
-            self.model, simulations=self.simulations, quantile=self.quantile, max_root=self.max_root
-        )
-        return OursConfig(pseudo_observations=self.pseudo_observations, forecaster=f)
-
-    def check_budget(self, n_candidates: int) -> None:
-        """A budget below any chosen strategy's declared minimum is refused, naming the strategy."""
-        for s in self.strategies:
-            msg = STRATEGIES[s].budget_shortfall(
-                self.budget, self.finetune_steps, self.eval_steps, n_candidates, label=s
-            )
-            if msg is not None:
-                raise BudgetError(msg)
-
-
-@dataclass(frozen=True)
-class RunConfig:
-    """Everything that defines a run; written to ``config.json``."""
-
-    offline: OfflineConfig
-    online: OnlineConfig
-    format: str = FORMAT
-
-    def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
-
-    @staticmethod
-    def from_dict(d: dict[str, Any], where: str = "config") -> RunConfig:
-        try:
-            off: dict[str, Any] = {
-                k: tuple(v) if isinstance(v, list) else v for k, v in d["offline"].items()
-            }
-            on: dict[str, Any] = {
-                k: tuple(v) if isinstance(v, list) else v for k, v in d["online"].items()
-            }
-            return RunConfig(OfflineConfig(**off), OnlineConfig(**on), d.get("format", FORMAT))
-        except (KeyError, TypeError, AttributeError) as e:
-            raise O2OError(
-                f"{where}: not an o2o run configuration ({type(e).__name__}: {e})"
-            ) from None
 
 
 def _log(msg: str) -> None:
@@ -307,9 +233,10 @@ def load_run_config(run_dir: Path) -> RunConfig:
     if not cpath.is_file():
         raise O2OError(f"{run_dir}: not a run folder (no {CONFIG_FILE})")
     try:
-        return RunConfig.from_dict(json.loads(cpath.read_text()), str(cpath))
-    except (ValueError, RecursionError) as e:
+        raw = json.loads(cpath.read_text())
+    except (ValueError, RecursionError) as e:  # not JSON, not UTF-8, nested too deep
         raise O2OError(f"{cpath}: unreadable ({type(e).__name__})") from None
+    return RunConfig.from_dict(raw, str(cpath))  # its refusals name cpath and the key
 
 
 def _refuse_existing(run_dir: Path) -> None:
@@ -411,11 +338,8 @@ def run_online(
             f"[{strategy}] resuming: {resumed} recorded steps, "
             f"{journal.spent} transitions already spent"
         )
-    strat = (
-        make_strategy(strategy, config=on.ours_config())
-        if STRATEGIES[strategy].takes_forecast_config
-        else make_strategy(strategy)
-    )
+    config = on.strategy_config(strategy)
+    strat = make_strategy(strategy) if config is None else make_strategy(strategy, config=config)
     t0 = time.perf_counter()
     step = [0]
 

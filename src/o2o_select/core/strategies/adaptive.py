@@ -306,6 +306,7 @@ class ExploreThenCommit(Tracked):
     """Evaluate a shortlist with part of the budget, then fine-tune the winner with the rest."""
 
     name: ClassVar[str] = "etc"
+    config_class: ClassVar[type | None] = ETCConfig
     monitor = "eval"
 
     def __init__(self, config: ETCConfig | None = None) -> None:
@@ -422,6 +423,7 @@ class CoverThenCommit(ExploreThenCommit):
     """
 
     name: ClassVar[str] = "cover"
+    config_class: ClassVar[type | None] = CoverConfig
     monitor = "eval"
 
     def __init__(self, config: CoverConfig | None = None) -> None:
@@ -502,6 +504,7 @@ class SuccessiveHalving(Tracked):
     """Fine-tune survivors equally, drop the worst by recent-window means, repeat."""
 
     name: ClassVar[str] = "halving"
+    config_class: ClassVar[type | None] = HalvingConfig
 
     def __init__(self, config: HalvingConfig | None = None) -> None:
         super().__init__()
@@ -595,6 +598,7 @@ class RUCBE(Tracked):
     """
 
     name: ClassVar[str] = "rucbe"
+    config_class: ClassVar[type | None] = RUCBEConfig
 
     def __init__(self, config: RUCBEConfig | None = None) -> None:
         super().__init__()

@@ -90,6 +90,7 @@ class AOPS(ExploreThenCommit):
     """GP-guided evaluation of the pool (A-OPS), then commit and fine-tune."""
 
     name: ClassVar[str] = "aops"
+    config_class: ClassVar[type | None] = AOPSConfig
     needs: ClassVar[tuple[str, ...]] = ("probe_actions",)
 
     def __init__(self, config: AOPSConfig | None = None) -> None:

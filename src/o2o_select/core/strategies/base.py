@@ -113,6 +113,9 @@ class Strategy(ABC):
     #: Whether its config is built from a run's forecast settings (Algorithm 1's constants:
     #: pseudo-observations, model, simulations, quantile), given as ``config=OursConfig(...)``.
     takes_forecast_config: ClassVar[bool] = False
+    #: The frozen dataclass of its own settings (``config=...``; a run's ``[strategy.NAME]``
+    #: table), or ``None`` for a strategy without any.
+    config_class: ClassVar[type | None] = None
 
     def __init__(self) -> None:
         self.problem: Problem | None = None

@@ -12,6 +12,7 @@ import numpy as np
 from o2o_select.core.arena import Evaluation
 from o2o_select.core.errors import ForecastFallbackWarning, O2OError
 from o2o_select.core.forecast import Forecaster
+from o2o_select.core.forecast_settings import ForecastSettings
 from o2o_select.core.strategies.base import Action, Evaluate, FineTune, FineTuned, Outcome, Strategy
 
 
@@ -23,7 +24,7 @@ class OursConfig:
     (100 simulations) and the 95th percentile.
     """
 
-    pseudo_observations: int = 5
+    pseudo_observations: int = ForecastSettings.pseudo_observations
     forecaster: Forecaster = field(default_factory=Forecaster)
     #: ``"eval"``: the paper -- every fine-tuning iteration is followed by an
     #: online evaluation.  ``"train"``: beyond the paper (its first open
@@ -307,6 +308,7 @@ class OursRepaired(Ours):
     """Algorithm 1 with OPE-shaped priors and UCBs capped to an attainable range."""
 
     name: ClassVar[str] = "ours-repaired"
+    config_class: ClassVar[type | None] = RepairedConfig
     takes_forecast_config: ClassVar[bool] = False  # its own RepairedConfig
 
     def __init__(self, config: RepairedConfig | None = None) -> None:

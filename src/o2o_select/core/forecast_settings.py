@@ -1,0 +1,59 @@
+"""Algorithm 1's forecast constants as one flat, named config table.
+
+The paper's values live here once: :class:`~o2o_select.core.forecast.Forecaster`,
+:class:`~o2o_select.core.strategies.OursConfig`, the run config and every
+command's options take their defaults from :class:`ForecastSettings`.  Kept
+free of imports (no ``arch``, no numpy) so the command line can read the
+defaults without paying for the models.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+
+@dataclass(frozen=True)
+class ForecastSettings:
+    """What a config file or command line sets of Algorithm 1's forecasts.
+
+    Parameters
+    ----------
+    pseudo_observations
+        ``t̲``, copies of ``v_B`` that open each candidate's value series (paper: 5).
+    model
+        Mean model and volatility model by name (paper: ``ar2-arch1``, an
+        AR(2) mean with ARCH(1) errors).
+    simulations
+        ``R``, simulated paths per forecast (paper: 100).
+    quantile
+        The UCB percentile (paper: 95).
+    max_root
+        AR companion spectral radius above which the documented fallback bound
+        is used (``inf``: never).
+    """
+
+    pseudo_observations: int = 5
+    model: str = "ar2-arch1"
+    simulations: int = 100
+    quantile: float = 95.0
+    max_root: float = 1.0
+
+    def ours_config(self) -> Any:
+        """The :class:`~o2o_select.core.strategies.OursConfig` these settings describe.
+
+        Raises
+        ------
+        O2OError
+            An unknown model name or a value out of range, naming it.
+        """
+        from o2o_select.core.forecast import forecaster_from_name
+        from o2o_select.core.strategies.ours import OursConfig
+
+        f = forecaster_from_name(
+            self.model,
+            simulations=self.simulations,
+            quantile=self.quantile,
+            max_root=self.max_root,
+        )
+        return OursConfig(pseudo_observations=self.pseudo_observations, forecaster=f)

@@ -1,0 +1,249 @@
+"""The configuration of ``o2o run``: typed tables, loadable from TOML, the one home of defaults.
+
+A run config has three tables::
+
+    [offline]          OfflineConfig: env, dataset, the candidate pool, pretraining, OPE
+    [online]           OnlineConfig: budget, strategies, costs, Algorithm 1's forecasts
+    [strategy.NAME]    settings of a listed strategy that has its own config class
+                       (cover, etc, halving, rucbe, aops, ours-repaired)
+
+The same layout is ``config.json`` in a run folder, the file ``o2o run --config``
+reads and what ``o2o config show`` prints.  Command-line options override a
+table's keys (:func:`merge`); ``--resume`` refuses any that differ from the
+stored run (:func:`differences`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import MISSING, asdict, dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+from o2o_select.core.configio import ConfigError, field_default, from_table, load_toml, to_toml
+from o2o_select.core.errors import BudgetError, O2OError
+from o2o_select.core.forecast_settings import ForecastSettings
+from o2o_select.core.strategies import STRATEGIES
+from o2o_select.experiments.offline import OfflineConfig
+
+FORMAT = "o2o-run/1"
+_FS = ForecastSettings()
+#: What "unset" means for the optional keys (``o2o config show`` writes them as comments).
+UNSET_NOTES = {
+    "offline.pool": "unset: the paper's 16-candidate grid",
+    "offline.hidden_units": "unset: d3rlpy's default networks",
+    "offline.batch_size": "unset: d3rlpy's default batch sizes",
+}
+
+
+@dataclass(frozen=True)
+class OnlineConfig:
+    """The online stage: budget, costs and Algorithm 1's constants (paper defaults).
+
+    ``settings`` maps a listed strategy to its own config (``[strategy.cover]``:
+    a :class:`~o2o_select.core.strategies.CoverConfig`, ...); a strategy left
+    out runs with its defaults.  The forecast keys are
+    :class:`~o2o_select.core.forecast_settings.ForecastSettings`'.
+    """
+
+    budget: int
+    strategies: tuple[str, ...] = ("recommended",)
+    finetune_steps: int = 10_000
+    eval_steps: int = 10_000
+    pseudo_observations: int = _FS.pseudo_observations
+    model: str = _FS.model
+    simulations: int = _FS.simulations
+    quantile: float = _FS.quantile
+    max_root: float = _FS.max_root
+    settings: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        for s in self.strategies:
+            if s not in STRATEGIES:
+                raise O2OError(f"unknown strategy {s!r}; choose from {', '.join(STRATEGIES)}")
+            if STRATEGIES[s].needs_oracle:
+                raise O2OError(f"strategy {s!r} needs true values, which only a curve bank has")
+        if not self.strategies:
+            raise O2OError("give at least one strategy")
+        for name in ("budget", "finetune_steps", "eval_steps"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v <= 0:
+                raise BudgetError(f"{name} must be a positive integer, got {v!r}")
+        self.ours_config()  # the model's name and every forecast constant, checked now
+        typed = {name: self._typed_settings(name, v) for name, v in self.settings.items()}
+        object.__setattr__(self, "settings", typed)
+
+    def _typed_settings(self, name: str, value: Any) -> Any:
+        at = f"[strategy.{name}]"
+        if name not in self.strategies:
+            raise ConfigError(f"{at}: {name!r} is not one of the run's strategies")
+        cls = STRATEGIES[name].config_class
+        if cls is None:
+            raise ConfigError(f"{at}: strategy {name!r} {no_settings_reason(name)}")
+        if isinstance(value, cls):
+            return value
+        return from_table(cls, value, f"strategy.{name}")
+
+    def forecast(self) -> ForecastSettings:
+        """The forecast keys as one :class:`ForecastSettings`."""
+        return ForecastSettings(
+            pseudo_observations=self.pseudo_observations,
+            model=self.model,
+            simulations=self.simulations,
+            quantile=self.quantile,
+            max_root=self.max_root,
+        )
+
+    def ours_config(self) -> Any:
+        """Algorithm 1's :class:`~o2o_select.core.strategies.OursConfig` of this run."""
+        return self.forecast().ours_config()
+
+    def strategy_config(self, name: str) -> Any | None:
+        """The config strategy ``name`` is built with (``None``: its defaults)."""
+        if STRATEGIES[name].takes_forecast_config:
+            return self.ours_config()
+        return self.settings.get(name)
+
+    def check_budget(self, n_candidates: int) -> None:
+        """A budget below any chosen strategy's declared minimum is refused, naming the strategy."""
+        for s in self.strategies:
+            msg = STRATEGIES[s].budget_shortfall(
+                self.budget, self.finetune_steps, self.eval_steps, n_candidates, label=s
+            )
+            if msg is not None:
+                raise BudgetError(msg)
+
+
+def no_settings_reason(name: str) -> str:
+    """Why strategy ``name`` (one without a ``config_class``) has no ``[strategy.NAME]`` table."""
+    if STRATEGIES[name].takes_forecast_config:
+        return "has no settings of its own; its settings are [online]'s forecast keys"
+    return "has no settings of its own"
+
+
+#: The tables of a run config and their classes (``strategy`` is handled apart).
+TABLES: dict[str, type] = {"offline": OfflineConfig, "online": OnlineConfig}
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Everything that defines a run; written to ``config.json``."""
+
+    offline: OfflineConfig
+    online: OnlineConfig
+    format: str = FORMAT
+
+    def to_dict(self) -> dict[str, Any]:
+        """``config.json``'s content: ``format``, ``offline``, ``online`` (, ``strategy``).
+
+        ``strategy`` is left out when no strategy has settings, so the JSON (and
+        the hash journals keep of it) of a run without any stays what it was.
+        """
+        d = asdict(self)
+        settings = d["online"].pop("settings")
+        if settings:
+            d["strategy"] = settings
+        return d
+
+    def to_toml(self) -> str:
+        """The config as a TOML file that :func:`load_run_toml` reads back unchanged."""
+        d = self.to_dict()
+        tables = {k: d[k] for k in ("offline", "online")}
+        if "strategy" in d:
+            tables["strategy"] = d["strategy"]
+        head = f'format = "{self.format}"\n\n'
+        return head + to_toml(tables, notes=UNSET_NOTES)
+
+    @staticmethod
+    def from_dict(d: Any, where: str = "config") -> RunConfig:
+        """Validate a parsed ``config.json`` or TOML document.
+
+        Raises
+        ------
+        ConfigError
+            One line naming ``where`` and the table and key at fault.
+        """
+        if not isinstance(d, dict) or not isinstance(d.get("offline"), dict):
+            raise ConfigError(f"{where}: not an o2o run configuration (no [offline] table)")
+        if not isinstance(d.get("online"), dict):
+            raise ConfigError(f"{where}: not an o2o run configuration (no [online] table)")
+        unknown = set(d) - {"format", "offline", "online", "strategy"}
+        if unknown:
+            raise ConfigError(
+                f"{where}: unknown table or key {sorted(unknown)[0]!r}; "
+                "known: format, offline, online, strategy"
+            )
+        fmt = d.get("format", FORMAT)
+        if fmt != FORMAT:
+            raise ConfigError(f"{where}: format {fmt!r} is not {FORMAT!r}")
+        strategy = d.get("strategy", {})
+        if not isinstance(strategy, dict):
+            raise ConfigError(f"{where}: [strategy] must hold tables like [strategy.cover]")
+        try:
+            off = from_table(OfflineConfig, d["offline"], "offline")
+            settings = {"settings": strategy}
+            on = from_table(OnlineConfig, d["online"], "online", skip=("settings",), extra=settings)
+        except O2OError as e:
+            raise type(e)(f"{where}: {e}") from None
+        return RunConfig(off, on, fmt)
+
+
+def load_run_toml(
+    path: str | Path, overrides: dict[str, dict[str, Any]] | None = None
+) -> RunConfig:
+    """A run config from a TOML file, with ``overrides`` (``{"online": {"budget": 8000}}``).
+
+    Raises
+    ------
+    ConfigError
+        One line naming the file and the key at fault.
+    """
+    raw = load_toml(path)
+    return RunConfig.from_dict(merge(raw, overrides or {}), str(path))
+
+
+def merge(raw: dict[str, Any], overrides: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """``raw`` with each ``overrides[table][key]`` put in place (tables made when missing)."""
+    out = dict(raw)
+    for table, keys in overrides.items():
+        if keys:
+            base = out.get(table, {})
+            out[table] = {**(base if isinstance(base, dict) else {}), **keys}
+    return out
+
+
+def differences(stored: RunConfig, given: dict[str, Any]) -> list[str]:
+    """``table.key: stored X, given Y`` for each given key whose value differs from the run's.
+
+    ``given`` holds the tables a command line or file sets, nested as in TOML
+    (``{"online": {...}, "strategy": {"cover": {...}}}``); keys it leaves out
+    are not compared, and scalars beside the tables (``format``) are skipped.
+    """
+    return _differences(stored.to_dict(), given, "")
+
+
+def _differences(have: Any, given: dict[str, Any], prefix: str) -> list[str]:
+    out = []
+    for key, v in given.items():
+        old = have.get(key) if isinstance(have, dict) else None
+        if isinstance(v, dict):
+            out.extend(_differences(old if isinstance(old, dict) else {}, v, f"{prefix}{key}."))
+        elif prefix:
+            norm = list(v) if isinstance(v, tuple) else v
+            old = list(old) if isinstance(old, tuple) else old
+            if norm != old:
+                out.append(f"{prefix}{key}: stored {old!r}, given {norm!r}")
+    return out
+
+
+def default_tables() -> dict[str, dict[str, Any]]:
+    """Each table's settable keys and defaults (required keys as ``None``)."""
+    out: dict[str, dict[str, Any]] = {}
+    for name, cls in TABLES.items():
+        table = {}
+        for f in fields(cls):
+            if f.name == "settings":
+                continue
+            v = field_default(f)
+            table[f.name] = None if v is MISSING else (list(v) if isinstance(v, tuple) else v)
+        out[name] = table
+    return out

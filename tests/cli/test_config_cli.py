@@ -1,0 +1,290 @@
+"""``o2o run --config``, ``o2o config show`` and the run config as the one home of defaults."""
+
+from __future__ import annotations
+
+import json
+import tomllib
+from dataclasses import fields
+from pathlib import Path
+
+import pytest
+
+from o2o_select.cli import main
+from o2o_select.core.strategies import CoverConfig
+from o2o_select.experiments.offline import OfflineConfig
+from o2o_select.experiments.runconfig import (
+    OnlineConfig,
+    RunConfig,
+    differences,
+    load_run_toml,
+)
+
+
+def _err(capsys: pytest.CaptureFixture[str]) -> str:
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: "), err
+    return err[0]
+
+
+def _filled_template(capsys: pytest.CaptureFixture[str], *args: str) -> str:
+    assert main(["config", "show", *args]) == 0
+    text = capsys.readouterr().out
+    text = text.replace("# env = ...", 'env = "Pendulum-v1"  #').replace(
+        "# dataset = ...", 'dataset = "medium"  #'
+    )
+    return text.replace("# budget = ...", "budget = 8000  #")
+
+
+def test_the_template_loads_back_to_the_defaults(capsys, tmp_path):
+    f = tmp_path / "run.toml"
+    f.write_text(_filled_template(capsys))
+    cfg = load_run_toml(f)
+    assert cfg == RunConfig(
+        OfflineConfig(env="Pendulum-v1", dataset="medium"), OnlineConfig(budget=8000)
+    )
+
+
+def test_show_strategy_writes_its_settings_table_with_the_class_defaults(capsys, tmp_path):
+    f = tmp_path / "run.toml"
+    f.write_text(_filled_template(capsys, "--strategy", "cover"))
+    raw = tomllib.loads(f.read_text())
+    assert raw["strategy"]["cover"] == {
+        "shortlist": 0,
+        "min_commit": 1,
+        "check_every": 4,
+        "lcb": 1.0,
+    }
+    cfg = load_run_toml(f)
+    assert cfg.online.strategies == ("cover",)
+    assert cfg.online.strategy_config("cover") == CoverConfig()
+
+
+def test_show_strategy_without_settings_says_so(capsys):
+    assert main(["config", "show", "--strategy", "ours"]) == 0
+    out = capsys.readouterr().out
+    assert "# strategy ours has no settings of its own; its settings are [online]'s" in out
+
+
+def test_show_of_a_toml_file_round_trips_its_settings(tmp_path, capsys):
+    f = tmp_path / "run.toml"
+    f.write_text(
+        '[offline]\nenv = "Pendulum-v1"\ndataset = "random"\nhidden_units = [64, 64]\n'
+        '[online]\nbudget = 4000\nstrategies = ["cover", "oe"]\nquantile = 90\n'
+        "[strategy.cover]\nshortlist = 4\n"
+    )
+    cfg = load_run_toml(f)
+    assert cfg.online.quantile == 90.0 and cfg.offline.hidden_units == (64, 64)
+    assert cfg.online.strategy_config("cover") == CoverConfig(shortlist=4)
+    assert cfg.online.strategy_config("oe") is None
+    assert main(["config", "show", str(f)]) == 0
+    again = tmp_path / "again.toml"
+    again.write_text(capsys.readouterr().out)
+    assert load_run_toml(again) == cfg
+
+
+def test_options_override_the_file_and_the_file_overrides_defaults(tmp_path):
+    from o2o_select.cli.run import run_overrides
+
+    f = tmp_path / "run.toml"
+    f.write_text(
+        '[offline]\nenv = "Pendulum-v1"\ndataset = "random"\nseed = 3\n[online]\nbudget = 4000\n'
+    )
+    params = {p: None for p in ("env", "dataset", "seed")} | {"budget": 6000, "hidden": "32,32"}
+    cfg = load_run_toml(f, run_overrides(params))
+    assert cfg.online.budget == 6000 and cfg.offline.seed == 3
+    assert cfg.offline.hidden_units == (32, 32) and cfg.online.eval_steps == 10_000
+
+
+@pytest.mark.parametrize(
+    ("text", "extra", "needle"),
+    [
+        (
+            '[offline]\nenv = "Pendulum-v1"\ndataset = "random"\nsede = 1\n[online]\nbudget = 1\n',
+            [],
+            "[offline] sede: unknown key",
+        ),
+        (
+            '[offline]\nenv = "Pendulum-v1"\ndataset = "random"\n[online]\nbudget = "a lot"\n',
+            [],
+            "[online] budget: must be an integer, got 'a lot'",
+        ),
+        (
+            '[offline]\nenv = "Pendulum-v1"\ndataset = "random"\n[online]\nbudget = 100\n'
+            "[strategy.cover]\nshortlist = 2\n",
+            [],
+            "[strategy.cover]: 'cover' is not one of",
+        ),
+        (
+            '[offline]\nenv = "Pendulum-v1"\ndataset = "random"\n[online]\nbudget = 100\n'
+            'strategies = ["cover"]\n[strategy.cover]\nlcb = -1\n',
+            [],
+            "[strategy.cover] lcb",
+        ),
+        (
+            '[offline]\nenv = "Pendulum-v1"\ndataset = "random"\n[online]\nbudget = 100\n',
+            ["--budget", "0"],
+            "--budget: must be a positive integer, got 0",
+        ),
+        (
+            '[offline]\nenv = "Pendulum-v1"\ndataset = "random"\n[online]\nbudget = 100\n',
+            ["--quantile", "100"],
+            "--quantile: must be in (0, 100), got 100.0",
+        ),
+        ("[offline\n", [], "not valid TOML"),
+    ],
+)
+def test_a_bad_config_file_is_refused_in_one_line_before_any_work(
+    tmp_path, capsys, text, extra, needle
+):
+    f = tmp_path / "run.toml"
+    f.write_text(text)
+    out = tmp_path / "out"
+    assert main(["run", "--config", str(f), "--out", str(out), *extra]) == 2
+    line = _err(capsys)
+    assert needle in line
+    assert not out.exists()
+
+
+def _stored_run(tmp_path: Path) -> tuple[Path, RunConfig]:
+    cfg = RunConfig(
+        OfflineConfig(env="Pendulum-v1", dataset="random", hidden_units=(64, 64)),
+        OnlineConfig(budget=1000, strategies=("cover",), settings={"cover": {"shortlist": 2}}),
+    )
+    d = tmp_path / "run"
+    d.mkdir()
+    (d / "config.json").write_text(json.dumps(cfg.to_dict()))
+    return d, cfg
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (["--hidden", "32,32"], "offline.hidden_units: stored [64, 64], given [32, 32]"),
+        (["--budget", "2000"], "online.budget: stored 1000, given 2000"),
+        (["--strategy", "oe"], "online.strategies: stored ['cover'], given ['oe']"),
+        (["--config", "FILE"], "strategy.cover.shortlist: stored 2, given 3"),
+    ],
+)
+def test_resume_refuses_any_option_or_file_key_that_differs(tmp_path, capsys, args, needle):
+    d, _ = _stored_run(tmp_path)
+    f = tmp_path / "run.toml"
+    f.write_text('[offline]\nenv = "Pendulum-v1"\n[strategy.cover]\nshortlist = 3\n')
+    args = [str(f) if a == "FILE" else a for a in args]
+    assert main(["run", "--resume", str(d), *args]) == 2
+    line = _err(capsys)
+    assert "--resume: the run's configuration cannot change" in line and needle in line
+
+
+def test_config_json_round_trips_with_strategy_settings(tmp_path):
+    d, cfg = _stored_run(tmp_path)
+    from o2o_select.experiments.live_run import load_run_config
+
+    assert load_run_config(d) == cfg
+    assert differences(cfg, {"online": {"budget": 1000}, "format": "x"}) == []
+
+
+def test_a_run_without_strategy_settings_keeps_its_config_json_layout():
+    cfg = RunConfig(OfflineConfig(env="Pendulum-v1", dataset="random"), OnlineConfig(budget=100))
+    assert set(cfg.to_dict()) == {"offline", "online", "format"}
+    assert "settings" not in cfg.to_dict()["online"]
+
+
+def test_every_config_key_has_an_option_whose_default_is_the_dataclass_one():
+    import typer.main
+
+    from o2o_select.cli import _register, app
+    from o2o_select.cli.run import RUN_OPTIONS
+
+    _register()
+    keys = {
+        (t, f.name)
+        for t, cls in (("offline", OfflineConfig), ("online", OnlineConfig))
+        for f in fields(cls)
+        if f.name != "settings"
+    }
+    assert set(RUN_OPTIONS.values()) == keys
+    cmd = typer.main.get_command(app).commands["run"]  # type: ignore[attr-defined]
+    params = {p.name: p for p in cmd.params}
+    for param in RUN_OPTIONS:
+        assert params[param].default is None, param  # the default lives in the dataclass
+
+
+# -- o2o bank build --config -------------------------------------------------------------
+def _capture_build(monkeypatch: pytest.MonkeyPatch) -> list:
+    import o2o_select.experiments.bankbuild as bb
+
+    seen: list = []
+    monkeypatch.setattr(bb, "build_bank", lambda cfg, *a, **k: seen.append(cfg))
+    return seen
+
+
+def test_bank_build_config_file_and_options_give_the_same_config(tmp_path, monkeypatch):
+    from o2o_select.experiments.bankbuild import BankBuildConfig
+
+    seen = _capture_build(monkeypatch)
+    f = tmp_path / "build.toml"
+    f.write_text(
+        '[offline]\nenv = "Pendulum-v1"\ndataset = "random"\npretrain_steps = 50\n'
+        "[bank]\niterations = 2\neval_episodes = 3\nexplore_std = 0.2\n"
+    )
+    out = str(tmp_path / "b.json.gz")
+    assert main(["bank", "build", "--config", str(f), "-o", out, "-M", "4"]) == 0
+    assert (
+        main(
+            [
+                "bank",
+                "build",
+                "--env",
+                "Pendulum-v1",
+                "--dataset",
+                "random",
+                "--pretrain-steps",
+                "50",
+                "-J",
+                "2",
+                "-M",
+                "4",
+                "-o",
+                out,
+            ]
+        )
+        == 0
+    )
+    from_file, from_options = seen
+    assert from_file.eval_episodes == 4 and from_file.explore_std == 0.2  # -M over the file
+    assert from_file.offline == from_options.offline
+    assert from_options.finetune_steps == BankBuildConfig.finetune_steps  # the one default
+    assert BankBuildConfig.from_dict(from_file.to_tables()) == from_file
+
+
+@pytest.mark.parametrize(
+    ("text", "extra", "needle"),
+    [
+        (
+            '[offline]\nenv = "Pendulum-v1"\ndataset = "random"\n[bank]\niterations = 2\n'
+            "eval_episodes = 2\nj = 3\n",
+            [],
+            "[bank] j: unknown key",
+        ),
+        (
+            '[offline]\nenv = "Pendulum-v1"\ndataset = "random"\n[bank]\niterations = 2\n',
+            [],
+            "[bank] eval_episodes: missing (required)",
+        ),
+        (
+            '[offline]\nenv = "Pendulum-v1"\ndataset = "random"\n[bank]\niterations = 2\n'
+            "eval_episodes = 2\n",
+            ["-J", "0"],
+            "--iterations: must be a positive integer, got 0",
+        ),
+        ("[online]\nbudget = 3\n", [], "unknown table 'online'"),
+    ],
+)
+def test_bad_bank_build_config_is_refused_in_one_line(
+    tmp_path, capsys, monkeypatch, text, extra, needle
+):
+    seen = _capture_build(monkeypatch)
+    f = tmp_path / "build.toml"
+    f.write_text(text)
+    assert main(["bank", "build", "--config", str(f), "-o", str(tmp_path / "b.json"), *extra]) == 2
+    assert needle in _err(capsys) and not seen
