@@ -288,3 +288,11 @@ def test_bad_bank_build_config_is_refused_in_one_line(
     f.write_text(text)
     assert main(["bank", "build", "--config", str(f), "-o", str(tmp_path / "b.json"), *extra]) == 2
     assert needle in _err(capsys) and not seen
+
+
+def test_bad_config_values_are_value_errors_too():
+    from o2o_select.core.errors import ConfigError
+
+    with pytest.raises(ValueError, match="unknown strategy 'nope'") as e:
+        OnlineConfig(budget=100, strategies=("nope",))
+    assert isinstance(e.value, ConfigError)

@@ -27,11 +27,18 @@ from typing import Any
 import tomli_w
 
 from o2o_select.core.checks import is_int
-from o2o_select.core.errors import O2OError
+from o2o_select.core.errors import ConfigError, O2OError
 
-
-class ConfigError(O2OError, ValueError):
-    """A configuration value or key is unusable; the message names it."""
+__all__ = [
+    "ConfigError",
+    "convert",
+    "field_default",
+    "from_table",
+    "load_toml",
+    "table_of",
+    "to_toml",
+    "where",
+]
 
 
 def where(table: str, key: str) -> str:

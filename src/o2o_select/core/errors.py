@@ -12,6 +12,14 @@ class O2OError(Exception):
     """A problem with user input or configuration; the message names the culprit."""
 
 
+class ConfigError(O2OError, ValueError):
+    """A configuration key or value (a config file's, an option's, an argument's) is unusable.
+
+    A :class:`ValueError` too, so code that guards a call with ``except ValueError``
+    (the standard library's convention for bad values) still catches it.
+    """
+
+
 class BankError(O2OError):
     """A curve bank breaks a rule of the ``o2o-curve-bank/1`` format."""
 

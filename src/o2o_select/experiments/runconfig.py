@@ -59,11 +59,11 @@ class OnlineConfig:
     def __post_init__(self) -> None:
         for s in self.strategies:
             if s not in STRATEGIES:
-                raise O2OError(f"unknown strategy {s!r}; choose from {', '.join(STRATEGIES)}")
+                raise ConfigError(f"unknown strategy {s!r}; choose from {', '.join(STRATEGIES)}")
             if STRATEGIES[s].needs_oracle:
-                raise O2OError(f"strategy {s!r} needs true values, which only a curve bank has")
+                raise ConfigError(f"strategy {s!r} needs true values, which only a curve bank has")
         if not self.strategies:
-            raise O2OError("give at least one strategy")
+            raise ConfigError("give at least one strategy")
         for name in ("budget", "finetune_steps", "eval_steps"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v <= 0:

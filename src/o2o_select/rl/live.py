@@ -37,11 +37,10 @@ from o2o_select.rl.evaluate import EvalResult, StepCounter, evaluate_transitions
 from o2o_select.rl.ope import behavior_value as _behavior_value
 from o2o_select.rl.ope import load_ope
 from o2o_select.rl.pool import (
-    META,
-    PRETRAINED,
+    CandidateFiles,
     CandidateSpec,
+    CheckpointLayout,
     atomic_save_algo,
-    candidate_dir,
     hparams,
     load_d3,
     load_dataset_arg,
@@ -143,12 +142,13 @@ class LiveArena(Arena):
             check_positive_int(v, what)
         self.specs = list(specs)
         self.out_dir = Path(out_dir)
+        self.layout = CheckpointLayout(self.out_dir)
         if not self.specs:
             raise O2OError("a live arena needs at least one candidate")
         if ope is not None and len(ope) != len(self.specs):
             raise O2OError(f"got {len(ope)} OPE estimates for {len(self.specs)} candidates")
         for s in self.specs:
-            p = candidate_dir(self.out_dir, s.name) / PRETRAINED
+            p = self.layout.candidate(s.name).policy(0)
             if not p.is_file():
                 raise O2OError(
                     f"candidate {s.name!r}: no pretrained checkpoint at {p}; pretrain first"
@@ -167,9 +167,7 @@ class LiveArena(Arena):
             probes = [
                 tuple(
                     x
-                    for row in probe_actions(
-                        candidate_dir(self.out_dir, s.name) / PRETRAINED, states
-                    )
+                    for row in probe_actions(self.layout.candidate(s.name).policy(0), states)
                     for x in row
                 )
                 for s in self.specs
@@ -205,18 +203,21 @@ class LiveArena(Arena):
         return {"finetune": self._train_env.steps, "evaluate": self._eval_env.steps}
 
     # -- files ----------------------------------------------------------------------
+    def _files(self, i: int) -> CandidateFiles:
+        return self.layout.candidate(self.specs[i].name)
+
     def _dir(self, i: int) -> Path:
-        return candidate_dir(self.out_dir, self.specs[i].name)
+        return self._files(i).folder
 
     def checkpoint_path(self, i: int, j: int) -> Path:
         """The ``.d3`` of ``pi^i_j`` (``pretrained.d3`` for ``j = 0``)."""
-        return self._dir(i) / (PRETRAINED if j == 0 else f"ft_{j}.d3")
+        return self._files(i).policy(j)
 
     def _meta_path(self, i: int, j: int) -> Path:
-        return self._dir(i) / (META if j == 0 else f"ft_{j}.json")
+        return self._files(i).record(j)
 
     def _buffer_path(self, i: int, j: int) -> Path:
-        return self._dir(i) / f"ft_{j}.buffer.h5"
+        return self._files(i).buffer(j)
 
     def _read_meta(self, i: int, j: int) -> dict[str, Any]:
         p = self._meta_path(i, j)
@@ -232,10 +233,7 @@ class LiveArena(Arena):
 
     def latest_checkpoint(self, i: int) -> int:
         """The highest ``j`` with a complete ``ft_1 .. ft_j`` chain on disk (0 if none)."""
-        j = 0
-        while self._meta_path(i, j + 1).is_file() and self.checkpoint_path(i, j + 1).is_file():
-            j += 1
-        return j
+        return self._files(i).latest()
 
     # -- loading ---------------------------------------------------------------------
     def _state(self, i: int) -> _Live:

@@ -9,6 +9,7 @@ One module per idea; this package re-exports their public names, so
 * :mod:`~o2o_select.rl.pool.build` -- a spec's config and algorithm with networks built;
 * :mod:`~o2o_select.rl.pool.files` -- pool files (JSON / TOML);
 * :mod:`~o2o_select.rl.pool.checkpoints` -- ``.d3`` files with sha256 and the safe format;
+* :mod:`~o2o_select.rl.pool.layout` -- checkpoint file names in a candidates folder;
 * :mod:`~o2o_select.rl.pool.training` -- :func:`pretrain`, idempotent, of picklable arguments;
 * :mod:`~o2o_select.rl.pool.progress` -- progress bars and status lines.
 """
@@ -29,6 +30,14 @@ from o2o_select.rl.pool.checkpoints import (
     save_safe,
 )
 from o2o_select.rl.pool.files import load_pool_file, save_pool_file
+from o2o_select.rl.pool.layout import (
+    META,
+    PRETRAINED,
+    PRETRAINED_FILES,
+    CandidateFiles,
+    CheckpointLayout,
+    candidate_dir,
+)
 from o2o_select.rl.pool.overrides import MAX_HIDDEN, MAX_INT_SETTING, SHORTHANDS
 from o2o_select.rl.pool.progress import StatusLine, progress_bar
 from o2o_select.rl.pool.registry import (
@@ -40,10 +49,7 @@ from o2o_select.rl.pool.registry import (
 )
 from o2o_select.rl.pool.spec import CandidateSpec, default_grid, validate_spec
 from o2o_select.rl.pool.training import (
-    META,
-    PRETRAINED,
     PretrainResult,
-    candidate_dir,
     dataset_fingerprint,
     fit_exactly,
     load_dataset_arg,
@@ -56,10 +62,13 @@ __all__ = [
     "META",
     "PAPER_ALGOS",
     "PRETRAINED",
+    "PRETRAINED_FILES",
     "SAFE_FORMAT",
     "SHORTHANDS",
     "ActionBounds",
+    "CandidateFiles",
     "CandidateSpec",
+    "CheckpointLayout",
     "PretrainResult",
     "StatusLine",
     "atomic_save_algo",

@@ -21,12 +21,10 @@ from o2o_select.core.errors import O2OError
 from o2o_select.core.fsutil import atomic_write_text
 from o2o_select.rl.pool.build import ActionBounds, build_algo, hparams
 from o2o_select.rl.pool.checkpoints import atomic_save_algo
+from o2o_select.rl.pool.layout import META, PRETRAINED, candidate_dir
 from o2o_select.rl.pool.progress import progress_bar
 from o2o_select.rl.pool.registry import quiet_d3rlpy
 from o2o_select.rl.pool.spec import CandidateSpec, validate_spec
-
-PRETRAINED = "pretrained.d3"
-META = "meta.json"
 
 
 @dataclass
@@ -65,11 +63,6 @@ def dataset_fingerprint(dataset: Any) -> dict[str, Any]:
         "transitions": int(dataset.transition_count),
         "reward_sum": round(float(sum(float(np.sum(e.rewards)) for e in eps)), 6),
     }
-
-
-def candidate_dir(out_dir: str | Path, name: str) -> Path:
-    """``out_dir/<name>``."""
-    return Path(out_dir) / name
 
 
 def _bounds_json(action_bounds: ActionBounds | None) -> Any:
