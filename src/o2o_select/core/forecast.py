@@ -30,6 +30,17 @@ observation whose step s.d. is the s.d. of the series' first differences:
 the horizon (so a candidate is not dropped for lack of a model) but never
 extrapolates a trend -- conservative in exactly the way an explosive AR fit is
 not.
+
+References
+----------
+.. [1] A. K. Bozkurt, X. Xu, S. Zhang, M. Pajic and Y. Motai, "Adaptive Policy
+   Selection and Fine-Tuning under Interaction Budgets for Offline-to-Online
+   Reinforcement Learning", L4DC 2026 (``../shared/paper.tex``), Section 3,
+   equations 1--4 and Algorithm 1, lines 14--18 (fit, simulate, UCB, max-UCB).
+.. [2] R. F. Engle, "Autoregressive conditional heteroscedasticity with estimates of
+   the variance of United Kingdom inflation", Econometrica 50(4), 987--1007, 1982.
+.. [3] T. Bollerslev, "Generalized autoregressive conditional heteroskedasticity",
+   Journal of Econometrics 31(3), 307--327, 1986.
 """
 
 from __future__ import annotations
