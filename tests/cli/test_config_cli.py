@@ -296,3 +296,85 @@ def test_bad_config_values_are_value_errors_too():
     with pytest.raises(ValueError, match="unknown strategy 'nope'") as e:
         OnlineConfig(budget=100, strategies=("nope",))
     assert isinstance(e.value, ConfigError)
+
+
+# -- o2o dataset make --config -------------------------------------------------------------
+def _capture_make(monkeypatch: pytest.MonkeyPatch) -> list:
+    import o2o_select.rl.datasets as ds
+
+    seen: list = []
+    monkeypatch.setattr(ds, "make_datasets", lambda env, kinds, **kw: seen.append(kw) or {})
+    return seen
+
+
+def test_dataset_make_reads_the_experiment_configs_dataset_table(tmp_path, monkeypatch):
+    from o2o_select.rl.datasets import DatasetConfig
+
+    seen = _capture_make(monkeypatch)
+    f = tmp_path / "d.toml"
+    f.write_text("[dataset]\nn_transitions = 600\nsac_steps = 300\nsnapshots = 3\n")
+    out = str(tmp_path / "x.hdf5")
+    assert (
+        main(
+            [
+                "dataset",
+                "make",
+                "Pendulum-v1",
+                "medium",
+                "-o",
+                out,
+                "--config",
+                str(f),
+                "--snapshots",
+                "4",
+                "-q",
+            ]
+        )
+        == 0
+    )
+    assert (
+        main(
+            [
+                "dataset",
+                "make",
+                "Pendulum-v1",
+                "medium",
+                "-o",
+                out,
+                "-n",
+                "600",
+                "--sac-steps",
+                "300",
+                "--snapshots",
+                "4",
+                "-q",
+            ]
+        )
+        == 0
+    )
+    from_file, from_options = seen
+    assert from_file == from_options
+    assert from_file["n_snapshots"] == 4 and from_file["n_transitions"] == 600
+    assert from_file["batch_size"] == DatasetConfig.sac_batch_size  # the one default
+
+
+@pytest.mark.parametrize(
+    ("text", "extra", "needle"),
+    [
+        ("[dataset]\nn_transitions = 600\nsnapshot = 3\n", [], "[dataset] snapshot: unknown key"),
+        ("[pool]\nalgos = ['IQL']\n", [], "unknown table 'pool'"),
+        ("[dataset]\n", ["-n", "0"], "--n-transitions: must be a positive integer, got 0"),
+    ],
+)
+def test_bad_dataset_recipe_is_refused_in_one_line(
+    tmp_path, capsys, monkeypatch, text, extra, needle
+):
+    seen = _capture_make(monkeypatch)
+    f = tmp_path / "d.toml"
+    f.write_text(text)
+    out = str(tmp_path / "x.hdf5")
+    assert (
+        main(["dataset", "make", "Pendulum-v1", "random", "-o", out, "--config", str(f), *extra])
+        == 2
+    )
+    assert needle in _err(capsys) and not seen

@@ -12,8 +12,10 @@ from typing import Annotated, Any
 import typer
 
 from o2o_select.cli import app
-from o2o_select.cli.options import parse_sizes
+from o2o_select.cli.options import ConfigOptions, parse_sizes
+from o2o_select.core.configio import table_of
 from o2o_select.core.errors import O2OError
+from o2o_select.rl.datasets.config import DatasetConfig  # imports nothing heavy
 from o2o_select.rl.kinds import KINDS  # imports nothing: `o2o --help` stays light
 
 dataset_app = typer.Typer(
@@ -30,8 +32,35 @@ def _parse_kinds(text: str) -> list[str]:
     return kinds
 
 
+#: ``o2o dataset make``'s recipe options: parameter -> key of the ``[dataset]`` table
+#: (:class:`~o2o_select.rl.datasets.config.DatasetConfig`, the defaults' one home; the same
+#: table as an experiment config's ``[dataset]``).
+MAKE_OPTIONS: dict[str, tuple[str, str]] = {
+    "n": ("dataset", "n_transitions"),
+    "sac_steps": ("dataset", "sac_steps"),
+    "hidden": ("dataset", "sac_hidden"),
+    "batch_size": ("dataset", "sac_batch_size"),
+    "snapshots": ("dataset", "snapshots"),
+    "eval_episodes": ("dataset", "eval_episodes"),
+    "random_episodes": ("dataset", "random_episodes"),
+    "random_steps": ("dataset", "random_steps"),
+    "max_episode_steps": ("dataset", "max_episode_steps"),
+}
+OPTIONS = ConfigOptions(
+    MAKE_OPTIONS,
+    {"dataset": table_of(DatasetConfig())},
+    {
+        "dataset.random_steps": "unset: min(10000, sac_steps/10)",
+        "dataset.max_episode_steps": "unset: the env's time limit",
+    },
+    parsers={"hidden": lambda v: parse_sizes(v, "--hidden")},
+)
+_h = OPTIONS.help
+
+
 @dataset_app.command("make")
 def make(
+    ctx: typer.Context,
     env: Annotated[str, typer.Argument(help="gymnasium env id, e.g. HopperBulletEnv-v0.")],
     kind: Annotated[
         str,
@@ -40,7 +69,6 @@ def make(
             "several comma-separated share one SAC run."
         ),
     ],
-    n: Annotated[int, typer.Option("-n", "--n-transitions", help="Transitions per dataset.")],
     out: Annotated[
         str,
         typer.Option(
@@ -49,21 +77,44 @@ def make(
             help="Output .hdf5 (D4RL format); with several kinds it must contain {kind}.",
         ),
     ],
-    seed: Annotated[int, typer.Option(help="Master seed.")] = 0,
-    sac_steps: Annotated[int, typer.Option(help="Behaviour-SAC training env steps.")] = 1_000_000,
-    hidden: Annotated[str, typer.Option(help="SAC hidden sizes, comma-separated.")] = "256,256",
-    batch_size: Annotated[int, typer.Option(help="SAC batch size.")] = 256,
-    snapshots: Annotated[int, typer.Option(help="SAC snapshots taken evenly over training.")] = 10,
-    eval_episodes: Annotated[int, typer.Option(help="Episodes per snapshot evaluation.")] = 5,
-    random_episodes: Annotated[
-        int, typer.Option(help="Episodes for the random policy's value.")
-    ] = 10,
-    random_steps: Annotated[
+    config: Annotated[
+        Path | None,
+        typer.Option(
+            "--config",
+            help="The recipe as a TOML file with a table dataset (the keys of an experiment "
+            "config's dataset table). Options given beside it override its keys.",
+        ),
+    ] = None,
+    n: Annotated[
         int | None,
-        typer.Option(help="SAC uniform warm-up steps (default min(10000, sac_steps/10))."),
+        typer.Option("-n", "--n-transitions", help=_h("n", "Transitions per dataset.")),
+    ] = None,
+    seed: Annotated[int, typer.Option(help="Master seed.")] = 0,
+    sac_steps: Annotated[
+        int | None, typer.Option(help=_h("sac_steps", "Behaviour-SAC training env steps."))
+    ] = None,
+    hidden: Annotated[
+        str | None, typer.Option(help=_h("hidden", "SAC hidden sizes, comma-separated."))
+    ] = None,
+    batch_size: Annotated[
+        int | None, typer.Option(help=_h("batch_size", "SAC batch size."))
+    ] = None,
+    snapshots: Annotated[
+        int | None,
+        typer.Option(help=_h("snapshots", "SAC snapshots taken evenly over training.")),
+    ] = None,
+    eval_episodes: Annotated[
+        int | None, typer.Option(help=_h("eval_episodes", "Episodes per snapshot evaluation."))
+    ] = None,
+    random_episodes: Annotated[
+        int | None,
+        typer.Option(help=_h("random_episodes", "Episodes for the random policy's value.")),
+    ] = None,
+    random_steps: Annotated[
+        int | None, typer.Option(help=_h("random_steps", "SAC uniform warm-up steps."))
     ] = None,
     max_episode_steps: Annotated[
-        int | None, typer.Option(help="Override the env's time limit.")
+        int | None, typer.Option(help=_h("max_episode_steps", "Override the env's time limit."))
     ] = None,
     force: Annotated[
         bool, typer.Option("--force", help="Overwrite existing output files.")
@@ -74,9 +125,7 @@ def make(
 ) -> None:
     """Make D4RL-style datasets the D4RL way (uniform random or a behaviour SAC's snapshots)."""
     kinds = _parse_kinds(kind)
-    sizes = list(parse_sizes(hidden))
-    if n < 1:
-        raise O2OError(f"-n: must be >= 1, got {n}")
+    recipe = _recipe(ctx, config)
     if len(kinds) > 1 and "{kind}" not in out:
         raise O2OError(
             f"--out {out!r}: several kinds need a '{{kind}}' placeholder in the file name"
@@ -94,11 +143,7 @@ def make(
     # Warnings (e.g. "SAC never beat random") as one line each, not with source lines.
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", UserWarning)
-        made = make_datasets(
-            env, kinds, n, seed=seed, sac_steps=sac_steps, hidden=sizes, batch_size=batch_size,
-            n_snapshots=snapshots, eval_episodes=eval_episodes, random_episodes=random_episodes,
-            random_steps=random_steps, max_episode_steps=max_episode_steps, progress=not quiet,
-        )  # fmt: skip
+        made = make_datasets(env, kinds, seed=seed, progress=not quiet, **recipe.make_kwargs())
     for w in caught:
         if issubclass(w.category, UserWarning):
             print(f"warning: {w.message}", file=sys.stderr)
@@ -108,6 +153,23 @@ def make(
             f"{paths[k]}: {ds.n_transitions} transitions, {ds.n_episodes} episodes, "
             f"v_B {ds.behavior_value:.4g}, random {ds.provenance['random_value']:.4g}"
         )
+
+
+def _recipe(ctx: typer.Context, config: Path | None) -> DatasetConfig:
+    """The ``[dataset]`` table of ``--config`` (if any) with the given options over it."""
+    from o2o_select.core.configio import from_table, load_toml
+
+    raw = load_toml(config) if config is not None else {}
+    where = str(config) if config is not None else "options"
+    unknown = sorted(set(raw) - {"dataset"})
+    if unknown:
+        raise O2OError(f"{where}: unknown table {unknown[0]!r}; known: dataset")
+    table = {**raw.get("dataset", {}), **OPTIONS.overrides(ctx.params)["dataset"]}
+    try:
+        return from_table(DatasetConfig, table, "dataset", positive_ints=True)  # type: ignore[no-any-return]
+    except O2OError as e:
+        e = OPTIONS.name_option(ctx, e)
+        raise type(e)(str(e) if config is None else f"{where}: {e}") from None
 
 
 def _fmt_value(v: Any) -> str:

@@ -29,6 +29,7 @@ from o2o_select.core.configio import convert, from_table, load_toml, where
 from o2o_select.core.errors import O2OError
 from o2o_select.experiments.bankbuild import BankBuildConfig
 from o2o_select.experiments.offline import OfflineConfig
+from o2o_select.rl.datasets.config import DatasetConfig
 from o2o_select.rl.pool import PAPER_ALGOS
 
 #: Dataset kinds of the paper's tables, in their row order.
@@ -82,24 +83,6 @@ class SuiteConfig:
                         f"[suite.extra] pairs: {p!r} is not an ENV:KIND of [suite] "
                         f"(e.g. {self.envs[0]}:{self.kinds[0]})"
                     )
-
-
-@dataclass(frozen=True)
-class DatasetConfig:
-    """How datasets are made: one behaviour-SAC run per (env, seed) serves every kind.
-
-    ``max_episode_steps`` overrides the env's time limit everywhere (dataset,
-    fine-tuning, evaluation); ``None`` keeps the env's (1000 for the bullet envs).
-    """
-
-    n_transitions: int = OfflineConfig.dataset_size
-    sac_steps: int = OfflineConfig.sac_steps
-    sac_hidden: tuple[int, ...] = OfflineConfig.sac_hidden
-    sac_batch_size: int = 256
-    snapshots: int = 10
-    eval_episodes: int = 5
-    random_episodes: int = 10
-    max_episode_steps: int | None = None
 
 
 @dataclass(frozen=True)

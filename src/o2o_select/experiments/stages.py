@@ -130,7 +130,7 @@ def dataset_task(
     """
     import warnings
 
-    from o2o_select.rl.datasets import make_datasets, save_dataset
+    from o2o_select.rl.datasets import DatasetConfig, make_datasets, save_dataset
 
     out = Path(folder)
     done = read_marker(out, key)
@@ -144,20 +144,8 @@ def dataset_task(
         )
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", UserWarning)
-        made = make_datasets(
-            env,
-            kinds,
-            settings["n_transitions"],
-            seed=seed,
-            sac_steps=settings["sac_steps"],
-            hidden=settings["sac_hidden"],
-            batch_size=settings["sac_batch_size"],
-            n_snapshots=settings["snapshots"],
-            eval_episodes=settings["eval_episodes"],
-            random_episodes=settings["random_episodes"],
-            max_episode_steps=settings["max_episode_steps"],
-            progress=progress,
-        )
+        recipe = DatasetConfig(**{**settings, "sac_hidden": tuple(settings["sac_hidden"])})
+        made = make_datasets(env, kinds, seed=seed, progress=progress, **recipe.make_kwargs())
     warned = [str(w.message) for w in caught if issubclass(w.category, UserWarning)]
     files: list[str] = []
     info: dict[str, Any] = {"warnings": warned, "kinds": {}}

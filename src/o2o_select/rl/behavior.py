@@ -53,6 +53,7 @@ from o2o_select.rl.datasets import (
     dataset_from_arrays,
     import_d3rlpy,
 )
+from o2o_select.rl.datasets.config import DatasetConfig
 from o2o_select.rl.envs import make_env, quiet_c_stdout
 
 MEDIUM_FRACTION = 0.4
@@ -96,6 +97,10 @@ class Rollout:
         """Undiscounted return of each episode."""
         ends = np.flatnonzero(self.terminals | self.timeouts)
         return [float(s.sum()) for s in np.split(self.rewards, ends[:-1] + 1)]
+
+
+#: The dataset recipe's defaults (``DatasetConfig`` is their one home).
+_DC = DatasetConfig()
 
 
 def _concat(parts: Sequence[Rollout]) -> Rollout:
@@ -281,14 +286,14 @@ def make_datasets(
     n_transitions: int,
     seed: int = 0,
     *,
-    sac_steps: int = 1_000_000,
-    hidden: Sequence[int] = (256, 256),
-    batch_size: int = 256,
-    n_snapshots: int = 10,
-    eval_episodes: int = 5,
-    random_episodes: int = 10,
-    random_steps: int | None = None,
-    max_episode_steps: int | None = None,
+    sac_steps: int = _DC.sac_steps,
+    hidden: Sequence[int] = _DC.sac_hidden,
+    batch_size: int = _DC.sac_batch_size,
+    n_snapshots: int = _DC.snapshots,
+    eval_episodes: int = _DC.eval_episodes,
+    random_episodes: int = _DC.random_episodes,
+    random_steps: int | None = _DC.random_steps,
+    max_episode_steps: int | None = _DC.max_episode_steps,
     progress: bool = True,
 ) -> dict[str, LoadedDataset]:
     """Make D4RL-style datasets of several kinds sharing one behaviour-SAC run.

@@ -39,6 +39,7 @@ Foreign files without this provenance count every episode.
 """
 
 from o2o_select.rl.datasets.arrays import dataset_from_arrays
+from o2o_select.rl.datasets.config import DatasetConfig
 from o2o_select.rl.datasets.d3 import action_scaler_for, import_d3rlpy
 from o2o_select.rl.datasets.load import (
     D4RL_KEYS,
@@ -67,6 +68,7 @@ __all__ = [
     "load_dataset",
     "make_dataset",
     "make_datasets",
+    "DatasetConfig",
     "max_dataset_bytes",
     "save_dataset",
     "to_flat_arrays",

@@ -1,0 +1,64 @@
+"""How a dataset is made: the behaviour SAC and the D4RL recipe, one frozen table.
+
+``o2o dataset make`` (options or ``--config``), the experiment configs'
+``[dataset]`` table and ``OfflineConfig``'s dataset keys take their defaults
+from :class:`DatasetConfig`; :func:`~o2o_select.rl.datasets.make_datasets`
+takes the same settings as keyword arguments (:meth:`DatasetConfig.make_kwargs`).
+Imports nothing heavy.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+
+@dataclass(frozen=True)
+class DatasetConfig:
+    """How datasets are made: one behaviour-SAC run per (env, seed) serves every kind.
+
+    Parameters
+    ----------
+    n_transitions
+        Transitions in each dataset (D4RL: 1M).
+    sac_steps
+        Behaviour-SAC training env steps (D4RL: 1M).
+    sac_hidden, sac_batch_size
+        The behaviour SAC's hidden sizes and batch size.
+    snapshots
+        SAC snapshots taken evenly over training (the ``medium`` policy is the
+        snapshot nearest half the final return, as in D4RL).
+    eval_episodes
+        Episodes per snapshot evaluation.
+    random_episodes
+        Episodes for the random policy's value.
+    random_steps
+        SAC's uniform warm-up steps; ``None``: ``min(10000, sac_steps / 10)``.
+    max_episode_steps
+        Overrides the env's time limit everywhere (dataset, fine-tuning,
+        evaluation); ``None`` keeps the env's (1000 for the bullet envs).
+    """
+
+    n_transitions: int = 1_000_000
+    sac_steps: int = 1_000_000
+    sac_hidden: tuple[int, ...] = (256, 256)
+    sac_batch_size: int = 256
+    snapshots: int = 10
+    eval_episodes: int = 5
+    random_episodes: int = 10
+    random_steps: int | None = None
+    max_episode_steps: int | None = None
+
+    def make_kwargs(self) -> dict[str, Any]:
+        """The keyword arguments of ``make_datasets`` beside ``env_id`` and ``kinds``."""
+        return {
+            "n_transitions": self.n_transitions,
+            "sac_steps": self.sac_steps,
+            "hidden": list(self.sac_hidden),
+            "batch_size": self.sac_batch_size,
+            "n_snapshots": self.snapshots,
+            "eval_episodes": self.eval_episodes,
+            "random_episodes": self.random_episodes,
+            "random_steps": self.random_steps,
+            "max_episode_steps": self.max_episode_steps,
+        }
