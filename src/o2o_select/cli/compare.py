@@ -16,12 +16,14 @@ from o2o_select.cli.options import (
     FORECAST,
     MaxRootOpt,
     ModelOpt,
+    OpeFieldOpt,
     PseudoOpt,
     QuantileOpt,
     SimulationsOpt,
+    WorkersOpt,
     forecast_settings,
 )
-from o2o_select.cli.replay import _split_strategies
+from o2o_select.cli.replay import _replay_progress, _split_strategies
 from o2o_select.core.errors import O2OError
 
 DEFAULT_STRATEGIES = ("ope", "best", "oe", "ft", "ours")
@@ -49,83 +51,67 @@ def _load_records(path: Path) -> list[dict[str, Any]]:
     return check_records(obj, str(path))
 
 
-@app.command("compare")
-def compare_cmd(
-    banks: Annotated[
-        list[Path] | None, typer.Argument(help="Curve bank files (.json or .json.gz).")
-    ] = None,
-    budget: Annotated[
-        list[int] | None,
-        typer.Option(
-            "--budget",
-            "-b",
-            help="Online budget(s) N of the tables "
-            "(with --from-json: default, every budget of the records).",
-        ),
-    ] = None,
-    seeds: Annotated[
-        int,
-        typer.Option(
-            "--seeds",
-            "-s",
-            help="Number of replay seeds (0..S-1); with --from-json the records' seeds are used.",
-        ),
-    ] = 4,
-    strategies: Annotated[
-        list[str] | None,
-        typer.Option(
-            "--strategies",
-            help="Strategies (default: ope best oe ft ours; with --from-json: all in the records).",
-        ),
-    ] = None,
-    baselines: Annotated[
-        list[str] | None,
-        typer.Option(
-            "--baselines",
-            help="Baselines of the probability of improvement "
-            "(default: oe,ft,ours, those replayed).",
-        ),
-    ] = None,
-    out: Annotated[
-        Path | None,
-        typer.Option("--out", "-o", help="Report folder (default runs/compare-<time>)."),
-    ] = None,
-    from_json: Annotated[
-        Path | None,
-        typer.Option(
-            "--from-json",
-            help="Records of `o2o replay --json` (or a report's records.json) "
-            "instead of replaying; BANKs, if given, are replayed only for the "
-            "score-versus-budget sweep.",
-        ),
-    ] = None,
-    reps: Annotated[int, typer.Option("--reps", help="Bootstrap replications.")] = 2000,
-    bootstrap_seed: Annotated[
-        int, typer.Option("--bootstrap-seed", help="Seed of the bootstrap.")
-    ] = 0,
-    model: ModelOpt = FORECAST.model,
-    simulations: SimulationsOpt = FORECAST.simulations,
-    quantile: QuantileOpt = FORECAST.quantile,
-    pseudo: PseudoOpt = FORECAST.pseudo_observations,
-    max_root: MaxRootOpt = FORECAST.max_root,
-    workers: Annotated[
-        int | None, typer.Option("--workers", help="Processes (default: all cores).")
-    ] = None,
-    ope_field: Annotated[
-        str,
-        typer.Option(
-            "--ope-field",
-            help="Candidate field that ranks the pool: "
-            "ope, or an extra field such as fqe or critic.",
-        ),
-    ] = "ope",
-) -> None:
-    """Compare strategies with IQM, bootstrap CIs, probability of improvement and profiles."""
-    from o2o_select.core.bank import load_bank
-    from o2o_select.experiments.compare import compare_report, replay_with_sweep
-    from o2o_select.experiments.replay import ReplaySpec, check_bank_for, rank_by
+_BanksArg = Annotated[
+    list[Path] | None, typer.Argument(help="Curve bank files (.json or .json.gz).")
+]
+_BudgetOpt = Annotated[
+    list[int] | None,
+    typer.Option(
+        "--budget",
+        "-b",
+        help="Online budget(s) N of the tables "
+        "(with --from-json: default, every budget of the records).",
+    ),
+]
+_SeedsOpt = Annotated[
+    int,
+    typer.Option(
+        "--seeds",
+        "-s",
+        help="Number of replay seeds (0..S-1); with --from-json the records' seeds are used.",
+    ),
+]
+_StrategiesOpt = Annotated[
+    list[str] | None,
+    typer.Option(
+        "--strategies",
+        help="Strategies (default: ope best oe ft ours; with --from-json: all in the records).",
+    ),
+]
+_BaselinesOpt = Annotated[
+    list[str] | None,
+    typer.Option(
+        "--baselines",
+        help="Baselines of the probability of improvement (default: oe,ft,ours, those replayed).",
+    ),
+]
+_OutOpt = Annotated[
+    Path | None,
+    typer.Option("--out", "-o", help="Report folder (default runs/compare-<time>)."),
+]
+_FromJsonOpt = Annotated[
+    Path | None,
+    typer.Option(
+        "--from-json",
+        help="Records of `o2o replay --json` (or a report's records.json) "
+        "instead of replaying; BANKs, if given, are replayed only for the "
+        "score-versus-budget sweep.",
+    ),
+]
+_RepsOpt = Annotated[int, typer.Option("--reps", help="Bootstrap replications.")]
+_BootstrapSeedOpt = Annotated[int, typer.Option("--bootstrap-seed", help="Seed of the bootstrap.")]
 
-    bank_paths = list(banks or [])
+
+def _check_options(
+    bank_paths: list[Path],
+    budget: list[int] | None,
+    seeds: int,
+    reps: int,
+    bootstrap_seed: int,
+    workers: int | None,
+    from_json: Path | None,
+) -> None:
+    """Refuse, before any work, an option out of range or a missing curve bank."""
     if seeds < 1:
         raise O2OError(f"--seeds must be >= 1, got {seeds}")
     if reps < 1:
@@ -144,32 +130,34 @@ def compare_cmd(
     for p in bank_paths:
         if not p.exists():
             raise O2OError(f"{p}: no such curve bank")
-    strats = _known(_split_strategies(strategies), "--strategies") if strategies else None
-    base = _known(_split_strategies(baselines), "--baselines") if baselines else None
 
-    records: list[dict[str, Any]] = []
-    if from_json is not None:
-        records = _load_records(from_json)
-        if strats is not None:
-            records = [r for r in records if r["strategy"] in strats]
-            missing = [s for s in strats if s not in {r["strategy"] for r in records}]
-            if missing:
-                raise O2OError(f"--from-json {from_json}: no records of {', '.join(missing)}")
-        strats = list(dict.fromkeys(r["strategy"] for r in records))
-        _known(strats, str(from_json))
-        seed_list = tuple(sorted({int(r["seed"]) for r in records}))
-        present = sorted({int(r["budget"]) for r in records})
-        for b in budget or []:
-            if b not in present:
-                raise O2OError(
-                    f"--from-json {from_json}: no records at budget {b}; "
-                    f"they have {', '.join(map(str, present))}"
-                )
-        table_budgets = tuple(budget) if budget else tuple(present)
-    else:
-        strats = strats or list(DEFAULT_STRATEGIES)
-        seed_list = tuple(range(seeds))
-        table_budgets = tuple(budget or ())
+
+def _from_records(
+    from_json: Path, strats: list[str] | None, budget: list[int] | None
+) -> tuple[list[dict[str, Any]], list[str], tuple[int, ...], tuple[int, ...]]:
+    """``(records, strategies, seeds, budgets)`` of ``--from-json``, kept to the asked ones."""
+    records = _load_records(from_json)
+    if strats is not None:
+        records = [r for r in records if r["strategy"] in strats]
+        missing = [s for s in strats if s not in {r["strategy"] for r in records}]
+        if missing:
+            raise O2OError(f"--from-json {from_json}: no records of {', '.join(missing)}")
+    strats = list(dict.fromkeys(r["strategy"] for r in records))
+    _known(strats, str(from_json))
+    seed_list = tuple(sorted({int(r["seed"]) for r in records}))
+    present = sorted({int(r["budget"]) for r in records})
+    for b in budget or []:
+        if b not in present:
+            raise O2OError(
+                f"--from-json {from_json}: no records at budget {b}; "
+                f"they have {', '.join(map(str, present))}"
+            )
+    table_budgets = tuple(budget) if budget else tuple(present)
+    return records, strats, seed_list, table_budgets
+
+
+def _check_baselines(base: list[str] | None, strats: list[str]) -> list[str]:
+    """The baselines (default: those of :data:`DEFAULT_BASELINES` replayed), each replayed."""
     if base is None:
         base = [b for b in DEFAULT_BASELINES if b in strats]
     for y in base:
@@ -178,17 +166,19 @@ def compare_cmd(
                 f"baseline {y!r} is not among the strategies ({', '.join(strats)}); "
                 "add it to --strategies or change --baselines"
             )
+    return base
 
-    spec = ReplaySpec(
-        budgets=table_budgets,
-        seeds=seed_list,
-        strategies=tuple(strats),
-        ours=forecast_settings(model, simulations, quantile, pseudo, max_root),
-        ope_field=ope_field,
-    )
+
+def _load_banks(
+    bank_paths: list[Path], spec: Any, from_json: Path | None, records: list[dict[str, Any]]
+) -> list[Any]:
+    """The banks, loaded and checked against ``spec`` (and the records) before any work."""
+    from o2o_select.core.bank import load_bank
+    from o2o_select.experiments.replay import check_bank_for, rank_by
+
     loaded = [load_bank(str(p)) for p in bank_paths]
     for bank in loaded:  # fail before any work
-        ranked = rank_by(bank, ope_field)
+        ranked = rank_by(bank, spec.ope_field)
         if from_json is None:
             for n_budget in spec.budgets:
                 check_bank_for(ranked, n_budget, spec.strategies)
@@ -200,30 +190,39 @@ def compare_cmd(
                 f"--from-json {from_json}: its records are of {', '.join(sorted(have))}, "
                 f"the banks given are {', '.join(sorted(given))}"
             )
+    return loaded
 
-    sweep = None
-    if loaded:
-        t0 = time.perf_counter()
-        n = len(loaded)
-        done = [0]
 
-        def progress(path: str) -> None:
-            done[0] += 1
-            print(f"[{done[0]}/{n}] replayed {path}", file=sys.stderr)
+def _replay(
+    loaded: list[Any], spec: Any, workers: int | None, include_main: bool
+) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    """``(records, sweep)`` replayed on the banks, with progress and timing on stderr."""
+    from o2o_select.experiments.compare import replay_with_sweep
 
-        main_recs, sweep = replay_with_sweep(
-            loaded,
-            spec,
-            workers=workers,
-            progress=progress if n > 1 else None,
-            include_main=from_json is None,
-        )
-        if from_json is None:
-            records = main_recs
-        runs = {(r["bank"], r["budget"], r["strategy"], r["seed"]) for r in [*main_recs, *sweep]}
-        print(f"replayed {len(runs)} runs in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
+    t0 = time.perf_counter()
+    main_recs, sweep = replay_with_sweep(
+        loaded,
+        spec,
+        workers=workers,
+        progress=_replay_progress(len(loaded)),
+        include_main=include_main,
+    )
+    runs = {(r["bank"], r["budget"], r["strategy"], r["seed"]) for r in [*main_recs, *sweep]}
+    print(f"replayed {len(runs)} runs in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
+    return main_recs, sweep
 
-    out_dir = out or Path("runs") / f"compare-{time.strftime('%Y%m%d-%H%M%S')}"
+
+def _replay_argv(
+    bank_paths: list[Path],
+    budget: list[int] | None,
+    from_json: Path | None,
+    seeds: int,
+    strats: list[str],
+    base: list[str],
+    reps: int,
+    bootstrap_seed: int,
+) -> list[str]:
+    """The command line's banks, budgets, seeds or records, strategies and bootstrap."""
     argv = ["o2o", "compare", *map(str, bank_paths)]
     if budget:
         argv += ["--budget", *map(str, budget)]
@@ -235,6 +234,13 @@ def compare_cmd(
     if base:
         argv += ["--baselines", ",".join(base)]
     argv += ["--reps", str(reps), "--bootstrap-seed", str(bootstrap_seed)]
+    return argv
+
+
+def _forecast_argv(
+    model: str, simulations: int, quantile: float, pseudo: int, max_root: float, ope_field: str
+) -> list[str]:
+    """The forecast options and ``--ope-field`` that differ from their defaults, as argv."""
     defaults = {
         "--model": (model, FORECAST.model),
         "--simulations": (simulations, FORECAST.simulations),
@@ -243,9 +249,68 @@ def compare_cmd(
         "--max-root": (max_root, FORECAST.max_root),
         "--ope-field": (ope_field, "ope"),
     }
+    argv: list[str] = []
     for opt, (v, d) in defaults.items():
         if v != d:
             argv += [opt, str(v)]
+    return argv
+
+
+@app.command("compare")
+def compare_cmd(
+    banks: _BanksArg = None,
+    budget: _BudgetOpt = None,
+    seeds: _SeedsOpt = 4,
+    strategies: _StrategiesOpt = None,
+    baselines: _BaselinesOpt = None,
+    out: _OutOpt = None,
+    from_json: _FromJsonOpt = None,
+    reps: _RepsOpt = 2000,
+    bootstrap_seed: _BootstrapSeedOpt = 0,
+    model: ModelOpt = FORECAST.model,
+    simulations: SimulationsOpt = FORECAST.simulations,
+    quantile: QuantileOpt = FORECAST.quantile,
+    pseudo: PseudoOpt = FORECAST.pseudo_observations,
+    max_root: MaxRootOpt = FORECAST.max_root,
+    workers: WorkersOpt = None,
+    ope_field: OpeFieldOpt = "ope",
+) -> None:
+    """Compare strategies with IQM, bootstrap CIs, probability of improvement and profiles."""
+    from o2o_select.experiments.compare import compare_report
+    from o2o_select.experiments.replay import ReplaySpec
+
+    bank_paths = list(banks or [])
+    _check_options(bank_paths, budget, seeds, reps, bootstrap_seed, workers, from_json)
+    strats = _known(_split_strategies(strategies), "--strategies") if strategies else None
+    base = _known(_split_strategies(baselines), "--baselines") if baselines else None
+
+    records: list[dict[str, Any]] = []
+    if from_json is not None:
+        records, strats, seed_list, table_budgets = _from_records(from_json, strats, budget)
+    else:
+        strats = strats or list(DEFAULT_STRATEGIES)
+        seed_list = tuple(range(seeds))
+        table_budgets = tuple(budget or ())
+    base = _check_baselines(base, strats)
+
+    spec = ReplaySpec(
+        budgets=table_budgets,
+        seeds=seed_list,
+        strategies=tuple(strats),
+        ours=forecast_settings(model, simulations, quantile, pseudo, max_root),
+        ope_field=ope_field,
+    )
+    loaded = _load_banks(bank_paths, spec, from_json, records)
+
+    sweep = None
+    if loaded:
+        main_recs, sweep = _replay(loaded, spec, workers, include_main=from_json is None)
+        if from_json is None:
+            records = main_recs
+
+    out_dir = out or Path("runs") / f"compare-{time.strftime('%Y%m%d-%H%M%S')}"
+    argv = _replay_argv(bank_paths, budget, from_json, seeds, strats, base, reps, bootstrap_seed)
+    argv += _forecast_argv(model, simulations, quantile, pseudo, max_root, ope_field)
     argv += ["--out", str(out_dir)]
     report = compare_report(
         records,

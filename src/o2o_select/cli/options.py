@@ -34,6 +34,16 @@ MaxRootOpt = Annotated[
         "--max-root", help="AR spectral radius above which the fallback bound is used (inf: never)."
     ),
 ]
+WorkersOpt = Annotated[
+    int | None, typer.Option("--workers", help="Processes (default: all cores).")
+]
+OpeFieldOpt = Annotated[
+    str,
+    typer.Option(
+        "--ope-field",
+        help="Candidate field that ranks the pool: ope, or an extra field such as fqe or critic.",
+    ),
+]
 
 
 def forecast_settings(

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated
 
@@ -15,9 +16,11 @@ from o2o_select.cli.options import (
     FORECAST,
     MaxRootOpt,
     ModelOpt,
+    OpeFieldOpt,
     PseudoOpt,
     QuantileOpt,
     SimulationsOpt,
+    WorkersOpt,
     forecast_settings,
 )
 from o2o_select.core.errors import O2OError
@@ -71,6 +74,17 @@ def _split_strategies(values: list[str]) -> list[str]:
     return out
 
 
+def _replay_progress(n: int) -> Callable[[str], None] | None:
+    """A callback printing ``[k/n] replayed PATH`` on stderr per bank replayed (none for one)."""
+    done = [0]
+
+    def progress(path: str) -> None:
+        done[0] += 1
+        print(f"[{done[0]}/{n}] replayed {path}", file=sys.stderr)
+
+    return progress if n > 1 else None
+
+
 def _check_writable(path: Path, opt: str) -> None:
     """Refuse, before any work, an output file that cannot be written."""
     import tempfile
@@ -115,17 +129,8 @@ def replay_cmd(
     quantile: QuantileOpt = FORECAST.quantile,
     pseudo: PseudoOpt = FORECAST.pseudo_observations,
     max_root: MaxRootOpt = FORECAST.max_root,
-    workers: Annotated[
-        int | None, typer.Option("--workers", help="Processes (default: all cores).")
-    ] = None,
-    ope_field: Annotated[
-        str,
-        typer.Option(
-            "--ope-field",
-            help="Candidate field that ranks the pool: "
-            "ope, or an extra field such as fqe or critic.",
-        ),
-    ] = "ope",
+    workers: WorkersOpt = None,
+    ope_field: OpeFieldOpt = "ope",
 ) -> None:
     """Replay strategies on curve banks and print the paper's tables (one per budget)."""
     from o2o_select.experiments.replay import ReplaySpec, replay
@@ -151,15 +156,8 @@ def replay_cmd(
         if not b.exists():
             raise O2OError(f"{b}: no such curve bank")
     t0 = time.perf_counter()
-    n = len(banks)
-    done = [0]
-
-    def progress(path: str) -> None:
-        done[0] += 1
-        print(f"[{done[0]}/{n}] replayed {path}", file=sys.stderr)
-
     records = replay(
-        [str(b) for b in banks], spec, workers=workers, progress=progress if n > 1 else None
+        [str(b) for b in banks], spec, workers=workers, progress=_replay_progress(len(banks))
     )
     print(f"replayed {len(records)} runs in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
     for n_budget in spec.budgets:

@@ -214,7 +214,6 @@ def build_candidate(
         If the record was made with other settings, its fine-tuning checkpoints
         are missing, or an evaluation completes no episode.
     """
-    from o2o_select.rl.envs import make_env
     from o2o_select.rl.pool import PRETRAINED
 
     name = str(spec["name"])
@@ -239,9 +238,7 @@ def build_candidate(
     arena, ledger = _candidate_arena(spec, buffer_path, env_id, ftdir, seed, iterations,
                                      finetune_steps, ope, behavior_value, explore_std,
                                      env_kwargs)  # fmt: skip
-    eval_env = make_env(env_id, **(env_kwargs or {}))
-    limit = getattr(eval_env.spec, "max_episode_steps", None)
-    max_steps = None if limit else eval_episodes * _NO_LIMIT_CAP
+    eval_env, max_steps = _eval_env(env_id, env_kwargs, eval_episodes)
     try:
         done = len(rec["checkpoints"])
         latest = _check_resumable(arena, done, rec_path, ftdir / name)
@@ -254,14 +251,30 @@ def build_candidate(
             rec["checkpoints"].append(ckpt)
             atomic_write_text(rec_path, json.dumps(rec, indent=1) + "\n")
             if progress:
-                _log(
-                    f"[bank] {name}: checkpoint {j}/{iterations}: mean return {res.estimate:.2f} "
-                    f"({res.n_episodes} episodes, {time.perf_counter() - t0:.1f} s)"
-                )
+                _log_checkpoint(name, j, iterations, res, time.perf_counter() - t0)
     finally:
         arena.close()
         eval_env.close()
     return rec
+
+
+def _eval_env(
+    env_id: str, env_kwargs: dict[str, Any] | None, eval_episodes: int
+) -> tuple[Any, int | None]:
+    """``(env, max_steps)``: the evaluation env, and a step cap where it has no time limit."""
+    from o2o_select.rl.envs import make_env
+
+    eval_env = make_env(env_id, **(env_kwargs or {}))
+    limit = getattr(eval_env.spec, "max_episode_steps", None)
+    return eval_env, None if limit else eval_episodes * _NO_LIMIT_CAP
+
+
+def _log_checkpoint(name: str, j: int, iterations: int, res: Any, seconds: float) -> None:
+    """The progress line of candidate ``name``'s checkpoint ``j``: its mean return and time."""
+    _log(
+        f"[bank] {name}: checkpoint {j}/{iterations}: mean return {res.estimate:.2f} "
+        f"({res.n_episodes} episodes, {seconds:.1f} s)"
+    )
 
 
 def _candidate_arena(
@@ -494,6 +507,80 @@ def bank_candidate(
     )
 
 
+def _sweep_records(
+    cfg: BankBuildConfig,
+    off: OfflineResult,
+    bdir: Path,
+    scale: ScaleConfig | None,
+    progress: bool,
+) -> list[dict[str, Any]]:
+    """Every candidate's record (:func:`build_candidate`), one task per candidate."""
+    oc = cfg.offline
+    return map_tasks(
+        build_candidate,
+        [
+            dict(
+                spec=s.to_dict(),
+                candidates_dir=str(off.candidates_dir),
+                bank_dir=str(bdir),
+                buffer_path=str(off.buffer_path),
+                env_id=oc.env,
+                seed=oc.seed,
+                iterations=cfg.iterations,
+                eval_episodes=cfg.eval_episodes,
+                finetune_steps=cfg.finetune_steps,
+                explore_std=cfg.explore_std,
+                ope=float(o[oc.ope_key]),
+                behavior_value=off.behavior_value,
+                progress=progress,
+            )
+            for s, o in zip(off.specs, off.ope, strict=True)
+        ],
+        scale,
+        label="bank",
+        progress=progress,
+    )
+
+
+def _random_value(cfg: BankBuildConfig, off: OfflineResult) -> tuple[float, str]:
+    """``(value, source)`` of the random policy: the dataset's, or measured when it has none."""
+    if off.random_value is not None:
+        return off.random_value, "dataset"
+    from o2o_select.rl.live import derive_seed
+
+    oc = cfg.offline
+    random_value = random_policy_value(
+        oc.env, cfg.eval_episodes, derive_seed(oc.seed, "bank-random")
+    )
+    return random_value, f"measured ({cfg.eval_episodes} episodes)"
+
+
+def _provenance(cfg: BankBuildConfig, ds: Any, rv_source: str) -> dict[str, Any]:
+    """The bank's ``provenance``: the settings, dataset and package versions it was built with."""
+    oc = cfg.offline
+    return {
+        "tool": "o2o bank build",
+        "pool": oc.pool if oc.pool is not None else "default-grid",
+        "iterations": cfg.iterations,
+        "eval_episodes": cfg.eval_episodes,
+        "explore_std": cfg.explore_std,
+        "random_value_source": rv_source,
+        "dataset_source": oc.dataset,
+        "dataset_transitions": ds.n_transitions,
+        "dataset_episodes": ds.n_episodes,
+        "offline": asdict(oc),
+        "versions": _versions(),
+    }
+
+
+def _log_bank(bank: CurveBank, out: Path) -> None:
+    """Each candidate's first, last and best value, and where the bank went."""
+    for c in bank.candidates:
+        v = [p.value for p in c.checkpoints]
+        _log(f"[bank] {c.name}: v_0 {v[0]:.2f}, v_{len(v) - 1} {v[-1]:.2f}, best {max(v):.2f}")
+    _log(f"[bank] wrote {out}")
+
+
 def build_bank(
     cfg: BankBuildConfig,
     out: str | Path,
@@ -522,53 +609,10 @@ def build_bank(
             f"[bank] {len(off.specs)} candidates x {cfg.iterations} iterations of "
             f"{cfg.finetune_steps} steps, {cfg.eval_episodes} evaluation episodes per checkpoint"
         )
-    records = map_tasks(
-        build_candidate,
-        [
-            dict(
-                spec=s.to_dict(),
-                candidates_dir=str(off.candidates_dir),
-                bank_dir=str(bdir),
-                buffer_path=str(off.buffer_path),
-                env_id=oc.env,
-                seed=oc.seed,
-                iterations=cfg.iterations,
-                eval_episodes=cfg.eval_episodes,
-                finetune_steps=cfg.finetune_steps,
-                explore_std=cfg.explore_std,
-                ope=float(o[oc.ope_key]),
-                behavior_value=off.behavior_value,
-                progress=progress,
-            )
-            for s, o in zip(off.specs, off.ope, strict=True)
-        ],
-        scale,
-        label="bank",
-        progress=progress,
-    )
-    if off.random_value is not None:
-        random_value, rv_source = off.random_value, "dataset"
-    else:
-        from o2o_select.rl.live import derive_seed
-
-        random_value = random_policy_value(
-            oc.env, cfg.eval_episodes, derive_seed(oc.seed, "bank-random")
-        )
-        rv_source = f"measured ({cfg.eval_episodes} episodes)"
+    records = _sweep_records(cfg, off, bdir, scale, progress)
+    random_value, rv_source = _random_value(cfg, off)
     ds = off.dataset
-    provenance = {
-        "tool": "o2o bank build",
-        "pool": oc.pool if oc.pool is not None else "default-grid",
-        "iterations": cfg.iterations,
-        "eval_episodes": cfg.eval_episodes,
-        "explore_std": cfg.explore_std,
-        "random_value_source": rv_source,
-        "dataset_source": oc.dataset,
-        "dataset_transitions": ds.n_transitions,
-        "dataset_episodes": ds.n_episodes,
-        "offline": asdict(oc),
-        "versions": _versions(),
-    }
+    provenance = _provenance(cfg, ds, rv_source)
     bank = CurveBank(
         env=oc.env,
         dataset=dataset_name(oc, ds.provenance),
@@ -585,8 +629,5 @@ def build_bank(
     )
     write_bank(bank, out)
     if progress:
-        for c in bank.candidates:
-            v = [p.value for p in c.checkpoints]
-            _log(f"[bank] {c.name}: v_0 {v[0]:.2f}, v_{len(v) - 1} {v[-1]:.2f}, best {max(v):.2f}")
-        _log(f"[bank] wrote {out}")
+        _log_bank(bank, out)
     return bank

@@ -21,6 +21,7 @@ from typing import Any
 from o2o_select.core.checks import check_positive_int
 from o2o_select.core.errors import O2OError
 from o2o_select.core.fsutil import atomic_output, atomic_write_text
+from o2o_select.rl.datasets.config import DatasetConfig
 from o2o_select.rl.scale import ScaleConfig, map_tasks
 
 #: Folder layout inside a run folder.
@@ -46,9 +47,9 @@ class OfflineConfig:
     env: str
     dataset: str
     seed: int = 0
-    dataset_size: int = 1_000_000
-    sac_steps: int = 1_000_000
-    sac_hidden: tuple[int, ...] = (256, 256)
+    dataset_size: int = DatasetConfig.n_transitions
+    sac_steps: int = DatasetConfig.sac_steps
+    sac_hidden: tuple[int, ...] = DatasetConfig.sac_hidden
     pool: str | None = None
     hidden_units: tuple[int, ...] | None = None
     batch_size: int | None = None
@@ -231,28 +232,25 @@ def cached_or_mapped(
     return out
 
 
-def run_offline(
-    cfg: OfflineConfig,
-    run_dir: str | Path,
-    scale: ScaleConfig | None = None,
-    progress: bool = True,
-    dataset: Any = None,
-    pool_file: str | Path | None = None,
-) -> OfflineResult:
-    """Run (or resume) the offline stage in ``run_dir``.
-
-    ``dataset``: ``cfg.dataset`` already loaded (and checked) by the caller;
-    ``pool_file``: the pool file to read instead of ``cfg.pool``.
-    """
+def _action_bounds(env_id: str) -> Any:
+    """The action bounds of ``env_id`` (an env made and closed for them)."""
     from o2o_select.rl.envs import make_env
     from o2o_select.rl.pool import env_action_bounds
 
-    run_dir = Path(run_dir)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    env = make_env(cfg.env)
+    env = make_env(env_id)
     bounds = env_action_bounds(env)
     env.close()
-    ds = dataset if dataset is not None else resolve_dataset(cfg, run_dir, progress)
+    return bounds
+
+
+def _dump_buffer(cfg: OfflineConfig, ds: Any, run_dir: Path) -> Path:
+    """``D``'s d3rlpy dump in ``run_dir`` (made once, with its identity beside it).
+
+    Raises
+    ------
+    O2OError
+        If the run folder's dump was made from another dataset.
+    """
     buf = run_dir / BUFFER_FILE
     ident = _dataset_identity(cfg, ds)
     ident_path = run_dir / IDENTITY_FILE
@@ -269,15 +267,22 @@ def run_offline(
         with atomic_output(buf, "w+b") as f:  # h5py needs a readable handle
             ds.buffer.dump(f)
         atomic_write_text(ident_path, json.dumps(ident, indent=1))
-    specs = candidate_specs(cfg, pool_file)
-    cdir = run_dir / CANDIDATES
-    device = (scale or ScaleConfig(workers=1)).resolved_device()
-    if progress:
-        _log(
-            f"[offline] {len(specs)} candidates, {cfg.pretrain_steps} pretraining steps each; "
-            f"D: {ds.n_episodes} episodes, {ds.n_transitions} transitions, "
-            f"v_B = {ds.behavior_value:.2f}"
-        )
+    return buf
+
+
+def _pretrain_all(
+    cfg: OfflineConfig,
+    specs: list[Any],
+    buf: Path,
+    cdir: Path,
+    bounds: Any,
+    device: str,
+    scale: ScaleConfig | None,
+    progress: bool,
+) -> None:
+    """Pretrain every candidate not yet in ``cdir`` (candidate ``k`` from seed ``seed + k``)."""
+    from o2o_select.experiments.costs import fit_seconds
+
     pre = [
         dict(
             spec=s.to_dict(),
@@ -291,8 +296,6 @@ def run_offline(
         )
         for k, s in enumerate(specs)
     ]
-    from o2o_select.experiments.costs import fit_seconds
-
     cached_or_mapped(
         _pretrain_task,
         pre,
@@ -302,6 +305,18 @@ def run_offline(
         progress,
         costs=[fit_seconds(s, cfg.pretrain_steps, "offline") for s in specs],
     )
+
+
+def _ope_all(
+    cfg: OfflineConfig,
+    specs: list[Any],
+    buf: Path,
+    cdir: Path,
+    device: str,
+    scale: ScaleConfig | None,
+    progress: bool,
+) -> list[Any]:
+    """Every candidate's OPE estimates, in pool order (those in ``cdir`` reused)."""
     ope_kw = [
         dict(
             name=s.name,
@@ -314,11 +329,15 @@ def run_offline(
         )
         for k, s in enumerate(specs)
     ]
-    ope = cached_or_mapped(
+    return cached_or_mapped(
         _ope_task, ope_kw, [cdir / s.name / "ope.json" for s in specs], scale, "ope", progress
     )
-    random_value = ds.provenance.get("random_value")
-    info = {"dataset": ds.info(), "config": asdict(cfg)}
+
+
+def _write_summary(
+    run_dir: Path, specs: list[Any], ope: list[Any], ds: Any, random_value: Any
+) -> None:
+    """Write ``offline.json``: every candidate's OPE estimates, ``v_B`` and the random value."""
     atomic_write_text(
         run_dir / "offline.json",
         json.dumps(
@@ -334,6 +353,40 @@ def run_offline(
             default=str,
         ),
     )
+
+
+def run_offline(
+    cfg: OfflineConfig,
+    run_dir: str | Path,
+    scale: ScaleConfig | None = None,
+    progress: bool = True,
+    dataset: Any = None,
+    pool_file: str | Path | None = None,
+) -> OfflineResult:
+    """Run (or resume) the offline stage in ``run_dir``.
+
+    ``dataset``: ``cfg.dataset`` already loaded (and checked) by the caller;
+    ``pool_file``: the pool file to read instead of ``cfg.pool``.
+    """
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    bounds = _action_bounds(cfg.env)
+    ds = dataset if dataset is not None else resolve_dataset(cfg, run_dir, progress)
+    buf = _dump_buffer(cfg, ds, run_dir)
+    specs = candidate_specs(cfg, pool_file)
+    cdir = run_dir / CANDIDATES
+    device = (scale or ScaleConfig(workers=1)).resolved_device()
+    if progress:
+        _log(
+            f"[offline] {len(specs)} candidates, {cfg.pretrain_steps} pretraining steps each; "
+            f"D: {ds.n_episodes} episodes, {ds.n_transitions} transitions, "
+            f"v_B = {ds.behavior_value:.2f}"
+        )
+    _pretrain_all(cfg, specs, buf, cdir, bounds, device, scale, progress)
+    ope = _ope_all(cfg, specs, buf, cdir, device, scale, progress)
+    random_value = ds.provenance.get("random_value")
+    info = {"dataset": ds.info(), "config": asdict(cfg)}
+    _write_summary(run_dir, specs, ope, ds, random_value)
     return OfflineResult(
         specs,
         ds,

@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from o2o_select.core.errors import O2OError
-from o2o_select.experiments import stages
+from o2o_select.experiments import costs, stages
 from o2o_select.experiments.expconfig import (
     ExperimentConfig,
     bank_key,
@@ -156,28 +156,22 @@ def _env_facts(envs: list[str], max_episode_steps: int | None) -> dict[str, dict
     return out
 
 
-def build_graph(
-    cfg: ExperimentConfig,
-    root: Path,
-    pairs: list[Pair],
-    scale: ScaleConfig | None = None,
-    progress: bool = True,
-) -> Graph:
-    """Every task the pairs still need, after their dependencies, with the plan of each stage."""
-    from o2o_select.experiments import costs
+@dataclass
+class _GraphBuilder:
+    """A graph being built: each task is added after those of its dependencies still to run."""
 
-    scale = scale or ScaleConfig(workers=1)
-    lay = Layout(root, cfg)
-    facts = _env_facts(sorted({p.env for p in pairs}), cfg.dataset.max_episode_steps)
-    specs = _specs(cfg)
-    g = Graph(tasks=[], pairs=pairs)
-    device = scale.resolved_device()
-    pc, b = cfg.pool, cfg.bank
-    d = cfg.dataset
-
-    queued: set[str] = set()  # keys of the tasks to run; finished stages are no dependency
+    cfg: ExperimentConfig
+    lay: Layout
+    g: Graph
+    facts: dict[str, dict[str, Any]]
+    specs: list[Any]
+    device: str
+    progress: bool
+    #: Keys of the tasks to run; finished stages are no dependency.
+    queued: set[str] = field(default_factory=set)
 
     def add(
+        self,
         stage: str,
         key: str,
         done: bool,
@@ -188,7 +182,8 @@ def build_graph(
         env_steps: int,
         cpu_s: float,
     ) -> None:
-        sp = g.plan[stage]
+        """Count the task in its stage's plan; queue it (with its costs) unless it is done."""
+        sp = self.g.plan[stage]
         sp.total += 1
         if done:
             sp.done += 1
@@ -196,18 +191,21 @@ def build_graph(
         sp.grad_steps += grad
         sp.env_steps += env_steps
         sp.cpu_s += cpu_s
-        g.tasks.append(GraphTask(key, stage, fn, kw, tuple(x for x in deps if x in queued)))
-        queued.add(key)
+        self.g.tasks.append(
+            GraphTask(key, stage, fn, kw, tuple(x for x in deps if x in self.queued))
+        )
+        self.queued.add(key)
 
-    for env, seed in dict.fromkeys((p.env, p.seed) for p in pairs):
-        d = cfg.dataset_for(env)
-        dk = dataset_key(cfg, env, seed)
-        folder = lay.dataset_dir(env, seed)
-        kinds = list(cfg.suite.kinds)
+    def add_dataset(self, env: str, seed: int) -> None:
+        """The task making the datasets of every kind of ``env`` at ``seed``."""
+        d = self.cfg.dataset_for(env)
+        dk = dataset_key(self.cfg, env, seed)
+        folder = self.lay.dataset_dir(env, seed)
+        kinds = list(self.cfg.suite.kinds)
         needs_sac = any(k != "random" for k in kinds)
         sac = d.sac_steps if needs_sac else 0
         env_steps = sac + d.n_transitions * len(kinds)
-        add(
+        self.add(
             "dataset",
             f"dataset:{env}:{seed}",
             stages.is_done(folder, dk),
@@ -219,93 +217,124 @@ def build_graph(
                 settings=asdict(d),
                 folder=str(folder),
                 key=dk,
-                progress=progress,
+                progress=self.progress,
             ),
             [],
             sac,
             env_steps,
             costs.dataset_seconds(d, len(kinds), env),
         )
-    for p in pairs:
-        ok = offline_key(cfg, p.env, p.kind, p.seed)
-        bk = bank_key(cfg, p.env, p.kind, p.seed)
-        cdir = lay.candidates_dir(p)
-        bdir = lay.bank_dir(p)
-        dtask = f"dataset:{p.env}:{p.seed}"
-        limit = facts[p.env]["limit"]
+
+    def add_pair(self, p: Pair) -> None:
+        """Pair ``p``'s tasks: per candidate pretrain, OPE and sweep, then the bank's assembly."""
+        ok = offline_key(self.cfg, p.env, p.kind, p.seed)
+        bk = bank_key(self.cfg, p.env, p.kind, p.seed)
         sweep_keys = []
-        for k, s in enumerate(specs):
-            pk = f"pretrain:{p.label}:{s.name}"
-            add(
-                "pretrain",
-                pk,
-                stages.is_done(cdir / s.name, ok, "pretrain"),
-                stages.pretrain_task,
-                dict(
-                    spec=s.to_dict(),
-                    buffer_path=str(lay.buffer(p)),
-                    n_steps=pc.pretrain_steps,
-                    candidates=str(cdir),
-                    seed=p.seed + k,
-                    action_bounds=facts[p.env]["bounds"],
-                    key=ok,
-                    device=device,
-                ),
-                [dtask],
-                pc.pretrain_steps,
-                0,
-                costs.fit_seconds(s, pc.pretrain_steps, "offline"),
-            )
-            qk = f"ope:{p.label}:{s.name}"
-            add(
-                "ope",
-                qk,
-                stages.is_done(cdir / s.name, ok, "ope"),
-                stages.ope_task,
-                dict(
-                    name=s.name,
-                    buffer_path=str(lay.buffer(p)),
-                    n_steps=pc.ope_steps,
-                    candidates=str(cdir),
-                    seed=p.seed + k,
-                    fqe_hidden=list(pc.fqe_hidden),
-                    key=ok,
-                    device=device,
-                ),
-                [pk],
-                pc.ope_steps,
-                0,
-                costs.fqe_seconds(pc, pc.ope_steps),
-            )
-            wk = f"sweep:{p.label}:{s.name}"
-            ft = b.iterations * b.finetune_steps
-            ev = (b.iterations + 1) * b.eval_episodes * limit
-            add(
-                "sweep",
-                wk,
-                stages.is_done(bdir / "records", bk, s.name),
-                stages.sweep_task,
-                dict(
-                    spec=s.to_dict(),
-                    candidates=str(cdir),
-                    bank_folder=str(bdir),
-                    buffer_path=str(lay.buffer(p)),
-                    env=p.env,
-                    kind=p.kind,
-                    seed=p.seed,
-                    bank=asdict(b),
-                    ope_key=pc.ope_key,
-                    dataset_folder=str(lay.dataset_dir(p.env, p.seed)),
-                    max_episode_steps=cfg.dataset.max_episode_steps,
-                    key=bk,
-                    progress=progress,
-                ),
-                [qk],
-                ft,
-                ft + ev,
-                costs.fit_seconds(s, ft, "online") + costs.eval_seconds(ev),
-            )
-            sweep_keys.append(wk)
+        for k, s in enumerate(self.specs):
+            pk = self.add_pretrain(p, k, s, ok)
+            qk = self.add_ope(p, k, s, ok, pk)
+            sweep_keys.append(self.add_sweep(p, s, bk, qk))
+        self.add_assemble(p, ok, bk, sweep_keys)
+
+    def add_pretrain(self, p: Pair, k: int, s: Any, ok: str) -> str:
+        """Candidate ``s`` (the ``k``-th) pretrained on the pair's dataset; returns its key."""
+        pc = self.cfg.pool
+        return self.add_offline(
+            "pretrain",
+            stages.pretrain_task,
+            p,
+            k,
+            s,
+            ok,
+            f"dataset:{p.env}:{p.seed}",
+            pc.pretrain_steps,
+            costs.fit_seconds(s, pc.pretrain_steps, "offline"),
+            spec=s.to_dict(),
+            action_bounds=self.facts[p.env]["bounds"],
+        )
+
+    def add_ope(self, p: Pair, k: int, s: Any, ok: str, pk: str) -> str:
+        """The OPE of candidate ``s`` (the ``k``-th), after its pretraining ``pk``; its key."""
+        pc = self.cfg.pool
+        return self.add_offline(
+            "ope",
+            stages.ope_task,
+            p,
+            k,
+            s,
+            ok,
+            pk,
+            pc.ope_steps,
+            costs.fqe_seconds(pc, pc.ope_steps),
+            name=s.name,
+            fqe_hidden=list(pc.fqe_hidden),
+        )
+
+    def add_offline(
+        self,
+        stage: str,
+        fn: Any,
+        p: Pair,
+        k: int,
+        s: Any,
+        ok: str,
+        dep: str,
+        n_steps: int,
+        cpu_s: float,
+        **own: Any,
+    ) -> str:
+        """The ``k``-th candidate ``s``'s task of offline stage ``stage`` after ``dep``; its key."""
+        cdir = self.lay.candidates_dir(p)
+        key = f"{stage}:{p.label}:{s.name}"
+        kw = dict(
+            own,
+            buffer_path=str(self.lay.buffer(p)),
+            n_steps=n_steps,
+            candidates=str(cdir),
+            seed=p.seed + k,
+            key=ok,
+            device=self.device,
+        )
+        done = stages.is_done(cdir / s.name, ok, stage)
+        self.add(stage, key, done, fn, kw, [dep], n_steps, 0, cpu_s)
+        return key
+
+    def add_sweep(self, p: Pair, s: Any, bk: str, qk: str) -> str:
+        """Candidate ``s`` fine-tuned and evaluated J times, after its OPE ``qk``; its key."""
+        cfg, b, bdir = self.cfg, self.cfg.bank, self.lay.bank_dir(p)
+        wk = f"sweep:{p.label}:{s.name}"
+        ft = b.iterations * b.finetune_steps
+        ev = (b.iterations + 1) * b.eval_episodes * self.facts[p.env]["limit"]
+        self.add(
+            "sweep",
+            wk,
+            stages.is_done(bdir / "records", bk, s.name),
+            stages.sweep_task,
+            dict(
+                spec=s.to_dict(),
+                candidates=str(self.lay.candidates_dir(p)),
+                bank_folder=str(bdir),
+                buffer_path=str(self.lay.buffer(p)),
+                env=p.env,
+                kind=p.kind,
+                seed=p.seed,
+                bank=asdict(b),
+                ope_key=cfg.pool.ope_key,
+                dataset_folder=str(self.lay.dataset_dir(p.env, p.seed)),
+                max_episode_steps=cfg.dataset.max_episode_steps,
+                key=bk,
+                progress=self.progress,
+            ),
+            [qk],
+            ft,
+            ft + ev,
+            costs.fit_seconds(s, ft, "online") + costs.eval_seconds(ev),
+        )
+        return wk
+
+    def add_assemble(self, p: Pair, ok: str, bk: str, sweep_keys: list[str]) -> None:
+        """The pair's bank assembled from its candidates' sweeps ``sweep_keys``."""
+        cfg, bdir = self.cfg, self.lay.bank_dir(p)
         provenance = {
             "tool": "o2o experiment",
             "experiment": cfg.name,
@@ -313,28 +342,48 @@ def build_graph(
             "stage_keys": {"dataset": dataset_key(cfg, p.env, p.seed), "offline": ok, "bank": bk},
             "versions": _versions(),
         }
-        add(
+        self.add(
             "assemble",
             f"assemble:{p.label}",
             stages.is_done(bdir, bk),
             stages.assemble_task,
             dict(
                 pair={"env": p.env, "kind": p.kind, "seed": p.seed},
-                specs=[s.to_dict() for s in specs],
-                candidates=str(cdir),
+                specs=[s.to_dict() for s in self.specs],
+                candidates=str(self.lay.candidates_dir(p)),
                 bank_folder=str(bdir),
-                buffer_path=str(lay.buffer(p)),
-                dataset_folder=str(lay.dataset_dir(p.env, p.seed)),
+                buffer_path=str(self.lay.buffer(p)),
+                dataset_folder=str(self.lay.dataset_dir(p.env, p.seed)),
                 provenance=provenance,
-                bank=asdict(b),
-                ope_key=pc.ope_key,
+                bank=asdict(cfg.bank),
+                ope_key=cfg.pool.ope_key,
                 key=bk,
             ),
             sweep_keys,
             0,
             0,
-            len(specs) * 0.5,
+            len(self.specs) * 0.5,
         )
+
+
+def build_graph(
+    cfg: ExperimentConfig,
+    root: Path,
+    pairs: list[Pair],
+    scale: ScaleConfig | None = None,
+    progress: bool = True,
+) -> Graph:
+    """Every task the pairs still need, after their dependencies, with the plan of each stage."""
+    scale = scale or ScaleConfig(workers=1)
+    lay = Layout(root, cfg)
+    facts = _env_facts(sorted({p.env for p in pairs}), cfg.dataset.max_episode_steps)
+    specs = _specs(cfg)
+    g = Graph(tasks=[], pairs=pairs)
+    builder = _GraphBuilder(cfg, lay, g, facts, specs, scale.resolved_device(), progress)
+    for env, seed in dict.fromkeys((p.env, p.seed) for p in pairs):
+        builder.add_dataset(env, seed)
+    for p in pairs:
+        builder.add_pair(p)
     return g
 
 

@@ -303,13 +303,33 @@ def write_report(
     """Copy the finished banks into ``report/banks``, replay them, write tables, figures,
     results.md."""
     from o2o_select.experiments.pipeline import finished_banks
-    from o2o_select.experiments.tables import format_table
-    from o2o_select.rl.ope import file_sha256
 
     done = finished_banks(cfg, root, pairs)
     report.mkdir(parents=True, exist_ok=True)
     (report / "banks").mkdir(exist_ok=True)
     (report / "figures").mkdir(exist_ok=True)
+    banks, stats = _copy_banks(done, report)
+    lines = _intro_lines(cfg, len(done), len(pairs))
+    if banks:
+        recs = replay_records(cfg, root, banks, progress)
+        for b in cfg.replay.budgets:
+            md = _write_tables(report, recs, b)
+            lines += _budget_lines(cfg, recs, b, md)
+        lines += ["## Per environment", "", env_findings(recs, stats, cfg.replay.budgets), ""]
+    lines += _bank_lines(stats)
+    page = report / "results.md"
+    atomic_write_text(page, "\n".join(lines))
+    if progress:
+        _log(f"[report] {page}")
+    return page
+
+
+def _copy_banks(
+    done: dict[Pair, Path], report: Path
+) -> tuple[list[Path], dict[str, dict[str, Any]]]:
+    """``(copies, statistics)`` of the finished banks, copied into ``report/banks`` and drawn."""
+    from o2o_select.rl.ope import file_sha256
+
     banks: list[Path] = []
     stats: dict[str, dict[str, Any]] = {}
     for p, src in done.items():
@@ -324,10 +344,15 @@ def write_report(
             from o2o_select.experiments.plots import plot_bank
 
             plot_bank(bank, fig)
+    return banks, stats
+
+
+def _intro_lines(cfg: ExperimentConfig, n_done: int, n_pairs: int) -> list[str]:
+    """The page's title, what was built, how to remake it, and a note on a partial suite."""
     lines = [
         f"# Results: `{cfg.name}`",
         "",
-        f"{len(done)} of {len(pairs)} (env, dataset, seed) banks built "
+        f"{n_done} of {n_pairs} (env, dataset, seed) banks built "
         f"({cfg.bank.iterations} iterations of {cfg.bank.finetune_steps} fine-tuning transitions, "
         f"{cfg.bank.eval_episodes} evaluation episodes per checkpoint, "
         f"{_n_specs(cfg)} candidates).",
@@ -336,41 +361,53 @@ def write_report(
         + (". For this suite: `bash benchmarks/suite_small.sh`." if cfg.name == "small" else "."),
         "",
     ]
-    if len(done) < len(pairs):
+    if n_done < n_pairs:
         lines += [
             "**A partial suite**: average rows cover only the pairs built so far, the paper's "
             "all four datasets of an env; compare cell rows.",
             "",
         ]
-    if banks:
-        recs = replay_records(cfg, root, banks, progress)
-        for b in cfg.replay.budgets:
-            md = format_table(recs, b, "markdown")
-            atomic_write_text(report / f"table-{kfmt(b).lower()}.md", md + "\n")
-            atomic_write_text(
-                report / f"table-{kfmt(b).lower()}.tex", format_table(recs, b, "latex") + "\n"
-            )
-            lines += [
-                f"## Budget {kfmt(b)} "
-                f"({b // (cfg.bank.finetune_steps + cfg.bank.nominal_eval_steps)} "
-                f"iterations of fine-tune + evaluate)",
-                "",
-                f"Normalised scores, mean ± s.d. over {cfg.replay.seeds} replay seeds "
-                "and the banks of a row (the paper's protocol).",
-                "",
-                md,
-                "",
-                "Beside the paper's numbers at "
-                f"{int(paper_budget(b, cfg.replay.budgets) or 0) // 1000}K, "
-                "the budget of the same rank (mean only; "
-                "the paper's scale is 1M-transition datasets, "
-                "200K pretraining steps and 10K + 10K per iteration):",
-                "",
-                paper_comparison(recs, b, cfg.replay.budgets),
-                "",
-            ]
-        lines += ["## Per environment", "", env_findings(recs, stats, cfg.replay.budgets), ""]
-    lines += [
+    return lines
+
+
+def _write_tables(report: Path, recs: list[dict[str, Any]], b: int) -> str:
+    """Write budget ``b``'s table as ``table-<b>.md`` and ``.tex``; return the markdown."""
+    from o2o_select.experiments.tables import format_table
+
+    md = format_table(recs, b, "markdown")
+    atomic_write_text(report / f"table-{kfmt(b).lower()}.md", md + "\n")
+    atomic_write_text(
+        report / f"table-{kfmt(b).lower()}.tex", format_table(recs, b, "latex") + "\n"
+    )
+    return md
+
+
+def _budget_lines(cfg: ExperimentConfig, recs: list[dict[str, Any]], b: int, md: str) -> list[str]:
+    """Budget ``b``'s section: its table ``md`` and the comparison with the paper's numbers."""
+    return [
+        f"## Budget {kfmt(b)} "
+        f"({b // (cfg.bank.finetune_steps + cfg.bank.nominal_eval_steps)} "
+        f"iterations of fine-tune + evaluate)",
+        "",
+        f"Normalised scores, mean ± s.d. over {cfg.replay.seeds} replay seeds "
+        "and the banks of a row (the paper's protocol).",
+        "",
+        md,
+        "",
+        "Beside the paper's numbers at "
+        f"{int(paper_budget(b, cfg.replay.budgets) or 0) // 1000}K, "
+        "the budget of the same rank (mean only; "
+        "the paper's scale is 1M-transition datasets, "
+        "200K pretraining steps and 10K + 10K per iteration):",
+        "",
+        paper_comparison(recs, b, cfg.replay.budgets),
+        "",
+    ]
+
+
+def _bank_lines(stats: dict[str, dict[str, Any]]) -> list[str]:
+    """The section on the banks: their statistics table and where the figures are."""
+    return [
         "## The banks",
         "",
         "Improve / stagnate / collapse: the mean of the last 4 checkpoints against j = 0, "
@@ -382,11 +419,6 @@ def write_report(
         "Figures (value curves, as in the paper's Figure 2): `figures/`.",
         "",
     ]
-    page = report / "results.md"
-    atomic_write_text(page, "\n".join(lines))
-    if progress:
-        _log(f"[report] {page}")
-    return page
 
 
 def _n_specs(cfg: ExperimentConfig) -> int:
