@@ -9,7 +9,13 @@ from typing import Annotated, Any
 import typer
 
 from o2o_select.cli.bank import bank_app
-from o2o_select.cli.options import OFFLINE_OPTIONS, OFFLINE_PARSERS, ConfigOptions, flag
+from o2o_select.cli.options import (
+    OFFLINE_OPTIONS,
+    OFFLINE_PARSERS,
+    ConfigOptions,
+    QuietOpt,
+    flag,
+)
 from o2o_select.core.configio import field_default
 from o2o_select.core.errors import O2OError
 from o2o_select.rl.kinds import KINDS  # imports nothing: `o2o --help` stays light
@@ -59,119 +65,121 @@ OPTIONS = ConfigOptions(
 _h = OPTIONS.help
 
 
+_OutputOpt = Annotated[Path, typer.Option("--output", "-o", help="Bank file (.json or .json.gz).")]
+_ConfigOpt = Annotated[
+    Path | None,
+    typer.Option(
+        "--config",
+        help="Bank-build config: a TOML file with tables offline (as in a run config) and "
+        "bank (iterations, eval_episodes, finetune_steps, eval_steps, explore_std). "
+        "Options given beside it override its keys.",
+    ),
+]
+_EnvOpt = Annotated[
+    str | None, typer.Option(help=_h("env", "gymnasium env id, e.g. HopperBulletEnv-v0."))
+]
+_DatasetOpt = Annotated[
+    str | None,
+    typer.Option(
+        help=_h(
+            "dataset",
+            "Dataset file (D4RL/Minari HDF5, d3rlpy dump) or a kind "
+            "(random, medium, medium-replay, medium-expert, expert) "
+            "to make in the run folder.",
+        )
+    ),
+]
+_IterationsOpt = Annotated[
+    int | None,
+    typer.Option(
+        "--iterations",
+        "-J",
+        help=_h("iterations", "Fine-tuning iterations J (checkpoints 0..J)."),
+    ),
+]
+_EvalEpisodesOpt = Annotated[
+    int | None,
+    typer.Option(
+        "--eval-episodes",
+        "-M",
+        help=_h("eval_episodes", "Full evaluation episodes per checkpoint."),
+    ),
+]
+_RunDirOpt = Annotated[
+    Path | None,
+    typer.Option("--out", help="Run folder (resumable; shared with `o2o run`); default BANK.run."),
+]
+_PoolOpt = Annotated[str | None, typer.Option(help=_h("pool", "Pool file (.json/.toml)."))]
+_HiddenOpt = Annotated[
+    str | None, typer.Option(help=_h("hidden", "Grid networks' hidden sizes, e.g. 32,32."))
+]
+_BatchSizeOpt = Annotated[int | None, typer.Option(help=_h("batch_size", "Grid batch size."))]
+_PretrainStepsOpt = Annotated[
+    int | None, typer.Option(help=_h("pretrain_steps", "Offline pretraining gradient steps."))
+]
+_OpeStepsOpt = Annotated[int | None, typer.Option(help=_h("ope_steps", "FQE gradient steps."))]
+_FinetuneStepsOpt = Annotated[
+    int | None,
+    typer.Option(help=_h("finetune_steps", "Online transitions per fine-tuning iteration.")),
+]
+_EvalStepsOpt = Annotated[
+    int | None,
+    typer.Option(help=_h("eval_steps", "Nominal transitions a replay charges per evaluation.")),
+]
+_DatasetSizeOpt = Annotated[
+    int | None,
+    typer.Option(help=_h("dataset_size", "Transitions of a dataset made from a kind.")),
+]
+_SacStepsOpt = Annotated[
+    int | None, typer.Option(help=_h("sac_steps", "Behaviour-SAC steps for a made dataset."))
+]
+_SeedOpt = Annotated[int | None, typer.Option(help=_h("seed", "Master seed."))]
+_SacHiddenOpt = Annotated[
+    str | None, typer.Option(help=_h("sac_hidden", "Behaviour-SAC hidden sizes."))
+]
+_FqeHiddenOpt = Annotated[str | None, typer.Option(help=_h("fqe_hidden", "FQE hidden sizes."))]
+_OpeKeyOpt = Annotated[
+    str | None, typer.Option(help=_h("ope_key", "Ranking estimate: fqe or critic."))
+]
+_WorkersOpt = Annotated[
+    int | None,
+    typer.Option(help="Parallel candidate tasks (1 = in-process, >1 = Ray; default: all cores)."),
+]
+_RayAddressOpt = Annotated[
+    str | None, typer.Option(help="Existing Ray cluster (auto, ray://host:port).")
+]
+
+
 @bank_app.command("build")
 def build(
     ctx: typer.Context,
-    out: Annotated[Path, typer.Option("--output", "-o", help="Bank file (.json or .json.gz).")],
-    config: Annotated[
-        Path | None,
-        typer.Option(
-            "--config",
-            help="Bank-build config: a TOML file with tables offline (as in a run config) and "
-            "bank (iterations, eval_episodes, finetune_steps, eval_steps, explore_std). "
-            "Options given beside it override its keys.",
-        ),
-    ] = None,
-    env: Annotated[
-        str | None, typer.Option(help=_h("env", "gymnasium env id, e.g. HopperBulletEnv-v0."))
-    ] = None,
-    dataset: Annotated[
-        str | None,
-        typer.Option(
-            help=_h(
-                "dataset",
-                "Dataset file (D4RL/Minari HDF5, d3rlpy dump) or a kind "
-                "(random, medium, medium-replay, medium-expert, expert) "
-                "to make in the run folder.",
-            )
-        ),
-    ] = None,
-    iterations: Annotated[
-        int | None,
-        typer.Option(
-            "--iterations",
-            "-J",
-            help=_h("iterations", "Fine-tuning iterations J (checkpoints 0..J)."),
-        ),
-    ] = None,
-    eval_episodes: Annotated[
-        int | None,
-        typer.Option(
-            "--eval-episodes",
-            "-M",
-            help=_h("eval_episodes", "Full evaluation episodes per checkpoint."),
-        ),
-    ] = None,
-    run_dir: Annotated[
-        Path | None,
-        typer.Option(
-            "--out", help="Run folder (resumable; shared with `o2o run`); default BANK.run."
-        ),
-    ] = None,
-    pool: Annotated[str | None, typer.Option(help=_h("pool", "Pool file (.json/.toml)."))] = None,
-    hidden: Annotated[
-        str | None, typer.Option(help=_h("hidden", "Grid networks' hidden sizes, e.g. 32,32."))
-    ] = None,
-    batch_size: Annotated[
-        int | None, typer.Option(help=_h("batch_size", "Grid batch size."))
-    ] = None,
-    pretrain_steps: Annotated[
-        int | None, typer.Option(help=_h("pretrain_steps", "Offline pretraining gradient steps."))
-    ] = None,
-    ope_steps: Annotated[
-        int | None, typer.Option(help=_h("ope_steps", "FQE gradient steps."))
-    ] = None,
-    finetune_steps: Annotated[
-        int | None,
-        typer.Option(help=_h("finetune_steps", "Online transitions per fine-tuning iteration.")),
-    ] = None,
-    eval_steps: Annotated[
-        int | None,
-        typer.Option(help=_h("eval_steps", "Nominal transitions a replay charges per evaluation.")),
-    ] = None,
-    dataset_size: Annotated[
-        int | None,
-        typer.Option(help=_h("dataset_size", "Transitions of a dataset made from a kind.")),
-    ] = None,
-    sac_steps: Annotated[
-        int | None, typer.Option(help=_h("sac_steps", "Behaviour-SAC steps for a made dataset."))
-    ] = None,
-    seed: Annotated[int | None, typer.Option(help=_h("seed", "Master seed."))] = None,
-    sac_hidden: Annotated[
-        str | None, typer.Option(help=_h("sac_hidden", "Behaviour-SAC hidden sizes."))
-    ] = None,
-    fqe_hidden: Annotated[
-        str | None, typer.Option(help=_h("fqe_hidden", "FQE hidden sizes."))
-    ] = None,
-    ope_key: Annotated[
-        str | None, typer.Option(help=_h("ope_key", "Ranking estimate: fqe or critic."))
-    ] = None,
-    workers: Annotated[
-        int | None,
-        typer.Option(
-            help="Parallel candidate tasks (1 = in-process, >1 = Ray; default: all cores)."
-        ),
-    ] = None,
-    ray_address: Annotated[
-        str | None, typer.Option(help="Existing Ray cluster (auto, ray://host:port).")
-    ] = None,
-    quiet: Annotated[
-        bool, typer.Option("--quiet", "-q", help="No progress lines on stderr.")
-    ] = False,
+    out: _OutputOpt,
+    config: _ConfigOpt = None,
+    env: _EnvOpt = None,
+    dataset: _DatasetOpt = None,
+    iterations: _IterationsOpt = None,
+    eval_episodes: _EvalEpisodesOpt = None,
+    run_dir: _RunDirOpt = None,
+    pool: _PoolOpt = None,
+    hidden: _HiddenOpt = None,
+    batch_size: _BatchSizeOpt = None,
+    pretrain_steps: _PretrainStepsOpt = None,
+    ope_steps: _OpeStepsOpt = None,
+    finetune_steps: _FinetuneStepsOpt = None,
+    eval_steps: _EvalStepsOpt = None,
+    dataset_size: _DatasetSizeOpt = None,
+    sac_steps: _SacStepsOpt = None,
+    seed: _SeedOpt = None,
+    sac_hidden: _SacHiddenOpt = None,
+    fqe_hidden: _FqeHiddenOpt = None,
+    ope_key: _OpeKeyOpt = None,
+    workers: _WorkersOpt = None,
+    ray_address: _RayAddressOpt = None,
+    quiet: QuietOpt = False,
 ) -> None:
     """Pretrain (or reuse) the pool, fine-tune every candidate J times, record every checkpoint."""
     cfg = _build_config(ctx, config)
-    if workers is not None and workers < 1:
-        raise O2OError(f"--workers: must be >= 1, got {workers}")
-    off = cfg.offline
-    if off.dataset not in KINDS and not Path(off.dataset).exists():
-        raise O2OError(
-            f"--dataset {off.dataset!r}: no such file, and not a kind ({', '.join(KINDS)})"
-        )
-    if off.pool is not None and not Path(off.pool).is_file():
-        raise O2OError(f"--pool {off.pool!r}: no such file")
-    if not out.parent.is_dir():
-        raise O2OError(f"--output {out}: folder {out.parent} does not exist")
+    _check_inputs(cfg, out, workers)
     from o2o_select.experiments.bankbuild import build_bank
     from o2o_select.rl.scale import ScaleConfig
 
@@ -184,6 +192,21 @@ def build(
         progress=not quiet,
     )
     typer.echo(str(out))
+
+
+def _check_inputs(cfg: Any, out: Path, workers: int | None) -> None:
+    """Refuse, before any work, bad ``--workers``, a missing dataset/pool or output folder."""
+    if workers is not None and workers < 1:
+        raise O2OError(f"--workers: must be >= 1, got {workers}")
+    off = cfg.offline
+    if off.dataset not in KINDS and not Path(off.dataset).exists():
+        raise O2OError(
+            f"--dataset {off.dataset!r}: no such file, and not a kind ({', '.join(KINDS)})"
+        )
+    if off.pool is not None and not Path(off.pool).is_file():
+        raise O2OError(f"--pool {off.pool!r}: no such file")
+    if not out.parent.is_dir():
+        raise O2OError(f"--output {out}: folder {out.parent} does not exist")
 
 
 def _build_config(ctx: typer.Context, config: Path | None) -> Any:

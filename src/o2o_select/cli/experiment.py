@@ -8,6 +8,7 @@ from typing import Annotated
 import typer
 
 from o2o_select.cli import app
+from o2o_select.cli.options import QuietOpt
 from o2o_select.core.errors import O2OError
 
 
@@ -17,64 +18,69 @@ def _only(values: list[str] | None) -> list[str] | None:
     return [t.strip() for v in values for t in v.split(",") if t.strip()]
 
 
+_ConfigArg = Annotated[
+    Path,
+    typer.Argument(
+        metavar="CONFIG.toml",
+        help="Experiment config (configs/tiny.toml, small.toml, paper.toml).",
+    ),
+]
+_OutOpt = Annotated[
+    Path | None,
+    typer.Option("--out", help="Experiment folder (resumable); default runs/<name>."),
+]
+_PlanOpt = Annotated[
+    bool,
+    typer.Option(
+        "--plan",
+        help="Print what exists and what would run, with an estimate of CPU-hours; run nothing.",
+    ),
+]
+_OnlyOpt = Annotated[
+    list[str] | None,
+    typer.Option("--only", help="Build only these pairs, ENV:KIND or ENV:KIND:SEED (repeatable)."),
+]
+_WorkersOpt = Annotated[
+    int | None,
+    typer.Option(help="Parallel tasks (1 = in-process, >1 = local Ray; default: all cores)."),
+]
+_RayAddressOpt = Annotated[str | None, typer.Option(help="Existing Ray cluster (auto, host:port).")]
+_ReportOpt = Annotated[
+    Path | None,
+    typer.Option(
+        "--report",
+        help="Results folder (banks, tables, figures, results.md); default OUT/report.",
+    ),
+]
+_ReportOnlyOpt = Annotated[
+    bool,
+    typer.Option("--report-only", help="Build nothing; report on the banks finished so far."),
+]
+_UntilOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--until", help="Stop after this stage (dataset, pretrain, ope, sweep, assemble)."
+    ),
+]
+_ListPairsOpt = Annotated[
+    bool,
+    typer.Option("--list-pairs", help="Print the config's pairs (ENV:KIND:SEED) and exit."),
+]
+
+
 @app.command("experiment")
 def experiment_cmd(
-    config: Annotated[
-        Path,
-        typer.Argument(
-            metavar="CONFIG.toml",
-            help="Experiment config (configs/tiny.toml, small.toml, paper.toml).",
-        ),
-    ],
-    out: Annotated[
-        Path | None,
-        typer.Option("--out", help="Experiment folder (resumable); default runs/<name>."),
-    ] = None,
-    plan: Annotated[
-        bool,
-        typer.Option(
-            "--plan",
-            help="Print what exists and what would run, "
-            "with an estimate of CPU-hours; run nothing.",
-        ),
-    ] = False,
-    only: Annotated[
-        list[str] | None,
-        typer.Option(
-            "--only", help="Build only these pairs, ENV:KIND or ENV:KIND:SEED (repeatable)."
-        ),
-    ] = None,
-    workers: Annotated[
-        int | None,
-        typer.Option(help="Parallel tasks (1 = in-process, >1 = local Ray; default: all cores)."),
-    ] = None,
-    ray_address: Annotated[
-        str | None, typer.Option(help="Existing Ray cluster (auto, host:port).")
-    ] = None,
-    report: Annotated[
-        Path | None,
-        typer.Option(
-            "--report",
-            help="Results folder (banks, tables, figures, results.md); default OUT/report.",
-        ),
-    ] = None,
-    report_only: Annotated[
-        bool,
-        typer.Option("--report-only", help="Build nothing; report on the banks finished so far."),
-    ] = False,
-    until: Annotated[
-        str | None,
-        typer.Option(
-            "--until", help="Stop after this stage (dataset, pretrain, ope, sweep, assemble)."
-        ),
-    ] = None,
-    list_pairs: Annotated[
-        bool,
-        typer.Option("--list-pairs", help="Print the config's pairs (ENV:KIND:SEED) and exit."),
-    ] = False,
-    quiet: Annotated[
-        bool, typer.Option("--quiet", "-q", help="No progress lines on stderr.")
-    ] = False,
+    config: _ConfigArg,
+    out: _OutOpt = None,
+    plan: _PlanOpt = False,
+    only: _OnlyOpt = None,
+    workers: _WorkersOpt = None,
+    ray_address: _RayAddressOpt = None,
+    report: _ReportOpt = None,
+    report_only: _ReportOnlyOpt = False,
+    until: _UntilOpt = None,
+    list_pairs: _ListPairsOpt = False,
+    quiet: QuietOpt = False,
 ) -> None:
     """The paper's Section 4 as one resumable pipeline, each stage keyed by its settings."""
     if workers is not None and workers < 1:

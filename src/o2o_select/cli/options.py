@@ -37,6 +37,7 @@ MaxRootOpt = Annotated[
 WorkersOpt = Annotated[
     int | None, typer.Option("--workers", help="Processes (default: all cores).")
 ]
+QuietOpt = Annotated[bool, typer.Option("--quiet", "-q", help="No progress lines on stderr.")]
 OpeFieldOpt = Annotated[
     str,
     typer.Option(

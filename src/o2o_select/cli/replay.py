@@ -7,7 +7,7 @@ import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
@@ -99,31 +99,36 @@ def _check_writable(path: Path, opt: str) -> None:
         raise O2OError(f"{opt} {path}: cannot write there ({e.strerror or e})") from None
 
 
+_BanksArg = Annotated[list[Path], typer.Argument(help="Curve bank files (.json or .json.gz).")]
+_BudgetOpt = Annotated[
+    list[int],
+    typer.Option("--budget", "-b", help="Online budget(s) N; several print several tables."),
+]
+_SeedsOpt = Annotated[int, typer.Option("--seeds", "-s", help="Number of replay seeds (0..S-1).")]
+_StrategiesOpt = Annotated[
+    list[str] | None,
+    typer.Option("--strategies", help="Strategies (default: ope best oe ft ours)."),
+]
+_JsonOpt = Annotated[
+    Path | None,
+    typer.Option("--json", help="Write one flat record per (bank, strategy, seed)."),
+]
+_FormatOpt = Annotated[str, typer.Option("--format", help="Table format: markdown or latex.")]
+_PlotOpt = Annotated[
+    Path | None,
+    typer.Option("--plot", help="Draw the ours timeline (first seed) per bank into DIR."),
+]
+
+
 @app.command("replay")
 def replay_cmd(
-    banks: Annotated[list[Path], typer.Argument(help="Curve bank files (.json or .json.gz).")],
-    budget: Annotated[
-        list[int],
-        typer.Option("--budget", "-b", help="Online budget(s) N; several print several tables."),
-    ],
-    seeds: Annotated[
-        int, typer.Option("--seeds", "-s", help="Number of replay seeds (0..S-1).")
-    ] = 4,
-    strategies: Annotated[
-        list[str] | None,
-        typer.Option("--strategies", help="Strategies (default: ope best oe ft ours)."),
-    ] = None,
-    json_out: Annotated[
-        Path | None,
-        typer.Option("--json", help="Write one flat record per (bank, strategy, seed)."),
-    ] = None,
-    fmt: Annotated[
-        str, typer.Option("--format", help="Table format: markdown or latex.")
-    ] = "markdown",
-    plot: Annotated[
-        Path | None,
-        typer.Option("--plot", help="Draw the ours timeline (first seed) per bank into DIR."),
-    ] = None,
+    banks: _BanksArg,
+    budget: _BudgetOpt,
+    seeds: _SeedsOpt = 4,
+    strategies: _StrategiesOpt = None,
+    json_out: _JsonOpt = None,
+    fmt: _FormatOpt = "markdown",
+    plot: _PlotOpt = None,
     model: ModelOpt = FORECAST.model,
     simulations: SimulationsOpt = FORECAST.simulations,
     quantile: QuantileOpt = FORECAST.quantile,
@@ -136,14 +141,7 @@ def replay_cmd(
     from o2o_select.experiments.replay import ReplaySpec, replay
     from o2o_select.experiments.tables import format_table
 
-    if fmt not in ("markdown", "latex"):
-        raise O2OError(f"--format must be markdown or latex, got {fmt!r}")
-    if seeds < 1:
-        raise O2OError(f"--seeds must be >= 1, got {seeds}")
-    if workers is not None and workers < 1:
-        raise O2OError(f"--workers must be >= 1, got {workers}")
-    if json_out is not None:
-        _check_writable(json_out, "--json")
+    _check_options(fmt, seeds, workers, json_out)
     strats = _split_strategies(strategies) if strategies else ["ope", "best", "oe", "ft", "ours"]
     spec = ReplaySpec(
         budgets=tuple(budget),
@@ -169,22 +167,45 @@ def replay_cmd(
         atomic_write_text(json_out, json.dumps(records, indent=1))
         print(f"wrote {len(records)} records to {json_out}", file=sys.stderr)
     if plot is not None:
-        from o2o_select.core.bank import load_bank
-        from o2o_select.experiments.timeline import plot_ours_timeline
+        _plot_timelines(banks, records, spec.budgets, spec.seeds[0], plot)
 
-        plot.mkdir(parents=True, exist_ok=True)
-        for path in banks:
-            bank = load_bank(str(path))
-            for n_budget in spec.budgets:
-                recs = [
-                    r
-                    for r in records
-                    if r["bank"] == path.name
-                    and r["budget"] == n_budget
-                    and r["strategy"] == "ours"
-                    and r["seed"] == spec.seeds[0]
-                ]
-                if recs:
-                    stem = path.name.removesuffix(".gz").removesuffix(".json")
-                    out = plot_ours_timeline(bank, recs[0], plot / f"{stem}-N{n_budget}-ours.png")
-                    print(f"wrote {out}", file=sys.stderr)
+
+def _check_options(fmt: str, seeds: int, workers: int | None, json_out: Path | None) -> None:
+    """Refuse, before any work, a bad ``--format``, ``--seeds``, ``--workers`` or ``--json``."""
+    if fmt not in ("markdown", "latex"):
+        raise O2OError(f"--format must be markdown or latex, got {fmt!r}")
+    if seeds < 1:
+        raise O2OError(f"--seeds must be >= 1, got {seeds}")
+    if workers is not None and workers < 1:
+        raise O2OError(f"--workers must be >= 1, got {workers}")
+    if json_out is not None:
+        _check_writable(json_out, "--json")
+
+
+def _plot_timelines(
+    banks: list[Path],
+    records: list[dict[str, Any]],
+    budgets: tuple[int, ...],
+    seed: int,
+    plot: Path,
+) -> None:
+    """Draw the ours timeline of seed ``seed`` per bank and budget into folder ``plot``."""
+    from o2o_select.core.bank import load_bank
+    from o2o_select.experiments.timeline import plot_ours_timeline
+
+    plot.mkdir(parents=True, exist_ok=True)
+    for path in banks:
+        bank = load_bank(str(path))
+        for n_budget in budgets:
+            recs = [
+                r
+                for r in records
+                if r["bank"] == path.name
+                and r["budget"] == n_budget
+                and r["strategy"] == "ours"
+                and r["seed"] == seed
+            ]
+            if recs:
+                stem = path.name.removesuffix(".gz").removesuffix(".json")
+                out = plot_ours_timeline(bank, recs[0], plot / f"{stem}-N{n_budget}-ours.png")
+                print(f"wrote {out}", file=sys.stderr)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Any
 
 from o2o_select.core.bank import BankCandidate, CurveBank
 from o2o_select.core.fsutil import atomic_savefig
@@ -57,21 +58,35 @@ def plot_bank(
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    values = bank.values()
     last = bank.n_checkpoints - 1
     if budget is not None:
         bank.check_budget(budget)
         last = bank.max_iterations(budget)
     x = [j * bank.finetune_steps / 1000 for j in range(last + 1)]
 
+    fig = Figure(figsize=(10, 5.5), layout="constrained")
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+    _draw_curves(ax, bank, x, last)
+    if budget is not None:
+        _mark_oracle(ax, bank, x, budget)
+    ax.set_xlabel("online fine-tuning transitions (K)")
+    ax.set_ylabel("mean return")
+    ax.set_title(_bank_title(bank, budget))
+    ax.grid(alpha=0.3)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small", frameon=False)
+    out = Path(path)
+    atomic_savefig(fig, out, dpi=120)
+    return out
+
+
+def _draw_curves(ax: Any, bank: CurveBank, x: list[float], last: int) -> None:
+    """Each candidate's curve to checkpoint ``last`` (colour: family, style: setting), and v_B."""
+    values = bank.values()
     families = list(dict.fromkeys(_family(c) for c in bank.candidates))
     settings = list(dict.fromkeys(_setting(c) for c in bank.candidates))
     colours = {f: f"C{k % 10}" for k, f in enumerate(families)}
     styles = {s: _LINESTYLES[k % len(_LINESTYLES)] for k, s in enumerate(settings)}
-
-    fig = Figure(figsize=(10, 5.5), layout="constrained")
-    FigureCanvasAgg(fig)
-    ax = fig.add_subplot()
     for i, c in enumerate(bank.candidates):
         ax.plot(
             x,
@@ -88,28 +103,28 @@ def plot_bank(
         linewidth=1.0,
         label=r"behaviour value $\hat v_B$",
     )
-    if budget is not None:
-        i, j, v = bank.oracle(budget)
-        ax.plot(
-            [x[j]],
-            [v],
-            marker="*",
-            markersize=14,
-            color="gold",
-            markeredgecolor="black",
-            linestyle="none",
-            label=f"oracle $v^*$ ({bank.candidates[i].name}, j={j})",
-        )
-    ax.set_xlabel("online fine-tuning transitions (K)")
-    ax.set_ylabel("mean return")
+
+
+def _mark_oracle(ax: Any, bank: CurveBank, x: list[float], budget: int) -> None:
+    """A star at the oracle ``v*`` within ``budget``."""
+    i, j, v = bank.oracle(budget)
+    ax.plot(
+        [x[j]],
+        [v],
+        marker="*",
+        markersize=14,
+        color="gold",
+        markeredgecolor="black",
+        linestyle="none",
+        label=f"oracle $v^*$ ({bank.candidates[i].name}, j={j})",
+    )
+
+
+def _bank_title(bank: CurveBank, budget: int | None) -> str:
+    """The figure title: env and dataset (or the bank's file name), seed and budget."""
     title = f"{bank.env} {bank.dataset}".strip() or Path(bank.where).name
     if bank.seed is not None:
         title += f" (seed {bank.seed})"
     if budget is not None:
         title += f", budget {budget // 1000} K"
-    ax.set_title(title)
-    ax.grid(alpha=0.3)
-    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small", frameon=False)
-    out = Path(path)
-    atomic_savefig(fig, out, dpi=120)
-    return out
+    return title
