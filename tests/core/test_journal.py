@@ -61,7 +61,7 @@ def test_resume_after_kill_between_actions_matches_uninterrupted(tmp_path):
     # is redone, so one iteration fewer fits into the budget.
     assert res.spent <= 200
     assert arena.ledger.spent == res.spent
-    assert [h["candidate"] for h in res.history][:3] == [h["candidate"] for h in ref.history][:3]
+    assert [h.candidate for h in res.history][:3] == [h.candidate for h in ref.history][:3]
 
 
 def test_resume_of_a_finished_run_does_nothing(tmp_path):

@@ -58,7 +58,7 @@ def test_first_pop_is_best_ope_and_fine_tuned_wins_ties_at_vb():
     s = ours([0.0, 0.0, 0.0])  # every max-UCB equals v_B
     res = run_strategy(s, arena)
     # c1 popped first; pushed back with rank 0 at max-UCB == v_B beats pretrained ones
-    assert [h["candidate"] for h in res.history] == ["c1", "c1", "c1"]
+    assert [h.candidate for h in res.history] == ["c1", "c1", "c1"]
     assert res.spent == 60
 
 
@@ -67,9 +67,9 @@ def test_switches_when_max_ucb_drops_below_vb_and_follows_ope_rank():
     arena = ScriptedArena(vals, ope=[1, 9, 5], budget=80, behavior_value=0.0)
     s = ours([-1.0, -2.0, -3.0])  # every fine-tuned policy looks worse than v_B
     res = run_strategy(s, arena)
-    assert [h["candidate"] for h in res.history] == ["c1", "c2", "c0", "c1"]
+    assert [h.candidate for h in res.history] == ["c1", "c2", "c0", "c1"]
     # the queue after iteration 1: c2, c0 pretrained (ranks 2, 3) then c1 (-1)
-    assert res.history[0]["queue"] == ["c2", "c0", "c1"]
+    assert res.history[0].queue == ("c2", "c0", "c1")
 
 
 def test_fine_tuned_ties_broken_by_ope_rank():
@@ -77,7 +77,7 @@ def test_fine_tuned_ties_broken_by_ope_rank():
     arena = ScriptedArena(vals, ope=[1, 2], budget=60, behavior_value=0.0)
     s = ours([5.0, 5.0, 5.0])  # c1 then c0? no: c1 at 5 beats pretrained c0 at 0
     res = run_strategy(s, arena)
-    assert [h["candidate"] for h in res.history] == ["c1", "c1", "c1"]
+    assert [h.candidate for h in res.history] == ["c1", "c1", "c1"]
 
 
 def test_pseudo_observations_and_horizon():
@@ -97,7 +97,7 @@ def test_returns_best_estimated_policy_in_pi():
     s = ours([10.0, 10.0, -5.0, 0.0])
     res = run_strategy(s, arena)
     # c0 ft twice (3, 9), then third: 2 -> max-UCB -5 -> c1 pretrained (0) next: 5
-    assert [(h["candidate"], h["checkpoint"]) for h in res.history] == [
+    assert [(h.candidate, h.checkpoint) for h in res.history] == [
         ("c0", 1),
         ("c0", 2),
         ("c0", 3),
@@ -130,7 +130,7 @@ def test_baselines():
     a = mk(31)
     r = run_strategy(OE(), a)  # 31 // 3 = 10 transitions each
     assert (r.name, r.estimate, r.spent) == ("c1", 9.0, 30)
-    assert [h["candidate"] for h in r.history] == ["c2", "c0", "c1"]
+    assert [h.candidate for h in r.history] == ["c2", "c0", "c1"]
     r = run_strategy(FT(), mk(35))  # 3 fine-tuning iterations of 10
     assert (r.name, r.checkpoint, r.spent) == ("c2", 3, 30)
 
@@ -174,7 +174,7 @@ def test_ours_explore_uses_training_episodes_and_buys_evaluation_only_when_neede
     s = OursExplore(OursConfig(forecaster=StubForecaster([9.0, 9.0, 9.0])))
     res = run_strategy(s, arena)
     assert arena.calls == [("finetune", 0), ("finetune", 0), ("evaluate", 0), ("finetune", 0)]
-    assert [(h["checkpoint"], h["estimate"], h["source"]) for h in res.history] == [
+    assert [(h.checkpoint, h.estimate, h.source) for h in res.history] == [
         (1, 2.0, "train"),
         (2, 4.0, "eval"),
         (3, 7.0, "train"),
@@ -185,9 +185,9 @@ def test_ours_explore_uses_training_episodes_and_buys_evaluation_only_when_neede
 
 
 def test_deployments_count_runs_of_one_candidate():
-    from o2o_select.core.strategies import deployments
+    from o2o_select.core.strategies import FineTunedStep, deployments
 
-    hist = [{"candidate": c} for c in ("a", "a", "b", "a", "a", "c")]
+    hist = [FineTunedStep(c, 0, 1, 10) for c in ("a", "a", "b", "a", "a", "c")]
     assert deployments(hist) == 4
     assert deployments([]) == 0
 
@@ -208,8 +208,8 @@ def test_ours_repaired_priors_from_ope_and_capped_ucb():
     assert s.series[0] == pytest.approx([z[0]] * 2)
     # c1 goes first; its forecast UCB of 100 is capped at best (0) + 0.25 * s = 0.25, below
     # c2's prior 0.56, so the second iteration switches to c2 (the paper's version would not).
-    assert [h["candidate"] for h in res.history] == ["c1", "c2"]
-    assert res.history[0]["max_ucb"] == 0.25 and res.spent == 40
+    assert [h.candidate for h in res.history] == ["c1", "c2"]
+    assert res.history[0].max_ucb == 0.25 and res.spent == 40
 
 
 def test_each_strategy_declares_its_budget_shortfall_in_one_line():

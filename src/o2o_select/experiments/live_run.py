@@ -43,11 +43,14 @@ from o2o_select.core.strategies import (
     Action,
     Evaluate,
     FineTune,
+    HistoryStep,
+    OursStep,
     Outcome,
     SelectionResult,
     deployments,
     make_strategy,
     run_strategy,
+    step_to_dict,
 )
 from o2o_select.experiments.offline import (
     OfflineConfig,
@@ -285,8 +288,10 @@ def _stage_candidates(off: OfflineResult, dst: Path) -> None:
                 _link_or_copy(src, dst / s.name / name)
 
 
-def _history_entry(h: dict[str, Any]) -> dict[str, Any]:
-    """The report's per-iteration keys for any strategy's history entry."""
+def _history_entry(step: HistoryStep) -> dict[str, Any]:
+    """The report's per-iteration keys for any strategy's history record (``None`` where
+    the record has no such field), then the record's other keys in order."""
+    h = step_to_dict(step)
     return {
         "candidate": h.get("candidate"),
         "checkpoint": h.get("checkpoint"),
@@ -352,8 +357,9 @@ def run_online(
         extra = ""
         if isinstance(action, Evaluate):
             extra = f" estimate {getattr(outcome, 'estimate', float('nan')):.2f}"
-            if strat.history and strat.history[-1].get("max_ucb") is not None:
-                extra += f", max-UCB {strat.history[-1]['max_ucb']:.2f}"
+            last = strat.history[-1] if strat.history else None
+            if isinstance(last, OursStep) and last.max_ucb is not None:
+                extra += f", max-UCB {last.max_ucb:.2f}"
         _log(
             f"[{strategy}] {ledger.spent:>8}/{on.budget} {what} {name} -> checkpoint "
             f"{outcome.checkpoint}{extra} ({time.perf_counter() - t0:.0f} s)"

@@ -31,6 +31,7 @@ from o2o_select.core.strategies import (
     deployments,
     make_strategy,
     run_strategy,
+    step_to_dict,
 )
 
 
@@ -167,7 +168,7 @@ def replay_bank(bank: CurveBank, spec: ReplaySpec) -> list[dict[str, Any]]:
                         "selected": {"candidate": res.name, "checkpoint": res.checkpoint},
                         "spent": res.spent,
                         "deployments": deployments(res.history),
-                        "history": res.history,
+                        "history": [step_to_dict(h) for h in res.history],
                     }
                 )
     return records

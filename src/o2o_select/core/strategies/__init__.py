@@ -39,6 +39,15 @@ from o2o_select.core.strategies.ours import (
     queue_key,
 )
 from o2o_select.core.strategies.recommended import RECOMMENDED, RECOMMENDED_CONFIG
+from o2o_select.core.strategies.records import (
+    EvaluatedStep,
+    FineTunedStep,
+    HistoryStep,
+    IterationStep,
+    OursStep,
+    TrackedStep,
+    step_to_dict,
+)
 
 #: Registry: name -> class.  ``best`` needs an oracle (curve banks only).
 STRATEGIES: dict[str, type[Strategy]] = {
@@ -103,6 +112,7 @@ __all__ = [
     "Best",
     "ETCConfig",
     "Evaluate",
+    "EvaluatedStep",
     "ExploreThenCommit",
     "HalvingConfig",
     "RUCBEConfig",
@@ -112,16 +122,22 @@ __all__ = [
     "RepairedConfig",
     "FineTune",
     "FineTuned",
+    "FineTunedStep",
+    "HistoryStep",
+    "IterationStep",
     "Ours",
     "OursConfig",
     "OursExplore",
+    "OursStep",
     "Outcome",
     "Problem",
     "SelectionResult",
     "Strategy",
+    "TrackedStep",
     "deployments",
     "make_strategy",
     "problem_for",
     "queue_key",
     "run_strategy",
+    "step_to_dict",
 ]

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import ClassVar
 
 import numpy as np
 
@@ -31,6 +31,7 @@ from o2o_select.core.checks import is_int
 from o2o_select.core.errors import BudgetError, O2OError
 from o2o_select.core.strategies.base import Action, Evaluate, FineTune, FineTuned, Outcome, Strategy
 from o2o_select.core.strategies.baselines import OE
+from o2o_select.core.strategies.records import TrackedStep
 
 MONITORS = ("eval", "train")
 
@@ -212,23 +213,20 @@ class Tracked(Strategy):
         self._observed(ob)
         self._log_step(ob.candidate, ob.checkpoint, ob, left, ob.source)
 
-    def _log_step(
-        self, i: int, j: int, ob: _Obs | None, left: int, source: str, **extra: Any
-    ) -> None:
+    def _log_step(self, i: int, j: int, ob: _Obs | None, left: int, source: str) -> None:
         self.history.append(
-            {
-                "iteration": len(self.history) + 1,
-                "candidate": self.p.candidates[i].name,
-                "index": i,
-                "checkpoint": j,
-                "estimate": None if ob is None else ob.estimate,
-                "n_episodes": 0 if ob is None else ob.n,
-                "sd": None if ob is None else ob.sd,
-                "source": source,
-                "phase": self._phase_label(),
-                "spent": self.p.budget - left,
-                **extra,
-            }
+            TrackedStep(
+                iteration=len(self.history) + 1,
+                candidate=self.p.candidates[i].name,
+                index=i,
+                checkpoint=j,
+                estimate=None if ob is None else ob.estimate,
+                n_episodes=0 if ob is None else ob.n,
+                sd=None if ob is None else ob.sd,
+                source=source,
+                phase=self._phase_label(),
+                spent=self.p.budget - left,
+            )
         )
 
     def _evaluated_now(self, i: int) -> bool:

@@ -12,13 +12,14 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
 from o2o_select.core.arena import Arena, CandidateInfo, Evaluation
 from o2o_select.core.errors import O2OError
+from o2o_select.core.strategies.records import HistoryStep
 
 if TYPE_CHECKING:
     from o2o_select.core.journal import Journal
@@ -91,10 +92,13 @@ class SelectionResult:
     estimate: float | None
     spent: int
     budget: int
-    history: list[dict[str, Any]] = field(default_factory=list)
+    history: list[HistoryStep] = field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
+        """The fields, each history record as ``step_to_dict`` gives it."""
+        d = {f.name: getattr(self, f.name) for f in fields(self)}
+        d["history"] = [h.to_dict() for h in self.history]
+        return d
 
 
 class Strategy(ABC):
@@ -120,7 +124,7 @@ class Strategy(ABC):
     def __init__(self) -> None:
         self.problem: Problem | None = None
         self.rng: np.random.Generator = np.random.default_rng(0)
-        self.history: list[dict[str, Any]] = []
+        self.history: list[HistoryStep] = []
 
     def start(self, problem: Problem, rng: np.random.Generator) -> None:
         """Reset all state for a new online stage."""
@@ -191,16 +195,15 @@ class Strategy(ABC):
         return ranks
 
 
-def deployments(history: Sequence[dict[str, Any]]) -> int:
+def deployments(history: Sequence[HistoryStep]) -> int:
     """How many times a different policy went online (the paper's "deployment
     complexity" direction): each run of consecutive iterations on one
     candidate is one deployment."""
     count, last = 0, None
     for h in history:
-        c = h.get("candidate")
-        if c is not None and c != last:
+        if h.candidate != last:
             count += 1
-        last = c
+        last = h.candidate
     return count
 
 

@@ -7,6 +7,7 @@ from typing import ClassVar
 from o2o_select.core.arena import Evaluation
 from o2o_select.core.errors import BudgetError
 from o2o_select.core.strategies.base import Action, Evaluate, FineTune, FineTuned, Outcome, Strategy
+from o2o_select.core.strategies.records import EvaluatedStep, FineTunedStep
 
 
 class OPE(Strategy):
@@ -84,15 +85,15 @@ class OE(Strategy):
         self.estimates[outcome.candidate] = outcome.estimate
         self.next += 1
         self.history.append(
-            {
-                "candidate": self.p.candidates[outcome.candidate].name,
-                "index": outcome.candidate,
-                "checkpoint": outcome.checkpoint,
-                "estimate": outcome.estimate,
-                "n_episodes": outcome.n_episodes,
-                "sd": outcome.sd,
-                "spent": self.p.budget - (self._remaining - outcome.steps),
-            }
+            EvaluatedStep(
+                candidate=self.p.candidates[outcome.candidate].name,
+                index=outcome.candidate,
+                checkpoint=outcome.checkpoint,
+                estimate=outcome.estimate,
+                n_episodes=outcome.n_episodes,
+                sd=outcome.sd,
+                spent=self.p.budget - (self._remaining - outcome.steps),
+            )
         )
 
     def recommend(self) -> tuple[int, int, float | None]:
@@ -132,12 +133,12 @@ class FT(Strategy):
             raise TypeError(f"unexpected outcome {outcome!r}")
         self.checkpoint = outcome.checkpoint
         self.history.append(
-            {
-                "candidate": self.p.candidates[self.candidate].name,
-                "index": self.candidate,
-                "checkpoint": outcome.checkpoint,
-                "spent": self.p.budget - (self._remaining - self.p.finetune_steps),
-            }
+            FineTunedStep(
+                candidate=self.p.candidates[self.candidate].name,
+                index=self.candidate,
+                checkpoint=outcome.checkpoint,
+                spent=self.p.budget - (self._remaining - self.p.finetune_steps),
+            )
         )
 
     def recommend(self) -> tuple[int, int, float | None]:

@@ -14,6 +14,7 @@ from o2o_select.core.errors import ForecastFallbackWarning, O2OError
 from o2o_select.core.forecast import Forecaster
 from o2o_select.core.forecast_settings import ForecastSettings
 from o2o_select.core.strategies.base import Action, Evaluate, FineTune, FineTuned, Outcome, Strategy
+from o2o_select.core.strategies.records import OursStep
 
 
 @dataclass(frozen=True)
@@ -177,9 +178,9 @@ class Ours(Strategy):
             # Nothing observed and nothing affordable: keep its series and old priority.
             prev = next(
                 (
-                    e["max_ucb"]
+                    e.max_ucb
                     for e in reversed(self.history)
-                    if e["index"] == i and e["max_ucb"] is not None
+                    if isinstance(e, OursStep) and e.index == i and e.max_ucb is not None
                 ),
                 self.p.behavior_value,
             )
@@ -225,22 +226,23 @@ class Ours(Strategy):
         source: str,
         sd: float | None = None,
     ) -> None:
-        entry = {
-            "iteration": len(self.history) + 1,
-            "candidate": self.p.candidates[i].name,
-            "index": i,
-            "checkpoint": j,
-            "estimate": estimate,
-            "n_episodes": n_episodes,
-            "sd": sd,
-            "source": source,
-            "max_ucb": m_ucb,
-            "ucb": ucb,
-            "fallback": fallback,
-            "queue": [self.p.candidates[k].name for _, k in sorted(self.heap)],
-            "spent": self.p.budget - remaining_after,
-        }
-        self.history.append(entry)
+        self.history.append(
+            OursStep(
+                iteration=len(self.history) + 1,
+                candidate=self.p.candidates[i].name,
+                index=i,
+                checkpoint=j,
+                estimate=estimate,
+                n_episodes=n_episodes,
+                sd=sd,
+                source=source,
+                max_ucb=m_ucb,
+                ucb=tuple(ucb),
+                fallback=fallback,
+                queue=tuple(self.p.candidates[k].name for _, k in sorted(self.heap)),
+                spent=self.p.budget - remaining_after,
+            )
+        )
 
     def recommend(self) -> tuple[int, int, float | None]:
         if not self.policies:

@@ -1,0 +1,145 @@
+"""Typed history records: one frozen dataclass per kind of strategy step.
+
+A strategy appends one record per step to ``Strategy.history``; records are
+read by attribute and turned into JSON-ready dictionaries by
+:func:`step_to_dict` alone.  A record's fields (a base class's first) are in
+the order of its JSON keys, so the dictionaries (and the files written from
+them) keep the keys and key order the hand-built dictionaries had.
+"""
+
+from __future__ import annotations
+
+from dataclasses import Field, dataclass, fields
+from typing import Any, ClassVar
+
+
+class HistoryStep:
+    """What every history record has (the subclasses are frozen dataclasses).
+
+    Attributes
+    ----------
+    candidate : str
+        Name of the candidate the step worked on.
+    index : int
+        Its index in the problem's candidates.
+    checkpoint : int
+        Its checkpoint after the step.
+    spent : int
+        Budget spent once the step was paid for.
+    """
+
+    __dataclass_fields__: ClassVar[dict[str, Field[Any]]]
+    candidate: str
+    index: int
+    checkpoint: int
+    spent: int
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON-ready dictionary of this step (see :func:`step_to_dict`)."""
+        return step_to_dict(self)
+
+
+@dataclass(frozen=True)
+class EvaluatedStep(HistoryStep):
+    """One evaluation of a pretrained candidate (OE).
+
+    ``estimate``, ``n_episodes`` and ``sd`` are the evaluation's mean return,
+    episode count and standard deviation.
+    """
+
+    candidate: str
+    index: int
+    checkpoint: int
+    estimate: float
+    n_episodes: int
+    sd: float | None
+    spent: int
+
+
+@dataclass(frozen=True)
+class FineTunedStep(HistoryStep):
+    """One fine-tuning iteration without an estimate (FT)."""
+
+    candidate: str
+    index: int
+    checkpoint: int
+    spent: int
+
+
+@dataclass(frozen=True)
+class IterationStep(HistoryStep):
+    """The numbered, monitored head of :class:`OursStep` and :class:`TrackedStep`.
+
+    Not made directly: its subclasses add their own fields after these and end
+    with ``spent``.  ``estimate``, ``n_episodes`` and ``sd`` describe what was
+    observed (``None``, 0, ``None`` where nothing was); ``source`` says how.
+    """
+
+    iteration: int
+    candidate: str
+    index: int
+    checkpoint: int
+    estimate: float | None
+    n_episodes: int
+    sd: float | None
+    source: str
+
+
+@dataclass(frozen=True)
+class OursStep(IterationStep):
+    """One iteration of Algorithm 1 (``ours`` and its variants).
+
+    ``source`` is ``"eval"``, ``"train"`` or ``"no estimate"``; ``max_ucb`` and
+    ``ucb`` are the forecast the candidate was re-queued with (``None`` and
+    empty past the horizon), ``fallback`` the forecaster's fallback, if any,
+    and ``queue`` the candidates' names in priority order after the step.
+    """
+
+    max_ucb: float | None
+    ucb: tuple[float, ...]
+    fallback: str | None
+    queue: tuple[str, ...]
+    spent: int
+
+
+@dataclass(frozen=True)
+class TrackedStep(IterationStep):
+    """One step of a strategy on the shared ``Tracked`` frame (etc, cover, halving, rucbe, aops).
+
+    ``source`` is ``"eval"``, ``"train"`` or ``"none"`` (not monitored);
+    ``phase`` is the strategy's phase label (``""`` where it has none).
+    """
+
+    phase: str
+    spent: int
+
+
+def step_to_dict(step: HistoryStep) -> dict[str, Any]:
+    """The JSON-ready dictionary of ``step``: its fields in order, tuples as lists.
+
+    Parameters
+    ----------
+    step : HistoryStep
+        Any history record.
+
+    Returns
+    -------
+    dict
+        ``{field: value}`` in the record's field order.
+    """
+    out: dict[str, Any] = {}
+    for f in fields(step):
+        v = getattr(step, f.name)
+        out[f.name] = list(v) if isinstance(v, tuple) else v
+    return out
+
+
+__all__ = [
+    "EvaluatedStep",
+    "FineTunedStep",
+    "HistoryStep",
+    "IterationStep",
+    "OursStep",
+    "TrackedStep",
+    "step_to_dict",
+]
