@@ -58,70 +58,82 @@ OPTIONS = ConfigOptions(
 _h = OPTIONS.help
 
 
+_EnvArg = Annotated[str, typer.Argument(help="gymnasium env id, e.g. HopperBulletEnv-v0.")]
+_KindArg = Annotated[
+    str,
+    typer.Argument(
+        help="random, medium, medium-replay, medium-expert or expert; "
+        "several comma-separated share one SAC run."
+    ),
+]
+_OutOpt = Annotated[
+    str,
+    typer.Option(
+        "--out",
+        "-o",
+        help="Output .hdf5 (D4RL format); with several kinds it must contain {kind}.",
+    ),
+]
+_ConfigOpt = Annotated[
+    Path | None,
+    typer.Option(
+        "--config",
+        help="The recipe as a TOML file with a table dataset (the keys of an experiment "
+        "config's dataset table). Options given beside it override its keys.",
+    ),
+]
+_NOpt = Annotated[
+    int | None,
+    typer.Option("-n", "--n-transitions", help=_h("n", "Transitions per dataset.")),
+]
+_SeedOpt = Annotated[int, typer.Option(help="Master seed.")]
+_SacStepsOpt = Annotated[
+    int | None, typer.Option(help=_h("sac_steps", "Behaviour-SAC training env steps."))
+]
+_HiddenOpt = Annotated[
+    str | None, typer.Option(help=_h("hidden", "SAC hidden sizes, comma-separated."))
+]
+_BatchSizeOpt = Annotated[int | None, typer.Option(help=_h("batch_size", "SAC batch size."))]
+_SnapshotsOpt = Annotated[
+    int | None,
+    typer.Option(help=_h("snapshots", "SAC snapshots taken evenly over training.")),
+]
+_EvalEpisodesOpt = Annotated[
+    int | None, typer.Option(help=_h("eval_episodes", "Episodes per snapshot evaluation."))
+]
+_RandomEpisodesOpt = Annotated[
+    int | None,
+    typer.Option(help=_h("random_episodes", "Episodes for the random policy's value.")),
+]
+_RandomStepsOpt = Annotated[
+    int | None, typer.Option(help=_h("random_steps", "SAC uniform warm-up steps."))
+]
+_MaxEpisodeStepsOpt = Annotated[
+    int | None, typer.Option(help=_h("max_episode_steps", "Override the env's time limit."))
+]
+_ForceOpt = Annotated[bool, typer.Option("--force", help="Overwrite existing output files.")]
+_QuietOpt = Annotated[bool, typer.Option("--quiet", "-q", help="No progress lines on stderr.")]
+
+
 @dataset_app.command("make")
 def make(
     ctx: typer.Context,
-    env: Annotated[str, typer.Argument(help="gymnasium env id, e.g. HopperBulletEnv-v0.")],
-    kind: Annotated[
-        str,
-        typer.Argument(
-            help="random, medium, medium-replay, medium-expert or expert; "
-            "several comma-separated share one SAC run."
-        ),
-    ],
-    out: Annotated[
-        str,
-        typer.Option(
-            "--out",
-            "-o",
-            help="Output .hdf5 (D4RL format); with several kinds it must contain {kind}.",
-        ),
-    ],
-    config: Annotated[
-        Path | None,
-        typer.Option(
-            "--config",
-            help="The recipe as a TOML file with a table dataset (the keys of an experiment "
-            "config's dataset table). Options given beside it override its keys.",
-        ),
-    ] = None,
-    n: Annotated[
-        int | None,
-        typer.Option("-n", "--n-transitions", help=_h("n", "Transitions per dataset.")),
-    ] = None,
-    seed: Annotated[int, typer.Option(help="Master seed.")] = 0,
-    sac_steps: Annotated[
-        int | None, typer.Option(help=_h("sac_steps", "Behaviour-SAC training env steps."))
-    ] = None,
-    hidden: Annotated[
-        str | None, typer.Option(help=_h("hidden", "SAC hidden sizes, comma-separated."))
-    ] = None,
-    batch_size: Annotated[
-        int | None, typer.Option(help=_h("batch_size", "SAC batch size."))
-    ] = None,
-    snapshots: Annotated[
-        int | None,
-        typer.Option(help=_h("snapshots", "SAC snapshots taken evenly over training.")),
-    ] = None,
-    eval_episodes: Annotated[
-        int | None, typer.Option(help=_h("eval_episodes", "Episodes per snapshot evaluation."))
-    ] = None,
-    random_episodes: Annotated[
-        int | None,
-        typer.Option(help=_h("random_episodes", "Episodes for the random policy's value.")),
-    ] = None,
-    random_steps: Annotated[
-        int | None, typer.Option(help=_h("random_steps", "SAC uniform warm-up steps."))
-    ] = None,
-    max_episode_steps: Annotated[
-        int | None, typer.Option(help=_h("max_episode_steps", "Override the env's time limit."))
-    ] = None,
-    force: Annotated[
-        bool, typer.Option("--force", help="Overwrite existing output files.")
-    ] = False,
-    quiet: Annotated[
-        bool, typer.Option("--quiet", "-q", help="No progress lines on stderr.")
-    ] = False,
+    env: _EnvArg,
+    kind: _KindArg,
+    out: _OutOpt,
+    config: _ConfigOpt = None,
+    n: _NOpt = None,
+    seed: _SeedOpt = 0,
+    sac_steps: _SacStepsOpt = None,
+    hidden: _HiddenOpt = None,
+    batch_size: _BatchSizeOpt = None,
+    snapshots: _SnapshotsOpt = None,
+    eval_episodes: _EvalEpisodesOpt = None,
+    random_episodes: _RandomEpisodesOpt = None,
+    random_steps: _RandomStepsOpt = None,
+    max_episode_steps: _MaxEpisodeStepsOpt = None,
+    force: _ForceOpt = False,
+    quiet: _QuietOpt = False,
 ) -> None:
     """Make D4RL-style datasets the D4RL way (uniform random or a behaviour SAC's snapshots)."""
     kinds = _parse_kinds(kind)

@@ -115,165 +115,188 @@ def run_overrides(params: dict[str, Any]) -> dict[str, dict[str, Any]]:
     return OPTIONS.overrides(params)
 
 
+_ConfigOpt = Annotated[
+    Path | None,
+    typer.Option(
+        "--config",
+        help="Run config: a TOML file with tables offline, online and strategy.NAME "
+        "(o2o config show prints one). Options given beside it override its keys.",
+    ),
+]
+_EnvOpt = Annotated[
+    str | None,
+    typer.Option("--env", help=_h("env", "Gymnasium env id (e.g. HopperBulletEnv-v0).")),
+]
+_DatasetOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--dataset",
+        help=_h(
+            "dataset",
+            "Dataset file, or a kind to make: "
+            "random, medium, medium-replay, medium-expert, expert.",
+        ),
+    ),
+]
+_BudgetOpt = Annotated[
+    int | None,
+    typer.Option("--budget", help=_h("budget", "Online interaction budget N (transitions).")),
+]
+_StrategyOpt = Annotated[
+    list[str] | None,
+    typer.Option(
+        "--strategy",
+        help=_h(
+            "strategy",
+            "recommended, ours, ours-explore, ours-repaired, etc, cover, halving, "
+            "rucbe, aops, oe, ft or ope; repeat or comma-separate for several "
+            "(the first is the main one).",
+        ),
+    ),
+]
+_PoolOpt = Annotated[str | None, typer.Option("--pool", help=_h("pool", "Pool file (JSON/TOML)."))]
+_OutOpt = Annotated[
+    Path | None,
+    typer.Option("--out", help="Run folder (default runs/<env>-<dataset>-<time>)."),
+]
+_ResumeOpt = Annotated[
+    Path | None, typer.Option("--resume", help="Continue the run in this folder.")
+]
+_SeedOpt = Annotated[int | None, typer.Option("--seed", help=_h("seed", "Seed."))]
+_PretrainStepsOpt = Annotated[
+    int | None,
+    typer.Option(
+        "--pretrain-steps",
+        help=_h("pretrain_steps", "Offline gradient steps per candidate (paper: 200000)."),
+    ),
+]
+_OpeStepsOpt = Annotated[
+    int | None,
+    typer.Option("--ope-steps", help=_h("ope_steps", "FQE gradient steps per candidate.")),
+]
+_OpeKeyOpt = Annotated[
+    str | None,
+    typer.Option("--ope-key", help=_h("ope_key", "Ranking estimate: fqe or critic.")),
+]
+_FinetuneStepsOpt = Annotated[
+    int | None,
+    typer.Option(
+        "--finetune-steps",
+        help=_h("finetune_steps", "Transitions per fine-tuning iteration (paper: 10000)."),
+    ),
+]
+_EvalStepsOpt = Annotated[
+    int | None,
+    typer.Option(
+        "--eval-steps", help=_h("eval_steps", "Transitions per evaluation (paper: 10000).")
+    ),
+]
+_DatasetSizeOpt = Annotated[
+    int | None,
+    typer.Option("--dataset-size", help=_h("dataset_size", "Transitions of a made dataset.")),
+]
+_SacStepsOpt = Annotated[
+    int | None,
+    typer.Option("--sac-steps", help=_h("sac_steps", "Behaviour-SAC steps for a made dataset.")),
+]
+_SacHiddenOpt = Annotated[
+    str | None,
+    typer.Option("--sac-hidden", help=_h("sac_hidden", "Behaviour-SAC hidden sizes.")),
+]
+_HiddenOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--hidden",
+        help=_h(
+            "hidden", "Hidden sizes of every candidate network, e.g. 64,64 (default grid only)."
+        ),
+    ),
+]
+_BatchSizeOpt = Annotated[
+    int | None,
+    typer.Option(
+        "--batch-size",
+        help=_h("batch_size", "Default batch size of the grid (halved in its 'half' settings)."),
+    ),
+]
+_FqeHiddenOpt = Annotated[
+    str | None, typer.Option("--fqe-hidden", help=_h("fqe_hidden", "FQE hidden sizes."))
+]
+_ModelOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--model",
+        help=_h("model", "Forecast model: ar<p>-const, ar<p>-arch<q>, ar<p>-garch<p><q>."),
+    ),
+]
+_SimulationsOpt = Annotated[
+    int | None,
+    typer.Option("--simulations", help=_h("simulations", "R, simulated paths per forecast.")),
+]
+_QuantileOpt = Annotated[
+    float | None, typer.Option("--quantile", help=_h("quantile", "UCB percentile."))
+]
+_PseudoOpt = Annotated[
+    int | None,
+    typer.Option("--pseudo-obs", help=_h("pseudo", "Pseudo-observations of v_B.")),
+]
+_MaxRootOpt = Annotated[
+    float | None,
+    typer.Option(
+        "--max-root",
+        help=_h("max_root", "AR spectral radius above which the fallback bound is used."),
+    ),
+]
+_WorkersOpt = Annotated[
+    int | None,
+    typer.Option("--workers", help="Parallel per-candidate tasks (1 = no Ray; default all cores)."),
+]
+_RayAddressOpt = Annotated[
+    str | None, typer.Option("--ray-address", help="Existing Ray cluster (e.g. auto).")
+]
+_GpusPerTaskOpt = Annotated[
+    float, typer.Option("--gpus-per-task", help="GPUs per task on a cluster.")
+]
+_DeviceOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--device", help="torch device (default cuda:0 with --gpus-per-task, else cpu:0)."
+    ),
+]
+
+
 @app.command("run")
 def run_cmd(
     ctx: typer.Context,
-    config: Annotated[
-        Path | None,
-        typer.Option(
-            "--config",
-            help="Run config: a TOML file with tables offline, online and strategy.NAME "
-            "(o2o config show prints one). Options given beside it override its keys.",
-        ),
-    ] = None,
-    env: Annotated[
-        str | None,
-        typer.Option("--env", help=_h("env", "Gymnasium env id (e.g. HopperBulletEnv-v0).")),
-    ] = None,
-    dataset: Annotated[
-        str | None,
-        typer.Option(
-            "--dataset",
-            help=_h(
-                "dataset",
-                "Dataset file, or a kind to make: "
-                "random, medium, medium-replay, medium-expert, expert.",
-            ),
-        ),
-    ] = None,
-    budget: Annotated[
-        int | None,
-        typer.Option("--budget", help=_h("budget", "Online interaction budget N (transitions).")),
-    ] = None,
-    strategy: Annotated[
-        list[str] | None,
-        typer.Option(
-            "--strategy",
-            help=_h(
-                "strategy",
-                "recommended, ours, ours-explore, ours-repaired, etc, cover, halving, "
-                "rucbe, aops, oe, ft or ope; repeat or comma-separate for several "
-                "(the first is the main one).",
-            ),
-        ),
-    ] = None,
-    pool: Annotated[
-        str | None, typer.Option("--pool", help=_h("pool", "Pool file (JSON/TOML)."))
-    ] = None,
-    out: Annotated[
-        Path | None,
-        typer.Option("--out", help="Run folder (default runs/<env>-<dataset>-<time>)."),
-    ] = None,
-    resume: Annotated[
-        Path | None, typer.Option("--resume", help="Continue the run in this folder.")
-    ] = None,
-    seed: Annotated[int | None, typer.Option("--seed", help=_h("seed", "Seed."))] = None,
-    pretrain_steps: Annotated[
-        int | None,
-        typer.Option(
-            "--pretrain-steps",
-            help=_h("pretrain_steps", "Offline gradient steps per candidate (paper: 200000)."),
-        ),
-    ] = None,
-    ope_steps: Annotated[
-        int | None,
-        typer.Option("--ope-steps", help=_h("ope_steps", "FQE gradient steps per candidate.")),
-    ] = None,
-    ope_key: Annotated[
-        str | None,
-        typer.Option("--ope-key", help=_h("ope_key", "Ranking estimate: fqe or critic.")),
-    ] = None,
-    finetune_steps: Annotated[
-        int | None,
-        typer.Option(
-            "--finetune-steps",
-            help=_h("finetune_steps", "Transitions per fine-tuning iteration (paper: 10000)."),
-        ),
-    ] = None,
-    eval_steps: Annotated[
-        int | None,
-        typer.Option(
-            "--eval-steps", help=_h("eval_steps", "Transitions per evaluation (paper: 10000).")
-        ),
-    ] = None,
-    dataset_size: Annotated[
-        int | None,
-        typer.Option("--dataset-size", help=_h("dataset_size", "Transitions of a made dataset.")),
-    ] = None,
-    sac_steps: Annotated[
-        int | None,
-        typer.Option(
-            "--sac-steps", help=_h("sac_steps", "Behaviour-SAC steps for a made dataset.")
-        ),
-    ] = None,
-    sac_hidden: Annotated[
-        str | None,
-        typer.Option("--sac-hidden", help=_h("sac_hidden", "Behaviour-SAC hidden sizes.")),
-    ] = None,
-    hidden: Annotated[
-        str | None,
-        typer.Option(
-            "--hidden",
-            help=_h(
-                "hidden", "Hidden sizes of every candidate network, e.g. 64,64 (default grid only)."
-            ),
-        ),
-    ] = None,
-    batch_size: Annotated[
-        int | None,
-        typer.Option(
-            "--batch-size",
-            help=_h(
-                "batch_size", "Default batch size of the grid (halved in its 'half' settings)."
-            ),
-        ),
-    ] = None,
-    fqe_hidden: Annotated[
-        str | None, typer.Option("--fqe-hidden", help=_h("fqe_hidden", "FQE hidden sizes."))
-    ] = None,
-    model: Annotated[
-        str | None,
-        typer.Option(
-            "--model",
-            help=_h("model", "Forecast model: ar<p>-const, ar<p>-arch<q>, ar<p>-garch<p><q>."),
-        ),
-    ] = None,
-    simulations: Annotated[
-        int | None,
-        typer.Option("--simulations", help=_h("simulations", "R, simulated paths per forecast.")),
-    ] = None,
-    quantile: Annotated[
-        float | None, typer.Option("--quantile", help=_h("quantile", "UCB percentile."))
-    ] = None,
-    pseudo: Annotated[
-        int | None,
-        typer.Option("--pseudo-obs", help=_h("pseudo", "Pseudo-observations of v_B.")),
-    ] = None,
-    max_root: Annotated[
-        float | None,
-        typer.Option(
-            "--max-root",
-            help=_h("max_root", "AR spectral radius above which the fallback bound is used."),
-        ),
-    ] = None,
-    workers: Annotated[
-        int | None,
-        typer.Option(
-            "--workers", help="Parallel per-candidate tasks (1 = no Ray; default all cores)."
-        ),
-    ] = None,
-    ray_address: Annotated[
-        str | None, typer.Option("--ray-address", help="Existing Ray cluster (e.g. auto).")
-    ] = None,
-    gpus_per_task: Annotated[
-        float, typer.Option("--gpus-per-task", help="GPUs per task on a cluster.")
-    ] = 0.0,
-    device: Annotated[
-        str | None,
-        typer.Option(
-            "--device", help="torch device (default cuda:0 with --gpus-per-task, else cpu:0)."
-        ),
-    ] = None,
+    config: _ConfigOpt = None,
+    env: _EnvOpt = None,
+    dataset: _DatasetOpt = None,
+    budget: _BudgetOpt = None,
+    strategy: _StrategyOpt = None,
+    pool: _PoolOpt = None,
+    out: _OutOpt = None,
+    resume: _ResumeOpt = None,
+    seed: _SeedOpt = None,
+    pretrain_steps: _PretrainStepsOpt = None,
+    ope_steps: _OpeStepsOpt = None,
+    ope_key: _OpeKeyOpt = None,
+    finetune_steps: _FinetuneStepsOpt = None,
+    eval_steps: _EvalStepsOpt = None,
+    dataset_size: _DatasetSizeOpt = None,
+    sac_steps: _SacStepsOpt = None,
+    sac_hidden: _SacHiddenOpt = None,
+    hidden: _HiddenOpt = None,
+    batch_size: _BatchSizeOpt = None,
+    fqe_hidden: _FqeHiddenOpt = None,
+    model: _ModelOpt = None,
+    simulations: _SimulationsOpt = None,
+    quantile: _QuantileOpt = None,
+    pseudo: _PseudoOpt = None,
+    max_root: _MaxRootOpt = None,
+    workers: _WorkersOpt = None,
+    ray_address: _RayAddressOpt = None,
+    gpus_per_task: _GpusPerTaskOpt = 0.0,
+    device: _DeviceOpt = None,
 ) -> None:
     """Offline stage, then the online stage under a budget; writes a run folder."""
     from o2o_select.experiments.live_run import prepare_run_dir, run
@@ -496,7 +519,13 @@ def export_cmd(
         raise O2OError(f"{run_dir}: not a run folder (no config.json)")
     if checkpoint < 0:
         raise O2OError(f"--checkpoint must be >= 0, got {checkpoint}")
-    from o2o_select.experiments.live_run import load_run_config, run_candidate_names
+    from o2o_select.experiments.live_run import (
+        load_run_config,
+        run_candidate_names,
+        strategy_layout,
+    )
+    from o2o_select.experiments.offline import CANDIDATES
+    from o2o_select.rl.pool.layout import CheckpointLayout
 
     stored = load_run_config(run_dir)
     names = run_candidate_names(stored, run_dir)
@@ -512,16 +541,16 @@ def export_cmd(
             f"--candidate {candidate!r}: the run's candidates are "
             f"{', '.join(names[:8])}{' ...' if len(names) > 8 else ''}"
         )
-    cdir = run_dir / "online" / strategy / "candidates" / candidate
-    if not cdir.is_dir():
-        cdir = run_dir / "candidates" / candidate
-        if checkpoint > 0 or not cdir.is_dir():
+    files = strategy_layout(run_dir, strategy).candidate(candidate)
+    if not files.folder.is_dir():  # never fine-tuned by this strategy: the offline stage's
+        files = CheckpointLayout(run_dir / CANDIDATES).candidate(candidate)
+        if checkpoint > 0 or not files.folder.is_dir():
             raise O2OError(f"{run_dir}: no candidate {candidate!r} fine-tuned by {strategy!r}")
-    src = cdir / ("pretrained.d3" if checkpoint == 0 else f"ft_{checkpoint}.d3")
-    if not src.is_file() or (checkpoint > 0 and not (cdir / f"ft_{checkpoint}.json").is_file()):
+    if not files.complete(checkpoint):
         raise O2OError(
-            f"{run_dir}: {candidate!r} has no complete checkpoint {checkpoint} under {cdir}"
+            f"{run_dir}: {candidate!r} has no complete checkpoint {checkpoint} under {files.folder}"
         )
+    src = files.policy(checkpoint)
     if out.exists():
         raise O2OError(f"{out} exists; not overwriting it")
     if out.suffix == ".pt":  # the safe format: weights + JSON config

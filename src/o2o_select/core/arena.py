@@ -18,6 +18,10 @@ from typing import Any
 from o2o_select.core.errors import O2OError, OracleUnavailableError
 from o2o_select.core.ledger import BudgetLedger
 
+#: The paper's online iteration: 10K transitions of fine-tuning, then 10K of evaluation.
+PAPER_FINETUNE_STEPS = 10_000
+PAPER_EVAL_STEPS = 10_000
+
 
 @dataclass(frozen=True)
 class CandidateInfo:

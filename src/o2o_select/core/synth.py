@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from o2o_select.core.arena import PAPER_EVAL_STEPS, PAPER_FINETUNE_STEPS
 from o2o_select.core.bank import BankCandidate, BankCheckpoint, CurveBank, Episodes
 from o2o_select.core.checks import check_positive_int
 from o2o_select.core.errors import O2OError
@@ -161,8 +162,8 @@ def synth_bank(
     seed: int = 0,
     n_candidates: int = 16,
     n_checkpoints: int = 33,
-    finetune_steps: int = 10000,
-    eval_steps: int = 10000,
+    finetune_steps: int = PAPER_FINETUNE_STEPS,
+    eval_steps: int = PAPER_EVAL_STEPS,
     episodes_per_checkpoint: int = 100,
     episode_length: int = 1000,
     train_episodes: bool = True,

@@ -30,6 +30,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+from o2o_select.core.arena import PAPER_FINETUNE_STEPS
 from o2o_select.core.bank import BankCandidate, BankCheckpoint, CurveBank, Episodes, write_bank
 from o2o_select.core.checks import check_positive_int
 from o2o_select.core.errors import O2OError
@@ -41,6 +42,7 @@ from o2o_select.core.fsutil import (
     sha256_sidecar,
 )
 from o2o_select.experiments.offline import OfflineConfig, OfflineResult, run_offline
+from o2o_select.rl import EXPLORE_STD
 from o2o_select.rl.ope import file_sha256
 from o2o_select.rl.scale import ScaleConfig, map_tasks
 
@@ -70,9 +72,9 @@ class BankBuildConfig:
     offline: OfflineConfig
     iterations: int
     eval_episodes: int
-    finetune_steps: int = 10_000
+    finetune_steps: int = PAPER_FINETUNE_STEPS
     eval_steps: int | None = None
-    explore_std: float = 0.1
+    explore_std: float = EXPLORE_STD
 
     def __post_init__(self) -> None:
         _positive_int("iterations", self.iterations)

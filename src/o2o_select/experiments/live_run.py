@@ -22,7 +22,6 @@ import dataclasses
 import hashlib
 import json
 import os
-import re
 import shutil
 import socket
 import sys
@@ -60,6 +59,7 @@ from o2o_select.experiments.offline import (
     run_offline,
 )
 from o2o_select.experiments.runconfig import FORMAT, OnlineConfig, RunConfig
+from o2o_select.rl.pool.layout import PRETRAINED_FILES, CheckpointLayout
 from o2o_select.rl.scale import ScaleConfig
 
 CONFIG_FILE = "config.json"
@@ -207,24 +207,32 @@ def journal_header(cfg: RunConfig, specs: list[Any], strategy: str) -> dict[str,
     }
 
 
+def strategy_dir(run_dir: Path, strategy: str) -> Path:
+    """``run_dir/online/<strategy>``: one strategy's journal, result and candidates."""
+    return run_dir / "online" / strategy
+
+
+def strategy_layout(run_dir: Path, strategy: str) -> CheckpointLayout:
+    """The candidates ``strategy`` fine-tunes (its own copy of the pool)."""
+    return CheckpointLayout(strategy_dir(run_dir, strategy) / "candidates")
+
+
 def check_resumable(cfg: RunConfig, run_dir: Path, specs: list[Any]) -> None:
     """Refuse a resume whose journals do not belong to this folder's config and pool,
     or whose fine-tuned checkpoints have lost their journal; before any work."""
     for s in cfg.online.strategies:
-        sdir = run_dir / "online" / s
+        sdir = strategy_dir(run_dir, s)
         jpath = sdir / "journal.jsonl"
         paid: set[tuple[str, int]] = set()
         if jpath.is_file():
             j = Journal(jpath, journal_header(cfg, specs, s), n_candidates=len(specs))
             j.close()
             paid = {(c["candidate"], c["checkpoint"]) for c in j.charges if c["kind"] == "finetune"}
-        cdir = sdir / "candidates"
-        for f in sorted(cdir.glob("*/ft_*")) if cdir.is_dir() else []:
-            m = re.fullmatch(r"ft_(\d+)\..*", f.name)
-            if m and (f.parent.name, int(m.group(1))) not in paid:
+        why = "its journal is missing" if not jpath.is_file() else "the journal never paid for it"
+        for name, k, f in strategy_layout(run_dir, s).finetuned_files():
+            if (name, k) not in paid:
                 raise O2OError(
-                    f"{sdir}: fine-tuned checkpoint {f.relative_to(run_dir)} exists but "
-                    f"{'its journal is missing' if not jpath.is_file() else 'the journal never paid for it'}; "  # noqa: E501
+                    f"{sdir}: fine-tuned checkpoint {f.relative_to(run_dir)} exists but {why}; "
                     "the spent budget is unknown, so the run cannot be resumed"
                 )
 
@@ -282,7 +290,7 @@ def _link_or_copy(src: Path, dst: Path) -> None:
 def _stage_candidates(off: OfflineResult, dst: Path) -> None:
     """Give one strategy its own copy of the pretrained candidates (hard links)."""
     for s in off.specs:
-        for name in ("pretrained.d3.sha256", "pretrained.d3", "meta.json", "ope.json"):
+        for name in PRETRAINED_FILES:
             src = off.candidates_dir / s.name / name
             if src.is_file():
                 _link_or_copy(src, dst / s.name / name)
@@ -306,16 +314,13 @@ def _history_entry(step: HistoryStep) -> dict[str, Any]:
     }
 
 
-def run_online(
-    cfg: RunConfig, off: OfflineResult, run_dir: Path, strategy: str, device: str = "cpu:0"
-) -> dict[str, Any]:
-    """One strategy's online stage in ``run_dir/online/<strategy>`` (resumable)."""
+def _live_arena(
+    cfg: RunConfig, off: OfflineResult, strategy: str, cdir: Path, device: str
+) -> tuple[Any, BudgetLedger]:
+    """The strategy's live arena over its own candidates in ``cdir``, and its ledger."""
     from o2o_select.rl.live import LiveArena
 
     on = cfg.online
-    sdir = run_dir / "online" / strategy
-    cdir = sdir / "candidates"
-    _stage_candidates(off, cdir)
     ledger = BudgetLedger(on.budget)
     needs = STRATEGIES[strategy].needs
     arena = LiveArena(
@@ -332,6 +337,44 @@ def run_online(
         behavior_value=off.behavior_value,
         device=device,
     )
+    return arena, ledger
+
+
+def _progress_logger(
+    strategy: str, strat: Any, names: list[str], ledger: BudgetLedger, resumed: int
+) -> Any:
+    """``on_event`` for :func:`run_strategy`: one line per new step (replayed steps are quiet)."""
+    t0 = time.perf_counter()
+    step = [0]
+
+    def on_event(action: Action, outcome: Outcome) -> None:
+        step[0] += 1
+        if step[0] <= resumed:
+            return
+        what = "fine-tuned" if isinstance(action, FineTune) else "evaluated"
+        extra = ""
+        if isinstance(action, Evaluate):
+            extra = f" estimate {getattr(outcome, 'estimate', float('nan')):.2f}"
+            last = strat.history[-1] if strat.history else None
+            if isinstance(last, OursStep) and last.max_ucb is not None:
+                extra += f", max-UCB {last.max_ucb:.2f}"
+        _log(
+            f"[{strategy}] {ledger.spent:>8}/{ledger.limit} {what} {names[action.candidate]} "
+            f"-> checkpoint {outcome.checkpoint}{extra} ({time.perf_counter() - t0:.0f} s)"
+        )
+
+    return on_event
+
+
+def run_online(
+    cfg: RunConfig, off: OfflineResult, run_dir: Path, strategy: str, device: str = "cpu:0"
+) -> dict[str, Any]:
+    """One strategy's online stage in ``run_dir/online/<strategy>`` (resumable)."""
+    on = cfg.online
+    sdir = strategy_dir(run_dir, strategy)
+    cdir = strategy_layout(run_dir, strategy).root
+    _stage_candidates(off, cdir)
+    arena, ledger = _live_arena(cfg, off, strategy, cdir, device)
     journal = Journal(
         sdir / "journal.jsonl",
         journal_header(cfg, off.specs, strategy),
@@ -346,25 +389,7 @@ def run_online(
     config = on.strategy_config(strategy)
     strat = make_strategy(strategy) if config is None else make_strategy(strategy, config=config)
     t0 = time.perf_counter()
-    step = [0]
-
-    def on_event(action: Action, outcome: Outcome) -> None:
-        step[0] += 1
-        if step[0] <= resumed:
-            return
-        name = off.specs[action.candidate].name
-        what = "fine-tuned" if isinstance(action, FineTune) else "evaluated"
-        extra = ""
-        if isinstance(action, Evaluate):
-            extra = f" estimate {getattr(outcome, 'estimate', float('nan')):.2f}"
-            last = strat.history[-1] if strat.history else None
-            if isinstance(last, OursStep) and last.max_ucb is not None:
-                extra += f", max-UCB {last.max_ucb:.2f}"
-        _log(
-            f"[{strategy}] {ledger.spent:>8}/{on.budget} {what} {name} -> checkpoint "
-            f"{outcome.checkpoint}{extra} ({time.perf_counter() - t0:.0f} s)"
-        )
-
+    names = [s.name for s in off.specs]
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", ForecastFallbackWarning)  # recorded in the history
@@ -372,7 +397,7 @@ def run_online(
                 strat,
                 arena,
                 seed=np.random.default_rng([cfg.offline.seed, 7]),
-                on_event=on_event,
+                on_event=_progress_logger(strategy, strat, names, ledger, resumed),
                 journal=journal,
             )
         policy = arena.export(res.candidate, res.checkpoint, sdir / "policy.d3")
@@ -380,6 +405,8 @@ def run_online(
     finally:
         journal.close()
         arena.close()
+    if res.spent > on.budget:  # pragma: no cover - the ledger forbids it
+        raise RuntimeError("budget exceeded")
     out = {
         "strategy": strategy,
         "budget": on.budget,
@@ -391,13 +418,8 @@ def run_online(
         "resumed_steps": resumed,
         "policy": str(policy.relative_to(run_dir)),
         "wall_s": time.perf_counter() - t0,
-        "process": {
-            "host": socket.gethostname(),
-            "pid": os.getpid(),
-        },  # where it ran (Ray task or here)
+        "process": {"host": socket.gethostname(), "pid": os.getpid()},  # Ray task or here
     }
-    if res.spent > on.budget:  # pragma: no cover - the ledger forbids it
-        raise RuntimeError("budget exceeded")
     _atomic_json(sdir / "result.json", out)
     return out
 
@@ -427,7 +449,7 @@ def run_strategies(
     outs = cached_or_mapped(
         run_online,
         [kwargs[s] for s in names],
-        [run_dir / "online" / s / "result.json" for s in names],
+        [strategy_dir(run_dir, s) / "result.json" for s in names],
         scale,
         "online",
         progress,

@@ -22,6 +22,7 @@ from o2o_select.core.checks import check_positive_int
 from o2o_select.core.errors import O2OError
 from o2o_select.core.fsutil import atomic_output, atomic_write_text
 from o2o_select.rl.datasets.config import DatasetConfig
+from o2o_select.rl.pool.layout import CheckpointLayout
 from o2o_select.rl.scale import ScaleConfig, map_tasks
 
 #: Folder layout inside a run folder.
@@ -299,7 +300,7 @@ def _pretrain_all(
     cached_or_mapped(
         _pretrain_task,
         pre,
-        [cdir / s.name / "pretrained.d3" for s in specs],
+        [CheckpointLayout(cdir).candidate(s.name).policy(0) for s in specs],
         scale,
         "pretrain",
         progress,

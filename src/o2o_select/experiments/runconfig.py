@@ -19,6 +19,7 @@ from dataclasses import MISSING, asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
+from o2o_select.core.arena import PAPER_EVAL_STEPS, PAPER_FINETUNE_STEPS
 from o2o_select.core.configio import ConfigError, field_default, from_table, load_toml, to_toml
 from o2o_select.core.errors import BudgetError, O2OError
 from o2o_select.core.forecast_settings import ForecastSettings
@@ -47,8 +48,8 @@ class OnlineConfig:
 
     budget: int
     strategies: tuple[str, ...] = ("recommended",)
-    finetune_steps: int = 10_000
-    eval_steps: int = 10_000
+    finetune_steps: int = PAPER_FINETUNE_STEPS
+    eval_steps: int = PAPER_EVAL_STEPS
     pseudo_observations: int = _FS.pseudo_observations
     model: str = _FS.model
     simulations: int = _FS.simulations

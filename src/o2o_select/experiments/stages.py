@@ -182,14 +182,14 @@ def pretrain_task(
     device: str = "cpu:0",
 ) -> dict[str, Any]:
     """Pretrain one candidate (``candidates/<name>/pretrained.d3``), marked by ``key``."""
-    from o2o_select.rl.pool import CandidateSpec, pretrain
+    from o2o_select.rl.pool import META, PRETRAINED, CandidateSpec, pretrain
 
     folder = Path(candidates) / str(spec["name"])
     done = read_marker(folder, key, "pretrain")
     if done is not None:
         return done
     # A checkpoint without a valid marker is of unknown integrity: retrain it.
-    for f in ("pretrained.d3", "meta.json", "ope.json"):
+    for f in (PRETRAINED, META, "ope.json"):
         (folder / f).unlink(missing_ok=True)
     res = pretrain(
         CandidateSpec.from_dict(spec),
@@ -201,7 +201,7 @@ def pretrain_task(
         device=device,
     )
     info = {"wall_s": res.meta.get("wall_s"), "grad_steps": n_steps}
-    write_marker(folder, key, ["pretrained.d3", "meta.json"], info, "pretrain")
+    write_marker(folder, key, [PRETRAINED, META], info, "pretrain")
     return info
 
 

@@ -32,6 +32,7 @@ from o2o_select.core.checks import check_positive_int, is_int
 from o2o_select.core.errors import O2OError
 from o2o_select.core.fsutil import atomic_output, atomic_write_text, copy_checked
 from o2o_select.core.ledger import BudgetLedger
+from o2o_select.rl import EXPLORE_STD
 from o2o_select.rl.envs import make_env
 from o2o_select.rl.evaluate import EvalResult, StepCounter, evaluate_transitions
 from o2o_select.rl.ope import behavior_value as _behavior_value
@@ -128,7 +129,7 @@ class LiveArena(Arena):
         ope_key: str = "fqe",
         behavior_value: float | None = None,
         device: str = "cpu:0",
-        explore_std: float = 0.1,
+        explore_std: float = EXPLORE_STD,
         max_loaded: int = 2,
         env_kwargs: dict[str, Any] | None = None,
         probe_states: int = 0,
