@@ -775,3 +775,15 @@ def test_strategies_run_at_once_on_ray_as_they_do_one_after_another(
     assert {s: again["strategies"][s]["selected"] for s in ("ours", "oe", "ft")} == {
         s: par["strategies"][s]["selected"] for s in ("ours", "oe", "ft")
     }
+
+
+def test_config_show_of_a_run_folder_loads_back_to_its_config(finished, capsys, tmp_path):
+    """``o2o config show RUN`` prints a file ``o2o run --config`` reruns the run from."""
+    from o2o_select.experiments.live_run import load_run_config
+    from o2o_select.experiments.runconfig import load_run_toml
+
+    capsys.readouterr()
+    assert main(["config", "show", str(finished)]) == 0
+    f = tmp_path / "again.toml"
+    f.write_text(capsys.readouterr().out)
+    assert load_run_toml(f) == load_run_config(finished)
