@@ -1,5 +1,7 @@
-"""``o2o dataset make|info``: make D4RL-style datasets with a behaviour SAC, inspect dataset
-files."""
+"""``o2o dataset make|info``: make datasets with a behaviour SAC, inspect dataset files.
+
+``make`` writes D4RL-style datasets.
+"""
 
 from __future__ import annotations
 

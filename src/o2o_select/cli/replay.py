@@ -44,6 +44,7 @@ def expand_multi_options(
     from o2o_select.core.strategies import STRATEGIES
 
     def is_value(opt: str, tok: str) -> bool:
+        """Whether ``tok`` reads as a value of ``opt`` (an integer or a list of strategy names)."""
         if tok.startswith("-"):
             return False
         if opt == "--budget":
@@ -79,6 +80,7 @@ def _replay_progress(n: int) -> Callable[[str], None] | None:
     done = [0]
 
     def progress(path: str) -> None:
+        """Count one more replayed bank and print ``[k/n] replayed PATH`` on stderr."""
         done[0] += 1
         print(f"[{done[0]}/{n}] replayed {path}", file=sys.stderr)
 

@@ -77,6 +77,7 @@ class Arena(ABC):
     # -- state --------------------------------------------------------------
     @property
     def n_candidates(self) -> int:
+        """``K``, the number of candidates."""
         return len(self.candidates)
 
     def checkpoint(self, i: int) -> int:

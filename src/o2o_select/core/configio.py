@@ -198,6 +198,7 @@ def to_toml(tables: dict[str, Any], notes: dict[str, str] | None = None) -> str:
     lines: list[str] = []
 
     def emit(name: str, table: dict[str, Any]) -> None:
+        """Append table ``name`` (its scalars, ``None`` ones as comments), then its subtables."""
         scalars = {k: v for k, v in table.items() if not isinstance(v, dict)}
         subtables = {k: v for k, v in table.items() if isinstance(v, dict)}
         if scalars or not subtables:

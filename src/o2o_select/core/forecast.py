@@ -125,6 +125,7 @@ class AR:
     lags: int = 2
 
     def build(self, y: np.ndarray, volatility: Any) -> Any:
+        """The ``arch`` mean model of ``y`` (eqs. 1--2) with ``volatility``'s shocks."""
         from arch.univariate import ARX, ConstantMean
 
         if self.lags == 0:
@@ -133,6 +134,7 @@ class AR:
 
     @property
     def label(self) -> str:
+        """Name part of the mean model, ``ar<p>``."""
         return f"ar{self.lags}"
 
 
@@ -141,16 +143,19 @@ class ConstantVariance:
     """Homoscedastic shocks: ``sigma^2_t = alpha_0``."""
 
     def build(self) -> Any:
+        """The ``arch`` constant-variance process."""
         from arch.univariate import ConstantVariance as _CV
 
         return _CV()
 
     @property
     def label(self) -> str:
+        """Name part of the volatility model, ``const``."""
         return "const"
 
     @property
     def n_params(self) -> int:
+        """Number of volatility parameters (``alpha_0``)."""
         return 1
 
 
@@ -161,16 +166,19 @@ class ARCH:
     p: int = 1
 
     def build(self) -> Any:
+        """The ``arch`` ARCH(p) process (eq. 4 for p=1)."""
         from arch.univariate import ARCH as _ARCH
 
         return _ARCH(p=self.p)
 
     @property
     def label(self) -> str:
+        """Name part of the volatility model, ``arch<p>``."""
         return f"arch{self.p}"
 
     @property
     def n_params(self) -> int:
+        """Number of volatility parameters (``alpha_0`` and ``p`` ARCH terms)."""
         return 1 + self.p
 
 
@@ -182,16 +190,19 @@ class GARCH:
     q: int = 1
 
     def build(self) -> Any:
+        """The ``arch`` GARCH(p, q) process."""
         from arch.univariate import GARCH as _GARCH
 
         return _GARCH(p=self.p, q=self.q)
 
     @property
     def label(self) -> str:
+        """Name part of the volatility model, ``garch<p><q>``."""
         return f"garch{self.p}{self.q}"
 
     @property
     def n_params(self) -> int:
+        """Number of volatility parameters (``alpha_0``, ``p`` ARCH and ``q`` GARCH terms)."""
         return 1 + self.p + self.q
 
 
@@ -244,9 +255,11 @@ class Forecaster:
 
     @property
     def name(self) -> str:
+        """The model's name, e.g. ``ar2-arch1``."""
         return f"{self.mean.label}-{self.volatility.label}"
 
     def to_dict(self) -> dict[str, Any]:
+        """The settings as a plain dict, with the model's ``name``."""
         d = asdict(self)
         d["name"] = self.name
         return d

@@ -38,8 +38,10 @@ def action_to_dict(a: Action) -> dict[str, Any]:
 
 
 def outcome_to_dict(o: Outcome) -> dict[str, Any]:
-    """The JSON form of an outcome (``finetuned`` or ``evaluation``); :func:`outcome_from_dict`
-    inverts it."""
+    """The JSON form of an outcome (``finetuned`` or ``evaluation``).
+
+    :func:`outcome_from_dict` inverts it.
+    """
     if isinstance(o, FineTuned):
         return {
             "type": "finetuned",
@@ -280,8 +282,10 @@ class Journal:
         self.charges.append(e)
 
     def record_outcome(self, seq: int, action: Action, outcome: Outcome) -> None:
-        """Append the outcome of step ``seq`` and its action (written and fsynced before it
-        counts)."""
+        """Append the outcome of step ``seq`` and its action.
+
+        The line is written and fsynced before the step counts.
+        """
         e = {
             "event": "outcome",
             "seq": seq,

@@ -1,5 +1,7 @@
-"""JSON encoding of the values that sneak into records: numpy scalars and arrays, paths,
-dataclasses."""
+"""JSON encoding of the values that sneak into records.
+
+Those are numpy scalars and arrays, paths and dataclasses.
+"""
 
 from __future__ import annotations
 

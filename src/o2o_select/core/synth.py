@@ -245,8 +245,10 @@ class _Plan:
 
 
 def _shape_slots(n_candidates: int, rng: np.random.Generator) -> list[str | None]:
-    """Every shape once when ``K`` allows, at random slots; ``None`` slots follow the dataset's
-    odds."""
+    """Every shape once when ``K`` allows, at random slots.
+
+    ``None`` slots follow the dataset's odds.
+    """
     shapes: list[str | None] = [None] * n_candidates
     for k, slot in enumerate(rng.permutation(n_candidates)[: len(SHAPES)]):
         shapes[int(slot)] = SHAPES[k]
@@ -294,8 +296,10 @@ def _synth_candidate(
 
 def _synth_checkpoint(u: np.ndarray, j: int, noise: float, plan: _Plan,
                       rng: np.random.Generator) -> BankCheckpoint:  # fmt: skip
-    """Checkpoint ``j`` of a curve ``u``: evaluation episodes and, for ``j >= 1``, exploration
-    ones."""
+    """Checkpoint ``j`` of a curve ``u``: its evaluation and exploration episodes.
+
+    Exploration episodes exist for ``j >= 1`` only.
+    """
     espec, length = plan.env, plan.episode_length
     sd = noise * (0.04 + 0.08 * abs(float(u[j])))
     r, ln = _episodes(float(u[j]), plan.episodes_per_checkpoint, espec, sd, length, rng)

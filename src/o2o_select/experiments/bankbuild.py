@@ -292,8 +292,10 @@ def _candidate_arena(
     explore_std: float,
     env_kwargs: dict[str, Any] | None,
 ) -> tuple[Any, Any]:
-    """``(arena, ledger)``: a one-candidate :class:`~o2o_select.rl.live.LiveArena` for
-    ``iterations`` fine-tunings."""
+    """``(arena, ledger)`` of one candidate, for ``iterations`` fine-tunings.
+
+    The arena is a one-candidate :class:`~o2o_select.rl.live.LiveArena`.
+    """
     from o2o_select.core.ledger import BudgetLedger
     from o2o_select.rl.live import LiveArena, derive_seed
     from o2o_select.rl.pool import CandidateSpec
@@ -327,8 +329,10 @@ def _candidate_settings(
     explore_std: float,
     env_kwargs: dict[str, Any] | None,
 ) -> dict[str, Any]:
-    """What a candidate's record must match to be resumed (the pretrained file's sha256
-    included)."""
+    """What a candidate's record must match to be resumed.
+
+    The pretrained file's sha256 is included.
+    """
     settings = {
         "env": env_id,
         "seed": int(seed),
@@ -362,8 +366,10 @@ def _check_resumable(arena: Any, done: int, rec_path: Path, folder: Path) -> int
 
 
 def _reach_checkpoint(arena: Any, ledger: Any, j: int, latest: int, finetune_steps: int) -> None:
-    """Put the arena's candidate at checkpoint ``j >= 1``: restore it if on disk, else fine-tune
-    once."""
+    """Put the arena's candidate at checkpoint ``j >= 1``.
+
+    It is restored if on disk, else fine-tuned once.
+    """
     if latest >= j:  # fine-tuned before an interruption, not yet evaluated
         arena.restore(0, j)
     else:

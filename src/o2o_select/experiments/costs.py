@@ -1,5 +1,4 @@
-"""CPU-time estimates of the experiment's tasks, from throughput measured on this project's
-machines.
+"""CPU-time estimates of the experiment's tasks, from throughput measured on our machines.
 
 Figures are seconds of one CPU core (one torch thread) with d3rlpy 2.8.1,
 measured on a 2-core x86_64 machine (``../shared/notes/costs.md``,
@@ -57,13 +56,17 @@ def fqe_seconds(pool: Any, steps: int) -> float:
 
 
 def eval_seconds(env_steps: int) -> float:
-    """CPU seconds of ``env_steps`` greedy evaluation steps (an upper bound: full-length
-    episodes)."""
+    """CPU seconds of ``env_steps`` greedy evaluation steps.
+
+    An upper bound: every episode is taken at full length.
+    """
     return env_steps * EVAL_S
 
 
 def dataset_seconds(d: Any, n_kinds: int, env: str) -> float:
-    """CPU seconds of one dataset task: the behaviour SAC, its snapshot evaluations, the
-    rollouts."""
+    """CPU seconds of one dataset task.
+
+    The behaviour SAC, its snapshot evaluations and the rollouts.
+    """
     sac = d.sac_steps * (SAC_S[0] if max(d.sac_hidden) <= 64 else SAC_S[1])
     return sac + (n_kinds * d.n_transitions + d.snapshots * d.eval_episodes * 1000) * ROLLOUT_S

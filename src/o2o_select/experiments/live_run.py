@@ -218,8 +218,11 @@ def strategy_layout(run_dir: Path, strategy: str) -> CheckpointLayout:
 
 
 def check_resumable(cfg: RunConfig, run_dir: Path, specs: list[Any]) -> None:
-    """Refuse a resume whose journals do not belong to this folder's config and pool,
-    or whose fine-tuned checkpoints have lost their journal; before any work."""
+    """Refuse, before any work, a resume that cannot be trusted.
+
+    That is one whose journals do not belong to this folder's config and pool,
+    or whose fine-tuned checkpoints have lost their journal.
+    """
     for s in cfg.online.strategies:
         sdir = strategy_dir(run_dir, s)
         jpath = sdir / "journal.jsonl"
@@ -238,8 +241,10 @@ def check_resumable(cfg: RunConfig, run_dir: Path, specs: list[Any]) -> None:
 
 
 def load_run_config(run_dir: Path) -> RunConfig:
-    """The ``RunConfig`` in ``run_dir/config.json`` (refused in one line if missing or
-    unreadable)."""
+    """The ``RunConfig`` in ``run_dir/config.json``.
+
+    A missing or unreadable file is refused in one line.
+    """
     cpath = run_dir / CONFIG_FILE
     if not cpath.is_file():
         raise O2OError(f"{run_dir}: not a run folder (no {CONFIG_FILE})")
@@ -297,8 +302,11 @@ def _stage_candidates(off: OfflineResult, dst: Path) -> None:
 
 
 def _history_entry(step: HistoryStep) -> dict[str, Any]:
-    """The report's per-iteration keys for any strategy's history record (``None`` where
-    the record has no such field), then the record's other keys in order."""
+    """The report's per-iteration keys for any strategy's history record.
+
+    Each is ``None`` where the record has no such field; the record's other
+    keys follow in order.
+    """
     h = step_to_dict(step)
     return {
         "candidate": h.get("candidate"),
@@ -348,6 +356,7 @@ def _progress_logger(
     step = [0]
 
     def on_event(action: Action, outcome: Outcome) -> None:
+        """Log one line for a step (fine-tuned or evaluated), unless it was replayed on resume."""
         step[0] += 1
         if step[0] <= resumed:
             return

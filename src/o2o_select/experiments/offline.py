@@ -212,9 +212,12 @@ def cached_or_mapped(
     progress: bool,
     costs: list[float] | None = None,
 ) -> list[Any]:
-    """Tasks whose output file exists run in-process (a cheap cache check that
+    """Run cached tasks in-process and dispatch only the rest.
+
+    Tasks whose output file exists run in-process (a cheap cache check that
     still refuses mismatched settings); only the rest are dispatched, so a
-    resumed run does not start Ray for nothing."""
+    resumed run does not start Ray for nothing.
+    """
     todo = [k for k, m in enumerate(marks) if not m.is_file()]
     out: list[Any] = [None] * len(kwargs)
     for k, m in enumerate(marks):

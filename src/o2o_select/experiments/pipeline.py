@@ -50,9 +50,11 @@ class Layout:
     cfg: ExperimentConfig
 
     def dataset_dir(self, env: str, seed: int) -> Path:
+        """Folder of the datasets of ``env`` and ``seed`` (named by their config key)."""
         return self.root / "datasets" / f"{env}-s{seed}-{dataset_key(self.cfg, env, seed)[:_SHORT]}"
 
     def offline_dir(self, p: Pair) -> Path:
+        """Folder of pair ``p``'s offline stage (named by its config key)."""
         return (
             self.root
             / "offline"
@@ -60,17 +62,21 @@ class Layout:
         )
 
     def candidates_dir(self, p: Pair) -> Path:
+        """Folder of pair ``p``'s pretrained candidates."""
         return self.offline_dir(p) / "candidates"
 
     def bank_dir(self, p: Pair) -> Path:
+        """Folder of pair ``p``'s curve bank (named by its config key)."""
         return (
             self.root / "banks" / f"{p.label}-{bank_key(self.cfg, p.env, p.kind, p.seed)[:_SHORT]}"
         )
 
     def bank_file(self, p: Pair) -> Path:
+        """Pair ``p``'s curve bank file, ``bank.json.gz``."""
         return self.bank_dir(p) / "bank.json.gz"
 
     def buffer(self, p: Pair) -> Path:
+        """Pair ``p``'s dataset, as a d3rlpy buffer file."""
         return self.dataset_dir(p.env, p.seed) / f"{p.kind}.d3buf"
 
 
@@ -87,6 +93,7 @@ class StagePlan:
 
     @property
     def todo(self) -> int:
+        """Tasks of the stage still to run."""
         return self.total - self.done
 
 

@@ -107,9 +107,12 @@ def stats_table(stats: dict[str, dict[str, Any]]) -> str:
 
 # -- replay ---------------------------------------------------------------------------------------
 def replay_code_sha256() -> str:
-    """sha256 of the code a replay's outcome depends on: the decision core (strategies,
-    forecasts, arenas, banks; ``recommended`` among them) and the replay driver.  Part of
-    the replay cache's key, so changed code or a new ``recommended`` is never served stale."""
+    """sha256 of the code a replay's outcome depends on.
+
+    That is the decision core (strategies, forecasts, arenas, banks;
+    ``recommended`` among them) and the replay driver.  Part of the replay
+    cache's key, so changed code or a new ``recommended`` is never served stale.
+    """
     import hashlib
 
     import o2o_select.core as core
@@ -206,8 +209,10 @@ def paper_budget(budget: int, budgets: tuple[int, ...]) -> str:
 def paper_comparison(
     records: list[dict[str, Any]], budget: int, budgets: tuple[int, ...] = ()
 ) -> str:
-    """Markdown: ours vs the paper's numbers (at the budget of the same rank), for the rows we
-    have."""
+    """Markdown: ours vs the paper's numbers, for the rows we have.
+
+    Each of our budgets is compared with the paper's budget of the same rank.
+    """
     from o2o_select.experiments.tables import LABELS
 
     ours = _cells(records, budget)
@@ -300,8 +305,10 @@ def env_findings(
 def write_report(
     cfg: ExperimentConfig, root: Path, pairs: list[Pair], report: Path, progress: bool = True
 ) -> Path:
-    """Copy the finished banks into ``report/banks``, replay them, write tables, figures,
-    results.md."""
+    """Copy the finished banks, replay them, write tables, figures and results.md.
+
+    The banks go into ``report/banks``.
+    """
     from o2o_select.experiments.pipeline import finished_banks
 
     done = finished_banks(cfg, root, pairs)

@@ -51,6 +51,7 @@ def summary_markdown(report: dict[str, Any]) -> str:
     for k, h in enumerate(report["history"], 1):
 
         def f(x: Any) -> str:
+            """A number with two decimals, or a dash for ``None``."""
             return "–" if x is None else f"{x:.2f}"
 
         lines.append(

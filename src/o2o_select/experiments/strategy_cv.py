@@ -177,6 +177,7 @@ def fit_all(scores: dict[str, dict[str, float]], bank_env: dict[str, str], famil
     labels = _covering(pool, scores, bank_env)
 
     def balanced(lab: str) -> float:
+        """Mean score of label ``lab`` per environment, averaged over the environments."""
         return float(
             np.mean(
                 [_mean_over(scores[lab], [b for b, x in bank_env.items() if x == e]) for e in envs]

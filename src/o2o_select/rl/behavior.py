@@ -203,11 +203,13 @@ class _Recorder:
         self._cur: np.ndarray | None = None
 
     def reset(self, **kw: Any) -> Any:
+        """Reset the wrapped env and remember its first observation."""
         obs, info = self.env.reset(**kw)
         self._cur = np.asarray(obs, np.float32)
         return obs, info
 
     def step(self, action: Any) -> Any:
+        """Step the wrapped env and record the transition while there is room."""
         nobs, rew, te, tr, info = self.env.step(action)
         t = self.count
         if t < len(self.rew):
@@ -221,6 +223,7 @@ class _Recorder:
         return nobs, rew, te, tr, info
 
     def close(self) -> None:
+        """Close the wrapped env."""
         self.env.close()
 
     def window(self, start: int, stop: int) -> Rollout:
@@ -399,6 +402,7 @@ def _env_factory(env_id: str, max_episode_steps: int | None) -> Callable[[int], 
         env_kw["max_episode_steps"] = int(max_episode_steps)
 
     def new_env(s: int) -> Any:
+        """A new env seeded with ``s``; refuses one without a time limit."""
         with quiet_c_stdout():  # pybullet prints on its first (seeded) reset
             env = make_env(env_id, s, **env_kw)
         if getattr(env.spec, "max_episode_steps", None) is None:
@@ -482,6 +486,7 @@ def _snapshot_rollouts(job: _Job, algo: Any, medium: Snapshot, expert: Snapshot,
     """The SAC kinds' rollouts (step 4 of the recipe), in the order of ``job.kinds``."""
 
     def policy_of(snap: Snapshot) -> Callable[[np.ndarray], np.ndarray]:
+        """Load ``snap``'s weights into the SAC and return its sampling policy."""
         algo.impl.load_model(io.BytesIO(snap.weights))
         return lambda o: algo.sample_action(o[None])[0]
 
@@ -591,6 +596,7 @@ def _train_sac(
     t0 = time.monotonic()
 
     def callback(a: Any, _epoch: int, step: int) -> None:
+        """Save and evaluate a snapshot every ``sac_steps // n_snapshots`` steps; log progress."""
         if step % every == 0 and len(snaps) < n_snapshots:
             buf = io.BytesIO()
             a.impl.save_model(buf)

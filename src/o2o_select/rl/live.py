@@ -390,8 +390,10 @@ class LiveArena(Arena):
 
     # -- results, resume, export ---------------------------------------------------------
     def last_train_episodes(self, i: int) -> dict[str, list[Any]] | None:
-        """Exploration episodes completed in candidate ``i``'s latest fine-tuning
-        iteration: ``{"returns": [...], "lengths": [...]}`` (None before any)."""
+        """Exploration episodes completed in candidate ``i``'s latest fine-tuning iteration.
+
+        ``{"returns": [...], "lengths": [...]}``, or ``None`` before any.
+        """
         return self._last_train.get(i)
 
     def train_episodes(self, i: int, j: int) -> dict[str, list[Any]]:

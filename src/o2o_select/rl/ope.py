@@ -151,8 +151,10 @@ def estimate_ope(
 def _checkpoint_and_cache_file(
     algo_or_path: Any, ope_path: str | Path | None
 ) -> tuple[Path | None, Path | None]:
-    """``(checkpoint path or None, cache file or None)``; a checkpoint's cache defaults to
-    ``ope.json`` beside it."""
+    """``(checkpoint path or None, cache file or None)``.
+
+    A checkpoint's cache defaults to ``ope.json`` beside it.
+    """
     ckpt: Path | None = None
     if isinstance(algo_or_path, str | Path):
         ckpt = Path(algo_or_path)

@@ -37,14 +37,17 @@ class ScaleConfig:
     device: str | None = None
 
     def resolved_device(self) -> str:
+        """The torch device: ``device``, else ``cuda:0`` when GPUs are requested, else ``cpu:0``."""
         if self.device is not None:
             return self.device
         return "cuda:0" if self.gpus_per_task > 0 else "cpu:0"
 
     def resolved_workers(self) -> int:
+        """Parallel tasks: ``workers`` if set, else the number of local cores."""
         return self.workers if self.workers is not None else (os.cpu_count() or 1)
 
     def uses_ray(self) -> bool:
+        """Whether tasks go through Ray (a cluster address, or more than one worker)."""
         return self.ray_address is not None or self.resolved_workers() > 1
 
 
@@ -117,8 +120,11 @@ def map_tasks(
 
 
 def _quiet_d3rlpy() -> None:
-    """Import d3rlpy the quiet way before a task can: the legacy ``gym`` it imports prints a
-    banner on stderr, which Ray would forward from every worker into the user's terminal."""
+    """Import d3rlpy the quiet way before a task can.
+
+    The legacy ``gym`` it imports prints a banner on stderr, which Ray would
+    forward from every worker into the user's terminal.
+    """
     if "d3rlpy" in sys.modules:
         return
     try:

@@ -8,14 +8,15 @@ evaluation is bought when none completed).  A final evaluation of the policy
 to deploy is paid from a reserve, and the deployed policy is the one with the
 best *lower* confidence bound ``estimate - lcb * sd / sqrt(n)`` among the
 greedy evaluations (winner's-curse control: the max of noisy estimates is
-biased upward, more so for the noisier ones).
+biased upward, more so for the noisier ones).  Successive halving follows
+[2]_ and the rising-bandit index is R-UCBE [1]_.
 
 References
 ----------
-Mussi, Montenegro, Trovò, Restelli, Metelli (2024). Best Arm Identification for
-Stochastic Rising Bandits. ICML. (R-SR, R-UCBE.)
-Karnin, Koren, Somekh (2013). Almost Optimal Exploration in Multi-Armed Bandits.
-ICML. (Successive halving.)
+.. [1] M. Mussi, A. Montenegro, F. Trovò, M. Restelli and A. M. Metelli, "Best Arm
+   Identification for Stochastic Rising Bandits", ICML 2024 (R-SR, R-UCBE).
+.. [2] Z. Karnin, T. Koren and O. Somekh, "Almost Optimal Exploration in Multi-Armed
+   Bandits", ICML 2013 (successive halving).
 """
 
 from __future__ import annotations
@@ -155,6 +156,7 @@ class Tracked(Strategy):
 
     # -- ask/tell plumbing ------------------------------------------------------
     def ask(self, remaining: int) -> Action | None:
+        """A pending evaluation if affordable, else the next step, else the final evaluation."""
         self._remaining = remaining
         if self._pending_eval is not None:
             pending = self._pending_eval
@@ -175,6 +177,7 @@ class Tracked(Strategy):
         return None
 
     def tell(self, action: Action, outcome: Outcome) -> None:
+        """Record an evaluation; after fine-tuning, exploration returns or a pending evaluation."""
         if isinstance(outcome, FineTuned):
             i = outcome.candidate
             self.ckpt[i] = outcome.checkpoint
@@ -250,6 +253,7 @@ class Tracked(Strategy):
 
     # -- the pick ------------------------------------------------------------------------
     def recommend(self) -> tuple[int, int, float | None]:
+        """The greedy evaluation with the best lower bound, else the final candidate's policy."""
         greedy = [o for o in self.obs if o.source == "eval"]
         if greedy:
             best = max(
@@ -364,6 +368,7 @@ class ExploreThenCommit(Tracked):
         return FineTune(i)
 
     def tell(self, action: Action, outcome: Outcome) -> None:
+        """Record an evaluation; a fine-tuning iteration is logged unmonitored (no charge)."""
         if isinstance(outcome, FineTuned):
             # Between checks the committed candidate is not monitored (no charge).
             self.ckpt[outcome.candidate] = outcome.checkpoint
@@ -409,8 +414,7 @@ class CoverConfig:
 
 
 class CoverThenCommit(ExploreThenCommit):
-    """Evaluate every candidate once, then fine-tune the best with the rest; OE when the
-    budget cannot do both.
+    """Evaluate every candidate once, then fine-tune the best; OE when the budget cannot.
 
     Where OPE ranks badly (on every suite bank its correlation with the true value
     is negative), an OPE-ranked shortlist or fraction leaves the best candidates
@@ -437,6 +441,7 @@ class CoverThenCommit(ExploreThenCommit):
 
     @classmethod
     def minimum_budget(cls, finetune_steps: int, eval_steps: int, n_candidates: int) -> int:
+        """``K`` transitions: at worst OE's split over the candidates."""
         return n_candidates  # at worst, OE's split
 
     @classmethod
@@ -549,6 +554,7 @@ class SuccessiveHalving(Tracked):
         order = self.ope_order()
 
         def score(i: int) -> tuple[float, int]:
+            """Rank key of ``i``: recent-window mean (``-inf`` if unseen), then OPE rank."""
             xs = self.series.get(i, [])
             return (recent_mean(xs, c.window) if xs else -math.inf, -order.index(i))
 

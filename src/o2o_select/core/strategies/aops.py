@@ -1,5 +1,4 @@
-"""Cross-candidate sharing (the paper's second open direction): a Gaussian-process prior over
-policies.
+"""Cross-candidate sharing (the paper's second open direction): a GP prior over policies.
 
 As in active offline policy selection (A-OPS; Konyushova et al., NeurIPS
 2021), the pretrained policies' values are modelled jointly by a GP whose

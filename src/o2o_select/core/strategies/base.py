@@ -78,6 +78,7 @@ class Problem:
 
     @property
     def n_candidates(self) -> int:
+        """``K``, the number of candidates."""
         return len(self.candidates)
 
 
@@ -159,8 +160,11 @@ class Strategy(ABC):
         n_candidates: int,
         label: str | None = None,
     ) -> str | None:
-        """Why ``budget`` is below :meth:`minimum_budget`, in one line naming the strategy
-        (as ``label``, e.g. the alias or variant the user gave), or ``None`` when it is not."""
+        """Why ``budget`` is below :meth:`minimum_budget`, or ``None`` when it is not.
+
+        The reason is one line naming the strategy (as ``label``, e.g. the
+        alias or variant the user gave).
+        """
         need = cls.minimum_budget(finetune_steps, eval_steps, n_candidates)
         if budget >= need:
             return None
@@ -179,6 +183,7 @@ class Strategy(ABC):
     # -- helpers ---------------------------------------------------------------
     @property
     def p(self) -> Problem:
+        """The :class:`Problem` of the online stage; refuses use before :meth:`start`."""
         if self.problem is None:
             raise RuntimeError("strategy used before start()")
         return self.problem
@@ -196,9 +201,11 @@ class Strategy(ABC):
 
 
 def deployments(history: Sequence[HistoryStep]) -> int:
-    """How many times a different policy went online (the paper's "deployment
-    complexity" direction): each run of consecutive iterations on one
-    candidate is one deployment."""
+    """How many times a different policy went online.
+
+    The paper's "deployment complexity" direction: each run of consecutive
+    iterations on one candidate is one deployment.
+    """
     count, last = 0, None
     for h in history:
         if h.candidate != last:

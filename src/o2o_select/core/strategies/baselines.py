@@ -19,9 +19,11 @@ class OPE(Strategy):
         pass
 
     def ask(self, remaining: int) -> Action | None:
+        """Nothing online: the OPE pick needs no budget."""
         return None
 
     def recommend(self) -> tuple[int, int, float | None]:
+        """The pretrained policy with the highest OPE estimate."""
         return self.ope_order()[0], 0, None
 
 
@@ -35,9 +37,11 @@ class Best(Strategy):
         pass
 
     def ask(self, remaining: int) -> Action | None:
+        """Nothing online: the oracle pick needs no budget."""
         return None
 
     def recommend(self) -> tuple[int, int, float | None]:
+        """The pretrained policy with the highest true value (ties: better OPE rank)."""
         oracle = self.p.true_value
         if oracle is None:  # pragma: no cover - start() refuses this
             raise RuntimeError("best without an oracle")
@@ -57,6 +61,7 @@ class OE(Strategy):
 
     @classmethod
     def minimum_budget(cls, finetune_steps: int, eval_steps: int, n_candidates: int) -> int:
+        """``K`` transitions: one per candidate."""
         return n_candidates
 
     @classmethod
@@ -74,12 +79,14 @@ class OE(Strategy):
         self.estimates: dict[int, float] = {}
 
     def ask(self, remaining: int) -> Action | None:
+        """Evaluate the next candidate in OPE order, each once, for ``floor(N / K)`` transitions."""
         if self.next >= len(self.order) or remaining < self.per_candidate:
             return None
         self._remaining = remaining
         return Evaluate(self.order[self.next], self.per_candidate)
 
     def tell(self, action: Action, outcome: Outcome) -> None:
+        """Record the candidate's estimate and move on to the next."""
         if not isinstance(outcome, Evaluation):  # pragma: no cover
             raise TypeError(f"unexpected outcome {outcome!r}")
         self.estimates[outcome.candidate] = outcome.estimate
@@ -97,6 +104,7 @@ class OE(Strategy):
         )
 
     def recommend(self) -> tuple[int, int, float | None]:
+        """The evaluated candidate with the highest estimate (ties: better OPE rank)."""
         if not self.estimates:
             return self.order[0], 0, None
         # max over OPE order keeps the better-ranked candidate on ties
@@ -112,6 +120,7 @@ class FT(Strategy):
 
     @classmethod
     def minimum_budget(cls, finetune_steps: int, eval_steps: int, n_candidates: int) -> int:
+        """One fine-tuning iteration."""
         return finetune_steps
 
     @classmethod
@@ -123,12 +132,14 @@ class FT(Strategy):
         self.checkpoint = 0
 
     def ask(self, remaining: int) -> Action | None:
+        """Fine-tune the OPE pick once more while an iteration is affordable."""
         if remaining < self.p.finetune_steps:
             return None
         self._remaining = remaining
         return FineTune(self.candidate)
 
     def tell(self, action: Action, outcome: Outcome) -> None:
+        """Record the OPE pick's new checkpoint."""
         if not isinstance(outcome, FineTuned):  # pragma: no cover
             raise TypeError(f"unexpected outcome {outcome!r}")
         self.checkpoint = outcome.checkpoint
@@ -142,4 +153,5 @@ class FT(Strategy):
         )
 
     def recommend(self) -> tuple[int, int, float | None]:
+        """The OPE pick's last checkpoint (no estimate)."""
         return self.candidate, self.checkpoint, None

@@ -1,4 +1,28 @@
-"""Algorithm 1: adaptive policy selection and fine-tuning by max-UCB."""
+"""Algorithm 1: adaptive policy selection and fine-tuning by max-UCB.
+
+The offline stage (lines 1-3: ``v_B``, the ``K`` candidates and their OPE
+estimates) is :mod:`o2o_select.experiments.offline`; a strategy receives its
+results as a :class:`~o2o_select.core.strategies.base.Problem`.  This module is
+the rest of Algorithm 1 [1]_, line by line:
+
+* lines 4-7 (OPE ranks ``r^i``, value lists of ``t̲`` pseudo-observations
+  ``v_B``, the heap of ``(pi^i_0, v_B, r^i)``, ``Π = {}``): :meth:`Ours._start`,
+  with the heap order of :func:`queue_key`;
+* lines 8-11 (loop, pop, fine-tune, evaluate): :meth:`Ours.ask` and
+  :meth:`Ours.tell`, one action at a time, while the budget pays for an
+  iteration;
+* lines 12-19 (append to ``Π`` and ``v^i``, fit AR(2)-ARCH(1), ``τ``, simulate,
+  UCB, max-UCB, push with rank 0): :meth:`Ours._observe`, the forecast being
+  :meth:`~o2o_select.core.forecast.Forecaster.ucb`;
+* lines 20-21 (``π* = max Π``): :meth:`Ours.recommend`.
+
+References
+----------
+.. [1] A. K. Bozkurt, X. Xu, S. Zhang, M. Pajic and Y. Motai, "Adaptive Policy
+   Selection and Fine-Tuning under Interaction Budgets for Offline-to-Online
+   Reinforcement Learning", L4DC 2026 (``../shared/paper.tex``), Section 3,
+   Algorithm 1.
+"""
 
 from __future__ import annotations
 
@@ -21,8 +45,9 @@ from o2o_select.core.strategies.records import OursStep
 class OursConfig:
     """Constants of Algorithm 1, with the paper's values as defaults.
 
-    ``pseudo_observations`` is ``t̲`` (paper: 5); the forecaster carries ``R``
-    (100 simulations) and the 95th percentile.
+    ``pseudo_observations`` is ``t̲`` (paper: 5; Algorithm 1, line 5); the
+    forecaster (lines 14-18) carries ``R`` (100 simulations) and the 95th
+    percentile.
     """
 
     pseudo_observations: int = ForecastSettings.pseudo_observations
@@ -41,6 +66,7 @@ class OursConfig:
             raise O2OError(f"monitor must be 'eval' or 'train', got {self.monitor!r}")
 
     def to_dict(self) -> dict[str, Any]:
+        """The settings as a plain dict (the forecaster's as its own ``to_dict``)."""
         return {
             "pseudo_observations": self.pseudo_observations,
             "forecaster": self.forecaster.to_dict(),
@@ -49,7 +75,7 @@ class OursConfig:
 
 
 def queue_key(max_ucb: float, rank: int, ope_rank: int) -> tuple[float, int, int]:
-    """Heap key of Algorithm 1: larger max-UCB first, then smaller rank.
+    """Heap key of Algorithm 1 (lines 6 and 19): larger max-UCB first, then smaller rank.
 
     ``rank`` is the candidate's OPE rank (1 = best) while it is pretrained and
     0 once fine-tuned, so a fine-tuned policy beats a pretrained one at equal
@@ -60,13 +86,16 @@ def queue_key(max_ucb: float, rank: int, ope_rank: int) -> tuple[float, int, int
 
 
 class Ours(Strategy):
-    """Adaptive selection and fine-tuning (the paper's Algorithm 1).
+    """Adaptive selection and fine-tuning (the paper's Algorithm 1, lines 4-21).
 
-    Each iteration pops the candidate with the largest max-UCB, fine-tunes it
-    one iteration, evaluates it, appends the estimate to its value series,
-    refits the forecaster and pushes it back with its new max-UCB over the
-    iterations that the remaining budget still allows.  Returns the policy in
-    ``Π`` with the best estimated value.
+    Each iteration pops the candidate with the largest max-UCB (line 9),
+    fine-tunes it one iteration (line 10), evaluates it (line 11), appends the
+    estimate to ``Π`` and to its value series (lines 12-13), refits the
+    forecaster (line 14) and pushes it back (line 19) with its new max-UCB
+    (lines 16-18) over the iterations that the remaining budget still allows
+    (line 15).  Returns the policy in ``Π`` with the best estimated value
+    (lines 20-21).  The budget ``N`` is counted in transitions, not
+    iterations: the loop (line 8) runs while one more iteration is affordable.
     """
 
     name: ClassVar[str] = "ours"
@@ -78,6 +107,7 @@ class Ours(Strategy):
 
     @classmethod
     def minimum_budget(cls, finetune_steps: int, eval_steps: int, n_candidates: int) -> int:
+        """One iteration: fine-tuning plus evaluation transitions."""
         return finetune_steps + eval_steps
 
     @classmethod
@@ -88,6 +118,7 @@ class Ours(Strategy):
         )
 
     def _start(self) -> None:
+        """Ranks, value lists, heap and ``Π`` (Algorithm 1, lines 4-7)."""
         p = self.p
         self.monitor = self.config.monitor
         self.iteration_cost = p.finetune_steps + (p.eval_steps if self.monitor == "eval" else 0)
@@ -108,6 +139,12 @@ class Ours(Strategy):
         self._checkpoint_of = [0] * p.n_candidates
 
     def ask(self, remaining: int) -> Action | None:
+        """Evaluate the candidate just fine-tuned, else pop the heap's best and fine-tune it.
+
+        Algorithm 1, lines 8-11: the loop runs while ``remaining`` pays for one
+        more iteration (line 8), pops the largest max-UCB (line 9), asks for one
+        fine-tuning iteration (line 10) and then for its evaluation (line 11).
+        """
         if self._awaiting_eval:
             if self._current is None:  # pragma: no cover - internal invariant
                 raise RuntimeError("evaluation pending without a current candidate")
@@ -127,6 +164,13 @@ class Ours(Strategy):
         return FineTune(i)
 
     def tell(self, action: Action, outcome: Outcome) -> None:
+        """Record a new checkpoint and await its evaluation; observe an evaluation's estimate.
+
+        After fine-tuning (Algorithm 1, line 10) the checkpoint waits for its
+        evaluation (line 11); with ``monitor="train"`` the exploration returns
+        are the estimate instead.  An estimate goes to :meth:`_observe`
+        (lines 12-19).
+        """
         if isinstance(outcome, FineTuned):
             self._checkpoint_of[outcome.candidate] = outcome.checkpoint
             after_ft = self._remaining_at_pop - self.p.finetune_steps
@@ -173,7 +217,17 @@ class Ours(Strategy):
         source: str,
         sd: float | None = None,
     ) -> None:
-        """Record ``pi^i_j``'s estimate, refit, and push it back (Algorithm 1, lines 10-17)."""
+        """Record ``pi^i_j``'s estimate, refit, and push it back (Algorithm 1, lines 12-19).
+
+        Appends the estimate to ``Π`` (line 12) and to ``v^i`` (line 13); the
+        horizon ``|τ|`` (line 15) is the number of iterations that
+        ``remaining_after`` still pays for; the forecaster fits, simulates and
+        takes the UCB path and its maximum (lines 14, 16-18), and the candidate
+        goes back on the heap with rank 0 (line 19).  With no iteration left
+        (``|τ| = 0``) nothing is forecast and the candidate is not pushed back.
+        A checkpoint without an estimate appends nothing and goes back with the
+        candidate's last max-UCB (``v_B`` if it has none).
+        """
         if estimate is None:
             # Nothing observed and nothing affordable: keep its series and old priority.
             prev = next(
@@ -206,7 +260,7 @@ class Ours(Strategy):
         self._log(i, j, estimate, n_episodes, m_ucb, ucb, fallback, remaining_after, source, sd)
 
     def _priors(self) -> list[float]:
-        """Pseudo-observations and initial heap values: ``v_B`` for every candidate (the paper)."""
+        """Pseudo-observations and initial heap values: ``v_B`` for each (the paper; lines 5-6)."""
         return [self.p.behavior_value] * self.p.n_candidates
 
     def _bound(self, ucb: list[float], m_ucb: float) -> tuple[list[float], float]:
@@ -245,6 +299,10 @@ class Ours(Strategy):
         )
 
     def recommend(self) -> tuple[int, int, float | None]:
+        """The policy in ``Π`` with the best estimate; the OPE pick if ``Π`` is empty.
+
+        Algorithm 1, lines 20-21 (ties go to the earlier entry of ``Π``).
+        """
         if not self.policies:
             # Budget below one iteration: nothing in Π; deploy the OPE pick.
             return self.ope_order()[0], 0, None
@@ -265,6 +323,7 @@ class OursExplore(Ours):
 
     @classmethod
     def minimum_budget(cls, finetune_steps: int, eval_steps: int, n_candidates: int) -> int:
+        """One fine-tuning iteration (monitoring by exploration episodes costs nothing)."""
         return finetune_steps
 
     @classmethod
@@ -320,6 +379,7 @@ class OursRepaired(Ours):
 
     @classmethod
     def minimum_budget(cls, finetune_steps: int, eval_steps: int, n_candidates: int) -> int:
+        """One iteration: fine-tuning plus evaluation transitions."""
         return finetune_steps + eval_steps
 
     def _scale(self) -> float:

@@ -12,9 +12,9 @@ One module per idea; this package re-exports their public names:
 Every loader returns a :class:`LoadedDataset` wrapping a d3rlpy ``ReplayBuffer``
 (an ``InfiniteBuffer`` of ``Episode`` objects) plus the file's provenance.
 
-Transition counting
--------------------
-``n_transitions`` is always ``ReplayBuffer.transition_count``: the number of
+Notes
+-----
+*Transition counting.*  ``n_transitions`` is always ``ReplayBuffer.transition_count``: the number of
 ``(s, a, r, s')`` tuples d3rlpy can sample.  d3rlpy stores one observation row
 per action, so a timed-out episode of ``L`` rows normally yields ``L - 1``
 transitions (its last row only serves as a next observation).  When the final
@@ -26,9 +26,7 @@ both never sampled) so that all ``L`` transitions are kept.  Files written by
 with ``n_transitions=n`` has exactly ``n`` HDF5 rows and loads back with
 exactly ``n`` transitions.
 
-Partial episodes
-----------------
-Generated datasets stop collecting after exactly ``n`` steps, so their last
+*Partial episodes.*  Generated datasets stop collecting after exactly ``n`` steps, so their last
 episode is usually cut short.  Its index is stored in the provenance key
 ``partial_episodes``; :attr:`LoadedDataset.behavior_value` and
 :meth:`LoadedDataset.return_stats` skip such episodes (unless every episode is

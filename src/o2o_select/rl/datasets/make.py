@@ -1,5 +1,7 @@
-"""New datasets of a kind in :data:`~o2o_select.rl.kinds.KINDS` (see
-:mod:`o2o_select.rl.behavior`)."""
+"""New datasets of a kind in :data:`~o2o_select.rl.kinds.KINDS`.
+
+See :mod:`o2o_select.rl.behavior` for how they are made.
+"""
 
 from __future__ import annotations
 

@@ -32,16 +32,21 @@ SAFE_FORMAT = "o2o-policy/1"
 
 
 def safe_paths(path: str | Path) -> tuple[Path, Path]:
-    """The two files of the safe policy format: ``<stem>.pt`` (weights) and ``<stem>.json``
-    (config)."""
+    """The two files of the safe policy format: ``<stem>.pt`` and ``<stem>.json``.
+
+    The first holds the weights, the second the config.
+    """
     p = Path(path)
     return p.with_suffix(".pt"), p.with_suffix(".json")
 
 
 def save_safe(algo: Any, path: str | Path) -> Path:
-    """Write ``algo`` in the safe format: weights as plain ``state_dict`` tensors in
-    ``<stem>.pt`` (loadable with ``torch.load(weights_only=True)``) and its config as JSON
-    in ``<stem>.json`` (with the weights' sha256).  No pickle of code objects is involved.
+    """Write ``algo`` in the safe format.
+
+    Weights as plain ``state_dict`` tensors in ``<stem>.pt`` (loadable with
+    ``torch.load(weights_only=True)``) and its config as JSON in
+    ``<stem>.json`` (with the weights' sha256).  No pickle of code objects is
+    involved.
     """
     import io
 

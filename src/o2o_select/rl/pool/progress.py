@@ -8,8 +8,11 @@ from typing import Any
 
 
 class StatusLine:
-    """Periodic one-line progress on stderr, for where a bar cannot draw (Ray
-    workers, logs): ``[desc] done/total (pct) elapsed`` every ``interval`` s."""
+    """Periodic one-line progress on stderr, for where a bar cannot draw.
+
+    For Ray workers and logs: ``[desc] done/total (pct) elapsed`` every
+    ``interval`` s.
+    """
 
     def __init__(self, total: int, desc: str, interval: float = 30.0) -> None:
         self.total, self.desc, self.interval = total, desc, interval
