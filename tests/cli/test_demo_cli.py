@@ -4,14 +4,14 @@ import json
 
 import pytest
 
-import o2o_select.cli.run as run_cli
+import o2o_select.cli.demo as demo_cli
 from o2o_select.cli import main, versions
 from o2o_select.experiments.live_run import OnlineConfig, RunConfig
 from o2o_select.experiments.offline import OfflineConfig
 
 
 def test_demo_config_is_the_paper_grid_at_small_scale():
-    cfg = run_cli.demo_config()
+    cfg = demo_cli.demo_config()
     assert cfg.offline.pool is None  # the 16-candidate grid
     from o2o_select.core.strategies import RECOMMENDED
 
@@ -45,8 +45,8 @@ def test_demo_end_to_end_tiny(tmp_path, monkeypatch, capsys):
             eval_steps=200,
         ),
     )
-    monkeypatch.setattr(run_cli, "demo_config", lambda: tiny)
-    monkeypatch.setattr(run_cli, "DEMO_VERIFY_EPISODES", 2)
+    monkeypatch.setattr(demo_cli, "demo_config", lambda: tiny)
+    monkeypatch.setattr(demo_cli, "DEMO_VERIFY_EPISODES", 2)
     out = tmp_path / "demo"
     assert main(["demo", "--out", str(out), "--workers", "1"]) == 0
     text = capsys.readouterr().out

@@ -119,18 +119,26 @@ def _is_click_exception(e: BaseException) -> bool:
     )
 
 
+#: The command modules, imported in this order: ``o2o --help`` lists the commands in the
+#: order they are registered (``run``, ``demo``, then ``policy``'s ``evaluate`` and ``export``).
+_COMMAND_MODULES = (
+    "bank",
+    "bankbuild",
+    "compare",
+    "config",
+    "dataset",
+    "experiment",
+    "replay",
+    "run",
+    "demo",
+    "policy",
+)
+
+
 def _register() -> None:
     # Imported for their side effect of adding commands to ``app``.
-    from o2o_select.cli import (  # noqa: F401
-        bank,
-        bankbuild,
-        compare,
-        config,
-        dataset,
-        experiment,
-        replay,
-        run,
-    )
+    for name in _COMMAND_MODULES:
+        importlib.import_module(f"o2o_select.cli.{name}")
 
 
 def main(argv: list[str] | None = None) -> int:
