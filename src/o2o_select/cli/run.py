@@ -17,6 +17,20 @@ from o2o_select.core.errors import O2OError
 from o2o_select.experiments.runconfig import UNSET_NOTES, default_tables
 
 
+def _live_strategy_names() -> str:
+    """The registry's strategies a live run can use (``best`` needs a bank's oracle)."""
+    from o2o_select.core.strategies import STRATEGIES
+
+    names = [
+        "recommended",
+        *(n for n, c in STRATEGIES.items() if n != "recommended" and not c.needs_oracle),
+    ]
+    return ", ".join(names[:-1]) + " or " + names[-1]
+
+
+_LIVE_STRATEGIES = _live_strategy_names()
+
+
 def _strategies(values: list[str]) -> tuple[str, ...]:
     out: list[str] = []
     for v in values:
@@ -111,8 +125,7 @@ _StrategyOpt = Annotated[
         "--strategy",
         help=_h(
             "strategy",
-            "recommended, ours, ours-explore, ours-repaired, etc, cover, halving, "
-            "rucbe, aops, oe, ft or ope; repeat or comma-separate for several "
+            f"{_LIVE_STRATEGIES}; repeat or comma-separate for several "
             "(the first is the main one).",
         ),
     ),

@@ -343,6 +343,7 @@ def _live_arena(
         seed=cfg.offline.seed,
         ope=off.ope_scores(cfg.offline.ope_key),
         behavior_value=off.behavior_value,
+        random_value=off.random_value,
         device=device,
     )
     return arena, ledger

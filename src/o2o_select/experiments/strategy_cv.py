@@ -25,6 +25,7 @@ from o2o_select.core.strategies import (
     AOPSConfig,
     CoverConfig,
     ETCConfig,
+    GateConfig,
     HalvingConfig,
     RepairedConfig,
     RUCBEConfig,
@@ -91,6 +92,8 @@ GRIDS: dict[str, dict[str, tuple[str, Any]]] = {
             "monitor": ["eval", "train"],
         },
     ),
+    # The dataset-quality gate: OE on datasets with skill in them, FT on random ones.
+    "gate": _grid("gate", GateConfig, {"threshold": [0.05, 0.1, 0.25]}),
     # Needs probe actions: used only where every bank records them.
     "aops": _grid(
         "aops",

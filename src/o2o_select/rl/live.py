@@ -103,6 +103,8 @@ class LiveArena(Arena):
         OPE estimates, one per spec; read from ``ope.json`` (``ope_key``) if None.
     behavior_value
         ``v_B``; the dataset's mean episode return if None.
+    random_value
+        A uniform-random policy's mean return (from the dataset's provenance), if known.
     explore_std
         Std of the Gaussian noise added for algorithms whose ``sample_action``
         is deterministic (ReBRAC, TD3+BC...), relative to the half action range.
@@ -128,6 +130,7 @@ class LiveArena(Arena):
         ope: Sequence[float] | None = None,
         ope_key: str = "fqe",
         behavior_value: float | None = None,
+        random_value: float | None = None,
         device: str = "cpu:0",
         explore_std: float = EXPLORE_STD,
         max_loaded: int = 2,
@@ -180,6 +183,8 @@ class LiveArena(Arena):
         vb = _behavior_value(self.dataset) if behavior_value is None else float(behavior_value)
         super().__init__(infos, vb, finetune_steps, eval_steps, ledger)
         self.env_id = env_id
+        #: A uniform-random policy's mean return, if known (strategies may use it).
+        self.random_value = None if random_value is None else float(random_value)
         self.seed = int(seed)
         self.device = device
         self.explore_std = float(explore_std)

@@ -30,6 +30,7 @@ from o2o_select.core.strategies.base import (
     run_strategy,
 )
 from o2o_select.core.strategies.baselines import FT, OE, OPE, Best
+from o2o_select.core.strategies.gate import DatasetGate, GateConfig, dataset_quality
 from o2o_select.core.strategies.ours import (
     Ours,
     OursConfig,
@@ -65,6 +66,7 @@ STRATEGIES: dict[str, type[Strategy]] = {
         SuccessiveHalving,
         RUCBE,
         AOPS,
+        DatasetGate,
     )
 }
 #: ``recommended`` always names the strategy (and settings) the evidence favours;
@@ -96,6 +98,9 @@ def minimum_budget(name: str, finetune_steps: int, eval_steps: int, n_candidates
 
 
 __all__ = [
+    "DatasetGate",
+    "GateConfig",
+    "dataset_quality",
     "AOPS",
     "AOPSConfig",
     "CoverConfig",
