@@ -13,6 +13,7 @@ family too).  Writes ``cv.md`` and ``cv.json``.
 from __future__ import annotations
 
 import argparse
+import gzip
 import json
 import sys
 import time
@@ -43,6 +44,7 @@ LABEL = {
     "rucbe": "R-UCBE (CV)",
     "aops": "A-OPS (CV)",
     "ours-repaired": "Ours-R (CV)",
+    "gate": "Gate (CV)",
     "auto": "auto (CV)",
 }
 
@@ -58,6 +60,11 @@ def main() -> int:
     ap.add_argument("banks", nargs="+")
     ap.add_argument("--seeds", type=int, default=10)
     ap.add_argument("--out", default="benchmarks/results/strategy-cv")
+    ap.add_argument(
+        "--from-records",
+        action="store_true",
+        help="Reuse OUT/records-all.json.gz (the last run's replays) instead of replaying.",
+    )
     a = ap.parse_args()
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -69,16 +76,25 @@ def main() -> int:
     var = variants(fams)
     labels = (*FIXED, *var)
     t0 = time.perf_counter()
-    records = []
-    for budgets, paths in groups.items():
-        spec = ReplaySpec(
-            budgets=budgets, seeds=tuple(range(a.seeds)), strategies=labels, variants=var
-        )
-        for r in replay(paths, spec):
-            r.pop("history", None)
-            r["tier"] = "low" if r["budget"] == budgets[0] else "high"
-            records.append(r)
-    wall = time.perf_counter() - t0
+    raw = out / "records-all.json.gz"
+    if a.from_records:
+        with gzip.open(raw, "rt") as f:
+            saved = json.load(f)
+        records, wall = saved["records"], saved["wall_s"]
+    else:
+        records = []
+        for budgets, paths in groups.items():
+            spec = ReplaySpec(
+                budgets=budgets, seeds=tuple(range(a.seeds)), strategies=labels, variants=var
+            )
+            for r in replay(paths, spec):
+                r.pop("history", None)
+                r["tier"] = "low" if r["budget"] == budgets[0] else "high"
+                records.append(r)
+        wall = time.perf_counter() - t0
+        # Saved before anything is computed from them: a failure below loses no replay.
+        with gzip.open(raw, "wt") as f:
+            json.dump({"records": records, "wall_s": wall}, f)
     bank_env = {r["bank"]: r["env"] for r in records}
     per_tier = {}
     for tier in ("low", "high", "both"):
@@ -117,7 +133,7 @@ def main() -> int:
         lines += [
             f"## {name}",
             "",
-            "| bank | " + " | ".join(LABEL[c] for c in COLUMNS) + " |",
+            "| bank | " + " | ".join(LABEL.get(c, c) for c in COLUMNS) + " |",
             "|---|" + "---|" * len(COLUMNS),
         ]
         for b in banks:
