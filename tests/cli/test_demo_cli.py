@@ -15,9 +15,9 @@ def test_demo_config_is_the_paper_grid_at_small_scale():
     assert cfg.offline.pool is None  # the 16-candidate grid
     from o2o_select.core.strategies import RECOMMENDED
 
-    # recommended beside ours, OE and FT; run once, under its alias, when it is one of them
+    # recommended beside ours and FT; run once, under its alias, when it is one of them
     assert cfg.online.strategies[0] == "recommended"
-    assert set(cfg.online.strategies[1:]) == {"ours", "oe", "ft"} - {RECOMMENDED}
+    assert set(cfg.online.strategies[1:]) == {"ours", "ft"} - {RECOMMENDED}
     assert cfg.online.pseudo_observations == 5 and cfg.online.simulations == 100
     assert cfg.online.budget // (cfg.online.finetune_steps + cfg.online.eval_steps) >= 8
 

@@ -23,7 +23,7 @@ def demo_config() -> Any:
     16 candidates (AWAC, IQL, CalQL, ReBRAC x {default, half} batch x {default,
     half} learning rates) with [64, 64] networks; 5 pseudo-observations,
     AR(2)-ARCH(1), R = 100, 95th percentile; budget 16 iterations' worth of
-    1K-transition fine-tuning, compared with OE and FT (the recommended strategy runs
+    1K-transition fine-tuning; the recommended strategy beside ours and FT (run
     once, under its alias, when it is one of those).
     """
     from o2o_select.core.strategies import RECOMMENDED
@@ -42,7 +42,9 @@ def demo_config() -> Any:
         ope_steps=1_000,
         fqe_hidden=(64, 64),
     )
-    others = tuple(s for s in ("ours", "oe", "ft") if s != RECOMMENDED)
+    # The recommended strategy beside the paper's Algorithm 1 and plain fine-tuning; OE is
+    # what the gate runs on this dataset (its quality is 0.27), so it is not run twice.
+    others = tuple(s for s in ("ours", "ft") if s != RECOMMENDED)
     on = OnlineConfig(
         budget=16_000, strategies=("recommended", *others), finetune_steps=1_000, eval_steps=1_000
     )
@@ -87,6 +89,13 @@ def demo_cmd(
     with _resume_hint(run_dir):
         report = run(cfg, run_dir, scale)
     _finish(report, run_dir)
+    d = report["strategies"]["recommended"].get("decision")
+    if d is not None:
+        q = "unknown" if d["quality"] is None else f"{d['quality']:.2f}"
+        print(
+            f"recommended ({RECOMMENDED}) ran {d['ran']}: dataset quality {q}, threshold "
+            f"{d['threshold']}"
+        )
     n = DEMO_VERIFY_EPISODES
     print(
         f"\nindependent check of each strategy's pick ({n} fresh greedy episodes each, same seeds; "

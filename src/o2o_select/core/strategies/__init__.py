@@ -39,7 +39,6 @@ from o2o_select.core.strategies.ours import (
     RepairedConfig,
     queue_key,
 )
-from o2o_select.core.strategies.recommended import RECOMMENDED, RECOMMENDED_CONFIG
 from o2o_select.core.strategies.records import (
     EvaluatedStep,
     FineTunedStep,
@@ -69,6 +68,12 @@ STRATEGIES: dict[str, type[Strategy]] = {
         DatasetGate,
     )
 }
+# After the registry: the recommended settings are validated against it (gate's arms).
+from o2o_select.core.strategies.recommended import (  # noqa: E402
+    RECOMMENDED,
+    RECOMMENDED_CONFIG,
+)
+
 #: ``recommended`` always names the strategy (and settings) the evidence favours;
 #: scripts that use it keep working when a better one replaces it.
 STRATEGIES["recommended"] = STRATEGIES[RECOMMENDED]
