@@ -378,3 +378,16 @@ def test_bad_dataset_recipe_is_refused_in_one_line(
         == 2
     )
     assert needle in _err(capsys) and not seen
+
+
+def test_show_recommended_prints_the_settings_it_runs_with(capsys):
+    from dataclasses import asdict
+
+    from o2o_select.core.strategies import RECOMMENDED_CONFIG
+
+    assert main(["config", "show", "--strategy", "recommended"]) == 0
+    raw = tomllib.loads(capsys.readouterr().out.replace("# env = ...", 'env = "x"  #'))
+    if RECOMMENDED_CONFIG is None:
+        assert "strategy" not in raw
+    else:
+        assert raw["strategy"]["recommended"] == asdict(RECOMMENDED_CONFIG)

@@ -79,13 +79,22 @@ def show_text(source: Path | None, strategy: str | None = None) -> str:
                 head += f"# strategy {name} {no_settings_reason(name)}\n"
                 have = {}
             else:
-                have = {name: table_of(cls())}
+                have = {name: table_of(_default_settings(name, cls))}
     elif source is None:
         have = {}
     if have:
         tables["strategy"] = have
     body = to_toml(tables, notes={**UNSET_NOTES, **_REQUIRED_NOTES})
     return f'{head}format = "{FORMAT}"\n\n{body}'
+
+
+def _default_settings(name: str, cls: type) -> Any:
+    """The settings ``name`` runs with when a config gives none (``recommended``'s own)."""
+    from o2o_select.core.strategies import RECOMMENDED_CONFIG
+
+    if name == "recommended" and RECOMMENDED_CONFIG is not None:
+        return RECOMMENDED_CONFIG
+    return cls()
 
 
 def _load(source: Path) -> Any:
