@@ -368,6 +368,15 @@ def _intro_lines(cfg: ExperimentConfig, n_done: int, n_pairs: int) -> list[str]:
         + (". For this suite: `bash benchmarks/suite_small.sh`." if cfg.name == "small" else "."),
         "",
     ]
+    if "recommended" in cfg.replay.strategies:
+        from o2o_select.core.strategies import RECOMMENDED, RECOMMENDED_CONFIG
+
+        how = "" if RECOMMENDED_CONFIG is None else f" with {RECOMMENDED_CONFIG}"
+        lines += [
+            f"`Rec.` is `recommended`, today `{RECOMMENDED}`{how} "
+            "(`src/o2o_select/core/strategies/recommended.py` says why).",
+            "",
+        ]
     if n_done < n_pairs:
         lines += [
             "**A partial suite**: average rows cover only the pairs built so far, the paper's "
