@@ -62,9 +62,6 @@ def demo_cmd(
     ] = None,
 ) -> None:
     """A small end-to-end run (Pendulum-v1, 16 tiny candidates): ours vs OE and FT."""
-    # Here, not at the top: importing cli.policy registers `evaluate` and `export`, which
-    # `o2o --help` lists after `demo` (cli._COMMAND_MODULES).
-    from o2o_select.cli.policy import evaluate_policy
     from o2o_select.experiments.live_run import run
 
     t0 = time.perf_counter()
@@ -96,6 +93,24 @@ def demo_cmd(
             f"recommended ({RECOMMENDED}) ran {d['ran']}: dataset quality {q}, threshold "
             f"{d['threshold']}"
         )
+    checks = _independent_check(report, run_dir, cfg.offline.env)
+    wall = time.perf_counter() - t0
+    print(f"demo wall time: {wall:.0f} s (from the command's start, Python's start-up aside)")
+    report["independent_check"] = checks
+    report["demo_wall_s"] = wall
+    report["machine"] = machine
+    atomic_write_text(run_dir / "report.json", json.dumps(report, indent=1, default=str))
+
+
+def _independent_check(report: dict[str, Any], run_dir: Path, env_id: str) -> dict[str, Any]:
+    """Evaluate each strategy's pick on fresh greedy episodes (outside the budget).
+
+    Prints each beside the run's own estimate; returns the results by strategy.
+    """
+    # Here, not at the top: importing cli.policy registers `evaluate` and `export`, which
+    # `o2o --help` lists after `demo` (cli._COMMAND_MODULES).
+    from o2o_select.cli.policy import evaluate_policy
+
     n = DEMO_VERIFY_EPISODES
     print(
         f"\nindependent check of each strategy's pick ({n} fresh greedy episodes each, same seeds; "
@@ -103,7 +118,7 @@ def demo_cmd(
     )
     checks = {}
     for s, r in report["strategies"].items():
-        v = evaluate_policy(run_dir / r["policy"], cfg.offline.env, n, seed=12345)
+        v = evaluate_policy(run_dir / r["policy"], env_id, n, seed=12345)
         checks[s] = v
         est = r["selected"]["estimate"]
         est_txt = "no online estimate" if est is None else f"run's estimate {est:.2f}"
@@ -129,12 +144,7 @@ def demo_cmd(
         "  (a run's estimate is the best of several short noisy evaluations, "
         "so it is biased upward)"
     )
-    wall = time.perf_counter() - t0
-    print(f"demo wall time: {wall:.0f} s (from the command's start, Python's start-up aside)")
-    report["independent_check"] = checks
-    report["demo_wall_s"] = wall
-    report["machine"] = machine
-    atomic_write_text(run_dir / "report.json", json.dumps(report, indent=1, default=str))
+    return checks
 
 
 def demo_machine(scale: Any) -> dict[str, Any]:
