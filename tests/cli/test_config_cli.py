@@ -83,14 +83,14 @@ def test_show_of_a_toml_file_round_trips_its_settings(tmp_path, capsys):
 
 
 def test_options_override_the_file_and_the_file_overrides_defaults(tmp_path):
-    from o2o_select.cli.run import run_overrides
+    from o2o_select.cli.run import OPTIONS
 
     f = tmp_path / "run.toml"
     f.write_text(
         '[offline]\nenv = "Pendulum-v1"\ndataset = "random"\nseed = 3\n[online]\nbudget = 4000\n'
     )
     params = {p: None for p in ("env", "dataset", "seed")} | {"budget": 6000, "hidden": "32,32"}
-    cfg = load_run_toml(f, run_overrides(params))
+    cfg = load_run_toml(f, OPTIONS.overrides(params))
     assert cfg.online.budget == 6000 and cfg.offline.seed == 3
     assert cfg.offline.hidden_units == (32, 32) and cfg.online.eval_steps == 10_000
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from dataclasses import MISSING, fields
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -14,10 +13,10 @@ from o2o_select.cli.options import (
     OFFLINE_PARSERS,
     ConfigOptions,
     QuietOpt,
-    flag,
 )
-from o2o_select.core.configio import field_default
+from o2o_select.core.configio import defaults_of
 from o2o_select.core.errors import O2OError
+from o2o_select.experiments.runconfig import UNSET_NOTES
 from o2o_select.rl.kinds import KINDS  # imports nothing: `o2o --help` stays light
 
 
@@ -41,26 +40,20 @@ BUILD_OPTIONS: dict[str, tuple[str, str]] = {
 
 def _defaults() -> dict[str, dict[str, Any]]:
     from o2o_select.experiments.bankbuild import BankBuildConfig
-    from o2o_select.experiments.runconfig import default_tables
+    from o2o_select.experiments.offline import OfflineConfig
 
-    bank = {
-        f.name: None if (v := field_default(f)) is MISSING else v
-        for f in fields(BankBuildConfig)
-        if f.name != "offline"
+    return {
+        "offline": defaults_of(OfflineConfig),
+        "bank": defaults_of(BankBuildConfig, skip=("offline",)),
     }
-    return {"offline": default_tables()["offline"], "bank": bank}
 
 
 OPTIONS = ConfigOptions(
     BUILD_OPTIONS,
     _defaults(),
-    {
-        "offline.pool": "unset: the paper's grid",
-        "offline.hidden_units": "unset: d3rlpy's default networks",
-        "offline.batch_size": "unset: d3rlpy's default batch sizes",
-        "bank.eval_steps": "unset: --finetune-steps",
-    },
+    {**UNSET_NOTES, "bank.eval_steps": "unset: --finetune-steps"},
     parsers=OFFLINE_PARSERS,
+    required=("env", "dataset", "iterations", "eval_episodes"),
 )
 _h = OPTIONS.help
 
@@ -211,18 +204,6 @@ def _check_inputs(cfg: Any, out: Path, workers: int | None) -> None:
 
 def _build_config(ctx: typer.Context, config: Path | None) -> Any:
     """The ``--config`` file's tables (if any) with the given options over them."""
-    from o2o_select.core.configio import load_toml
     from o2o_select.experiments.bankbuild import BankBuildConfig
-    from o2o_select.experiments.runconfig import merge
 
-    given = OPTIONS.overrides(ctx.params)
-    if config is None:
-        need = ("env", "dataset", "iterations", "eval_episodes")
-        missing = [flag(ctx, p) for p in need if ctx.params[p] is None]
-        if missing:
-            raise O2OError(f"missing {', '.join(missing)} (or give --config FILE)")
-    raw = merge(load_toml(config), given) if config is not None else given
-    try:
-        return BankBuildConfig.from_dict(raw, str(config) if config is not None else "options")
-    except O2OError as e:
-        raise OPTIONS.name_option(ctx, e) from None
+    return OPTIONS.build(ctx, config, BankBuildConfig.from_dict)

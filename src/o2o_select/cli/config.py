@@ -47,7 +47,7 @@ def show_cmd(
 def show_text(source: Path | None, strategy: str | None = None) -> str:
     """What ``o2o config show`` prints (see :func:`show_cmd`)."""
     from o2o_select.core.configio import table_of, to_toml
-    from o2o_select.core.strategies import STRATEGIES
+    from o2o_select.core.strategies import STRATEGIES, default_settings
     from o2o_select.experiments.runconfig import (
         FORMAT,
         UNSET_NOTES,
@@ -74,27 +74,18 @@ def show_text(source: Path | None, strategy: str | None = None) -> str:
         if name in have:
             have = {name: have[name]}
         else:
-            cls = STRATEGIES[name].config_class
-            if cls is None:
+            settings = default_settings(name)
+            if settings is None:
                 head += f"# strategy {name} {no_settings_reason(name)}\n"
                 have = {}
             else:
-                have = {name: table_of(_default_settings(name, cls))}
+                have = {name: table_of(settings)}
     elif source is None:
         have = {}
     if have:
         tables["strategy"] = have
     body = to_toml(tables, notes={**UNSET_NOTES, **_REQUIRED_NOTES})
     return f'{head}format = "{FORMAT}"\n\n{body}'
-
-
-def _default_settings(name: str, cls: type) -> Any:
-    """The settings ``name`` runs with when a config gives none (``recommended``'s own)."""
-    from o2o_select.core.strategies import RECOMMENDED_CONFIG
-
-    if name == "recommended" and RECOMMENDED_CONFIG is not None:
-        return RECOMMENDED_CONFIG
-    return cls()
 
 
 def _load(source: Path) -> Any:

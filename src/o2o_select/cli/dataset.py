@@ -15,7 +15,7 @@ import typer
 
 from o2o_select.cli import app
 from o2o_select.cli.options import ConfigOptions, parse_sizes
-from o2o_select.core.configio import table_of
+from o2o_select.core.configio import defaults_of
 from o2o_select.core.errors import O2OError
 from o2o_select.rl.datasets.config import DatasetConfig  # imports nothing heavy
 from o2o_select.rl.kinds import KINDS  # imports nothing: `o2o --help` stays light
@@ -50,7 +50,7 @@ MAKE_OPTIONS: dict[str, tuple[str, str]] = {
 }
 OPTIONS = ConfigOptions(
     MAKE_OPTIONS,
-    {"dataset": table_of(DatasetConfig())},
+    {"dataset": defaults_of(DatasetConfig)},
     {
         "dataset.random_steps": "unset: min(10000, sac_steps/10)",
         "dataset.max_episode_steps": "unset: the env's time limit",
@@ -171,19 +171,22 @@ def make(
 
 def _recipe(ctx: typer.Context, config: Path | None) -> DatasetConfig:
     """The ``[dataset]`` table of ``--config`` (if any) with the given options over it."""
-    from o2o_select.core.configio import from_table, load_toml
+    return OPTIONS.build(ctx, config, _recipe_from)  # type: ignore[no-any-return]
 
-    raw = load_toml(config) if config is not None else {}
-    where = str(config) if config is not None else "options"
+
+def _recipe_from(raw: dict[str, Any], where: str) -> DatasetConfig:
+    """A :class:`DatasetConfig` from a document's only table, ``[dataset]``."""
+    from o2o_select.core.configio import from_table
+
     unknown = sorted(set(raw) - {"dataset"})
     if unknown:
         raise O2OError(f"{where}: unknown table {unknown[0]!r}; known: dataset")
-    table = {**raw.get("dataset", {}), **OPTIONS.overrides(ctx.params)["dataset"]}
     try:
-        return from_table(DatasetConfig, table, "dataset", positive_ints=True)  # type: ignore[no-any-return]
+        return from_table(  # type: ignore[no-any-return]
+            DatasetConfig, raw.get("dataset", {}), "dataset", positive_ints=True
+        )
     except O2OError as e:
-        e = OPTIONS.name_option(ctx, e)
-        raise type(e)(str(e) if config is None else f"{where}: {e}") from None
+        raise type(e)(f"{where}: {e}") from None
 
 
 def _fmt_value(v: Any) -> str:

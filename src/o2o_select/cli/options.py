@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Annotated, Any
 
 import typer
@@ -134,12 +135,18 @@ class ConfigOptions:
         ``table.key`` -> what an unset key means (``"unset: ..."``).
     parsers
         Parameter name -> function turning the option's text into the value.
+    required
+        Parameters that must be given when there is no ``--config`` file.
+    instead
+        What may stand in for them, in the refusal (``"--config FILE"``).
     """
 
     keys: dict[str, tuple[str, str]]
     defaults: dict[str, dict[str, Any]]
     notes: dict[str, str] = field(default_factory=dict)
     parsers: dict[str, Callable[[Any], Any]] = field(default_factory=dict)
+    required: tuple[str, ...] = ()
+    instead: str = "--config FILE"
 
     def help(self, param: str, text: str) -> str:
         """``text`` with the option's default, read from the config dataclass."""
@@ -162,6 +169,36 @@ class ConfigOptions:
             if given(v):
                 out[table][key] = self.parsers[param](v) if param in self.parsers else v
         return out
+
+    def tables(
+        self, ctx: typer.Context, config: Path | None, require: bool = True
+    ) -> tuple[dict[str, Any], str]:
+        """The ``--config`` file's tables (if any) with the given options over them, and
+        where they came from (the file, or ``"options"``).
+
+        Raises
+        ------
+        O2OError
+            With ``require`` and no file: a required option is missing (one line naming it).
+        """
+        from o2o_select.core.configio import load_toml, merge
+
+        given_keys = self.overrides(ctx.params)
+        if config is None:
+            missing = [flag(ctx, p) for p in self.required if not given(ctx.params.get(p))]
+            if require and missing:
+                raise O2OError(f"missing {', '.join(missing)} (or give {self.instead})")
+            return given_keys, "options"
+        return merge(load_toml(config), given_keys), str(config)
+
+    def build(self, ctx: typer.Context, config: Path | None, make: Callable[..., Any]) -> Any:
+        """``make(tables, where)`` of :meth:`tables`; a refusal of a key an option set names
+        the option (:meth:`name_option`)."""
+        raw, where = self.tables(ctx, config)
+        try:
+            return make(raw, where)
+        except O2OError as e:
+            raise self.name_option(ctx, e) from None
 
     def name_option(self, ctx: typer.Context, error: O2OError) -> O2OError:
         """``error`` about ``[table] key`` reworded to name the option that set the key."""

@@ -12,7 +12,7 @@ from typing import Annotated, Any
 import typer
 
 from o2o_select.cli import app
-from o2o_select.cli.options import OFFLINE_OPTIONS, OFFLINE_PARSERS, ConfigOptions, flag
+from o2o_select.cli.options import OFFLINE_OPTIONS, OFFLINE_PARSERS, ConfigOptions
 from o2o_select.core.errors import O2OError
 from o2o_select.experiments.runconfig import UNSET_NOTES, default_tables
 
@@ -83,13 +83,10 @@ OPTIONS = ConfigOptions(
     default_tables(),
     UNSET_NOTES,
     parsers={**OFFLINE_PARSERS, "strategy": _strategies},
+    required=("env", "dataset", "budget"),
+    instead="--config FILE or --resume DIR",
 )
 _h = OPTIONS.help
-
-
-def run_overrides(params: dict[str, Any]) -> dict[str, dict[str, Any]]:
-    """The run-config keys the command line sets: ``{"online": {"budget": 8000}, ...}``."""
-    return OPTIONS.overrides(params)
 
 
 _ConfigOpt = Annotated[
@@ -277,16 +274,15 @@ def run_cmd(
     """Offline stage, then the online stage under a budget; writes a run folder."""
     from o2o_select.experiments.live_run import prepare_run_dir, run
 
-    given = run_overrides(ctx.params)
     if resume is None:  # refused before any heavy import: a usage error costs no d3rlpy start-up
-        cfg = _run_config(ctx, config, given)
+        cfg = _run_config(ctx, config)
     elif out is not None and Path(out) != resume:
         raise O2OError("give either --out or --resume, not both")
     _quiet()
     scale = _scale(workers, ray_address, gpus_per_task, device)
     if resume is not None:
         stored = prepare_run_dir(resume, None, resume=True)
-        _check_resume(stored, config, given)
+        _check_resume(ctx, stored, config)
         with _resume_hint(resume):
             report = run(stored, resume, scale, resume=True)
         _finish(report, resume)
@@ -299,31 +295,18 @@ def run_cmd(
     _finish(report, run_dir)
 
 
-def _run_config(ctx: typer.Context, config: Path | None, given: dict[str, dict[str, Any]]) -> Any:
-    """The run config of a new run: the ``--config`` file (if any) with the options over it.
+def _run_config(ctx: typer.Context, config: Path | None) -> Any:
+    """The run config of a new run: the ``--config`` file (if any) with the options over it."""
+    from o2o_select.experiments.runconfig import RunConfig
 
-    A refusal of a key the command line set names the option (``--budget``), not the key.
-    """
-    from o2o_select.experiments.runconfig import RunConfig, load_run_toml
-
-    if config is None:
-        missing = [flag(ctx, p) for p in ("env", "dataset", "budget") if ctx.params[p] is None]
-        if missing:
-            raise O2OError(f"missing {', '.join(missing)} (or give --config FILE or --resume DIR)")
-    try:
-        if config is not None:
-            return load_run_toml(config, given)
-        return RunConfig.from_dict(given, "options")
-    except O2OError as e:
-        raise OPTIONS.name_option(ctx, e) from None
+    return OPTIONS.build(ctx, config, RunConfig.from_dict)
 
 
-def _check_resume(stored: Any, config: Path | None, given: dict[str, dict[str, Any]]) -> None:
+def _check_resume(ctx: typer.Context, stored: Any, config: Path | None) -> None:
     """``--config`` and options given with ``--resume`` must agree with the stored run."""
-    from o2o_select.core.configio import load_toml
-    from o2o_select.experiments.runconfig import differences, merge
+    from o2o_select.experiments.runconfig import differences
 
-    tables = merge(load_toml(config), given) if config is not None else given
+    tables, _ = OPTIONS.tables(ctx, config, require=False)
     diffs = differences(stored, tables)
     if diffs:
         raise O2OError(f"--resume: the run's configuration cannot change ({'; '.join(diffs)})")

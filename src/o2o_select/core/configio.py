@@ -34,7 +34,9 @@ __all__ = [
     "convert",
     "field_default",
     "from_table",
+    "defaults_of",
     "load_toml",
+    "merge",
     "table_of",
     "to_toml",
     "where",
@@ -174,6 +176,27 @@ def from_table(
         if msg.startswith("["):
             raise
         raise type(e)(f"[{table}] {msg}") from None
+
+
+def defaults_of(cls: type, skip: tuple[str, ...] = ()) -> dict[str, Any]:
+    """A config dataclass's keys and defaults as a table (required keys as ``None``)."""
+    out: dict[str, Any] = {}
+    for f in fields(cls):
+        if f.name in skip:
+            continue
+        v = field_default(f)
+        out[f.name] = None if v is MISSING else (list(v) if isinstance(v, tuple) else v)
+    return out
+
+
+def merge(raw: dict[str, Any], overrides: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """``raw`` with each ``overrides[table][key]`` put in place (tables made when missing)."""
+    out = dict(raw)
+    for table, keys in overrides.items():
+        if keys:
+            base = out.get(table, {})
+            out[table] = {**(base if isinstance(base, dict) else {}), **keys}
+    return out
 
 
 def table_of(obj: Any) -> dict[str, Any]:

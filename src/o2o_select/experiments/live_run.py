@@ -430,8 +430,9 @@ def run_online(
         "wall_s": time.perf_counter() - t0,
         "process": {"host": socket.gethostname(), "pid": os.getpid()},  # Ray task or here
     }
-    if hasattr(strat, "describe"):  # what a strategy decided before acting (the gate's arm)
-        out["decision"] = strat.describe()
+    decision = strat.describe()  # e.g. the arm the gate chose
+    if decision is not None:
+        out["decision"] = decision
     _atomic_json(sdir / "result.json", out)
     return out
 

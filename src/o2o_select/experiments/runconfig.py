@@ -15,12 +15,12 @@ stored run (:func:`differences`).
 
 from __future__ import annotations
 
-from dataclasses import MISSING, asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 from o2o_select.core.arena import PAPER_EVAL_STEPS, PAPER_FINETUNE_STEPS
-from o2o_select.core.configio import ConfigError, field_default, from_table, load_toml, to_toml
+from o2o_select.core.configio import ConfigError, defaults_of, from_table, load_toml, merge, to_toml
 from o2o_select.core.errors import BudgetError, O2OError
 from o2o_select.core.forecast_settings import ForecastSettings
 from o2o_select.core.strategies import STRATEGIES
@@ -202,16 +202,6 @@ def load_run_toml(
     return RunConfig.from_dict(merge(raw, overrides or {}), str(path))
 
 
-def merge(raw: dict[str, Any], overrides: dict[str, dict[str, Any]]) -> dict[str, Any]:
-    """``raw`` with each ``overrides[table][key]`` put in place (tables made when missing)."""
-    out = dict(raw)
-    for table, keys in overrides.items():
-        if keys:
-            base = out.get(table, {})
-            out[table] = {**(base if isinstance(base, dict) else {}), **keys}
-    return out
-
-
 def differences(stored: RunConfig, given: dict[str, Any]) -> list[str]:
     """``table.key: stored X, given Y`` for each given key whose value differs from the run's.
 
@@ -238,13 +228,4 @@ def _differences(have: Any, given: dict[str, Any], prefix: str) -> list[str]:
 
 def default_tables() -> dict[str, dict[str, Any]]:
     """Each table's settable keys and defaults (required keys as ``None``)."""
-    out: dict[str, dict[str, Any]] = {}
-    for name, cls in TABLES.items():
-        table = {}
-        for f in fields(cls):
-            if f.name == "settings":
-                continue
-            v = field_default(f)
-            table[f.name] = None if v is MISSING else (list(v) if isinstance(v, tuple) else v)
-        out[name] = table
-    return out
+    return {name: defaults_of(cls, skip=("settings",)) for name, cls in TABLES.items()}

@@ -91,9 +91,20 @@ def make_strategy(name: str, **kwargs: Any) -> Strategy:
         cls = STRATEGIES[name.lower()]
     except KeyError:
         raise O2OError(f"unknown strategy {name!r}; choose from {', '.join(STRATEGIES)}") from None
-    if name.lower() == "recommended" and "config" not in kwargs and RECOMMENDED_CONFIG is not None:
+    if "config" not in kwargs and name.lower() == "recommended" and RECOMMENDED_CONFIG is not None:
         kwargs["config"] = RECOMMENDED_CONFIG
     return cls(**kwargs)
+
+
+def default_settings(name: str) -> Any:
+    """The settings strategy ``name`` runs with when none are given (``None``: it has none).
+
+    ``recommended``'s are :data:`RECOMMENDED_CONFIG`; any other's its config class's defaults.
+    """
+    cls = STRATEGIES[name.lower()]
+    if name.lower() == "recommended" and RECOMMENDED_CONFIG is not None:
+        return RECOMMENDED_CONFIG
+    return None if cls.config_class is None else cls.config_class()
 
 
 def minimum_budget(name: str, finetune_steps: int, eval_steps: int, n_candidates: int) -> int:
@@ -103,6 +114,7 @@ def minimum_budget(name: str, finetune_steps: int, eval_steps: int, n_candidates
 
 
 __all__ = [
+    "default_settings",
     "DatasetGate",
     "GateConfig",
     "dataset_quality",

@@ -176,6 +176,10 @@ class Strategy(ABC):
     def _minimum_reason(cls, finetune_steps: int, eval_steps: int, n_candidates: int) -> str:
         return ""
 
+    def describe(self) -> dict[str, Any] | None:
+        """What the strategy decided before acting, for reports (``None``: nothing to say)."""
+        return None
+
     @abstractmethod
     def recommend(self) -> tuple[int, int, float | None]:
         """``(candidate, checkpoint, estimate)`` of the policy to deploy."""
