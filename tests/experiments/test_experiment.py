@@ -228,6 +228,13 @@ def test_tiny_experiment_end_to_end(tiny_run: Path) -> None:
     assert "## Budget 100" in page and "| Pendulum-v1 | medium |" in page and "## The banks" in page
     for f in ("table-100.md", "table-150.tex", "figures/Pendulum-v1-medium-s0.png"):
         assert (rep / f).is_file()
+    # Every stage task recorded what it cost, and the page sums it with none untimed.
+    markers = set(tiny_run.glob("**/*.done.json"))  # pathlib's * matches dot-files
+    assert len(markers) == 1 + 2 * (8 + 8 + 8 + 1)  # datasets; per pair pretrain, OPE, sweep, bank
+    for m in markers:
+        info = json.loads(m.read_text())["info"]
+        assert info["cpu_s"] > 0 and info["wall_s"] > 0, m
+    assert "## Compute" in page and "untimed)" not in page and "51 timed tasks of 51." in page
     # Everything is reused: the plan has nothing to run, and a rerun rebuilds nothing.
     r = _run(["experiment", str(TINY), "--out", str(tiny_run), "--plan"])
     assert r.returncode == 0, r.stderr

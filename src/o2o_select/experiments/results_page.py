@@ -20,6 +20,7 @@ import numpy as np
 from o2o_select.core.bank import CurveBank, load_bank
 from o2o_select.core.fsutil import atomic_copy, atomic_write_text
 from o2o_select.experiments.expconfig import ExperimentConfig, slice_key
+from o2o_select.experiments.measured import compute_lines
 from o2o_select.experiments.stages import Pair
 
 #: Short names of the paper's environments.
@@ -324,6 +325,7 @@ def write_report(
             lines += _budget_lines(cfg, recs, b, md)
         lines += ["## Per environment", "", env_findings(recs, stats, cfg.replay.budgets), ""]
     lines += _bank_lines(stats)
+    lines += compute_lines(root, cfg, list(done))
     page = report / "results.md"
     atomic_write_text(page, "\n".join(lines))
     if progress:

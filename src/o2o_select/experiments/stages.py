@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import json
 import sys
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -35,6 +36,22 @@ def _log(msg: str) -> None:
 
 
 # -- markers ------------------------------------------------------------------------------
+class _Clock:
+    """Wall and CPU seconds of this process since it was made (``process_time`` counts every
+    thread of the process, torch's intra-op threads included, and not other processes)."""
+
+    def __init__(self) -> None:
+        self.wall0 = time.perf_counter()
+        self.cpu0 = time.process_time()
+
+    def info(self) -> dict[str, float]:
+        """``{"wall_s", "cpu_s"}`` so far, rounded to milliseconds."""
+        return {
+            "wall_s": round(time.perf_counter() - self.wall0, 3),
+            "cpu_s": round(time.process_time() - self.cpu0, 3),
+        }
+
+
 def _sha(path: Path) -> str:
     from o2o_select.rl.ope import file_sha256
 
@@ -136,6 +153,7 @@ def dataset_task(
     done = read_marker(out, key)
     if done is not None:
         return done
+    clock = _Clock()
     out.mkdir(parents=True, exist_ok=True)
     if progress:
         _log(
@@ -164,6 +182,7 @@ def dataset_task(
             "sac_medium": sac.get("medium_snapshot"),
             "sac_expert": sac.get("expert_snapshot"),
         }
+    info.update(clock.info())
     write_marker(out, key, files, info)
     for w in warned:
         _log(f"[dataset] warning: {w}")
@@ -188,10 +207,11 @@ def pretrain_task(
     done = read_marker(folder, key, "pretrain")
     if done is not None:
         return done
+    clock = _Clock()
     # A checkpoint without a valid marker is of unknown integrity: retrain it.
     for f in (PRETRAINED, META, "ope.json"):
         (folder / f).unlink(missing_ok=True)
-    res = pretrain(
+    pretrain(
         CandidateSpec.from_dict(spec),
         buffer_path,
         n_steps,
@@ -200,7 +220,7 @@ def pretrain_task(
         action_bounds=action_bounds,
         device=device,
     )
-    info = {"wall_s": res.meta.get("wall_s"), "grad_steps": n_steps}
+    info = {**clock.info(), "grad_steps": n_steps}
     write_marker(folder, key, [PRETRAINED, META], info, "pretrain")
     return info
 
@@ -222,11 +242,17 @@ def ope_task(
     done = read_marker(folder, key, "ope")
     if done is not None:
         return done
+    clock = _Clock()
     (folder / "ope.json").unlink(missing_ok=True)
     est = estimate_candidate_ope(
         name, candidates, buffer_path, n_steps, seed, fqe_hidden=tuple(fqe_hidden), device=device
     )
-    info = {"fqe": float(est["fqe"]), "critic": float(est["critic"]), "grad_steps": n_steps}
+    info = {
+        "fqe": float(est["fqe"]),
+        "critic": float(est["critic"]),
+        "grad_steps": n_steps,
+        **clock.info(),
+    }
     write_marker(folder, key, ["ope.json"], info, "ope")
     return info
 
@@ -271,6 +297,7 @@ def sweep_task(
     done = read_marker(folder / "records", key, name)
     if done is not None:
         return done
+    clock = _Clock()
     score = load_ope(candidates, name, ope_key)
     behavior_value = dataset_info(dataset_folder, kind)["behavior_value"]
     build_candidate(
@@ -289,7 +316,8 @@ def sweep_task(
         progress=progress,
         env_kwargs=env_kwargs(max_episode_steps),
     )
-    info = {"grad_steps": bank["iterations"] * bank["finetune_steps"]}
+    # A resumed sweep's seconds are those of the attempt that finished it.
+    info = {"grad_steps": bank["iterations"] * bank["finetune_steps"], **clock.info()}
     write_marker(folder / "records", key, [f"{name}.json"], info, name)
     return info
 
@@ -317,6 +345,7 @@ def assemble_task(
     done = read_marker(folder, key)
     if done is not None:
         return done
+    clock = _Clock()
     dinfo = dataset_info(dataset_folder, pair["kind"])
     states = (
         probe_sample(buffer_path, bank["probe_states"], pair["seed"])
@@ -350,6 +379,6 @@ def assemble_task(
     )
     write_bank(cb, folder / "bank.json.gz")
     values = cb.values()
-    info = {"v0_best": float(values[:, 0].max()), "oracle": float(values.max())}
+    info = {"v0_best": float(values[:, 0].max()), "oracle": float(values.max()), **clock.info()}
     write_marker(folder, key, ["bank.json.gz"], info)
     return info
