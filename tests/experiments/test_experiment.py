@@ -240,6 +240,7 @@ def test_tiny_experiment_end_to_end(tiny_run: Path) -> None:
     assert r.returncode == 0, r.stderr
     total = [ln for ln in r.stdout.splitlines() if ln.startswith("total")][0].split()
     assert total[2] == "0", r.stdout
+    assert "measured: the 51 finished tasks that recorded their CPU time" in r.stdout, r.stdout
 
 
 @pytest.mark.slow

@@ -30,6 +30,7 @@ from o2o_select.experiments.expconfig import (
     dataset_key,
     offline_key,
 )
+from o2o_select.experiments.measured import marker_seconds
 from o2o_select.experiments.stages import Pair
 from o2o_select.rl.scale import GraphTask, ScaleConfig, run_graph
 
@@ -90,6 +91,11 @@ class StagePlan:
     grad_steps: int = 0
     env_steps: int = 0
     cpu_s: float = 0.0
+    #: Finished tasks whose marker records their CPU seconds: how many, the seconds they
+    #: took, and what the estimate would have charged them (the estimate's calibration).
+    timed: int = 0
+    spent_cpu_s: float = 0.0
+    estimated_spent_s: float = 0.0
 
     @property
     def todo(self) -> int:
@@ -188,12 +194,21 @@ class _GraphBuilder:
         grad: int,
         env_steps: int,
         cpu_s: float,
+        marker: Path,
     ) -> None:
-        """Count the task in its stage's plan; queue it (with its costs) unless it is done."""
+        """Count the task in its stage's plan; queue it (with its costs) unless it is done.
+
+        A done task's ``marker`` gives the CPU seconds it took, if it recorded them.
+        """
         sp = self.g.plan[stage]
         sp.total += 1
         if done:
             sp.done += 1
+            took = marker_seconds(marker)
+            if took.timed:
+                sp.timed += 1
+                sp.spent_cpu_s += took.cpu_s
+                sp.estimated_spent_s += cpu_s
             return
         sp.grad_steps += grad
         sp.env_steps += env_steps
@@ -230,6 +245,7 @@ class _GraphBuilder:
             sac,
             env_steps,
             costs.dataset_seconds(d, len(kinds), env),
+            stages.marker_path(folder),
         )
 
     def add_pair(self, p: Pair) -> None:
@@ -303,7 +319,8 @@ class _GraphBuilder:
             device=self.device,
         )
         done = stages.is_done(cdir / s.name, ok, stage)
-        self.add(stage, key, done, fn, kw, [dep], n_steps, 0, cpu_s)
+        marker = stages.marker_path(cdir / s.name, stage)
+        self.add(stage, key, done, fn, kw, [dep], n_steps, 0, cpu_s, marker)
         return key
 
     def add_sweep(self, p: Pair, s: Any, bk: str, qk: str) -> str:
@@ -336,6 +353,7 @@ class _GraphBuilder:
             ft,
             ft + ev,
             costs.fit_seconds(s, ft, "online") + costs.eval_seconds(ev),
+            stages.marker_path(bdir / "records", s.name),
         )
         return wk
 
@@ -370,6 +388,7 @@ class _GraphBuilder:
             0,
             0,
             len(self.specs) * 0.5,
+            stages.marker_path(bdir),
         )
 
 
@@ -431,7 +450,27 @@ def format_plan(cfg: ExperimentConfig, g: Graph, workers: int) -> str:
         f"of wall time on {workers} workers (CPU throughput measured on a 2-core machine, "
         "see o2o_select/experiments/costs.py; +-30 %)"
     )
+    lines += _calibration_lines(g)
     return "\n".join(lines)
+
+
+def _calibration_lines(g: Graph) -> list[str]:
+    """The estimate against what the finished, timed tasks took (nothing if none is timed)."""
+    timed = [(s, g.plan[s]) for s in STAGES if g.plan[s].timed]
+    if not timed:
+        return []
+    spent = sum(sp.spent_cpu_s for _, sp in timed)
+    est = sum(sp.estimated_spent_s for _, sp in timed)
+    per = ", ".join(
+        f"{s} {sp.spent_cpu_s / 3600:.2f} / {sp.estimated_spent_s / 3600:.2f} ({sp.timed} tasks)"
+        for s, sp in timed
+    )
+    return [
+        f"measured: the {sum(sp.timed for _, sp in timed)} finished tasks that recorded their "
+        f"CPU time took {spent / 3600:.2f} CPU-hours, estimated {est / 3600:.2f} "
+        f"(measured / estimated {spent / max(est, 1e-9):.2f}); by stage, CPU-h measured / "
+        f"estimated: {per}"
+    ]
 
 
 # -- run ---------------------------------------------------------------------------------------
