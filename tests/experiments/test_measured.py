@@ -28,3 +28,5 @@ def test_marker_seconds_reads_timed_and_counts_untimed(tmp_path: Path) -> None:
 def test_hours_name_the_untimed_tasks() -> None:
     assert _h(Spent(5400.0, 1.0, 3, 3)) == "1.50"
     assert _h(Spent(5400.0, 1.0, 1, 3)) == "1.50 (2 of 3 untimed)"
+    assert _h(Spent(0.0, 0.0, 0, 16)) == "untimed"
+    assert _h(Spent()) == "-"

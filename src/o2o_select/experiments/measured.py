@@ -76,7 +76,9 @@ def dataset_spent(root: Path, cfg: Any, env: str, seed: int) -> Spent:
 
 
 def _h(s: Spent) -> str:
-    """CPU hours of ``s``, with the untimed tasks named."""
+    """CPU hours of ``s``, with the untimed tasks named (``untimed``: none of them is timed)."""
+    if s.timed == 0:
+        return "untimed" if s.tasks else "-"
     text = f"{s.cpu_s / 3600:.2f}"
     return text if s.timed == s.tasks else f"{text} ({s.tasks - s.timed} of {s.tasks} untimed)"
 
@@ -93,7 +95,8 @@ def compute_lines(root: Path, cfg: Any, pairs: list[Pair]) -> list[str]:
         s = by["pretrain"] + by["ope"] + by["sweep"] + by["assemble"]
         total = total + s
         cells = " | ".join(_h(by[k]) for k in ("pretrain", "ope", "sweep", "assemble"))
-        rows.append(f"| {p.label} | {cells} | {_h(s)} | {s.wall_s / 3600:.2f} |")
+        wall = f"{s.wall_s / 3600:.2f}" if s.timed else "-"
+        rows.append(f"| {p.label} | {cells} | {_h(s)} | {wall} |")
     data = Spent()
     dl = ["| datasets (env, seed) | CPU hours |", "|---|---|"]
     for env, seed in sorted({(p.env, p.seed) for p in pairs}):
