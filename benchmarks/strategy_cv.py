@@ -83,11 +83,28 @@ def main() -> int:
         records, wall = saved["records"], saved["wall_s"]
     else:
         records = []
+        n_banks, done = len(a.banks), [0]
+
+        def progress(path: str) -> None:
+            done[0] += 1
+            print(
+                f"[strategy-cv] {done[0]}/{n_banks} banks replayed "
+                f"({time.perf_counter() - t0:.0f} s): {path}",
+                file=sys.stderr,
+                flush=True,
+            )
+
+        print(
+            f"[strategy-cv] {n_banks} banks x {len(labels)} strategies and settings x 2 budgets "
+            f"x {a.seeds} seeds",
+            file=sys.stderr,
+            flush=True,
+        )
         for budgets, paths in groups.items():
             spec = ReplaySpec(
                 budgets=budgets, seeds=tuple(range(a.seeds)), strategies=labels, variants=var
             )
-            for r in replay(paths, spec):
+            for r in replay(paths, spec, progress=progress):
                 r.pop("history", None)
                 r["tier"] = "low" if r["budget"] == budgets[0] else "high"
                 records.append(r)
