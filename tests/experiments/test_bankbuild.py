@@ -150,6 +150,23 @@ def test_build_resume_and_complete(
     assert (n.evals, n.finetunes) == (1, 0)
     assert out.read_bytes() == first
 
+    # 3b. checkpoints an older version wrote (no recorded sha256) are not loaded: the
+    # candidate is rebuilt from its pretrained policy, to the same bank
+    ft = run / "bank" / "ft" / "IQL-a"
+    for side in ft.glob("ft_*.d3.sha256"):
+        side.unlink()
+    rp = run / "bank" / "IQL-a.json"
+    rec = json.loads(rp.read_text())
+    rec["checkpoints"] = rec["checkpoints"][:J]
+    rp.write_text(json.dumps(rec))
+    n.reset()
+    capsys.readouterr()
+    assert main(_args(tmp_path)) == 0
+    assert (n.evals, n.finetunes) == (J + 1, J)
+    err = capsys.readouterr().err
+    assert f"IQL-a: {J} fine-tuning checkpoint(s) carry no recorded sha256" in err
+    assert out.read_bytes() == first
+
     # 4. finished: nothing is redone
     n.reset()
     stamps = {p: p.stat().st_mtime_ns for p in (run / "bank").glob("*.json")}

@@ -234,6 +234,15 @@ def build_candidate(
             _log(f"[bank] {name}: {need} checkpoints already recorded")
         return dict(rec, checkpoints=rec["checkpoints"][:need])
     ftdir = bdir / FT_DIR
+    unverified = _unverified_checkpoints(ftdir / name) if rec is not None else []
+    if unverified:
+        # A stage's output that cannot be proved is rebuilt, never trusted or refused.
+        _log(
+            f"[bank] {name}: {len(unverified)} fine-tuning checkpoint(s) carry no recorded "
+            f"sha256 (written by an older o2o-select, or edited; first {unverified[0]}): "
+            "rebuilding the candidate"
+        )
+        rec = None
     if rec is None:
         rec = _new_record(ftdir / name, name, settings)
     _install_pretrained(src, ftdir / name)
@@ -345,6 +354,18 @@ def _candidate_settings(
     if env_kwargs:
         settings["env_kwargs"] = dict(env_kwargs)
     return settings
+
+
+def _unverified_checkpoints(folder: Path) -> list[Path]:
+    """The fine-tuned policy files of ``folder`` without a recorded sha256 (unloadable)."""
+    from o2o_select.rl.pool.layout import CandidateFiles
+
+    files, out, j = CandidateFiles(folder), [], 1
+    while files.policy(j).is_file():
+        if not sha256_sidecar(files.policy(j)).is_file():
+            out.append(files.policy(j))
+        j += 1
+    return out
 
 
 def _new_record(folder: Path, name: str, settings: dict[str, Any]) -> dict[str, Any]:
