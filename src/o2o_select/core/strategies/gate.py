@@ -19,6 +19,13 @@ unknown it runs ``above``.
 The threshold (0.1: "within 10 % of random") was fixed from this reasoning,
 not fitted; the cross-validation (``experiments/strategy_cv.py``) scores a
 small grid around it on held-out environments.
+
+Refuted out of sample (``benchmarks/gate_holdout.py``): on HalfCheetah
+``random`` (quality -0.04) offline RL already yields good candidates and the
+OPE pick collapses under fine-tuning (gate/FT -8.1 / -15.3 against OE's
+98.4 / 90.0), so low quality does not imply that fine-tuning pays.  Kept as a
+strategy (it still wins on Hopper's skill-less datasets at J), no longer
+``recommended``.
 """
 
 from __future__ import annotations
