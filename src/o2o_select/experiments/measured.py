@@ -34,14 +34,21 @@ class Spent:
         )
 
 
+def info_seconds(info: Any) -> Spent:
+    """The seconds a marker's ``info`` records (one task; untimed if it records none)."""
+    try:
+        return Spent(float(info["cpu_s"]), float(info["wall_s"]), 1, 1)
+    except (KeyError, TypeError, ValueError):
+        return Spent(tasks=1)
+
+
 def marker_seconds(path: Path) -> Spent:
     """The seconds one marker file records (an unreadable or untimed marker: untimed)."""
     try:
         info = json.loads(path.read_text()).get("info", {})
-        cpu, wall = float(info["cpu_s"]), float(info["wall_s"])
-    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+    except (OSError, ValueError, AttributeError):
         return Spent(tasks=1)
-    return Spent(cpu, wall, 1, 1)
+    return info_seconds(info)
 
 
 def spent(markers: list[Path]) -> Spent:

@@ -30,7 +30,7 @@ from o2o_select.experiments.expconfig import (
     dataset_key,
     offline_key,
 )
-from o2o_select.experiments.measured import marker_seconds
+from o2o_select.experiments.measured import info_seconds
 from o2o_select.experiments.stages import Pair
 from o2o_select.rl.scale import GraphTask, ScaleConfig, run_graph
 
@@ -187,24 +187,24 @@ class _GraphBuilder:
         self,
         stage: str,
         key: str,
-        done: bool,
+        done: dict[str, Any] | None,
         fn: Any,
         kw: dict[str, Any],
         deps: list[str],
         grad: int,
         env_steps: int,
         cpu_s: float,
-        marker: Path,
     ) -> None:
         """Count the task in its stage's plan; queue it (with its costs) unless it is done.
 
-        A done task's ``marker`` gives the CPU seconds it took, if it recorded them.
+        ``done`` is the task's marker info (None: not done); it gives the CPU seconds the
+        task took, if it recorded them.
         """
         sp = self.g.plan[stage]
         sp.total += 1
-        if done:
+        if done is not None:
             sp.done += 1
-            took = marker_seconds(marker)
+            took = info_seconds(done)
             if took.timed:
                 sp.timed += 1
                 sp.spent_cpu_s += took.cpu_s
@@ -230,7 +230,7 @@ class _GraphBuilder:
         self.add(
             "dataset",
             f"dataset:{env}:{seed}",
-            stages.is_done(folder, dk),
+            stages.read_marker(folder, dk),
             stages.dataset_task,
             dict(
                 env=env,
@@ -245,7 +245,6 @@ class _GraphBuilder:
             sac,
             env_steps,
             costs.dataset_seconds(d, len(kinds), env),
-            stages.marker_path(folder),
         )
 
     def add_pair(self, p: Pair) -> None:
@@ -318,9 +317,8 @@ class _GraphBuilder:
             key=ok,
             device=self.device,
         )
-        done = stages.is_done(cdir / s.name, ok, stage)
-        marker = stages.marker_path(cdir / s.name, stage)
-        self.add(stage, key, done, fn, kw, [dep], n_steps, 0, cpu_s, marker)
+        done = stages.read_marker(cdir / s.name, ok, stage)
+        self.add(stage, key, done, fn, kw, [dep], n_steps, 0, cpu_s)
         return key
 
     def add_sweep(self, p: Pair, s: Any, bk: str, qk: str) -> str:
@@ -332,7 +330,7 @@ class _GraphBuilder:
         self.add(
             "sweep",
             wk,
-            stages.is_done(bdir / "records", bk, s.name),
+            stages.read_marker(bdir / "records", bk, s.name),
             stages.sweep_task,
             dict(
                 spec=s.to_dict(),
@@ -353,7 +351,6 @@ class _GraphBuilder:
             ft,
             ft + ev,
             costs.fit_seconds(s, ft, "online") + costs.eval_seconds(ev),
-            stages.marker_path(bdir / "records", s.name),
         )
         return wk
 
@@ -370,7 +367,7 @@ class _GraphBuilder:
         self.add(
             "assemble",
             f"assemble:{p.label}",
-            stages.is_done(bdir, bk),
+            stages.read_marker(bdir, bk),
             stages.assemble_task,
             dict(
                 pair={"env": p.env, "kind": p.kind, "seed": p.seed},
@@ -388,7 +385,6 @@ class _GraphBuilder:
             0,
             0,
             len(self.specs) * 0.5,
-            stages.marker_path(bdir),
         )
 
 
