@@ -85,7 +85,7 @@ def _expand(algo: str, overrides: Mapping[str, Any]) -> dict[str, Any]:
             raise FieldError(
                 "hidden_units",
                 f"expected a list of at most 64 integers in [1, {MAX_HIDDEN}], "
-                f"got {str(hidden)[:60]}",
+                f"got {repr(hidden)[:60]}",  # repr: one line whatever the value holds
             )
         for k in ser:
             if k.endswith("encoder_factory"):
