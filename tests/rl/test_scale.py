@@ -19,7 +19,7 @@ import numpy as np
 from o2o_select.core.errors import O2OError
 from o2o_select.rl.envs import make_env
 from o2o_select.rl.pool import META, PRETRAINED, env_action_bounds, pretrain
-from o2o_select.rl.scale import ScaleConfig, map_tasks
+from o2o_select.rl.scale import GraphTask, ScaleConfig, map_tasks, run_graph
 
 
 @pytest.fixture(scope="module")
@@ -185,3 +185,48 @@ def test_longest_first_keeps_results_in_input_order(ray_scale: ScaleConfig) -> N
     assert map_tasks(dict, kw, ray_scale, progress=False, costs=[1.0, 5.0, 2.0, 5.0, 0.5]) == kw
     with pytest.raises(ValueError, match="costs has 2 entries for 5 tasks"):
         map_tasks(dict, kw, ray_scale, progress=False, costs=[1.0, 2.0])
+
+
+def _graph(log: Path) -> list[GraphTask]:
+    """a1 -> a2 (a later stage) beside four long independent tasks, and c1 (fails) -> c2."""
+
+    def step(key: str, seconds: float, fail: bool = False) -> str:
+        import time
+
+        with log.open("a") as f:
+            f.write(f"{key}\n")
+        time.sleep(seconds)
+        if fail:
+            raise O2OError(f"{key} refused")
+        return key
+
+    long = 1.5
+    return [
+        GraphTask("a1", "sweep", step, {"key": "a1", "seconds": 0.05}),
+        *[GraphTask(f"b{i}", "sweep", step, {"key": f"b{i}", "seconds": long}) for i in range(4)],
+        GraphTask("c1", "sweep", step, {"key": "c1", "seconds": 0.0, "fail": True}),
+        GraphTask("a2", "assemble", step, {"key": "a2", "seconds": 0.05}, deps=("a1",)),
+        GraphTask("c2", "assemble", step, {"key": "c2", "seconds": 0.0}, deps=("c1",)),
+    ]
+
+
+@pytest.mark.slow
+def test_graph_on_ray_runs_a_ready_later_stage_first(
+    ray_scale: ScaleConfig, tmp_path: Path
+) -> None:
+    # a2 becomes ready while b1..b3 still wait for a free worker: it must go first
+    # (the bank of a pair is written as soon as its sweeps are done, not after
+    # every other pair's).  Ray alone would run the ready tasks in the order
+    # they became ready.
+    log = tmp_path / "starts.txt"
+    res = run_graph(_graph(log), ray_scale, progress=False)
+    starts = log.read_text().split()
+    assert sorted(starts) == ["a1", "a2", "b0", "b1", "b2", "b3", "c1"]  # c2 never ran
+    assert starts.index("a2") < starts.index("b2") < starts.index("b3")
+    assert res.failed == {"c1": "c1 refused", "c2": "skipped: c1 failed"}
+    assert res.results == {k: k for k in ("a1", "a2", "b0", "b1", "b2", "b3")}
+    # In-process: list order, the same results and failures.
+    log2 = tmp_path / "starts2.txt"
+    res2 = run_graph(_graph(log2), ScaleConfig(workers=1), progress=False)
+    assert log2.read_text().split() == ["a1", "b0", "b1", "b2", "b3", "c1", "a2"]
+    assert (res2.results, res2.failed) == (res.results, res.failed)

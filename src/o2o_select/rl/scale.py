@@ -9,6 +9,7 @@ cluster (``ray_address``).
 from __future__ import annotations
 
 import contextlib
+import heapq
 import os
 import sys
 import time
@@ -174,16 +175,6 @@ class GraphResult:
     failed: dict[str, str]
 
 
-def _call_after(
-    fn: Callable[..., Any], kw: dict[str, Any], *deps: tuple[bool, Any]
-) -> tuple[bool, Any]:
-    # Ray passes finished dependencies' results here; a failed one fails its dependents.
-    for ok, value in deps:
-        if not ok:
-            return False, f"skipped: an earlier stage failed ({value})"
-    return _call(fn, kw)
-
-
 def _progress_line(done: dict[str, int], total: dict[str, int], t0: float) -> str:
     parts = ", ".join(f"{s} {done.get(s, 0)}/{n}" for s, n in total.items())
     return f"[experiment] {parts} ({time.perf_counter() - t0:.0f} s)"
@@ -197,9 +188,10 @@ def run_graph(
 ) -> GraphResult:
     """Run a task graph; independent tasks of every stage share one schedule.
 
-    ``tasks`` must list every task after its dependencies.  With Ray, all
-    tasks are submitted at once and each starts as soon as its dependencies
-    finish (so a cluster builds many pairs at the same time); a task whose
+    ``tasks`` must list every task after its dependencies.  With Ray, a task
+    is sent out as soon as its dependencies have finished and the cluster has
+    room, latest stage first (so a cluster builds many pairs at the same time,
+    and a pair's bank is written as soon as its sweeps are done); a task whose
     worker or node dies is retried (``max_retries``) -- the tasks are
     idempotent and resume from what they wrote.  A failed task (a user error)
     fails its dependents only; the others run on.
@@ -237,27 +229,75 @@ def run_graph(
     _ray_init(scale)
     import ray
 
-    remote = ray.remote(num_cpus=1, num_gpus=scale.gpus_per_task, max_retries=max_retries)(
-        _call_after
-    )
-    refs: dict[str, Any] = {}
+    remote = ray.remote(num_cpus=1, num_gpus=scale.gpus_per_task, max_retries=max_retries)(_call)
+    # Dispatched from here, not all submitted at once: Ray runs ready tasks in
+    # the order they became ready, so a pair's last task (its bank) would wait
+    # behind every other pair's sweeps.  Ready tasks go out latest stage first,
+    # then in list order, never more than the cluster can run at once.
+    stage_rank = {s: i for i, s in enumerate(dict.fromkeys(t.stage for t in tasks))}
+    order = {t.key: i for i, t in enumerate(tasks)}
+    by_key = {t.key: t for t in tasks}
+    waiting = {t.key: len(set(t.deps)) for t in tasks}
+    children: dict[str, list[str]] = {}
     for t in tasks:
-        refs[t.key] = remote.remote(t.fn, t.kwargs, *[refs[d] for d in t.deps])
-    by_ref = {r: k for k, r in refs.items()}
-    stage_of = {t.key: t.stage for t in tasks}
-    pending = list(refs.values())
-    while pending:
-        ready, pending = ray.wait(pending, num_returns=1)
-        key = by_ref[ready[0]]
-        try:
-            ok, value = ray.get(ready[0])
-        except Exception as e:  # a task that died max_retries + 1 times
-            ok, value = False, f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}"
+        for d in set(t.deps):
+            children.setdefault(d, []).append(t.key)
+    ready: list[tuple[int, int, str]] = []
+    for t in tasks:
+        if not t.deps:
+            heapq.heappush(ready, (-stage_rank[t.stage], order[t.key], t.key))
+    in_flight: dict[Any, str] = {}
+
+    def finish(key: str, ok: bool, value: Any) -> None:
         (results if ok else failed)[key] = value
-        done[stage_of[key]] = done.get(stage_of[key], 0) + 1
+        done[by_key[key].stage] = done.get(by_key[key].stage, 0) + 1
         if progress:
             print(_progress_line(done, total, t0), file=sys.stderr, flush=True)
+        for c in children.get(key, []):
+            if c in failed:
+                continue
+            if not ok:
+                finish(c, False, f"skipped: {key} failed")
+                continue
+            waiting[c] -= 1
+            if waiting[c] == 0:
+                heapq.heappush(ready, (-stage_rank[by_key[c].stage], order[c], c))
+
+    while ready or in_flight:
+        cap = _ray_capacity(scale)
+        while ready and len(in_flight) < cap:
+            *_, key = heapq.heappop(ready)
+            if key in failed:  # skipped while it waited
+                continue
+            t = by_key[key]
+            in_flight[remote.remote(t.fn, t.kwargs)] = key
+        if not in_flight:
+            continue
+        finished, _ = ray.wait(list(in_flight), num_returns=1)
+        key = in_flight.pop(finished[0])
+        try:
+            ok, value = ray.get(finished[0])
+        except Exception as e:  # a task that died max_retries + 1 times
+            ok, value = False, f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}"
+        finish(key, ok, value)
     return GraphResult(results, failed)
+
+
+def _ray_capacity(scale: ScaleConfig) -> int:
+    """Tasks the Ray cluster can run at once now (its CPUs, or GPUs per task), >= 1.
+
+    Asked again after every finished task, so nodes that join or leave count.
+    With a cluster address, ``workers`` (when set) caps it.
+    """
+    import ray
+
+    res = ray.cluster_resources()
+    cap = int(res.get("CPU", 1))
+    if scale.gpus_per_task > 0:
+        cap = min(cap, int(res.get("GPU", 0) / scale.gpus_per_task))
+    if scale.ray_address is not None and scale.workers is not None:
+        cap = min(cap, scale.workers)
+    return max(1, cap)
 
 
 def _ray_init(scale: ScaleConfig) -> None:
