@@ -188,7 +188,12 @@ def test_longest_first_keeps_results_in_input_order(ray_scale: ScaleConfig) -> N
 
 
 def _graph(log: Path) -> list[GraphTask]:
-    """a1 -> a2 (a later stage) beside four long independent tasks, and c1 (fails) -> c2."""
+    """a1 -> a2 (a later stage) beside four long independent tasks, and c1 (fails) -> c2.
+
+    d0, a later-stage task with nothing to wait for, comes first, as when the
+    first pair's early stages are done: list order alone would rank its stage
+    earliest.
+    """
 
     def step(key: str, seconds: float, fail: bool = False) -> str:
         import time
@@ -202,6 +207,7 @@ def _graph(log: Path) -> list[GraphTask]:
 
     long = 1.5
     return [
+        GraphTask("d0", "assemble", step, {"key": "d0", "seconds": 0.05}),
         GraphTask("a1", "sweep", step, {"key": "a1", "seconds": 0.05}),
         *[GraphTask(f"b{i}", "sweep", step, {"key": f"b{i}", "seconds": long}) for i in range(4)],
         GraphTask("c1", "sweep", step, {"key": "c1", "seconds": 0.0, "fail": True}),
@@ -219,14 +225,17 @@ def test_graph_on_ray_runs_a_ready_later_stage_first(
     # every other pair's).  Ray alone would run the ready tasks in the order
     # they became ready.
     log = tmp_path / "starts.txt"
-    res = run_graph(_graph(log), ray_scale, progress=False)
+    stages = ("sweep", "assemble")
+    res = run_graph(_graph(log), ray_scale, progress=False, stages=stages)
     starts = log.read_text().split()
-    assert sorted(starts) == ["a1", "a2", "b0", "b1", "b2", "b3", "c1"]  # c2 never ran
-    assert starts.index("a2") < starts.index("b2") < starts.index("b3")
+    assert sorted(starts) == ["a1", "a2", "b0", "b1", "b2", "b3", "c1", "d0"]  # c2 never ran
+    assert starts.index("a2") < starts.index("b1") < starts.index("b2") < starts.index("b3")
     assert res.failed == {"c1": "c1 refused", "c2": "skipped: c1 failed"}
-    assert res.results == {k: k for k in ("a1", "a2", "b0", "b1", "b2", "b3")}
+    assert res.results == {k: k for k in ("a1", "a2", "b0", "b1", "b2", "b3", "d0")}
     # In-process: list order, the same results and failures.
     log2 = tmp_path / "starts2.txt"
-    res2 = run_graph(_graph(log2), ScaleConfig(workers=1), progress=False)
-    assert log2.read_text().split() == ["a1", "b0", "b1", "b2", "b3", "c1", "a2"]
+    res2 = run_graph(_graph(log2), ScaleConfig(workers=1), progress=False, stages=stages)
+    assert log2.read_text().split() == ["d0", "a1", "b0", "b1", "b2", "b3", "c1", "a2"]
     assert (res2.results, res2.failed) == (res.results, res.failed)
+    with pytest.raises(O2OError, match="stage 'sweep', not in"):
+        run_graph(_graph(log2), ray_scale, progress=False, stages=("assemble",))

@@ -496,7 +496,7 @@ def run_experiment(
             f"[experiment] {len(g.tasks)} tasks to run "
             f"({', '.join(f'{s} {g.plan[s].todo}' for s in STAGES)})"
         )
-    res = run_graph(g.tasks, scale, progress)
+    res = run_graph(g.tasks, scale, progress, stages=STAGES)
     return res.failed
 
 

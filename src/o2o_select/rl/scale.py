@@ -185,6 +185,7 @@ def run_graph(
     scale: ScaleConfig | None = None,
     progress: bool = True,
     max_retries: int = 3,
+    stages: Sequence[str] | None = None,
 ) -> GraphResult:
     """Run a task graph; independent tasks of every stage share one schedule.
 
@@ -194,7 +195,9 @@ def run_graph(
     and a pair's bank is written as soon as its sweeps are done); a task whose
     worker or node dies is retried (``max_retries``) -- the tasks are
     idempotent and resume from what they wrote.  A failed task (a user error)
-    fails its dependents only; the others run on.
+    fails its dependents only; the others run on.  ``stages`` orders the
+    stages, earliest first (default: the order they first appear in
+    ``tasks``, which misleads when an early stage of the first pair is done).
     """
     scale = scale or ScaleConfig(workers=1)
     known: set[str] = set()
@@ -203,9 +206,12 @@ def run_graph(
             if d not in known:
                 raise O2OError(f"internal: task {t.key!r} listed before its dependency {d!r}")
         known.add(t.key)
-    total: dict[str, int] = {}
+    total: dict[str, int] = {s: 0 for s in stages or ()}
     for t in tasks:
+        if stages is not None and t.stage not in total:
+            raise O2OError(f"internal: task {t.key!r} has stage {t.stage!r}, not in {stages}")
         total[t.stage] = total.get(t.stage, 0) + 1
+    total = {s: n for s, n in total.items() if n}
     done: dict[str, int] = {}
     results: dict[str, Any] = {}
     failed: dict[str, str] = {}
@@ -234,7 +240,7 @@ def run_graph(
     # the order they became ready, so a pair's last task (its bank) would wait
     # behind every other pair's sweeps.  Ready tasks go out latest stage first,
     # then in list order, never more than the cluster can run at once.
-    stage_rank = {s: i for i, s in enumerate(dict.fromkeys(t.stage for t in tasks))}
+    stage_rank = {s: i for i, s in enumerate(stages or total)}
     order = {t.key: i for i, t in enumerate(tasks)}
     by_key = {t.key: t for t in tasks}
     waiting = {t.key: len(set(t.deps)) for t in tasks}
