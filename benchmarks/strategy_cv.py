@@ -7,13 +7,14 @@ iterations' worth (8 and 16 iterations of fine-tune + evaluate when both cost
 the same), with ``--seeds`` replay seeds.  Every variant of every family in
 ``o2o_select.experiments.strategy_cv.GRIDS`` is replayed; a family's score on
 an env uses the setting chosen on the other envs' banks (``auto`` chooses the
-family too).  Writes ``cv.md`` and ``cv.json``.
+family too).  Writes ``cv.md`` and ``cv.json``.  The replays are kept in
+``records-all.json.gz`` and a bank's are reused while its file, the settings
+and the code are unchanged (``--fresh`` replays all).
 """
 
 from __future__ import annotations
 
 import argparse
-import gzip
 import json
 import sys
 import time
@@ -23,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from o2o_select.core.bank import load_bank
-from o2o_select.experiments.replay import ReplaySpec, replay
+from o2o_select.experiments.replay import ReplaySpec, replay_cached
 from o2o_select.experiments.strategy_cv import (
     FIXED,
     GRIDS,
@@ -60,10 +61,11 @@ def main() -> int:
     ap.add_argument("banks", nargs="+")
     ap.add_argument("--seeds", type=int, default=10)
     ap.add_argument("--out", default="benchmarks/results/strategy-cv")
+    ap.add_argument("--workers", type=int, default=None, help="Replay processes (default: cores).")
     ap.add_argument(
-        "--from-records",
+        "--fresh",
         action="store_true",
-        help="Reuse OUT/records-all.json.gz (the last run's replays) instead of replaying.",
+        help="Replay every bank, even those whose replays OUT/records-all.json.gz holds.",
     )
     a = ap.parse_args()
     out = Path(a.out)
@@ -76,42 +78,46 @@ def main() -> int:
     var = variants(fams)
     labels = (*FIXED, *var)
     t0 = time.perf_counter()
-    raw = out / "records-all.json.gz"
-    if a.from_records:
-        with gzip.open(raw, "rt") as f:
-            saved = json.load(f)
-        records, wall = saved["records"], saved["wall_s"]
-    else:
-        records = []
-        n_banks, done = len(a.banks), [0]
+    jobs = [
+        (
+            ReplaySpec(
+                budgets=budgets, seeds=tuple(range(a.seeds)), strategies=labels, variants=var
+            ),
+            paths,
+        )
+        for budgets, paths in groups.items()
+    ]
+    done = [0]
 
-        def progress(path: str) -> None:
-            done[0] += 1
-            print(
-                f"[strategy-cv] {done[0]}/{n_banks} banks replayed "
-                f"({time.perf_counter() - t0:.0f} s): {path}",
-                file=sys.stderr,
-                flush=True,
-            )
-
+    def progress(path: str) -> None:
+        done[0] += 1
         print(
-            f"[strategy-cv] {n_banks} banks x {len(labels)} strategies and settings x 2 budgets "
-            f"x {a.seeds} seeds",
+            f"[strategy-cv] {done[0]} banks replayed ({time.perf_counter() - t0:.0f} s): {path}",
             file=sys.stderr,
             flush=True,
         )
-        for budgets, paths in groups.items():
-            spec = ReplaySpec(
-                budgets=budgets, seeds=tuple(range(a.seeds)), strategies=labels, variants=var
-            )
-            for r in replay(paths, spec, progress=progress):
-                r.pop("history", None)
-                r["tier"] = "low" if r["budget"] == budgets[0] else "high"
-                records.append(r)
-        wall = time.perf_counter() - t0
-        # Saved before anything is computed from them: a failure below loses no replay.
-        with gzip.open(raw, "wt") as f:
-            json.dump({"records": records, "wall_s": wall}, f)
+
+    print(
+        f"[strategy-cv] {len(a.banks)} banks x {len(labels)} strategies and settings x 2 budgets "
+        f"x {a.seeds} seeds (banks replayed before with the same code and settings are reused)",
+        file=sys.stderr,
+        flush=True,
+    )
+    # Kept between runs: only new or changed banks (or changed code) are replayed.
+    runs = replay_cached(
+        jobs, out / "records-all.json.gz", fresh=a.fresh, workers=a.workers, progress=progress
+    )
+    records = []
+    for run, (spec, _) in zip(runs, [(s, p) for s, ps in jobs for p in ps], strict=True):
+        for r in run.records:
+            records.append(dict(r, tier="low" if r["budget"] == spec.budgets[0] else "high"))
+    wall = sum(r.wall_s for r in runs)
+    print(
+        f"[strategy-cv] {sum(not r.reused for r in runs)} banks replayed, "
+        f"{sum(r.reused for r in runs)} reused",
+        file=sys.stderr,
+        flush=True,
+    )
     bank_env = {r["bank"]: r["env"] for r in records}
     per_tier = {}
     for tier in ("low", "high", "both"):
@@ -136,7 +142,7 @@ def main() -> int:
         f"{len(envs)} envs, {a.seeds} replay seeds)",
         "",
         f"`python benchmarks/strategy_cv.py {' '.join(a.banks)} --seeds {a.seeds}` "
-        f"({len(records)} replays in {wall:.0f} s).",
+        f"({len(records)} replays, {wall:.0f} s of replay time summed over banks).",
         "",
         "Cells: normalised score, mean over replay seeds. A CV column's setting for a bank "
         "was chosen on the banks of the *other* envs (both budgets), never on the bank's own env.",

@@ -1,3 +1,5 @@
+from pathlib import Path
+
 import pytest
 
 from o2o_select.core.bank import write_bank
@@ -98,3 +100,37 @@ def test_rank_by_another_field(tmp_path):
     assert rank_by(load_bank(p), "ope").candidates[0].ope == bank.candidates[0].ope
     with pytest.raises(BankError, match="field 'fqe'"):
         replay([str(p)], ReplaySpec(budgets=(20_000,), seeds=(0,), ope_field="fqe"))
+
+
+def test_replay_cached_reuses_only_unchanged_banks(banks, tmp_path, monkeypatch):
+    import shutil
+
+    from o2o_select.experiments import replay as rp
+
+    own = [str(tmp_path / Path(b).name) for b in banks]
+    for b, o in zip(banks, own, strict=True):
+        shutil.copy(b, o)
+    cache = tmp_path / "cache.json.gz"
+    spec = ReplaySpec(budgets=(40_000,), seeds=(0, 1), strategies=("oe", "ft", "ours"))
+    want = replay(own, spec, workers=1)
+    for r in want:
+        r.pop("history")
+    seen = []
+    first = rp.replay_cached([(spec, own)], cache, workers=2, progress=seen.append)
+    assert [r.reused for r in first] == [False, False] and sorted(seen) == sorted(own)
+    assert [r.path for r in first] == own
+    assert [x for r in first for x in r.records] == want
+    again = rp.replay_cached([(spec, own)], cache)
+    assert [r.reused for r in again] == [True, True]
+    assert [x for r in again for x in r.records] == want
+    # A changed bank, a changed spec and changed code are replayed, never reused.
+    write_bank(synth_bank(dataset="random", n_candidates=6, n_checkpoints=9, seed=7), own[0])
+    assert [r.reused for r in rp.replay_cached([(spec, own)], cache)] == [False, True]
+    spec2 = ReplaySpec(budgets=(40_000,), seeds=(0,), strategies=("oe", "ft", "ours"))
+    assert [r.reused for r in rp.replay_cached([(spec2, own)], cache)] == [False, False]
+    monkeypatch.setattr(rp, "code_fingerprint", lambda: "other code")
+    assert [r.reused for r in rp.replay_cached([(spec2, own)], cache)] == [False, False]
+    # An unreadable cache is replayed over, not an error; fresh ignores a good one.
+    cache.write_bytes(b"not gzip")
+    assert [r.reused for r in rp.replay_cached([(spec2, own)], cache)] == [False, False]
+    assert [r.reused for r in rp.replay_cached([(spec2, own)], cache, fresh=True)] == [False] * 2

@@ -9,12 +9,16 @@ are not blurred by evaluation-draw noise.
 from __future__ import annotations
 
 import copy
+import gzip
+import hashlib
+import json
 import math
 import os
+import time
 import warnings
 import zlib
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -23,6 +27,7 @@ import numpy as np
 
 from o2o_select.core.bank import BankArena, BankError, CurveBank, load_bank
 from o2o_select.core.errors import BudgetError, ForecastFallbackWarning, O2OError
+from o2o_select.core.fsutil import atomic_write_bytes
 from o2o_select.core.ledger import BudgetLedger
 from o2o_select.core.strategies import (
     STRATEGIES,
@@ -209,3 +214,128 @@ def replay(
             if progress:
                 progress(p)
     return out
+
+
+# -- replays kept between runs ------------------------------------------------------------------
+def code_fingerprint() -> str:
+    """Hash of what a replay's numbers depend on besides its bank and spec.
+
+    The decision core's sources (banks, strategies, forecasts), this module's
+    and the strategy grids', and the versions of the numeric libraries the
+    forecasts and kernels call.  The rest of the experiment layer (pipeline,
+    reports) is left out so that editing it keeps the saved replays.
+    """
+    import importlib.metadata
+
+    import o2o_select
+
+    root = Path(o2o_select.__file__).parent
+    h = hashlib.sha256()
+    files = [*(root / "core").rglob("*.py"), root / "experiments" / "replay.py"]
+    files.append(root / "experiments" / "strategy_cv.py")
+    for f in sorted(files):
+        h.update(str(f.relative_to(root)).encode() + b"\0" + f.read_bytes())
+    for lib in ("numpy", "scipy", "arch", "scikit-learn"):
+        try:
+            h.update(f"{lib}=={importlib.metadata.version(lib)};".encode())
+        except importlib.metadata.PackageNotFoundError:
+            h.update(f"{lib} absent;".encode())
+    return h.hexdigest()
+
+
+def spec_fingerprint(spec: ReplaySpec) -> str:
+    """Hash of everything in ``spec`` (config dataclasses by their repr)."""
+    d = {
+        "budgets": list(spec.budgets),
+        "seeds": list(spec.seeds),
+        "strategies": list(spec.strategies),
+        "ours": repr(spec.ours),
+        "ope_field": spec.ope_field,
+        "variants": {k: [n, repr(c)] for k, (n, c) in sorted(spec.variants.items())},
+    }
+    return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()
+
+
+@dataclass(frozen=True)
+class BankReplay:
+    """One bank's replay records (without their per-iteration ``history``)."""
+
+    path: str
+    records: list[dict[str, Any]]
+    wall_s: float
+    reused: bool
+
+
+def replay_cached(
+    jobs: Sequence[tuple[ReplaySpec, Sequence[str]]],
+    cache: str | Path,
+    fresh: bool = False,
+    workers: int | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> list[BankReplay]:
+    """Replay each (spec, banks) job, reusing the banks' replays saved in ``cache``.
+
+    A bank's saved replay is reused only when its file (sha256), its spec and
+    :func:`code_fingerprint` are all unchanged; the others are replayed (banks
+    in parallel processes) and the cache (gzipped JSON) is rewritten after
+    each bank, so an interrupted run loses no finished bank.  The cache keeps
+    only this call's banks.  ``fresh`` replays everything.  ``progress`` is
+    called with each replayed bank's path.
+    """
+    cache = Path(cache)
+    code = code_fingerprint()
+    saved: dict[str, Any] = {}
+    if cache.exists() and not fresh:
+        try:
+            with gzip.open(cache, "rt") as f:
+                saved = json.load(f).get("banks", {})
+        except (OSError, ValueError, AttributeError):
+            saved = {}  # unreadable or of an older layout: replay, then rewrite it
+    keep: dict[str, Any] = {}
+    out: dict[str, BankReplay] = {}
+    todo: list[tuple[str, str, ReplaySpec]] = []
+    order: list[str] = []
+    for spec, paths in jobs:
+        sf = spec_fingerprint(spec)
+        for p in paths:
+            sha = hashlib.sha256(Path(p).read_bytes()).hexdigest()
+            key = hashlib.sha256(f"{sha}:{sf}:{code}".encode()).hexdigest()
+            order.append(key)
+            e = saved.get(key)
+            if isinstance(e, dict) and isinstance(e.get("records"), list):
+                keep[key] = e
+                out[key] = BankReplay(p, e["records"], float(e["wall_s"]), True)
+            else:
+                todo.append((key, p, spec))
+    for _, p, spec in todo:  # every bad bank fails before any work starts
+        bank = rank_by(load_bank(p), spec.ope_field)
+        for b in spec.budgets:
+            check_bank_for(bank, b, spec.strategies, spec.variants)
+
+    def finish(key: str, p: str, recs: list[dict[str, Any]], wall: float) -> None:
+        for r in recs:
+            r.pop("history", None)
+        keep[key] = {"path": p, "records": recs, "wall_s": wall}
+        out[key] = BankReplay(p, recs, wall, False)
+        atomic_write_bytes(cache, gzip.compress(json.dumps({"banks": keep}).encode()))
+        if progress:
+            progress(p)
+
+    workers = workers or min(len(todo), os.cpu_count() or 1)
+    if workers <= 1 or len(todo) <= 1:
+        for key, p, spec in todo:
+            t0 = time.perf_counter()
+            finish(key, p, _replay_path(p, spec), time.perf_counter() - t0)
+    elif todo:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            futs = {pool.submit(_timed_replay, p, spec): (key, p) for key, p, spec in todo}
+            for fut in as_completed(futs):
+                key, p = futs[fut]
+                recs, wall = fut.result()
+                finish(key, p, recs, wall)
+    return [out[k] for k in order]
+
+
+def _timed_replay(path: str, spec: ReplaySpec) -> tuple[list[dict[str, Any]], float]:
+    t0 = time.perf_counter()
+    return _replay_path(path, spec), time.perf_counter() - t0
