@@ -241,6 +241,7 @@ def test_tiny_experiment_end_to_end(tiny_run: Path) -> None:
     total = [ln for ln in r.stdout.splitlines() if ln.startswith("total")][0].split()
     assert total[2] == "0", r.stdout
     assert "measured: the 51 finished tasks that recorded their CPU time" in r.stdout, r.stdout
+    assert "calibrated:" not in r.stdout  # nothing left to run
 
 
 @pytest.mark.slow
@@ -266,6 +267,7 @@ def test_new_replay_setting_reruns_only_replay_and_corrupt_bank_is_rebuilt(
     assert plan["assemble"][2] == "1" and plan["sweep"][2] == "0" and plan["pretrain"][2] == "0", (
         r.stdout
     )
+    assert "calibrated: " in r.stdout, r.stdout  # the rest, scaled by what the tasks took
     r = _run(
         ["experiment", str(cfg), "--out", str(tiny_run), "--report", str(tmp_path / "rep"), "-q"]
     )

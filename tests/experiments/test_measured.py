@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import pytest
+
 from o2o_select.experiments.measured import Spent, _h, marker_seconds, spent
 
 
@@ -30,3 +32,18 @@ def test_hours_name_the_untimed_tasks() -> None:
     assert _h(Spent(5400.0, 1.0, 1, 3)) == "1.50 (2 of 3 untimed)"
     assert _h(Spent(0.0, 0.0, 0, 16)) == "untimed"
     assert _h(Spent()) == "-"
+
+
+def test_calibrated_seconds_by_hand() -> None:
+    from o2o_select.experiments.pipeline import StagePlan, calibrated_seconds
+
+    assert calibrated_seconds({"a": StagePlan(cpu_s=100.0)}) is None  # nothing timed
+    plan = {
+        # timed: took 30 s where 20 were estimated (x1.5); 100 s estimated still to run
+        "a": StagePlan(cpu_s=100.0, timed=2, spent_cpu_s=30.0, estimated_spent_s=20.0),
+        # timed: x0.5
+        "b": StagePlan(cpu_s=40.0, timed=1, spent_cpu_s=10.0, estimated_spent_s=20.0),
+        # untimed: scaled by all stages' ratio, (30 + 10) / (20 + 20) = 1.0
+        "c": StagePlan(cpu_s=7.0),
+    }
+    assert calibrated_seconds(plan) == pytest.approx(100 * 1.5 + 40 * 0.5 + 7 * 1.0)

@@ -447,7 +447,37 @@ def format_plan(cfg: ExperimentConfig, g: Graph, workers: int) -> str:
         "see o2o_select/experiments/costs.py; +-30 %)"
     )
     lines += _calibration_lines(g)
+    cal = calibrated_seconds(g.plan)
+    if cal is not None and tot.todo:
+        lines.append(
+            f"calibrated: {cal / 3600:.1f} CPU-hours, about "
+            f"{cal / 3600 / max(1, workers):.1f} h of wall time on {workers} workers (each "
+            "stage's estimate scaled by its measured / estimated; a stage with no timed task "
+            "by all stages')"
+        )
     return "\n".join(lines)
+
+
+def calibrated_seconds(plan: dict[str, StagePlan]) -> float | None:
+    """The remaining work's estimate, each stage's scaled by what its finished tasks took.
+
+    ``sum_s cpu_s[s] * r[s]`` with ``r[s] = spent[s] / estimated[s]`` over the stage's
+    timed tasks, or the ratio over every stage's timed tasks where a stage has none
+    (``None`` when no task anywhere is timed).
+    """
+    timed = [sp for sp in plan.values() if sp.timed and sp.estimated_spent_s > 0]
+    if not timed:
+        return None
+    overall = sum(sp.spent_cpu_s for sp in timed) / sum(sp.estimated_spent_s for sp in timed)
+    return sum(
+        sp.cpu_s
+        * (
+            sp.spent_cpu_s / sp.estimated_spent_s
+            if sp.timed and sp.estimated_spent_s > 0
+            else overall
+        )
+        for sp in plan.values()
+    )
 
 
 def _calibration_lines(g: Graph) -> list[str]:
