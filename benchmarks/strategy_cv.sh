@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The strategy evidence on every committed real bank: the small suite's banks and the Pendulum
 # bank, settings by leave-one-env-out CV, 10 replay seeds.  Writes benchmarks/results/strategy-cv/.
-#   bash benchmarks/strategy_cv.sh        (a few minutes on 2 cores)
+#   bash benchmarks/strategy_cv.sh   (~30 CPU-minutes for 14 banks the first time; then only new or
+#                                    changed banks are replayed, ~2 CPU-minutes each)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PY:-.venv/bin/python}
