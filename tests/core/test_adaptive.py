@@ -170,7 +170,13 @@ def test_recommended_alias():
     s = make_strategy("recommended")
     assert type(s) is STRATEGIES[RECOMMENDED]
     if RECOMMENDED_CONFIG is not None:
-        assert s.config == RECOMMENDED_CONFIG
+        # Built with the recommended settings (cover keeps them as .cover, beside the
+        # explore-then-commit config it derives): the same state as built by hand.
+        def state(x):
+            return {k: v for k, v in vars(x).items() if k != "rng"}  # generators differ by id
+
+        assert state(s) == state(make_strategy(RECOMMENDED, config=RECOMMENDED_CONFIG))
+        assert state(s) != state(make_strategy(RECOMMENDED))
     assert minimum_budget("recommended", 10, 10, 4) == STRATEGIES[RECOMMENDED].minimum_budget(
         10, 10, 4
     )

@@ -134,3 +134,16 @@ def test_replay_cached_reuses_only_unchanged_banks(banks, tmp_path, monkeypatch)
     cache.write_bytes(b"not gzip")
     assert [r.reused for r in rp.replay_cached([(spec2, own)], cache)] == [False, False]
     assert [r.reused for r in rp.replay_cached([(spec2, own)], cache, fresh=True)] == [False] * 2
+
+
+def test_spec_fingerprint_follows_what_recommended_names(monkeypatch):
+    import o2o_select.core.strategies as st
+    from o2o_select.experiments import replay as rp
+
+    uses = ReplaySpec(budgets=(40_000,), seeds=(0,), strategies=("oe", "recommended"))
+    other = ReplaySpec(budgets=(40_000,), seeds=(0,), strategies=("oe",))
+    before = rp.spec_fingerprint(uses), rp.spec_fingerprint(other), rp.code_fingerprint()
+    monkeypatch.setattr(st, "RECOMMENDED", "ft")
+    monkeypatch.setattr(st, "RECOMMENDED_CONFIG", None)
+    after = rp.spec_fingerprint(uses), rp.spec_fingerprint(other), rp.code_fingerprint()
+    assert after[0] != before[0] and after[1:] == before[1:]

@@ -233,6 +233,9 @@ def code_fingerprint() -> str:
     h = hashlib.sha256()
     files = [*(root / "core").rglob("*.py"), root / "experiments" / "replay.py"]
     files.append(root / "experiments" / "strategy_cv.py")
+    # The alias's target is part of the spec's fingerprint instead, where a spec uses it,
+    # so naming a new recommended strategy keeps every other saved replay.
+    files.remove(root / "core" / "strategies" / "recommended.py")
     for f in sorted(files):
         h.update(str(f.relative_to(root)).encode() + b"\0" + f.read_bytes())
     for lib in ("numpy", "scipy", "arch", "scikit-learn"):
@@ -244,8 +247,19 @@ def code_fingerprint() -> str:
 
 
 def spec_fingerprint(spec: ReplaySpec) -> str:
-    """Hash of everything in ``spec`` (config dataclasses by their repr)."""
+    """Hash of everything in ``spec`` (config dataclasses by their repr).
+
+    ``recommended``, where a spec replays it, counts as the strategy and
+    settings it names now.
+    """
+    from o2o_select.core.strategies import RECOMMENDED, RECOMMENDED_CONFIG
+
     d = {
+        "recommended": (
+            [RECOMMENDED, repr(RECOMMENDED_CONFIG)]
+            if "recommended" in [*spec.strategies, *(n for n, _ in spec.variants.values())]
+            else None
+        ),
         "budgets": list(spec.budgets),
         "seeds": list(spec.seeds),
         "strategies": list(spec.strategies),
@@ -283,6 +297,7 @@ def replay_cached(
     called with each replayed bank's path.
     """
     cache = Path(cache)
+    cache.parent.mkdir(parents=True, exist_ok=True)
     code = code_fingerprint()
     saved: dict[str, Any] = {}
     if cache.exists() and not fresh:

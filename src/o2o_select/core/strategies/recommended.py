@@ -7,12 +7,17 @@ committed real bank, it picks the strategy below
 (``benchmarks/results/strategy-cv/cv.json``, ``fitted.auto``; a test keeps the
 two equal).  Replace them, with the evidence, when a better one wins.
 
-On the ten real banks of 2026-12-15 (nine of the small suite: Hopper,
-HalfCheetah, Walker2D medium and medium-expert, Hopper random and
-medium-replay, HalfCheetah random; Pendulum medium) that is OE: evaluate every
-candidate as it is and deploy the best.  Mean normalised score, J/2 / J
-budgets: OE 75.2 / 67.0, FT 44.7 / 56.6, Algorithm 1 20.5 / 39.4, the
-dataset-quality gate (CV) 64.7 / 70.9.
+On the fifteen real banks of 2026-12-15 (fourteen of the small suite:
+Hopper, HalfCheetah and Walker2D x all four kinds, Ant medium and random;
+Pendulum medium) that is cover-then-commit with every candidate
+covered: evaluate each pretrained candidate once (OE's look), then fine-tune
+the best with what is left, checking it every 4 iterations, and deploy the
+policy with the best greedy estimate.  When the budget cannot pay for 4
+fine-tuning iterations after the cover it is OE.  Cross-validated (the
+setting chosen without the bank's env), mean normalised score at J/2 / J:
+cover 63.0 / 60.2, OE 63.6 / 58.4 (P(cover > OE) 0.51 / 0.50: a tie), FT
+22.8 / 50.7, Algorithm 1 19.5 / 39.8.  It is OE where OE is right and takes
+part of FT's gain where fine-tuning the best pretrained candidate pays.
 
 History.  From nine banks the procedure chose the gate (OE on a dataset whose
 behaviour policy is clearly better than random, FT on one that is not), which
@@ -21,16 +26,18 @@ out-of-sample bank, HalfCheetah random, refuted it
 (``benchmarks/gate_holdout.py``): that dataset is no better than random either,
 yet offline RL on it already yields good candidates and the OPE pick collapses
 under fine-tuning, so the gate's FT scores -8.1 / -15.3 against OE's
-98.4 / 90.0.  With that bank in the fit, the procedure returns to OE.  The gate
-stays available (``--strategy gate``); on Hopper's skill-less datasets it still
-wins at J.
+98.4 / 90.0.  With that bank in the fit the procedure returned to OE (ten to
+fourteen banks); with Ant random, the fifteenth, it chooses cover.  The gate
+stays available (``--strategy gate``).
 """
 
 from __future__ import annotations
 
 from typing import Any
 
+from o2o_select.core.strategies.adaptive import CoverConfig
+
 #: Registry name of the recommended strategy.
-RECOMMENDED = "oe"
+RECOMMENDED = "cover"
 #: Its settings (``None``: a strategy without settings).
-RECOMMENDED_CONFIG: Any = None
+RECOMMENDED_CONFIG: Any = CoverConfig(shortlist=0, min_commit=4, check_every=4, lcb=0.0)
