@@ -147,3 +147,34 @@ def test_spec_fingerprint_follows_what_recommended_names(monkeypatch):
     monkeypatch.setattr(st, "RECOMMENDED_CONFIG", None)
     after = rp.spec_fingerprint(uses), rp.spec_fingerprint(other), rp.code_fingerprint()
     assert after[0] != before[0] and after[1:] == before[1:]
+
+
+def test_replay_cached_interrupted_keeps_what_it_had_not_reached(banks, tmp_path, monkeypatch):
+    import gzip
+    import json
+
+    from o2o_select.experiments import replay as rp
+
+    cache = tmp_path / "cache.json.gz"
+    spec = ReplaySpec(budgets=(40_000,), seeds=(0,), strategies=("oe", "ft"))
+
+    def n_saved() -> int:
+        return len(json.loads(gzip.decompress(cache.read_bytes()))["banks"])
+
+    rp.replay_cached([(spec, banks)], cache, workers=1)
+    assert n_saved() == 2
+    monkeypatch.setattr(rp, "code_fingerprint", lambda: "new code")
+    real = rp._replay_path
+
+    def dies_on_the_second(path, s):
+        if path == banks[1]:
+            raise KeyboardInterrupt
+        return real(path, s)
+
+    monkeypatch.setattr(rp, "_replay_path", dies_on_the_second)
+    with pytest.raises(KeyboardInterrupt):
+        rp.replay_cached([(spec, banks)], cache, workers=1)
+    assert n_saved() == 3  # the first bank's new replay beside both old ones
+    monkeypatch.setattr(rp, "_replay_path", real)
+    assert [r.reused for r in rp.replay_cached([(spec, banks)], cache, workers=1)] == [True, False]
+    assert n_saved() == 2  # a finished call keeps only its own banks

@@ -292,8 +292,9 @@ def replay_cached(
     A bank's saved replay is reused only when its file (sha256), its spec and
     :func:`code_fingerprint` are all unchanged; the others are replayed (banks
     in parallel processes) and the cache (gzipped JSON) is rewritten after
-    each bank, so an interrupted run loses no finished bank.  The cache keeps
-    only this call's banks.  ``fresh`` replays everything.  ``progress`` is
+    each bank, so an interrupted run loses no finished bank (nor the saved
+    replays of banks it had not reached); when the call completes the cache
+    keeps only its own banks.  ``fresh`` replays everything.  ``progress`` is
     called with each replayed bank's path.
     """
     cache = Path(cache)
@@ -306,6 +307,8 @@ def replay_cached(
                 saved = json.load(f).get("banks", {})
         except (OSError, ValueError, AttributeError):
             saved = {}  # unreadable or of an older layout: replay, then rewrite it
+        if not isinstance(saved, dict):
+            saved = {}
     keep: dict[str, Any] = {}
     out: dict[str, BankReplay] = {}
     todo: list[tuple[str, str, ReplaySpec]] = []
@@ -332,7 +335,7 @@ def replay_cached(
             r.pop("history", None)
         keep[key] = {"path": p, "records": recs, "wall_s": wall}
         out[key] = BankReplay(p, recs, wall, False)
-        atomic_write_bytes(cache, gzip.compress(json.dumps({"banks": keep}).encode()))
+        _write_cache(cache, {**saved, **keep})
         if progress:
             progress(p)
 
@@ -348,7 +351,13 @@ def replay_cached(
                 key, p = futs[fut]
                 recs, wall = fut.result()
                 finish(key, p, recs, wall)
+    if todo or set(saved) != set(keep):
+        _write_cache(cache, keep)
     return [out[k] for k in order]
+
+
+def _write_cache(path: Path, banks: dict[str, Any]) -> None:
+    atomic_write_bytes(path, gzip.compress(json.dumps({"banks": banks}).encode()))
 
 
 def _timed_replay(path: str, spec: ReplaySpec) -> tuple[list[dict[str, Any]], float]:
