@@ -14,8 +14,12 @@ import json
 import re
 import sys
 
-ENVS = {"hopper": "HopperBulletEnv-v0", "cheetah": "HalfCheetahBulletEnv-v0",
-        "walker": "Walker2DBulletEnv-v0", "ant": "AntBulletEnv-v0"}
+ENVS = {
+    "hopper": "HopperBulletEnv-v0",
+    "cheetah": "HalfCheetahBulletEnv-v0",
+    "walker": "Walker2DBulletEnv-v0",
+    "ant": "AntBulletEnv-v0",
+}
 COLS = ("ope", "best", "oe", "ft", "ours")
 CELL = re.compile(r"(-?\d+(?:\.\d+)?)\s*\$\\pm\$\s*(\d+(?:\.\d+)?)")
 
@@ -54,11 +58,18 @@ def main() -> int:
     a = ap.parse_args()
     tables = parse(open(a.tex).read())
     if sorted(tables) != ["160000", "320000"] or any(len(t) != 21 for t in tables.values()):
-        print(f"error: {a.tex}: expected two tables of 21 rows, got "
-              f"{ {k: len(v) for k, v in tables.items()} }", file=sys.stderr)
+        print(
+            f"error: {a.tex}: expected two tables of 21 rows, got "
+            f"{ {k: len(v) for k, v in tables.items()} }",
+            file=sys.stderr,
+        )
         return 1
-    doc = {"source": "Bozkurt et al., L4DC 2026, Tables 1 (160K) and 2 (320K); mean ± s.d. over 4 seeds",
-           "tables": tables}
+    doc = {
+        "source": (
+            "Bozkurt et al., L4DC 2026, Tables 1 (160K) and 2 (320K); mean ± s.d. over 4 seeds"
+        ),
+        "tables": tables,
+    }
     with open(a.output, "w") as f:
         json.dump(doc, f, indent=1)
         f.write("\n")
