@@ -245,6 +245,39 @@ def test_tiny_experiment_end_to_end(tiny_run: Path) -> None:
 
 
 @pytest.mark.slow
+def test_a_report_outlives_its_run_folder(tiny_run: Path, tmp_path: Path) -> None:
+    """A report remade from an empty run folder keeps its banks, tables and CPU hours."""
+    import shutil
+
+    from o2o_select.experiments.pipeline import select_pairs
+    from o2o_select.experiments.results_page import write_report
+
+    cfg = load_config(TINY)
+    rep = tmp_path / "rep"
+    shutil.copytree(tiny_run / "report", rep)
+    assert (rep / "compute.json").is_file()
+    before = (rep / "results.md").read_text()
+    write_report(cfg, tmp_path / "empty", select_pairs(cfg, None), rep, progress=False)
+    after = (rep / "results.md").read_text()
+    assert "2 of these banks are not in this run folder" in after
+    for name in ("table-100.md", "table-150.md"):
+        assert (rep / name).read_text() == (tiny_run / "report" / name).read_text()
+    compute = before[before.index("## Compute") :].splitlines()
+    assert [ln for ln in compute if ln.startswith("| Pendulum")] == [
+        ln for ln in after[after.index("## Compute") :].splitlines() if ln.startswith("| Pendulum")
+    ]
+    assert "51 timed tasks of 51." in after
+    # A copy built with other bank settings is not this config's bank: it is left out.
+    f = rep / "banks" / "Pendulum-v1-random-s0.json.gz"
+    d = json.loads(gzip.decompress(f.read_bytes()))
+    d["provenance"]["stage_keys"]["bank"] = "0" * 64
+    f.write_bytes(gzip.compress(json.dumps(d).encode()))
+    write_report(cfg, tmp_path / "empty", select_pairs(cfg, None), rep, progress=False)
+    page = (rep / "results.md").read_text()
+    assert page.count("| Pendulum-v1-random-s0 |") == 0 and "1 of 2" in page
+
+
+@pytest.mark.slow
 def test_new_replay_setting_reruns_only_replay_and_corrupt_bank_is_rebuilt(
     tiny_run: Path, tmp_path: Path
 ) -> None:

@@ -47,3 +47,84 @@ def test_calibrated_seconds_by_hand() -> None:
         "c": StagePlan(cpu_s=7.0),
     }
     assert calibrated_seconds(plan) == pytest.approx(100 * 1.5 + 40 * 0.5 + 7 * 1.0)
+
+
+# -- the compute record kept beside a report ---------------------------------------------------
+def _record(**pairs: dict[str, object]) -> dict[str, object]:
+    from o2o_select.experiments.measured import COMPUTE_FORMAT
+
+    return {"format": COMPUTE_FORMAT, "pairs": pairs, "datasets": {}}
+
+
+def _stages(cpu: float) -> dict[str, object]:
+    one = {"cpu_s": cpu, "wall_s": cpu / 2, "timed": 1, "tasks": 1}
+    return {k: one for k in ("pretrain", "ope", "sweep", "assemble")}
+
+
+def test_compute_lines_use_a_record_only_for_the_bank_it_was_made_with() -> None:
+    from o2o_select.experiments.measured import compute_lines, merge_compute
+    from o2o_select.experiments.stages import Pair
+
+    a, b = Pair("E-v0", "medium", 0), Pair("E-v0", "random", 0)
+    kept = _record(**{a.label: {"bank_key": "ka", "stages": _stages(900.0)}})
+    kept["datasets"] = {"E-v0 s0": {"cpu_s": 1800.0, "wall_s": None, "timed": 1, "tasks": 1}}
+    fresh = _record(**{b.label: {"bank_key": "kb", "stages": _stages(450.0)}})
+    rec = merge_compute(kept, fresh)  # type: ignore[arg-type]
+    lines = "\n".join(compute_lines(rec, {a: "ka", b: "kb"}))
+    # 4 stages x 900 s = 1.00 h (wall 0.50 h); 4 x 450 s = 0.50 h; the dataset 0.50 h.
+    assert "| E-v0-medium-s0 | 0.25 | 0.25 | 0.25 | 0.25 | 1.00 | 0.50 |" in lines
+    assert "| E-v0-random-s0 | 0.12 | 0.12 | 0.12 | 0.12 | 0.50 | 0.25 |" in lines
+    assert "In all: 2.00 CPU hours over 9 timed tasks of 9." in lines
+    # The same label built with other settings: its old figures are not its own.
+    other = "\n".join(compute_lines(rec, {a: "changed", b: "kb"}))
+    assert "| E-v0-medium-s0 | - | - | - | - | not recorded | - |" in other
+    assert "In all: 1.00 CPU hours over 5 timed tasks of 5." in other
+
+
+def test_a_page_made_record_keeps_its_pair_wall() -> None:
+    from o2o_select.experiments.measured import compute_lines
+    from o2o_select.experiments.stages import Pair
+
+    a = Pair("E-v0", "medium", 0)
+    st = {k: {"cpu_s": 360.0, "wall_s": None, "timed": 1, "tasks": 1} for k in _stages(0)}
+    rec = _record(**{a.label: {"bank_key": "k", "stages": st, "wall_s": 7200.0}})
+    assert "| E-v0-medium-s0 | 0.10 | 0.10 | 0.10 | 0.10 | 0.40 | 2.00 |" in "\n".join(
+        compute_lines(rec, {a: "k"})
+    )
+
+
+@pytest.mark.parametrize(
+    ("text", "names"),
+    [
+        ("{truncated", "not a readable compute record"),
+        ('{"format": "other"}', "format"),
+        ('{"format": "o2o-compute/1", "pairs": {"P": {"stages": {}}}}', "pairs.P.bank_key"),
+        (
+            '{"format": "o2o-compute/1", "pairs": {"P": {"bank_key": "k", "stages": {}}}}',
+            "pairs.P.stages.pretrain",
+        ),
+        (
+            '{"format": "o2o-compute/1", "datasets": {"E s0": '
+            '{"cpu_s": -1, "wall_s": 0, "timed": 0, "tasks": 0}}}',
+            "datasets.E s0",
+        ),
+    ],
+)
+def test_a_bad_compute_record_is_one_line_naming_the_field(
+    tmp_path: Path, text: str, names: str
+) -> None:
+    from o2o_select.core.errors import O2OError
+    from o2o_select.experiments.measured import load_compute
+
+    p = tmp_path / "compute.json"
+    p.write_text(text)
+    with pytest.raises(O2OError) as e:
+        load_compute(p)
+    msg = str(e.value)
+    assert msg.startswith(str(p)) and names in msg and "\n" not in msg
+
+
+def test_a_missing_record_is_empty(tmp_path: Path) -> None:
+    from o2o_select.experiments.measured import load_compute
+
+    assert load_compute(tmp_path / "none.json") == {"pairs": {}, "datasets": {}}

@@ -1,5 +1,5 @@
-"""`ours` stays the paper's Algorithm 1 bit for bit: its replay records on the committed
-Pendulum bank hash to a pinned digest (strategies added beside it must not move it)."""
+"""`ours` stays the paper's Algorithm 1: its replay decisions on the committed Pendulum bank
+hash to a pinned digest (strategies added beside it must not move it)."""
 
 import hashlib
 import json
@@ -11,17 +11,22 @@ BANK = (
     Path(__file__).resolve().parents[2]
     / "benchmarks/results/pendulum-bank/Pendulum-v1-medium-s0.json.gz"
 )
-#: sha256 of the canonical records, identical at 6382c49 (before any strategy beyond the paper
-#: existed) and after they were added, with one BLAS thread (tests/conftest.py): arch's fits,
-#: and so the records, differ in later digits with other thread counts.
+#: sha256 of the canonical decisions (what was fine-tuned or evaluated, in which order, the
+#: queue after each step, what was spent and returned), at d4144f4 on an AMD EPYC machine.
+#: The same code's selections and scores on this bank equal those its strategy-CV records
+#: (benchmarks/results/strategy-cv, made at c0580a3 on another machine) hold.
+#: The forecasts' own numbers (`ucb`, `max_ucb`, fallback messages) are left out: arch's
+#: maximum-likelihood fits land on different last digits with another CPU's BLAS and SIMD
+#: kernels or thread count, so a digest of them pins a machine, not the algorithm.
 PINNED = {
-    "ours": "0013869f5991090349bad2e83350d29e5ae1e76c679036523053bdedeee6e9dd",
-    "ours-explore": "722b47a7ef0e874c179facba148ca955aa312507985d4c3fcdcdd4ae0fadfe69",
+    "ours": "a6c7a6c3548f54069af35c9fe445eacb49f2a8ba5362599c6939eafa8f71d802",
+    "ours-explore": "331522bf64f677247158727c5a63b544b69ca27fb0e4afdd622cfed2ddfc5a3d",
 }
+_FIT_DEPENDENT = ("ucb", "max_ucb", "fallback")
 
 
 def _round(x):
-    # 9 significant digits: immune to last-bit BLAS differences, not to any real change.
+    # 9 significant digits: immune to last-bit differences, not to any real change.
     if isinstance(x, float):
         return float(f"{x:.9g}")
     if isinstance(x, dict):
@@ -31,15 +36,33 @@ def _round(x):
     return x
 
 
-def digest(strategy: str) -> str:
+def decisions(strategy):
+    """The canonical decisions of ``strategy``'s replays (2 budgets x 3 seeds)."""
     recs = replay(
         [str(BANK)], ReplaySpec(budgets=(8000, 16000), seeds=(0, 1, 2), strategies=(strategy,))
     )
-    keys = ("strategy", "seed", "budget", "selected", "spent", "estimate", "history")
-    canon = _round(json.loads(json.dumps([{k: r[k] for k in keys} for r in recs], default=float)))
-    return hashlib.sha256(json.dumps(canon, sort_keys=True).encode()).hexdigest()
+    keys = ("strategy", "seed", "budget", "selected", "spent", "estimate", "deployments")
+    out = []
+    for r in json.loads(json.dumps(recs, default=float)):
+        d = {k: r[k] for k in keys}
+        d["history"] = [
+            {k: v for k, v in h.items() if k not in _FIT_DEPENDENT} for h in r["history"]
+        ]
+        out.append(d)
+    return _round(out)
+
+
+def digest(strategy):
+    return hashlib.sha256(json.dumps(decisions(strategy), sort_keys=True).encode()).hexdigest()
 
 
 def test_ours_replay_is_pinned():
     for s, want in PINNED.items():
         assert digest(s) == want, s
+
+
+def test_the_digest_sees_a_changed_decision():
+    d = decisions("ours")
+    d[0]["history"][0]["candidate"] = "someone else"
+    moved = hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()
+    assert moved != PINNED["ours"]

@@ -9,10 +9,12 @@ a partly timed folder is never reported as cheaper than it was without saying so
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from o2o_select.core.errors import O2OError
 from o2o_select.experiments.stages import MARKER, Pair
 
 
@@ -90,33 +92,134 @@ def _h(s: Spent) -> str:
     return text if s.timed == s.tasks else f"{text} ({s.tasks - s.timed} of {s.tasks} untimed)"
 
 
-def compute_lines(root: Path, cfg: Any, pairs: list[Pair]) -> list[str]:
-    """The results page's section on compute: CPU hours per bank and stage, and the total."""
+# -- the compute record kept beside a report ------------------------------------------------
+#: A report folder keeps what its banks cost in this file, because run folders (and their
+#: markers) are not committed: a report remade from another run folder, or from the banks
+#: already in the report, keeps the CPU hours of the banks it did not rebuild.
+COMPUTE_FILE = "compute.json"
+COMPUTE_FORMAT = "o2o-compute/1"
+_STAGES = ("pretrain", "ope", "sweep", "assemble")
+
+
+def spent_to_json(s: Spent) -> dict[str, Any]:
+    """``s`` as a JSON object."""
+    return {"cpu_s": s.cpu_s, "wall_s": s.wall_s, "timed": s.timed, "tasks": s.tasks}
+
+
+def spent_from_json(d: Any, where: str) -> Spent:
+    """The :class:`Spent` of JSON object ``d``; ``where`` names it in the error.
+
+    ``wall_s`` may be ``null`` (not recorded): it reads as NaN.
+    """
+    try:
+        wall = float("nan") if d["wall_s"] is None else float(d["wall_s"])
+        s = Spent(float(d["cpu_s"]), wall, int(d["timed"]), int(d["tasks"]))
+    except (KeyError, TypeError, ValueError) as e:
+        raise O2OError(f"{where}: expected cpu_s, wall_s, timed and tasks ({e})") from None
+    if s.cpu_s < 0 or s.wall_s < 0 or not 0 <= s.timed <= s.tasks:
+        raise O2OError(f"{where}: needs cpu_s, wall_s >= 0 and 0 <= timed <= tasks, got {d}")
+    return s
+
+
+def measured_compute(
+    root: Path, cfg: Any, pairs: dict[Pair, str]
+) -> dict[str, dict[str, dict[str, Any]]]:
+    """The compute record of ``pairs`` (pair -> its bank key) from ``root``'s markers.
+
+    ``{"pairs": {label: {"bank_key", "stages": {stage: spent}}}, "datasets": {"ENV sSEED":
+    spent}}``; a dataset without a marker in ``root`` is left out.
+    """
+    out: dict[str, dict[str, dict[str, Any]]] = {"pairs": {}, "datasets": {}}
+    for p, key in pairs.items():
+        by = pair_spent(root, cfg, p)
+        out["pairs"][p.label] = {
+            "bank_key": key,
+            "stages": {k: spent_to_json(by[k]) for k in _STAGES},
+        }
+    for env, seed in sorted({(p.env, p.seed) for p in pairs}):
+        d = dataset_spent(root, cfg, env, seed)
+        if d.tasks:
+            out["datasets"][f"{env} s{seed}"] = spent_to_json(d)
+    return out
+
+
+def load_compute(path: Path) -> dict[str, dict[str, dict[str, Any]]]:
+    """A report's compute record (empty where the file does not exist); checked as read."""
+    if not path.is_file():
+        return {"pairs": {}, "datasets": {}}
+    try:
+        doc = json.loads(path.read_text())
+    except (OSError, ValueError) as e:
+        raise O2OError(f"{path}: not a readable compute record ({e})") from None
+    if not isinstance(doc, dict) or doc.get("format") != COMPUTE_FORMAT:
+        raise O2OError(f"{path}: format: expected {COMPUTE_FORMAT!r}")
+    out: dict[str, dict[str, dict[str, Any]]] = {"pairs": {}, "datasets": {}}
+    for label, rec in dict(doc.get("pairs", {})).items():
+        if not isinstance(rec, dict) or not isinstance(rec.get("bank_key"), str):
+            raise O2OError(f"{path}: pairs.{label}.bank_key: expected a string")
+        for k in _STAGES:
+            spent_from_json(rec.get("stages", {}).get(k), f"{path}: pairs.{label}.stages.{k}")
+        w = rec.get("wall_s")
+        if w is not None and (not isinstance(w, int | float) or w < 0):
+            raise O2OError(f"{path}: pairs.{label}.wall_s: expected seconds >= 0, got {w!r}")
+        out["pairs"][label] = rec
+    for name, d in dict(doc.get("datasets", {})).items():
+        spent_from_json(d, f"{path}: datasets.{name}")
+        out["datasets"][name] = d
+    return out
+
+
+def merge_compute(
+    kept: dict[str, dict[str, dict[str, Any]]], fresh: dict[str, dict[str, dict[str, Any]]]
+) -> dict[str, Any]:
+    """``kept`` updated by ``fresh`` (markers read now win), as the file's JSON document."""
+    return {
+        "format": COMPUTE_FORMAT,
+        "pairs": dict(sorted({**kept["pairs"], **fresh["pairs"]}.items())),
+        "datasets": dict(sorted({**kept["datasets"], **fresh["datasets"]}.items())),
+    }
+
+
+def compute_lines(record: dict[str, Any], pairs: dict[Pair, str]) -> list[str]:
+    """The results page's section on compute: CPU hours per bank and stage, and the total.
+
+    ``record`` is a compute record (:func:`merge_compute`); ``pairs`` maps each reported pair
+    to its bank's key, and a recorded entry counts only for the bank it was recorded with.
+    """
     rows = [
         "| bank | pretraining | OPE | sweep | assembly | bank total | wall (sum of tasks) |",
         "|---|---|---|---|---|---|---|",
     ]
     total = Spent()
-    for p in pairs:
-        by = pair_spent(root, cfg, p)
+    for p, key in pairs.items():
+        rec = record["pairs"].get(p.label)
+        if rec is None or rec["bank_key"] != key:
+            rows.append(f"| {p.label} | - | - | - | - | not recorded | - |")
+            continue
+        by = {k: spent_from_json(rec["stages"][k], f"pairs.{p.label}.stages.{k}") for k in _STAGES}
         s = by["pretrain"] + by["ope"] + by["sweep"] + by["assemble"]
         total = total + s
-        cells = " | ".join(_h(by[k]) for k in ("pretrain", "ope", "sweep", "assemble"))
-        wall = f"{s.wall_s / 3600:.2f}" if s.timed else "-"
+        cells = " | ".join(_h(by[k]) for k in _STAGES)
+        # A record made from a page keeps the page's pair total (its stages' walls are lost).
+        w = float(rec["wall_s"]) if rec.get("wall_s") is not None else s.wall_s
+        wall = f"{w / 3600:.2f}" if s.timed and math.isfinite(w) else "-"
         rows.append(f"| {p.label} | {cells} | {_h(s)} | {wall} |")
     data = Spent()
     dl = ["| datasets (env, seed) | CPU hours |", "|---|---|"]
     for env, seed in sorted({(p.env, p.seed) for p in pairs}):
-        d = dataset_spent(root, cfg, env, seed)
+        got = record["datasets"].get(f"{env} s{seed}")
+        d = spent_from_json(got, f"datasets.{env} s{seed}") if got is not None else Spent()
         data = data + d
-        dl.append(f"| {env} s{seed} | {_h(d)} |")
+        dl.append(f"| {env} s{seed} | {_h(d) if got is not None else 'not recorded'} |")
     everything = total + data
     return [
         "## Compute",
         "",
         "CPU hours recorded by each stage task (`cpu_s` of its `.done.json`: the process's CPU "
         "time in the attempt that finished it, so a resumed task undercounts). Tasks finished "
-        "before the timing was recorded are counted as untimed.",
+        "before the timing was recorded are counted as untimed. Banks not rebuilt in this run "
+        f"folder keep the figures recorded when they were built (`{COMPUTE_FILE}` beside "
+        "this page).",
         "",
         *rows,
         "",

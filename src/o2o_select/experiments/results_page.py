@@ -20,7 +20,13 @@ import numpy as np
 from o2o_select.core.bank import CurveBank, load_bank
 from o2o_select.core.fsutil import atomic_copy, atomic_write_text
 from o2o_select.experiments.expconfig import ExperimentConfig, slice_key
-from o2o_select.experiments.measured import compute_lines
+from o2o_select.experiments.measured import (
+    COMPUTE_FILE,
+    compute_lines,
+    load_compute,
+    measured_compute,
+    merge_compute,
+)
 from o2o_select.experiments.stages import Pair
 
 #: Short names of the paper's environments.
@@ -308,29 +314,93 @@ def write_report(
 ) -> Path:
     """Copy the finished banks, replay them, write tables, figures and results.md.
 
-    The banks go into ``report/banks``.
+    The banks go into ``report/banks``.  A pair not finished in ``root`` whose bank is
+    already in ``report/banks``, built with this config's bank settings (its provenance's
+    bank key), is reported from that copy: run folders are not kept, the report is.  What
+    the banks cost is kept in ``report/compute.json`` for the same reason.
     """
+    from o2o_select.experiments.expconfig import bank_key
     from o2o_select.experiments.pipeline import finished_banks
 
     done = finished_banks(cfg, root, pairs)
     report.mkdir(parents=True, exist_ok=True)
     (report / "banks").mkdir(exist_ok=True)
     (report / "figures").mkdir(exist_ok=True)
-    banks, stats = _copy_banks(done, report)
-    lines = _intro_lines(cfg, len(done), len(pairs))
+    kept = kept_banks(cfg, report, [p for p in pairs if p not in done], progress)
+    order = [p for p in pairs if p in done or p in kept]
+    banks, stats = _copy_banks({p: done[p] for p in order if p in done}, report)
+    banks += [kept[p] for p in order if p in kept]
+    stats.update(_kept_stats(kept))
+    keys = {p: bank_key(cfg, p.env, p.kind, p.seed) for p in order}
+    record = merge_compute(
+        load_compute(report / COMPUTE_FILE),
+        measured_compute(root, cfg, {p: keys[p] for p in order if p in done}),
+    )
+    atomic_write_text(report / COMPUTE_FILE, json.dumps(record, indent=1) + "\n")
+    lines = _intro_lines(cfg, len(order), len(pairs))
+    if kept:
+        lines += [
+            f"{len(kept)} of these banks are not in this run folder and were reported from "
+            "their copies in `banks/` (same bank settings).",
+            "",
+        ]
     if banks:
         recs = replay_records(cfg, root, banks, progress)
         for b in cfg.replay.budgets:
             md = _write_tables(report, recs, b)
             lines += _budget_lines(cfg, recs, b, md)
         lines += ["## Per environment", "", env_findings(recs, stats, cfg.replay.budgets), ""]
-    lines += _bank_lines(stats)
-    lines += compute_lines(root, cfg, list(done))
+    lines += _bank_lines({p.label: stats[p.label] for p in order})
+    lines += compute_lines(record, keys)
     page = report / "results.md"
     atomic_write_text(page, "\n".join(lines))
     if progress:
         _log(f"[report] {page}")
     return page
+
+
+def kept_banks(
+    cfg: ExperimentConfig, report: Path, pairs: list[Pair], progress: bool = True
+) -> dict[Pair, Path]:
+    """The pairs whose bank is already in ``report/banks`` with this config's bank key.
+
+    A copy built with other settings (or unreadable) is left out, and said so.
+    """
+    from o2o_select.core.bank.jsonio import read_bank_json
+    from o2o_select.core.errors import BankError
+    from o2o_select.experiments.expconfig import bank_key
+
+    out = {}
+    for p in pairs:
+        f = report / "banks" / f"{p.label}.json.gz"
+        if not f.is_file():
+            continue
+        try:
+            got = read_bank_json(f).get("provenance", {}).get("stage_keys", {}).get("bank")
+            load_bank(f)
+        except (BankError, AttributeError) as e:
+            _log(f"[report] {f}: left out, not a readable bank ({e})")
+            continue
+        if got != bank_key(cfg, p.env, p.kind, p.seed):
+            if progress:
+                _log(f"[report] {f}: left out, built with other bank settings than {cfg.name}")
+            continue
+        out[p] = f
+    return out
+
+
+def _kept_stats(kept: dict[Pair, Path]) -> dict[str, dict[str, Any]]:
+    """Statistics of banks reported from their copies (figures drawn where missing)."""
+    stats: dict[str, dict[str, Any]] = {}
+    for p, f in kept.items():
+        bank = load_bank(f)
+        stats[p.label] = dict(bank_stats(bank), env=p.env)
+        fig = f.parent.parent / "figures" / f"{p.label}.png"
+        if not fig.is_file():
+            from o2o_select.experiments.plots import plot_bank
+
+            plot_bank(bank, fig)
+    return stats
 
 
 def _copy_banks(
