@@ -19,13 +19,13 @@ from __future__ import annotations
 import argparse
 import gzip
 import json
-import platform
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
+from o2o_select.cli import cpu_name
 from o2o_select.experiments.replay import ReplaySpec, replay
 from o2o_select.experiments.strategy_cv import variants
 
@@ -37,17 +37,6 @@ DEFAULT = (
     "ft",
     "cover/shortlist=0,min_commit=4,check_every=4,lcb=0.0",
 )
-
-
-def cpu_name() -> str:
-    """This machine's CPU model (``/proc/cpuinfo``), or what :mod:`platform` says."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -19,6 +19,8 @@ def test_version_prints_the_stack_and_exits_0(capsys):
     for name in ("d3rlpy", "arch", "torch", "gymnasium"):
         assert lines[name] == metadata.version(name), name
     assert lines["python"] == sys.version.split()[0]
+    # What a replay's last digits depend on (benchmarks/results/replay-drift.md).
+    assert lines["cpu"] and lines["blas"] != "not found" and "threads)" in lines["blas"]
 
 
 def test_missing_distribution_reads_not_installed(monkeypatch):

@@ -53,7 +53,41 @@ def versions() -> dict[str, str]:
         except metadata.PackageNotFoundError:
             out[name] = "not installed"
     out["python"] = sys.version.split()[0]
+    out.update(numerics())
     return out
+
+
+def numerics() -> dict[str, str]:
+    """The CPU and the BLAS numpy calls (library, version, kernel, threads).
+
+    ``ours``'s forecasts are maximum-likelihood fits whose last digits follow the BLAS
+    kernel and thread count, so a replay can differ between machines
+    (``benchmarks/results/replay-drift.md``): a bug report about a replay needs these.
+    """
+    import numpy  # noqa: F401  (loads the BLAS that threadpoolctl reports)
+    from threadpoolctl import threadpool_info
+
+    blas = [i for i in threadpool_info() if i.get("user_api") == "blas"]
+    desc = ", ".join(
+        f"{i.get('internal_api')} {i.get('version')} "
+        f"({i.get('architecture') or 'kernel unknown'}, {i.get('num_threads')} threads)"
+        for i in blas[:1]
+    )
+    return {"cpu": cpu_name(), "blas": desc or "not found"}
+
+
+def cpu_name() -> str:
+    """The CPU's model name (Linux's ``/proc/cpuinfo``), else what :mod:`platform` says."""
+    import platform
+
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine() or "unknown"
 
 
 def format_versions(vers: dict[str, str]) -> str:
