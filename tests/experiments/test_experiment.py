@@ -255,7 +255,7 @@ def test_a_report_outlives_its_run_folder(tiny_run: Path, tmp_path: Path) -> Non
     cfg = load_config(TINY)
     rep = tmp_path / "rep"
     shutil.copytree(tiny_run / "report", rep)
-    assert (rep / "compute.json").is_file()
+    assert (rep / "compute.json").is_file() and (rep / "replays.json.gz").is_file()
     before = (rep / "results.md").read_text()
     write_report(cfg, tmp_path / "empty", select_pairs(cfg, None), rep, progress=False)
     after = (rep / "results.md").read_text()

@@ -19,7 +19,7 @@ import numpy as np
 
 from o2o_select.core.bank import CurveBank, load_bank
 from o2o_select.core.fsutil import atomic_copy, atomic_write_text
-from o2o_select.experiments.expconfig import ExperimentConfig, slice_key
+from o2o_select.experiments.expconfig import ExperimentConfig
 from o2o_select.experiments.measured import (
     COMPUTE_FILE,
     compute_lines,
@@ -113,66 +113,34 @@ def stats_table(stats: dict[str, dict[str, Any]]) -> str:
 
 
 # -- replay ---------------------------------------------------------------------------------------
-def replay_code_sha256() -> str:
-    """sha256 of the code a replay's outcome depends on.
-
-    That is the decision core (strategies, forecasts, arenas, banks;
-    ``recommended`` among them) and the replay driver.  Part of the replay
-    cache's key, so changed code or a new ``recommended`` is never served stale.
-    """
-    import hashlib
-
-    import o2o_select.core as core
-    import o2o_select.experiments.replay as rep
-
-    h = hashlib.sha256()
-    root = Path(core.__file__).parent.parent
-    for f in sorted(Path(core.__file__).parent.rglob("*.py")) + [Path(rep.__file__)]:
-        h.update(str(f.relative_to(root)).encode() + b"\0")
-        h.update(f.read_bytes())
-    return h.hexdigest()
+#: The report's replays, beside its page: kept per bank (file, spec and code unchanged), so a
+#: report remade on another machine replays only its new banks.  ``ours``'s replays can
+#: differ between machines in a few near-ties (benchmarks/results/replay-drift.md); the
+#: kept records are the ones the page was made from.
+REPLAY_FILE = "replays.json.gz"
 
 
 def replay_records(
-    cfg: ExperimentConfig, root: Path, banks: list[Path], progress: bool = True
+    cfg: ExperimentConfig, report: Path, banks: list[Path], progress: bool = True
 ) -> list[dict[str, Any]]:
-    """Replay records of every strategy at every budget (cached by banks and ``[replay]``)."""
-    from o2o_select.core.fsutil import atomic_write_text
-    from o2o_select.experiments.replay import ReplaySpec, replay
-    from o2o_select.rl.ope import file_sha256
+    """Replay records of every strategy at every budget (kept in ``report/replays.json.gz``)."""
+    from o2o_select.experiments.replay import ReplaySpec, replay_cached
 
     r = cfg.replay
-    key = slice_key(
-        "replay/2",
-        sorted(file_sha256(b) for b in banks),
-        r.budgets,
-        r.seeds,
-        r.strategies,
-        replay_code_sha256(),
-    )
-    cache = root / "replay" / f"{key[:16]}.json"
-    if cache.is_file():
-        try:
-            doc = json.loads(cache.read_text())
-            if doc.get("key") == key:
-                return list(doc["records"])
-        except (OSError, json.JSONDecodeError, KeyError):
-            pass
     spec = ReplaySpec(
         budgets=tuple(r.budgets), seeds=tuple(range(r.seeds)), strategies=tuple(r.strategies)
     )
     if progress:
         _log(
             f"[replay] {len(banks)} banks x {len(r.strategies)} strategies "
-            f"x {len(r.budgets)} budgets "
-            f"x {r.seeds} seeds"
+            f"x {len(r.budgets)} budgets x {r.seeds} seeds (kept replays reused)"
         )
-    recs = replay([str(b) for b in banks], spec)
-    for rec in recs:
-        rec.pop("history", None)  # the page needs scores; histories stay reproducible by replay
-    cache.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(cache, json.dumps({"key": key, "records": recs}) + "\n")
-    return recs
+    got = replay_cached(
+        [(spec, [str(b) for b in banks])],
+        report / REPLAY_FILE,
+        progress=(lambda p: _log(f"[replay] {Path(p).name}")) if progress else None,
+    )
+    return [rec for g in got for rec in g.records]
 
 
 # -- comparison with the paper ---------------------------------------------------------------------
@@ -345,7 +313,7 @@ def write_report(
             "",
         ]
     if banks:
-        recs = replay_records(cfg, root, banks, progress)
+        recs = replay_records(cfg, report, banks, progress)
         for b in cfg.replay.budgets:
             md = _write_tables(report, recs, b)
             lines += _budget_lines(cfg, recs, b, md)
