@@ -77,3 +77,36 @@ def test_latex_layout():
 def test_unknown_format():
     with pytest.raises(ValueError):
         format_table(RECS, 100, "html")
+
+
+def _rec(env, ds, bank_seed, strategy, budget, score):
+    return {
+        "env": env,
+        "dataset": ds,
+        "bank_seed": bank_seed,
+        "strategy": strategy,
+        "budget": budget,
+        "score": score,
+    }
+
+
+def test_seed_table_splits_pairs_with_two_seeds_by_hand():
+    from o2o_select.experiments.results_page import seed_table
+
+    recs = [
+        # Hopper medium, two bank seeds, two replay seeds each.
+        _rec("HopperBulletEnv-v0", "medium", 0, "oe", 8000, 10.0),
+        _rec("HopperBulletEnv-v0", "medium", 0, "oe", 8000, 20.0),
+        _rec("HopperBulletEnv-v0", "medium", 0, "ft", 8000, 40.0),
+        _rec("HopperBulletEnv-v0", "medium", 1, "oe", 8000, 60.0),
+        _rec("HopperBulletEnv-v0", "medium", 1, "ft", 8000, 30.0),
+        _rec("HopperBulletEnv-v0", "medium", 1, "ft", 8000, 34.0),
+        # A pair with one seed is not in the table.
+        _rec("HopperBulletEnv-v0", "random", 0, "oe", 8000, 1.0),
+    ]
+    md = seed_table(recs, (8000,)).splitlines()
+    assert md[0] == "| pair | budget | seeds | OE | FT | winner per seed |"
+    # OE: (10 + 20) / 2 = 15.0 and 60.0; FT: 40.0 and (30 + 34) / 2 = 32.0.
+    assert md[2] == "| hopper medium | 8K | s0 / s1 | 15.0 / 60.0 | 40.0 / 32.0 | FT / OE |"
+    assert len(md) == 3
+    assert seed_table(recs[-1:], (8000,)) == ""

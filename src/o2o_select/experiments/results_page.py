@@ -220,6 +220,56 @@ def paper_comparison(
     return "\n".join(lines)
 
 
+def seed_table(records: list[dict[str, Any]], budgets: tuple[int, ...]) -> str:
+    """Markdown: per (env, dataset) built with several seeds, each strategy's score per seed.
+
+    A cell reads ``s0 / s1 ...``: the mean normalised score over replay seeds of each bank
+    seed's bank (the paper's cell pools them), then the winner per seed.  Empty when no
+    pair has a second seed.
+    """
+    from o2o_select.experiments.tables import LABELS
+
+    seeds_of: dict[tuple[str, str], set[int]] = defaultdict(set)
+    for r in records:
+        seeds_of[(r["env"], r["dataset"])].add(int(r["bank_seed"]))
+    multi = sorted(k for k, v in seeds_of.items() if len(v) > 1)
+    if not multi:
+        return ""
+    present = {r["strategy"] for r in records}
+    cols = [c for c in LABELS if c in present]
+    head = (
+        "| pair | budget | seeds | "
+        + " | ".join(LABELS[c] for c in cols)
+        + " | winner per seed |\n|"
+        + "---|" * (len(cols) + 4)
+    )
+    lines = [head]
+    for env, ds in multi:
+        seeds = sorted(seeds_of[(env, ds)])
+        for b in budgets:
+            acc: dict[tuple[str, int], list[float]] = defaultdict(list)
+            for r in records:
+                if r["env"] == env and r["dataset"] == ds and r["budget"] == b:
+                    acc[(r["strategy"], int(r["bank_seed"]))].append(float(r["score"]))
+            mean = {k: float(np.mean(v)) for k, v in acc.items()}
+            cells = [
+                " / ".join(f"{mean[(c, sd)]:.1f}" if (c, sd) in mean else "–" for sd in seeds)
+                for c in cols
+            ]
+            wins = [
+                LABELS.get(_winner({c: (mean[(c, sd)],) for c in cols if (c, sd) in mean}), "–")
+                for sd in seeds
+            ]
+            lines.append(
+                f"| {SHORT.get(env, env)} {ds} | {kfmt(b)} | "
+                + " / ".join(f"s{sd}" for sd in seeds)
+                + " | "
+                + " | ".join(cells)
+                + f" | {' / '.join(wins)} |"
+            )
+    return "\n".join(lines)
+
+
 def env_findings(
     records: list[dict[str, Any]], stats: dict[str, dict[str, Any]], budgets: tuple[int, ...]
 ) -> str:
@@ -318,6 +368,19 @@ def write_report(
             md = _write_tables(report, recs, b)
             lines += _budget_lines(cfg, recs, b, md)
         lines += ["## Per environment", "", env_findings(recs, stats, cfg.replay.budgets), ""]
+        seeds = seed_table(recs, tuple(cfg.replay.budgets))
+        if seeds:
+            lines += [
+                "## Seeds",
+                "",
+                "Pairs built with more than one seed (each seed its own dataset, pool and "
+                "sweep): each strategy's mean normalised score over the replay seeds of each "
+                "seed's bank. The tables above pool them into one cell, as the paper pools its "
+                "four seeds; here is whether the ranking survives a new dataset.",
+                "",
+                seeds,
+                "",
+            ]
     lines += _bank_lines({p.label: stats[p.label] for p in order})
     lines += compute_lines(record, keys)
     page = report / "results.md"
