@@ -38,7 +38,7 @@ def parse_cell(cell: str, tasks: int, where: str) -> dict[str, Any]:
         return {"cpu_s": 0.0, "wall_s": None, "timed": 0, "tasks": tasks}
     if m.group(2):
         return {"cpu_s": 0.0, "wall_s": None, "timed": 0, "tasks": 0}
-    cpu = float(m.group(3)) * 3600
+    cpu = round(float(m.group(3)) * 3600, 3)  # hours to 2 decimals: no more digits are known
     if m.group(4):
         untimed, n = int(m.group(4)), int(m.group(5))
         return {"cpu_s": cpu, "wall_s": None, "timed": n - untimed, "tasks": n}
@@ -64,7 +64,7 @@ def from_page(report: Path) -> dict[str, Any]:
                 k: parse_cell(c, 1 if k == "assemble" else n, f"{page}: {label}: {k}")
                 for k, c in zip(_STAGES, cells[1:5], strict=True)
             }
-            wall = None if cells[6] == "-" else float(cells[6]) * 3600
+            wall = None if cells[6] == "-" else round(float(cells[6]) * 3600, 3)
             pairs[label] = {
                 "bank_key": bank["provenance"]["stage_keys"]["bank"],
                 "stages": stages,
