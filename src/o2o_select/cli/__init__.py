@@ -110,7 +110,8 @@ def _root(
             "--version",
             is_eager=True,
             callback=_print_version,
-            help="Print the versions of o2o-select, d3rlpy, arch, torch and gymnasium, and exit.",
+            help="Print the versions of o2o-select, d3rlpy, arch, torch, gymnasium, numpy, "
+            "typer and Python, the CPU and the BLAS, and exit.",
         ),
     ] = False,
 ) -> None:
