@@ -110,3 +110,31 @@ def test_seed_table_splits_pairs_with_two_seeds_by_hand():
     assert md[2] == "| hopper medium | 8K | s0 / s1 | 15.0 / 60.0 | 40.0 / 32.0 | FT / OE |"
     assert len(md) == 3
     assert seed_table(recs[-1:], (8000,)) == ""
+
+
+def test_banks_of_one_env_seed_from_two_sac_runs_are_named(tmp_path):
+    import gzip
+    import json
+
+    from o2o_select.experiments.results_page import dataset_build_lines
+
+    def bank(name, kind, expert):
+        sac = None if expert is None else {"index": 1, "step": expert[0], "value": expert[1]}
+        doc = {
+            "env": "AntBulletEnv-v0",
+            "seed": 0,
+            "dataset": kind,
+            "provenance": {"dataset": {"sac_medium": sac, "sac_expert": sac}},
+        }
+        p = tmp_path / name
+        p.write_bytes(gzip.compress(json.dumps(doc).encode()))
+        return p
+
+    same = [bank("a.json.gz", "medium", (180000, 157.7)), bank("b.json.gz", "random", None)]
+    same.append(bank("c.json.gz", "medium-expert", (180000, 157.7)))
+    assert dataset_build_lines(same) == []
+    mixed = [*same, bank("d.json.gz", "medium-replay", (50000, 133.4))]
+    (line,) = dataset_build_lines(mixed)
+    assert line.startswith("- **AntBulletEnv-v0 s0**: its banks come from 2 different")
+    assert "medium, medium-expert: best snapshot 157.7 at step 180000" in line
+    assert "medium-replay: best snapshot 133.4 at step 50000" in line

@@ -220,6 +220,40 @@ def paper_comparison(
     return "\n".join(lines)
 
 
+def dataset_build_lines(banks: list[Path]) -> list[str]:
+    """Warnings for (env, seed)s whose banks came from different behaviour-SAC runs.
+
+    All kinds of one (env, seed) share one behaviour SAC, and its snapshots' returns are in
+    each bank's provenance (``dataset.sac_medium`` / ``sac_expert``).  A dataset stage
+    rebuilt on another machine has the same key (the same settings) but not the same SAC:
+    torch's CPU kernels differ in the last digits, and training diverges from there.
+    """
+    from o2o_select.core.bank.jsonio import read_bank_json
+
+    seen: dict[tuple[str, int], dict[str, list[str]]] = defaultdict(lambda: defaultdict(list))
+    for b in banks:
+        d = read_bank_json(b)
+        sac = (d.get("provenance") or {}).get("dataset") or {}
+        if sac.get("sac_expert") is None:
+            continue  # a random dataset: no SAC in it
+        sig = json.dumps([sac.get("sac_medium"), sac.get("sac_expert")], sort_keys=True)
+        seen[(str(d["env"]), int(d["seed"]))][sig].append(str(d["dataset"]))
+    out = []
+    for (env, seed), by in sorted(seen.items()):
+        if len(by) > 1:
+            groups = "; ".join(
+                f"{', '.join(sorted(kinds))}: best snapshot "
+                f"{json.loads(sig)[1]['value']:.1f} at step {json.loads(sig)[1]['step']}"
+                for sig, kinds in sorted(by.items(), key=lambda kv: sorted(kv[1]))
+            )
+            out.append(
+                f"- **{env} s{seed}**: its banks come from {len(by)} different behaviour-SAC "
+                f"runs with the same settings ({groups}): the dataset stage was rebuilt on "
+                "another machine, and SAC training is not bit-reproducible across CPUs."
+            )
+    return out
+
+
 def seed_table(records: list[dict[str, Any]], budgets: tuple[int, ...]) -> str:
     """Markdown: per (env, dataset) built with several seeds, each strategy's score per seed.
 
@@ -382,6 +416,9 @@ def write_report(
                 "",
             ]
     lines += _bank_lines({p.label: stats[p.label] for p in order})
+    mixed = dataset_build_lines(banks)
+    if mixed:
+        lines += ["### Datasets rebuilt", "", *mixed, ""]
     lines += compute_lines(record, keys)
     page = report / "results.md"
     atomic_write_text(page, "\n".join(lines))
