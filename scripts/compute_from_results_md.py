@@ -20,9 +20,13 @@ from pathlib import Path
 from typing import Any
 
 from o2o_select.core.bank.jsonio import read_bank_json
-from o2o_select.experiments.measured import COMPUTE_FILE, COMPUTE_FORMAT, load_compute
+from o2o_select.experiments.measured import (
+    COMPUTE_FILE,
+    COMPUTE_FORMAT,
+    COMPUTE_STAGES,
+    load_compute,
+)
 
-_STAGES = ("pretrain", "ope", "sweep", "assemble")
 _CELL = re.compile(r"^(?:(untimed)|(-)|([0-9.]+)(?: \((\d+) of (\d+) untimed\))?)$")
 
 
@@ -62,7 +66,7 @@ def from_page(report: Path) -> dict[str, Any]:
             n = len(bank["candidates"])
             stages = {
                 k: parse_cell(c, 1 if k == "assemble" else n, f"{page}: {label}: {k}")
-                for k, c in zip(_STAGES, cells[1:5], strict=True)
+                for k, c in zip(COMPUTE_STAGES, cells[1:5], strict=True)
             }
             wall = None if cells[6] == "-" else round(float(cells[6]) * 3600, 3)
             pairs[label] = {

@@ -98,7 +98,8 @@ def _h(s: Spent) -> str:
 #: already in the report, keeps the CPU hours of the banks it did not rebuild.
 COMPUTE_FILE = "compute.json"
 COMPUTE_FORMAT = "o2o-compute/1"
-_STAGES = ("pretrain", "ope", "sweep", "assemble")
+#: The per-pair stages a compute record holds.
+COMPUTE_STAGES = ("pretrain", "ope", "sweep", "assemble")
 
 
 def spent_to_json(s: Spent) -> dict[str, Any]:
@@ -134,7 +135,7 @@ def measured_compute(
         by = pair_spent(root, cfg, p)
         out["pairs"][p.label] = {
             "bank_key": key,
-            "stages": {k: spent_to_json(by[k]) for k in _STAGES},
+            "stages": {k: spent_to_json(by[k]) for k in COMPUTE_STAGES},
         }
     for env, seed in sorted({(p.env, p.seed) for p in pairs}):
         d = dataset_spent(root, cfg, env, seed)
@@ -157,7 +158,7 @@ def load_compute(path: Path) -> dict[str, dict[str, dict[str, Any]]]:
     for label, rec in dict(doc.get("pairs", {})).items():
         if not isinstance(rec, dict) or not isinstance(rec.get("bank_key"), str):
             raise O2OError(f"{path}: pairs.{label}.bank_key: expected a string")
-        for k in _STAGES:
+        for k in COMPUTE_STAGES:
             spent_from_json(rec.get("stages", {}).get(k), f"{path}: pairs.{label}.stages.{k}")
         w = rec.get("wall_s")
         if w is not None and (not isinstance(w, int | float) or w < 0):
@@ -196,10 +197,13 @@ def compute_lines(record: dict[str, Any], pairs: dict[Pair, str]) -> list[str]:
         if rec is None or rec["bank_key"] != key:
             rows.append(f"| {p.label} | - | - | - | - | not recorded | - |")
             continue
-        by = {k: spent_from_json(rec["stages"][k], f"pairs.{p.label}.stages.{k}") for k in _STAGES}
+        by = {
+            k: spent_from_json(rec["stages"][k], f"pairs.{p.label}.stages.{k}")
+            for k in COMPUTE_STAGES
+        }
         s = by["pretrain"] + by["ope"] + by["sweep"] + by["assemble"]
         total = total + s
-        cells = " | ".join(_h(by[k]) for k in _STAGES)
+        cells = " | ".join(_h(by[k]) for k in COMPUTE_STAGES)
         # A record made from a page keeps the page's pair total (its stages' walls are lost).
         w = float(rec["wall_s"]) if rec.get("wall_s") is not None else s.wall_s
         wall = f"{w / 3600:.2f}" if s.timed and math.isfinite(w) else "-"

@@ -380,9 +380,7 @@ def write_report(
     (report / "figures").mkdir(exist_ok=True)
     kept = kept_banks(cfg, report, [p for p in pairs if p not in done], progress)
     order = [p for p in pairs if p in done or p in kept]
-    banks, stats = _copy_banks({p: done[p] for p in order if p in done}, report)
-    banks += [kept[p] for p in order if p in kept]
-    stats.update(_kept_stats(kept))
+    banks, stats = _copy_banks({p: done.get(p) or kept[p] for p in order}, report)
     keys = {p: bank_key(cfg, p.env, p.kind, p.seed) for p in order}
     record = merge_compute(
         load_compute(report / COMPUTE_FILE),
@@ -457,37 +455,28 @@ def kept_banks(
     return out
 
 
-def _kept_stats(kept: dict[Pair, Path]) -> dict[str, dict[str, Any]]:
-    """Statistics of banks reported from their copies (figures drawn where missing)."""
-    stats: dict[str, dict[str, Any]] = {}
-    for p, f in kept.items():
-        bank = load_bank(f)
-        stats[p.label] = dict(bank_stats(bank), env=p.env)
-        fig = f.parent.parent / "figures" / f"{p.label}.png"
-        if not fig.is_file():
-            from o2o_select.experiments.plots import plot_bank
-
-            plot_bank(bank, fig)
-    return stats
-
-
 def _copy_banks(
     done: dict[Pair, Path], report: Path
 ) -> tuple[list[Path], dict[str, dict[str, Any]]]:
-    """``(copies, statistics)`` of the finished banks, copied into ``report/banks`` and drawn."""
+    """``(copies, statistics)`` of the banks, copied into ``report/banks`` and drawn.
+
+    A bank already there (a kept copy: ``src`` is its ``report/banks`` file) is not
+    rewritten, so its figure is redrawn only when missing.
+    """
     from o2o_select.rl.ope import file_sha256
 
     banks: list[Path] = []
     stats: dict[str, dict[str, Any]] = {}
     for p, src in done.items():
         dst = report / "banks" / f"{p.label}.json.gz"
-        if not dst.is_file() or file_sha256(dst) != file_sha256(src):
+        fresh = src.resolve() != dst.resolve()
+        if fresh and (not dst.is_file() or file_sha256(dst) != file_sha256(src)):
             atomic_copy(src, dst)
         banks.append(dst)
         bank = load_bank(dst)
         stats[p.label] = dict(bank_stats(bank), env=p.env)
         fig = report / "figures" / f"{p.label}.png"
-        if not fig.is_file() or fig.stat().st_mtime < dst.stat().st_mtime:
+        if not fig.is_file() or (fresh and fig.stat().st_mtime < dst.stat().st_mtime):
             from o2o_select.experiments.plots import plot_bank
 
             plot_bank(bank, fig)
