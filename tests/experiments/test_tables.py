@@ -138,3 +138,31 @@ def test_banks_of_one_env_seed_from_two_sac_runs_are_named(tmp_path):
     assert line.startswith("- **AntBulletEnv-v0 s0**: its banks come from 2 different")
     assert "medium, medium-expert: best snapshot 157.7 at step 180000" in line
     assert "medium-replay: best snapshot 133.4 at step 50000" in line
+
+
+def test_seed_spread_by_hand():
+    from o2o_select.experiments.results_page import seed_spread
+
+    recs = [
+        _rec("HopperBulletEnv-v0", "medium", 0, "oe", 8000, 10.0),
+        _rec("HopperBulletEnv-v0", "medium", 0, "oe", 8000, 20.0),
+        _rec("HopperBulletEnv-v0", "medium", 0, "ft", 8000, 40.0),
+        _rec("HopperBulletEnv-v0", "medium", 1, "oe", 8000, 60.0),
+        _rec("HopperBulletEnv-v0", "medium", 1, "ft", 8000, 30.0),
+        _rec("HopperBulletEnv-v0", "medium", 1, "ft", 8000, 34.0),
+        _rec("AntBulletEnv-v0", "medium", 0, "oe", 8000, 5.0),
+        _rec("AntBulletEnv-v0", "medium", 0, "ft", 8000, 1.0),
+        _rec("AntBulletEnv-v0", "medium", 1, "oe", 8000, 9.0),
+        _rec("AntBulletEnv-v0", "medium", 1, "ft", 8000, 3.0),
+        # One seed only: left out.
+        _rec("HopperBulletEnv-v0", "random", 0, "oe", 8000, 1000.0),
+    ]
+    md = seed_spread(recs, (8000,)).splitlines()
+    # OE: Hopper per-seed means 15 / 60 (range 45), Ant 5 / 9 (range 4): means 10.0 / 34.5,
+    # range 24.5; replay-seed s.d. only where a bank has 2 replays: Hopper s0 (10, 20) 7.07.
+    assert md[2] == "| 8K | OE | 10.0 / 34.5 | 24.5 | 7.1 |"
+    # FT: Hopper 40 / 32 (range 8), Ant 1 / 3 (2): 20.5 / 17.5, range 5.0; s.d. of (30, 34).
+    assert md[3] == "| 8K | FT | 20.5 / 17.5 | 5.0 | 2.8 |"
+    # Winners: Hopper FT / OE (differ), Ant OE / OE (same).
+    assert md[-1] == "The winner is the same for every seed in 1 of 2 (pair, budget) rows."
+    assert seed_spread(recs[-1:], (8000,)) == ""

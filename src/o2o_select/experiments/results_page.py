@@ -254,6 +254,22 @@ def dataset_build_lines(banks: list[Path]) -> list[str]:
     return out
 
 
+def _per_seed_means(
+    records: list[dict[str, Any]],
+) -> tuple[dict[tuple[str, str], list[int]], dict[tuple[str, str, int, str, int], list[float]]]:
+    """Pairs with several bank seeds, and every (env, dataset, budget, strategy, seed)'s scores."""
+    seeds_of: dict[tuple[str, str], set[int]] = defaultdict(set)
+    scores: dict[tuple[str, str, int, str, int], list[float]] = defaultdict(list)
+    for r in records:
+        sd = int(r["bank_seed"])
+        seeds_of[(r["env"], r["dataset"])].add(sd)
+        scores[(r["env"], r["dataset"], int(r["budget"]), r["strategy"], sd)].append(
+            float(r["score"])
+        )
+    multi = {k: sorted(v) for k, v in sorted(seeds_of.items()) if len(v) > 1}
+    return multi, scores
+
+
 def seed_table(records: list[dict[str, Any]], budgets: tuple[int, ...]) -> str:
     """Markdown: per (env, dataset) built with several seeds, each strategy's score per seed.
 
@@ -263,11 +279,8 @@ def seed_table(records: list[dict[str, Any]], budgets: tuple[int, ...]) -> str:
     """
     from o2o_select.experiments.tables import LABELS
 
-    seeds_of: dict[tuple[str, str], set[int]] = defaultdict(set)
-    for r in records:
-        seeds_of[(r["env"], r["dataset"])].add(int(r["bank_seed"]))
-    multi = sorted(k for k, v in seeds_of.items() if len(v) > 1)
-    if not multi:
+    seeds_of, _ = _per_seed_means(records)
+    if not seeds_of:
         return ""
     present = {r["strategy"] for r in records}
     cols = [c for c in LABELS if c in present]
@@ -278,8 +291,7 @@ def seed_table(records: list[dict[str, Any]], budgets: tuple[int, ...]) -> str:
         + "---|" * (len(cols) + 4)
     )
     lines = [head]
-    for env, ds in multi:
-        seeds = sorted(seeds_of[(env, ds)])
+    for (env, ds), seeds in seeds_of.items():
         for b in budgets:
             acc: dict[tuple[str, int], list[float]] = defaultdict(list)
             for r in records:
@@ -301,6 +313,71 @@ def seed_table(records: list[dict[str, Any]], budgets: tuple[int, ...]) -> str:
                 + " | ".join(cells)
                 + f" | {' / '.join(wins)} |"
             )
+    return "\n".join(lines)
+
+
+def seed_spread(records: list[dict[str, Any]], budgets: tuple[int, ...]) -> str:
+    """Markdown: how much a strategy's score moves with the dataset seed, against replay noise.
+
+    Over the pairs built with several seeds, per budget and strategy: the mean score of
+    each seed's banks, the mean between-seed range ``max_s m_s - min_s m_s`` of the
+    per-seed means ``m_s`` (over replay seeds), and the mean replay-seed standard
+    deviation within one bank (``ddof=1``).  A range far above the replay s.d. means one
+    dataset per pair, as most of this suite has, decides that pair's cell.  Empty when no
+    pair has a second seed.
+    """
+    from o2o_select.experiments.tables import LABELS
+
+    multi, scores = _per_seed_means(records)
+    if not multi:
+        return ""
+    present = {r["strategy"] for r in records}
+    n_seeds = max(len(v) for v in multi.values())
+    lines = [
+        "| budget | strategy | mean per seed (s0 / s1 ...) | mean between-seed range "
+        "| mean replay-seed s.d. |",
+        "|---|---|---|---|---|",
+    ]
+    for b in budgets:
+        for c in (c for c in LABELS if c in present):
+            per_seed: dict[int, list[float]] = defaultdict(list)
+            ranges, sds = [], []
+            for (env, ds), seeds in multi.items():
+                m = {}
+                for sd in seeds:
+                    v = scores.get((env, ds, b, c, sd))
+                    if v:
+                        m[sd] = float(np.mean(v))
+                        per_seed[sd].append(m[sd])
+                        if len(v) > 1:
+                            sds.append(float(np.std(v, ddof=1)))
+                if len(m) > 1:
+                    ranges.append(max(m.values()) - min(m.values()))
+            if not ranges:
+                continue
+            cols = " / ".join(
+                f"{np.mean(per_seed[sd]):.1f}" if per_seed.get(sd) else "–"
+                for sd in sorted(per_seed)[:n_seeds]
+            )
+            sd_txt = f"{np.mean(sds):.1f}" if sds else "–"
+            lines.append(f"| {kfmt(b)} | {LABELS[c]} | {cols} | {np.mean(ranges):.1f} | {sd_txt} |")
+    agree = total = 0
+    for (env, ds), seeds in multi.items():
+        for b in budgets:
+            wins = set()
+            for sd in seeds:
+                cells = {
+                    c: (float(np.mean(v)),)
+                    for (e, d, bb, c, s), v in scores.items()
+                    if (e, d, bb, s) == (env, ds, b, sd)
+                }
+                wins.add(_winner(cells))
+            total += 1
+            agree += len(wins) == 1
+    lines += [
+        "",
+        f"The winner is the same for every seed in {agree} of {total} (pair, budget) rows.",
+    ]
     return "\n".join(lines)
 
 
@@ -411,6 +488,8 @@ def write_report(
                 "four seeds; here is whether the ranking survives a new dataset.",
                 "",
                 seeds,
+                "",
+                seed_spread(recs, tuple(cfg.replay.budgets)),
                 "",
             ]
     lines += _bank_lines({p.label: stats[p.label] for p in order})
