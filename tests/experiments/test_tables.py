@@ -90,17 +90,23 @@ def _rec(env, ds, bank_seed, strategy, budget, score):
     }
 
 
-def test_seed_table_splits_pairs_with_two_seeds_by_hand():
-    from o2o_select.experiments.results_page import seed_table
-
-    recs = [
-        # Hopper medium, two bank seeds, two replay seeds each.
+def _hopper_medium_two_seeds() -> list[dict]:
+    """Hopper medium, two bank seeds, up to two replay seeds each."""
+    return [
         _rec("HopperBulletEnv-v0", "medium", 0, "oe", 8000, 10.0),
         _rec("HopperBulletEnv-v0", "medium", 0, "oe", 8000, 20.0),
         _rec("HopperBulletEnv-v0", "medium", 0, "ft", 8000, 40.0),
         _rec("HopperBulletEnv-v0", "medium", 1, "oe", 8000, 60.0),
         _rec("HopperBulletEnv-v0", "medium", 1, "ft", 8000, 30.0),
         _rec("HopperBulletEnv-v0", "medium", 1, "ft", 8000, 34.0),
+    ]
+
+
+def test_seed_table_splits_pairs_with_two_seeds_by_hand():
+    from o2o_select.experiments.results_page import seed_table
+
+    recs = [
+        *_hopper_medium_two_seeds(),
         # A pair with one seed is not in the table.
         _rec("HopperBulletEnv-v0", "random", 0, "oe", 8000, 1.0),
     ]
@@ -144,12 +150,7 @@ def test_seed_spread_by_hand():
     from o2o_select.experiments.results_page import seed_spread
 
     recs = [
-        _rec("HopperBulletEnv-v0", "medium", 0, "oe", 8000, 10.0),
-        _rec("HopperBulletEnv-v0", "medium", 0, "oe", 8000, 20.0),
-        _rec("HopperBulletEnv-v0", "medium", 0, "ft", 8000, 40.0),
-        _rec("HopperBulletEnv-v0", "medium", 1, "oe", 8000, 60.0),
-        _rec("HopperBulletEnv-v0", "medium", 1, "ft", 8000, 30.0),
-        _rec("HopperBulletEnv-v0", "medium", 1, "ft", 8000, 34.0),
+        *_hopper_medium_two_seeds(),
         _rec("AntBulletEnv-v0", "medium", 0, "oe", 8000, 5.0),
         _rec("AntBulletEnv-v0", "medium", 0, "ft", 8000, 1.0),
         _rec("AntBulletEnv-v0", "medium", 1, "oe", 8000, 9.0),
