@@ -254,7 +254,7 @@ def dataset_build_lines(banks: list[Path]) -> list[str]:
     return out
 
 
-def _per_seed_means(
+def _scores_by_seed(
     records: list[dict[str, Any]],
 ) -> tuple[dict[tuple[str, str], list[int]], dict[tuple[str, str, int, str, int], list[float]]]:
     """Pairs with several bank seeds, and every (env, dataset, budget, strategy, seed)'s scores."""
@@ -279,7 +279,7 @@ def seed_table(records: list[dict[str, Any]], budgets: tuple[int, ...]) -> str:
     """
     from o2o_select.experiments.tables import LABELS
 
-    seeds_of, _ = _per_seed_means(records)
+    seeds_of, _ = _scores_by_seed(records)
     if not seeds_of:
         return ""
     present = {r["strategy"] for r in records}
@@ -328,7 +328,7 @@ def seed_spread(records: list[dict[str, Any]], budgets: tuple[int, ...]) -> str:
     """
     from o2o_select.experiments.tables import LABELS
 
-    multi, scores = _per_seed_means(records)
+    multi, scores = _scores_by_seed(records)
     if not multi:
         return ""
     present = {r["strategy"] for r in records}
