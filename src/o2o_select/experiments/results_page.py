@@ -270,6 +270,17 @@ def _scores_by_seed(
     return multi, scores
 
 
+def _seed_means(
+    scores: dict[tuple[str, str, int, str, int], list[float]], env: str, ds: str, b: int, sd: int
+) -> dict[str, float]:
+    """Each strategy's mean score over replay seeds on one bank seed's bank at one budget."""
+    return {
+        c: float(np.mean(v))
+        for (e, d, bb, c, s), v in scores.items()
+        if (e, d, bb, s) == (env, ds, b, sd)
+    }
+
+
 def seed_table(records: list[dict[str, Any]], budgets: tuple[int, ...]) -> str:
     """Markdown: per (env, dataset) built with several seeds, each strategy's score per seed.
 
@@ -279,7 +290,7 @@ def seed_table(records: list[dict[str, Any]], budgets: tuple[int, ...]) -> str:
     """
     from o2o_select.experiments.tables import LABELS
 
-    seeds_of, _ = _scores_by_seed(records)
+    seeds_of, scores = _scores_by_seed(records)
     if not seeds_of:
         return ""
     present = {r["strategy"] for r in records}
@@ -293,17 +304,13 @@ def seed_table(records: list[dict[str, Any]], budgets: tuple[int, ...]) -> str:
     lines = [head]
     for (env, ds), seeds in seeds_of.items():
         for b in budgets:
-            acc: dict[tuple[str, int], list[float]] = defaultdict(list)
-            for r in records:
-                if r["env"] == env and r["dataset"] == ds and r["budget"] == b:
-                    acc[(r["strategy"], int(r["bank_seed"]))].append(float(r["score"]))
-            mean = {k: float(np.mean(v)) for k, v in acc.items()}
+            mean = {sd: _seed_means(scores, env, ds, b, sd) for sd in seeds}
             cells = [
-                " / ".join(f"{mean[(c, sd)]:.1f}" if (c, sd) in mean else "–" for sd in seeds)
+                " / ".join(f"{mean[sd][c]:.1f}" if c in mean[sd] else "–" for sd in seeds)
                 for c in cols
             ]
             wins = [
-                LABELS.get(_winner({c: (mean[(c, sd)],) for c in cols if (c, sd) in mean}), "–")
+                LABELS.get(_winner({c: (mean[sd][c],) for c in cols if c in mean[sd]}), "–")
                 for sd in seeds
             ]
             lines.append(
@@ -366,12 +373,8 @@ def seed_spread(records: list[dict[str, Any]], budgets: tuple[int, ...]) -> str:
         for b in budgets:
             wins = set()
             for sd in seeds:
-                cells = {
-                    c: (float(np.mean(v)),)
-                    for (e, d, bb, c, s), v in scores.items()
-                    if (e, d, bb, s) == (env, ds, b, sd)
-                }
-                wins.add(_winner(cells))
+                means = _seed_means(scores, env, ds, b, sd)
+                wins.add(_winner({c: (m,) for c, m in means.items()}))
             total += 1
             agree += len(wins) == 1
     lines += [
