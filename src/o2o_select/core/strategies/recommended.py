@@ -7,17 +7,17 @@ committed real bank, it picks the strategy below
 (``benchmarks/results/strategy-cv/cv.json``, ``fitted.auto``; a test keeps the
 two equal).  Replace them, with the evidence, when a better one wins.
 
-On the twenty real banks of 2026-12-17 (the small suite's sixteen seed-0
-pairs, the four bullet envs x all four kinds, and the seed-1 ``medium`` pairs
-of Hopper, HalfCheetah and Ant; Pendulum medium) that is
+On the 21 real banks of 2026-12-17 (the small suite's sixteen seed-0
+pairs, the four bullet envs x all four kinds, and the seed-1 ``medium`` pair
+of each env; Pendulum medium) that is
 cover-then-commit with every candidate covered: evaluate each pretrained
 candidate once (OE's look), then fine-tune the best with what is left,
 checking it every 4 iterations, and deploy the policy with the best greedy
 estimate.  When the budget cannot pay for 4
 fine-tuning iterations after the cover it is OE.  Cross-validated (the
 setting chosen without the bank's env), mean normalised score at J/2 / J:
-cover 64.2 / 60.2, OE 64.2 / 60.1 (P(cover > OE) 0.50 / 0.47: a tie), FT
-16.4 / 37.9, Algorithm 1 15.5 / 39.7.  It is OE where OE is right and takes
+cover 65.3 / 60.2, OE 65.3 / 60.1 (P(cover > OE) 0.50 / 0.47: a tie), FT
+17.5 / 37.2, Algorithm 1 17.6 / 39.6.  It is OE where OE is right and takes
 part of FT's gain where fine-tuning the best pretrained candidate pays.
 
 History.  From nine banks the procedure chose the gate (OE on a dataset whose
@@ -29,7 +29,7 @@ yet offline RL on it already yields good candidates and the OPE pick collapses
 under fine-tuning, so the gate's FT scores -8.1 / -15.3 against OE's
 98.4 / 90.0.  With that bank in the fit the procedure returned to OE (ten to
 fourteen banks); with Ant random, the fifteenth, it chooses cover (and
-with Ant medium-expert and medium-replay, and the three second seeds).  The gate
+with Ant medium-expert and medium-replay, and the four second seeds).  The gate
 stays available (``--strategy gate``).
 """
 
