@@ -31,6 +31,33 @@ def test_failed_write_keeps_the_old_content(tmp_path):
     assert out.read_text() == "old" and [p.name for p in tmp_path.iterdir()] == ["a.txt"]
 
 
+def test_new_files_honour_the_umask_and_old_files_keep_their_mode(tmp_path):
+    old = os.umask(0o027)
+    try:
+        new = fsutil.atomic_write_text(tmp_path / "new.txt", "x")
+        assert new.stat().st_mode & 0o777 == 0o640  # 0666 & ~027, not mkstemp's 0600
+        kept = tmp_path / "kept.txt"
+        kept.write_text("old")
+        kept.chmod(0o604)
+        fsutil.atomic_write_text(kept, "new")
+        assert kept.stat().st_mode & 0o777 == 0o604
+        with fsutil.atomic_path(tmp_path / "by-name.bin") as tmp:
+            tmp.unlink()  # a writer that recreates the file 0600 (as mkstemp-based savers do)
+            os.close(os.open(tmp, os.O_CREAT | os.O_WRONLY, 0o600))
+        assert (tmp_path / "by-name.bin").stat().st_mode & 0o777 == 0o640
+    finally:
+        os.umask(old)
+
+
+def test_current_umask_is_read_without_changing_it():
+    old = os.umask(0o037)
+    try:
+        assert fsutil._current_umask() == 0o037
+        assert os.umask(0o037) == 0o037
+    finally:
+        os.umask(old)
+
+
 def test_temp_names_are_unique(tmp_path):
     out = tmp_path / "a.bin"
     with fsutil.atomic_path(out) as t1, fsutil.atomic_path(out) as t2:

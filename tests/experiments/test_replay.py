@@ -149,6 +149,26 @@ def test_spec_fingerprint_follows_what_recommended_names(monkeypatch):
     assert after[0] != before[0] and after[1:] == before[1:]
 
 
+def test_code_fingerprint_follows_the_decision_core_but_not_how_files_are_written(
+    tmp_path, monkeypatch
+):
+    import shutil
+
+    import o2o_select
+    from o2o_select.experiments import replay as rp
+
+    pkg = tmp_path / "o2o_select"
+    shutil.copytree(Path(o2o_select.__file__).parent, pkg)
+    monkeypatch.setattr(o2o_select, "__file__", str(pkg / "__init__.py"))
+    base = rp.code_fingerprint()
+    with open(pkg / "core" / "fsutil.py", "a") as f:
+        f.write("# a comment\n")
+    assert rp.code_fingerprint() == base
+    with open(pkg / "core" / "ledger.py", "a") as f:
+        f.write("# a comment\n")
+    assert rp.code_fingerprint() != base
+
+
 def test_replay_cached_interrupted_keeps_what_it_had_not_reached(banks, tmp_path, monkeypatch):
     import gzip
     import json

@@ -58,6 +58,28 @@ def _fsync_path(path: str | Path) -> None:
         os.close(fd)
 
 
+def _current_umask() -> int:
+    """The process umask, read without changing it where the platform allows."""
+    try:
+        with open("/proc/self/status", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError):  # pragma: no cover - not Linux
+        pass
+    mask = os.umask(0o022)  # pragma: no cover - the only portable read is a write
+    os.umask(mask)  # pragma: no cover
+    return mask  # pragma: no cover
+
+
+def _mode_for(dst: Path) -> int:
+    """Permission bits for a new ``dst``: its current mode if it exists, else ``0o666 & ~umask``."""
+    try:
+        return dst.stat().st_mode & 0o7777
+    except FileNotFoundError:
+        return 0o666 & ~_current_umask()
+
+
 @contextlib.contextmanager
 def atomic_path(path: str | Path) -> Iterator[Path]:
     """Yield a fresh temporary path next to ``path``; on success make it ``path``.
@@ -76,8 +98,14 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     dst.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{dst.name}.", suffix=".tmp", dir=dst.parent)
     os.close(fd)
+    # mkstemp makes the file 0600, where a plain ``open`` honours the umask: a file
+    # another user (or a cluster node) must read should not depend on how it was
+    # written.  An existing destination keeps its mode.  Set after the writer, which
+    # may have replaced the temporary file.
+    mode = _mode_for(dst)
     try:
         yield Path(tmp)
+        os.chmod(tmp, mode)
         _fsync_path(tmp)
         os.replace(tmp, dst)
         fsync_dir(dst.parent)

@@ -183,6 +183,14 @@ def _replay_path(path: str, spec: ReplaySpec) -> list[dict[str, Any]]:
     return replay_bank(load_bank(path), spec)
 
 
+def _check_banks(paths: Sequence[str], spec: ReplaySpec) -> None:
+    """Load each bank and check it can be replayed at every budget of ``spec`` (one-line errors)."""
+    for p in paths:
+        bank = rank_by(load_bank(p), spec.ope_field)
+        for b in spec.budgets:
+            check_bank_for(bank, b, spec.strategies, spec.variants)
+
+
 def replay(
     paths: Sequence[str],
     spec: ReplaySpec,
@@ -196,10 +204,7 @@ def replay(
     """
     if not paths:
         raise O2OError("give at least one curve bank")
-    for p in paths:
-        bank = rank_by(load_bank(p), spec.ope_field)
-        for b in spec.budgets:
-            check_bank_for(bank, b, spec.strategies, spec.variants)
+    _check_banks(paths, spec)
     workers = workers or min(len(paths), os.cpu_count() or 1)
     out: list[dict[str, Any]] = []
     if workers <= 1 or len(paths) == 1:
@@ -220,9 +225,9 @@ def replay(
 def code_fingerprint() -> str:
     """Hash of what a replay's numbers depend on besides its bank and spec.
 
-    The decision core's sources (banks, strategies, forecasts), this module's
-    and the strategy grids', and the versions of the numeric libraries the
-    forecasts and kernels call.  The rest of the experiment layer (pipeline,
+    The decision core's sources (banks, strategies, forecasts; not its
+    file-writing helpers), this module's and the strategy grids', and the
+    versions of the numeric libraries the forecasts and kernels call.  The rest of the experiment layer (pipeline,
     reports) is left out so that editing it keeps the saved replays.
     """
     import importlib.metadata
@@ -236,6 +241,8 @@ def code_fingerprint() -> str:
     # The alias's target is part of the spec's fingerprint instead, where a spec uses it,
     # so naming a new recommended strategy keeps every other saved replay.
     files.remove(root / "core" / "strategies" / "recommended.py")
+    # How files are written (permissions, fsync) changes no replayed number.
+    files.remove(root / "core" / "fsutil.py")
     for f in sorted(files):
         h.update(str(f.relative_to(root)).encode() + b"\0" + f.read_bytes())
     for lib in ("numpy", "scipy", "arch", "scikit-learn"):
@@ -326,9 +333,7 @@ def replay_cached(
             else:
                 todo.append((key, p, spec))
     for _, p, spec in todo:  # every bad bank fails before any work starts
-        bank = rank_by(load_bank(p), spec.ope_field)
-        for b in spec.budgets:
-            check_bank_for(bank, b, spec.strategies, spec.variants)
+        _check_banks([p], spec)
 
     def finish(key: str, p: str, recs: list[dict[str, Any]], wall: float) -> None:
         for r in recs:
