@@ -227,8 +227,9 @@ def code_fingerprint() -> str:
 
     The decision core's sources (banks, strategies, forecasts; not its
     file-writing helpers), this module's and the strategy grids', and the
-    versions of the numeric libraries the forecasts and kernels call.  The rest of the experiment layer (pipeline,
-    reports) is left out so that editing it keeps the saved replays.
+    versions of the numeric libraries the forecasts and kernels call.  The
+    rest of the experiment layer (pipeline, reports) is left out so that
+    editing it keeps the saved replays.
     """
     import importlib.metadata
 
