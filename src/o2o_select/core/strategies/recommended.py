@@ -17,7 +17,7 @@ estimate.  When the budget cannot pay for 4
 fine-tuning iterations after the cover it is OE.  Cross-validated (the
 setting chosen without the bank's env), mean normalised score at J/2 / J:
 cover 65.3 / 60.2, OE 65.3 / 60.1 (P(cover > OE) 0.50 / 0.47: a tie), FT
-17.5 / 37.2, Algorithm 1 17.6 / 39.6.  It is OE where OE is right and takes
+17.5 / 37.2, Algorithm 1 17.5 / 39.6.  It is OE where OE is right and takes
 part of FT's gain where fine-tuning the best pretrained candidate pays.
 
 History.  From nine banks the procedure chose the gate (OE on a dataset whose
