@@ -65,3 +65,27 @@ def test_ope_with_algo_object_and_errors(pretrained, pendulum_ds, tmp_path):
         estimate_ope(tmp_path / "none.d3", pendulum_ds, 10, seed=0)
     with pytest.raises(O2OError, match="no OPE result"):
         load_ope(tmp_path, "nobody")
+
+
+def test_ope_snapshots_ensemble_and_bounds(pretrained, pendulum_ds):
+    from o2o_select.core.ope import bounded_score, value_bounds
+
+    _, ckpt = pretrained
+    kw = {"fqe_hidden": (16,), "batch_size": 16, "cache": False}
+    one = estimate_ope(ckpt, pendulum_ds, 20, seed=3, snapshots=(5, 10), **kw)
+    # A snapshot at step 10 of a 20-step run is the estimate of a 10-step run (same seed).
+    ten = estimate_ope(ckpt, pendulum_ds, 10, seed=3, **kw)
+    assert one["fqe_snapshots"]["10"] == pytest.approx(ten["fqe"], rel=1e-6)
+    assert set(one["fqe_snapshots"]) == {"5", "10"}
+    rew = np.concatenate([e.rewards.ravel() for e in pendulum_ds.episodes])
+    lo, hi = value_bounds(float(rew.min()), float(rew.max()), 0.99)
+    assert one["bounds"] == pytest.approx([lo, hi]) and hi == 0.0  # Pendulum rewards are <= 0
+    assert one["fqe_bounded"] == bounded_score(one["fqe"], lo, hi)
+    assert np.asarray(one["s0_values"]).shape == (1, len(pendulum_ds.episodes))
+    ens = estimate_ope(ckpt, pendulum_ds, 10, seed=3, ensemble=3, **kw)
+    assert len(ens["fqe_members"]) == 3 and ens["fqe_members"][0] == pytest.approx(ten["fqe"])
+    assert ens["fqe"] == pytest.approx(np.mean(ens["s0_values"]), abs=1e-5)
+    with pytest.raises(O2OError, match="snapshots"):
+        estimate_ope(ckpt, pendulum_ds, 10, seed=0, snapshots=(10,), **kw)
+    with pytest.raises(O2OError, match="ensemble"):
+        estimate_ope(ckpt, pendulum_ds, 10, seed=0, ensemble=0, **kw)

@@ -49,6 +49,13 @@ class ForecastFallbackWarning(ForecastWarning):
     """
 
 
+class OPEConfidenceWarning(UserWarning):
+    """An OPE ranking is not trustworthy enough to act on its top pick blindly.
+
+    See :func:`o2o_select.core.ope.ranking_confidence` for what is checked.
+    """
+
+
 class DataWarning(UserWarning):
     """A dataset is usable but suspicious (actions outside the env's bounds, ...)."""
 

@@ -23,7 +23,6 @@ from o2o_select.rl.pool import (
     PRETRAINED,
     candidate_dir,
     dataset_fingerprint,
-    fit_exactly,
     load_d3,
     load_dataset_arg,
     quiet_d3rlpy,
@@ -75,6 +74,9 @@ def estimate_ope(
     fqe_hidden: Sequence[int] = (256, 256),
     batch_size: int = 100,
     learning_rate: float = 1e-4,
+    target_update_interval: int = 100,
+    snapshots: Sequence[int] = (),
+    ensemble: int = 1,
     ope_path: str | Path | None = None,
     cache: bool = True,
     device: str = "cpu:0",
@@ -90,6 +92,15 @@ def estimate_ope(
         The offline dataset (or the path of a ``ReplayBuffer.dump``).
     n_steps
         FQE gradient steps.
+    snapshots
+        Steps below ``n_steps`` at which the estimate is recorded too (one FQE run
+        gives the estimate at every step count; free apart from the evaluation).
+    ensemble
+        FQE members: member 0 fits the dataset with ``seed``; member ``m >= 1`` fits
+        a bootstrap resample of its episodes with seed ``seed + m``.  Their spread
+        feeds the confidence report (:func:`o2o_select.core.ope.ranking_confidence`).
+    target_update_interval
+        d3rlpy FQE's hard target-copy interval.
     ope_path
         Cache file; defaults to ``ope.json`` beside a checkpoint path.  A
         cached result is reused when steps, seed, FQE settings, dataset and
@@ -98,14 +109,25 @@ def estimate_ope(
     Returns
     -------
     dict
-        ``fqe`` (mean FQE ``Q(s0, pi(s0))`` over the episodes' first
-        observations), ``critic`` (the same by the candidate's own critic),
-        plus the settings used, ``n_initial_states`` and ``wall_s``.
+        ``fqe`` (mean FQE ``Q(s0, pi(s0))`` over the episodes' first observations
+        and the members), ``fqe_members``, ``fqe_snapshots`` (step -> estimate),
+        ``s0_values`` (per member, per initial state), ``bounds`` (the attainable
+        value range, :func:`o2o_select.core.ope.value_bounds`), ``fqe_bounded``
+        (:func:`o2o_select.core.ope.bounded_score` of ``fqe``), ``critic`` (the
+        candidate's own critic), plus the settings, ``n_initial_states`` and
+        ``wall_s``.
     """
     quiet_d3rlpy()
     import d3rlpy
 
+    from o2o_select.core.ope import bounded_score
+
     check_positive_int(n_steps, "FQE steps")
+    check_positive_int(ensemble, "FQE ensemble")
+    check_positive_int(target_update_interval, "FQE target_update_interval")
+    snaps = sorted({int(k) for k in snapshots})
+    if any(k < 1 or k >= n_steps for k in snaps):
+        raise O2OError(f"FQE snapshots must lie in [1, {n_steps}), got {snaps}")
     ds = load_dataset_arg(dataset)
     ckpt, out = _checkpoint_and_cache_file(algo_or_path, ope_path)
     hidden = [int(h) for h in fqe_hidden]
@@ -115,6 +137,9 @@ def estimate_ope(
         "fqe_hidden": hidden,
         "batch_size": int(batch_size),
         "learning_rate": float(learning_rate),
+        "target_update_interval": int(target_update_interval),
+        "snapshots": snaps,
+        "ensemble": int(ensemble),
         "dataset": dataset_fingerprint(ds),
         "checkpoint_sha256": file_sha256(ckpt) if ckpt is not None else None,
     }
@@ -128,10 +153,22 @@ def estimate_ope(
     if getattr(algo, "impl", None) is None:
         raise O2OError("estimate_ope needs a built (trained or loaded) algorithm")
     s0 = initial_observations(ds)
-    fqe_v = _fqe_value(algo, ds, s0, n_steps, seed, hidden, int(batch_size), float(learning_rate),
-                       device, progress)  # fmt: skip
+    fit = _FQEFit(hidden, int(batch_size), float(learning_rate), int(target_update_interval),
+                  device, progress)  # fmt: skip
+    members = [
+        fit.run(algo, ds if m == 0 else _bootstrap(ds, seed, m), s0, n_steps, seed + m, snaps)
+        for m in range(ensemble)
+    ]
+    values = np.stack([v for v, _ in members])  # (M, S)
+    fqe_v = float(values.mean())
+    bounds = dataset_value_bounds(ds, float(algo.config.gamma))
     result = {
         "fqe": fqe_v,
+        "fqe_members": [float(v.mean()) for v, _ in members],
+        "fqe_snapshots": {str(k): float(np.mean([snap[k] for _, snap in members])) for k in snaps},
+        "s0_values": [[round(float(x), 6) for x in v] for v in values],
+        "bounds": list(bounds),
+        "fqe_bounded": bounded_score(fqe_v, *bounds),
         "critic": critic_estimate(algo, s0),
         "n_initial_states": int(len(s0)),
         "wall_s": round(time.perf_counter() - t0, 3),
@@ -146,6 +183,26 @@ def estimate_ope(
     if cache and out is not None:
         atomic_write_text(out, json.dumps(result, indent=2) + "\n")
     return result
+
+
+def dataset_value_bounds(dataset: Any, gamma: float) -> tuple[float, float]:
+    """:func:`o2o_select.core.ope.value_bounds` from the dataset's smallest and largest reward."""
+    from o2o_select.core.ope import value_bounds
+
+    rew = np.concatenate([np.asarray(e.rewards, dtype=float).ravel() for e in dataset.episodes])
+    if rew.size == 0:
+        raise O2OError("the dataset has no rewards; cannot bound its values")
+    return value_bounds(float(rew.min()), float(rew.max()), gamma)
+
+
+def _bootstrap(ds: Any, seed: int, member: int) -> Any:
+    """``ds``'s episodes resampled with replacement (same count), seeded by ``(seed, member)``."""
+    from d3rlpy.dataset import InfiniteBuffer, ReplayBuffer
+
+    eps = list(ds.episodes)
+    rng = np.random.default_rng([int(seed), int(member)])
+    idx = rng.integers(0, len(eps), len(eps))
+    return ReplayBuffer(InfiniteBuffer(), episodes=[eps[i] for i in idx])
 
 
 def _checkpoint_and_cache_file(
@@ -178,29 +235,64 @@ def _cached_result(out: Path, settings: dict[str, Any]) -> dict[str, Any] | None
     return None
 
 
-def _fqe_value(algo: Any, ds: Any, s0: np.ndarray, n_steps: int, seed: int, hidden: list[int],
-               batch_size: int, learning_rate: float, device: str,
-               progress: bool) -> float:  # fmt: skip
-    """Mean FQE ``Q(s0, pi(s0))`` after exactly ``n_steps`` FQE updates on ``ds``."""
-    import d3rlpy
-    from d3rlpy.models import VectorEncoderFactory
-    from d3rlpy.ope import FQE, FQEConfig
+class _FQEFit:
+    """d3rlpy FQE runs with fixed settings, recording the estimate at snapshot steps."""
 
-    enc = VectorEncoderFactory(hidden)
-    # FQE's target uses algo.predict_best_action on obs scaled by FQE's own scaler: pass the algo's
-    cfg = FQEConfig(
-        batch_size=batch_size,
-        learning_rate=learning_rate,
-        gamma=algo.config.gamma,
-        encoder_factory=enc,
-        observation_scaler=algo.config.observation_scaler,
-        action_scaler=algo.config.action_scaler,
-        reward_scaler=algo.config.reward_scaler,
-    )
-    d3rlpy.seed(int(seed))
-    fqe = FQE(algo=algo, config=cfg, device=device)
-    fit_exactly(fqe, ds, n_steps, "FQE", progress)
-    return float(np.mean(fqe.predict_value(s0, algo.predict(s0))))
+    def __init__(self, hidden: list[int], batch_size: int, learning_rate: float,
+                 target_update_interval: int, device: str, progress: bool) -> None:  # fmt: skip
+        self.hidden, self.batch_size, self.learning_rate = hidden, batch_size, learning_rate
+        self.target_update_interval, self.device, self.progress = (
+            target_update_interval,
+            device,
+            progress,
+        )
+
+    def run(self, algo: Any, ds: Any, s0: np.ndarray, n_steps: int, seed: int,
+            snapshots: list[int]) -> tuple[np.ndarray, dict[int, float]]:  # fmt: skip
+        """``Q(s0, pi(s0))`` per initial state after exactly ``n_steps`` updates on ``ds``.
+
+        Also returns the mean estimate after each of ``snapshots`` steps.
+        """
+        import d3rlpy
+        from d3rlpy.logging import NoopAdapterFactory
+        from d3rlpy.models import VectorEncoderFactory
+        from d3rlpy.ope import FQE, FQEConfig
+
+        from o2o_select.rl.pool import progress_bar
+
+        enc = VectorEncoderFactory(self.hidden)
+        # FQE's target uses algo.predict_best_action on obs scaled by FQE's own
+        # scaler: pass the algo's.
+        cfg = FQEConfig(
+            batch_size=self.batch_size,
+            learning_rate=self.learning_rate,
+            gamma=algo.config.gamma,
+            encoder_factory=enc,
+            target_update_interval=self.target_update_interval,
+            observation_scaler=algo.config.observation_scaler,
+            action_scaler=algo.config.action_scaler,
+            reward_scaler=algo.config.reward_scaler,
+        )
+        d3rlpy.seed(int(seed))
+        fqe = FQE(algo=algo, config=cfg, device=self.device)
+        a0 = algo.predict(s0)
+        snap: dict[int, float] = {}
+        wanted = set(snapshots)
+        bar = progress_bar(n_steps, "FQE", self.progress)
+
+        def on_step(_algo: Any, _epoch: int, step: int) -> None:
+            if step in wanted:
+                snap[step] = float(np.mean(fqe.predict_value(s0, a0)))
+            if bar is not None:
+                bar.update(1)
+
+        # One epoch of n_steps: d3rlpy runs n_steps // n_steps_per_epoch epochs.
+        fqe.fit(ds, n_steps=n_steps, n_steps_per_epoch=n_steps,
+                logger_adapter=NoopAdapterFactory(), show_progress=False,
+                callback=on_step)  # fmt: skip
+        if bar is not None:
+            bar.close()
+        return np.asarray(fqe.predict_value(s0, a0), dtype=float).ravel(), snap
 
 
 def estimate_candidate_ope(

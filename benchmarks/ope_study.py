@@ -1,0 +1,206 @@
+"""OPE study: which FQE settings rank the pretrained candidates of a bank, at what cost.
+
+Runs d3rlpy's FQE (:func:`o2o_select.rl.ope.estimate_ope`) on the pretrained pools of
+an ``o2o experiment`` folder whose banks are committed, and measures Spearman's rho of
+each estimate with the bank's true values: ``v_0`` (the pretrained policy, mean of
+checkpoint 0's episodes), ``v_J`` (after the last fine-tuning iteration) and
+``v_max`` (the best checkpoint: fine-tuning potential, the paper's third open
+direction).  One FQE run per candidate records its estimate at several step counts
+(``--snapshots``), so the step-count sweep costs one run.
+
+A rebuilt pool is checked against the bank before it is used: its candidates' greedy
+actions on the bank's probe states must match the bank's ``probe_actions`` (else the
+pool is not the one the bank was made from, and its rows are marked ``rebuilt: no
+match``).
+
+Settings are *chosen* on the ``--select`` pairs only, by a rule fixed in advance
+(:func:`choose`): the estimate with the highest mean rho(., v_0) over them, fewer FQE
+steps on ties; the other pairs report the chosen estimate's rho.
+
+Usage (the committed study, ``benchmarks/results/ope-study/``)::
+
+    o2o experiment configs/small.toml --out runs/small --until pretrain \\
+        --only HopperBulletEnv-v0:medium:0 ...      # the pools (rebuilt from their keys)
+    python benchmarks/ope_study.py --root runs/small --config configs/small.toml \\
+        --pairs HopperBulletEnv-v0:medium:0 HopperBulletEnv-v0:medium-replay:0 \\
+                HopperBulletEnv-v0:random:0 HopperBulletEnv-v0:medium-expert:0 \\
+        --select HopperBulletEnv-v0:medium:0 HopperBulletEnv-v0:medium-replay:0 \\
+        --out benchmarks/results/ope-study
+
+Resumable: each (pair, candidate) FQE result is cached under ``OUT/raw/``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import gzip
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+
+def _pair(label: str) -> Any:
+    from o2o_select.experiments.stages import Pair
+
+    env, kind, seed = label.split(":")
+    return Pair(env, kind, int(seed))
+
+
+def _fqe_task(ckpt: str, buffer: str, n_steps: int, seed: int, hidden: list[int],
+              snapshots: list[int], out: str) -> dict[str, Any]:  # fmt: skip
+    import torch
+
+    from o2o_select.rl.ope import estimate_ope
+
+    torch.set_num_threads(1)
+    r = estimate_ope(ckpt, buffer, n_steps, seed, fqe_hidden=tuple(hidden),
+                     snapshots=tuple(snapshots), ope_path=out)  # fmt: skip
+    return {k: r[k] for k in ("fqe", "fqe_snapshots", "bounds", "critic", "wall_s")}
+
+
+def _probe_match(ckpt: Path, bank_cand: dict[str, Any], states: Any) -> float | None:
+    """Largest |action difference| between the rebuilt candidate and the bank's probes."""
+    from o2o_select.rl.probes import probe_actions
+
+    if states is None or "probe_actions" not in bank_cand:
+        return None
+    got = np.asarray(probe_actions(ckpt, states), dtype=float)
+    return float(np.max(np.abs(got - np.asarray(bank_cand["probe_actions"], dtype=float))))
+
+
+def estimates_of(r: dict[str, Any], n_steps: int) -> dict[str, float]:
+    """Every named estimate one FQE run gives: raw and bounded at each step count, the critic."""
+    from o2o_select.core.ope import bounded_score
+
+    lo, hi = r["bounds"]
+    steps = {int(k): float(v) for k, v in r["fqe_snapshots"].items()}
+    steps[n_steps] = float(r["fqe"])
+    out = {"critic": float(r["critic"])}
+    for k, v in sorted(steps.items()):
+        tag = f"{k // 1000}k" if k % 1000 == 0 else str(k)
+        out[f"fqe-{tag}"] = v
+        out[f"fqe-bounded-{tag}"] = bounded_score(v, lo, hi)
+    return out
+
+
+def truths(bank: dict[str, Any]) -> dict[str, list[float]]:
+    """Per candidate: ``v0``, ``vJ`` (last checkpoint) and ``vmax`` (best checkpoint)."""
+    vals = [
+        [float(np.mean(c["returns"])) for c in cand["checkpoints"]] for cand in bank["candidates"]
+    ]
+    return {"v0": [v[0] for v in vals], "vJ": [v[-1] for v in vals], "vmax": [max(v) for v in vals]}
+
+
+def choose(rows: list[dict[str, Any]], select: set[str]) -> str:
+    """The estimate with the highest mean rho(., v_0) over the selection pairs; fewer steps on ties.
+
+    Fixed before any report pair is looked at (module docstring).
+    """
+    names = sorted({n for r in rows for n in r["rho_v0"]})
+
+    def steps(n: str) -> int:
+        tail = n.rsplit("-", 1)[-1]
+        return int(tail[:-1]) * 1000 if tail.endswith("k") else (int(tail) if tail.isdigit() else 0)
+
+    means = {
+        n: float(np.nanmean([r["rho_v0"][n] for r in rows if r["pair"] in select])) for n in names
+    }
+    return max(names, key=lambda n: (round(means[n], 6), -steps(n)))
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--root", type=Path, required=True, help="o2o experiment folder")
+    ap.add_argument("--config", type=Path, required=True, help="its experiment config")
+    ap.add_argument("--pairs", nargs="+", required=True, help="ENV:KIND:SEED")
+    ap.add_argument("--select", nargs="+", required=True, help="pairs the choice is made on")
+    ap.add_argument("--banks", type=Path, default=Path("benchmarks/suite-small/banks"))
+    ap.add_argument("--steps", type=int, default=30_000)
+    ap.add_argument("--snapshots", default="1000,3000,10000,20000")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--out", type=Path, default=Path("benchmarks/results/ope-study"))
+    a = ap.parse_args(argv)
+
+    from o2o_select.core.ope import spearman
+    from o2o_select.experiments.expconfig import load_config
+    from o2o_select.experiments.pipeline import Layout, _specs
+    from o2o_select.rl.pool import PRETRAINED
+    from o2o_select.rl.scale import ScaleConfig, map_tasks
+
+    cfg = load_config(a.config)
+    lay = Layout(a.root, cfg)
+    specs = _specs(cfg)
+    snaps = [int(x) for x in a.snapshots.split(",") if x]
+    rows: list[dict[str, Any]] = []
+    a.out.mkdir(parents=True, exist_ok=True)
+    for label in a.pairs:
+        p = _pair(label)
+        bank_path = a.banks / f"{p.env}-{p.kind}-s{p.seed}.json.gz"
+        bank = json.loads(gzip.open(bank_path).read())
+        cdir = lay.candidates_dir(p)
+        names = [c["name"] for c in bank["candidates"]]
+        if names != [s.name for s in specs]:
+            raise SystemExit(f"{bank_path}: candidates differ from the config's pool")
+        t0 = time.perf_counter()
+        kws = [
+            dict(
+                ckpt=str(cdir / s.name / PRETRAINED),
+                buffer=str(lay.buffer(p)),
+                n_steps=a.steps,
+                seed=p.seed + k,  # the seed the pipeline's OPE stage gives candidate k
+                hidden=list(cfg.pool.fqe_hidden),
+                snapshots=snaps,
+                out=str(a.out / "raw" / p.label / f"{s.name}.json"),
+            )
+            for k, s in enumerate(specs)
+        ]
+        res = map_tasks(_fqe_task, kws, ScaleConfig(workers=a.workers), f"fqe {p.label}", True)
+        states = bank.get("probe_states")
+        match = [
+            _probe_match(cdir / s.name / PRETRAINED, c, states)
+            for s, c in zip(specs, bank["candidates"], strict=True)
+        ]
+        ests = [estimates_of(r, a.steps) for r in res]
+        tr = truths(bank)
+        row: dict[str, Any] = {
+            "pair": label,
+            "bank": str(bank_path),
+            "probe_max_abs_diff": max((m for m in match if m is not None), default=None),
+            "committed_fqe_vs_rebuilt_3k": [
+                [float(c["fqe"]), e.get("fqe-3k")]
+                for c, e in zip(bank["candidates"], ests, strict=True)
+            ],
+            "bounds": res[0]["bounds"],
+            "fqe_cpu_s_per_candidate": float(np.mean([r["wall_s"] for r in res])),
+            "wall_s": round(time.perf_counter() - t0, 1),
+            "candidates": [
+                {"name": n, **tr_k, "estimates": e}
+                for n, e, tr_k in zip(
+                    names,
+                    ests,
+                    [dict(zip(tr, v, strict=True)) for v in zip(*tr.values(), strict=True)],
+                    strict=True,
+                )
+            ],
+        }
+        for t in ("v0", "vJ", "vmax"):
+            row[f"rho_{t}"] = {n: spearman([e[n] for e in ests], tr[t]) for n in ests[0]}
+        rows.append(row)
+        (a.out / "study.json").write_text(json.dumps({"rows": rows}, indent=1) + "\n")
+        print(f"[ope-study] {label}: rho(fqe-3k, v0) {row['rho_v0'].get('fqe-3k'):+.2f}, "
+              f"rho(fqe-bounded-30k, v0) {row['rho_v0'].get('fqe-bounded-30k', float('nan')):+.2f}",
+              file=sys.stderr, flush=True)  # fmt: skip
+    chosen = choose(rows, set(a.select))
+    (a.out / "study.json").write_text(
+        json.dumps({"rows": rows, "select": a.select, "chosen": chosen}, indent=1) + "\n"
+    )
+    print(f"[ope-study] chosen on {', '.join(a.select)}: {chosen}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
