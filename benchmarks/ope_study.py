@@ -62,14 +62,21 @@ def _fqe_task(ckpt: str, buffer: str, n_steps: int, seed: int, hidden: list[int]
     return {k: r[k] for k in ("fqe", "fqe_snapshots", "bounds", "critic", "wall_s")}
 
 
-def _probe_match(ckpt: Path, bank_cand: dict[str, Any], states: Any) -> float | None:
-    """Largest |action difference| between the rebuilt candidate and the bank's probes."""
-    from o2o_select.rl.probes import probe_actions
+def _v0_task(ckpt: str, env: str, episodes: int, seed: int, max_steps: int | None) -> float:
+    """The pretrained candidate's true value: mean return of ``episodes`` greedy episodes."""
+    import torch
 
-    if states is None or "probe_actions" not in bank_cand:
-        return None
-    got = np.asarray(probe_actions(ckpt, states), dtype=float)
-    return float(np.max(np.abs(got - np.asarray(bank_cand["probe_actions"], dtype=float))))
+    from o2o_select.rl.envs import make_env
+    from o2o_select.rl.evaluate import evaluate_episodes
+    from o2o_select.rl.pool import load_d3
+
+    torch.set_num_threads(1)
+    e = make_env(env, seed, **({} if max_steps is None else {"max_episode_steps": max_steps}))
+    try:
+        r = evaluate_episodes(load_d3(Path(ckpt)), e, episodes, seed)
+    finally:
+        e.close()
+    return float(np.mean(r.returns))
 
 
 def estimates_of(r: dict[str, Any], n_steps: int) -> dict[str, float]:
@@ -112,6 +119,67 @@ def choose(rows: list[dict[str, Any]], select: set[str]) -> str:
     return max(names, key=lambda n: (round(means[n], 6), -steps(n)))
 
 
+def _mean_ci(xs: list[float]) -> str:
+    """``mean [lo, hi]``: a percentile-bootstrap 95 % interval over pools (seeded)."""
+    v = np.asarray([x for x in xs if np.isfinite(x)], dtype=float)
+    if v.size == 0:
+        return "-"
+    if v.size == 1:
+        return f"{v[0]:+.2f}"
+    rng = np.random.default_rng(0)
+    boots = rng.choice(v, (2000, v.size)).mean(axis=1)
+    return f"{v.mean():+.2f} [{np.percentile(boots, 2.5):+.2f}, {np.percentile(boots, 97.5):+.2f}]"
+
+
+def render(study: dict[str, Any]) -> str:
+    """The study's page: rho per estimate and pool, selection and report pools apart."""
+    rows, select = study["rows"], set(study.get("select", []))
+    names = sorted({n for r in rows for n in r["rho_v0"]}, key=lambda n: (n.split("-")[0], n))
+    sel = [r for r in rows if r["pair"] in select]
+    rep = [r for r in rows if r["pair"] not in select]
+    out = [
+        "# OPE study: which FQE settings rank the candidates",
+        "",
+        "Made by `benchmarks/ope_study.py` (its docstring has the command). Spearman's rho "
+        "between each estimate and the candidates' true value v_0 per pool (16 candidates "
+        "each); mean over pools with a 95 % bootstrap interval over pools. Settings are chosen "
+        f"on the selection pools ({', '.join(sorted(select))}) by the rule fixed in "
+        "`choose()`; the report pools were not used for the choice.",
+        "",
+        f"**Chosen: `{study.get('chosen')}`.**",
+        "",
+        "| estimate | " + " | ".join(r["pair"] for r in rows) + " | selection mean | report mean |",
+        "|---|" + "---|" * (len(rows) + 2),
+    ]
+    for n in names:
+        cells = [f"{r['rho_v0'].get(n, float('nan')):+.2f}" for r in rows]
+        out.append(
+            f"| `{n}` | " + " | ".join(cells) + f" | {_mean_ci([r['rho_v0'][n] for r in sel])} | "
+            f"{_mean_ci([r['rho_v0'][n] for r in rep])} |"
+        )
+    out += ["", "## The pools", ""]
+    out += ["| pool | same pool as the v1 bank | true values from | FQE s per candidate "
+            "(30K-step run) | value bounds |", "|---|---|---|---|---|"]  # fmt: skip
+    for r in rows:
+        src = "the bank (8 episodes)" if r.get("same_pool_as_bank") else "fresh greedy episodes"
+        lo, hi = r["bounds"]
+        out.append(
+            f"| {r['pair']} | {'yes' if r.get('same_pool_as_bank') else 'no'} "
+            f"(probe diff {r['probe_max_abs_diff']}) | {src} | "
+            f"{r['fqe_cpu_s_per_candidate']:.0f} | [{lo:.4g}, {hi:.4g}] |"
+        )
+    for t, what in (("vJ", "after the last fine-tuning iteration"), ("vmax", "best checkpoint")):
+        have = [r for r in rows if f"rho_{t}" in r]
+        if not have:
+            continue
+        out += ["", f"## rho against v_{t[1:]} ({what}; pools that are the bank's own)", "",
+                "| estimate | " + " | ".join(r["pair"] for r in have) + " |",
+                "|---|" + "---|" * len(have)]  # fmt: skip
+        for n in names:
+            out.append(f"| `{n}` | " + " | ".join(f"{r[f'rho_{t}'][n]:+.2f}" for r in have) + " |")
+    return "\n".join(out) + "\n"
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--root", type=Path, required=True, help="o2o experiment folder")
@@ -122,17 +190,24 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--steps", type=int, default=30_000)
     ap.add_argument("--snapshots", default="1000,3000,10000,20000")
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument(
+        "--v0-episodes",
+        type=int,
+        default=16,
+        help="greedy episodes per candidate where the pool is not the bank's (fresh v_0)",
+    )
     ap.add_argument("--out", type=Path, default=Path("benchmarks/results/ope-study"))
     a = ap.parse_args(argv)
 
     from o2o_select.core.ope import spearman
+    from o2o_select.experiments.attach import PROBE_TOLERANCE, probe_mismatch
     from o2o_select.experiments.expconfig import load_config
     from o2o_select.experiments.pipeline import Layout, _specs
     from o2o_select.rl.pool import PRETRAINED
     from o2o_select.rl.scale import ScaleConfig, map_tasks
 
     cfg = load_config(a.config)
-    lay = Layout(a.root, cfg)
+    lay = Layout(a.root, cfg)  # the datasets' folders (their keys did not change)
     specs = _specs(cfg)
     snaps = [int(x) for x in a.snapshots.split(",") if x]
     rows: list[dict[str, Any]] = []
@@ -141,7 +216,12 @@ def main(argv: list[str] | None = None) -> int:
         p = _pair(label)
         bank_path = a.banks / f"{p.env}-{p.kind}-s{p.seed}.json.gz"
         bank = json.loads(gzip.open(bank_path).read())
-        cdir = lay.candidates_dir(p)
+        # The pool's folder is named by its key, which changed with OPE becoming its own
+        # stage (pool/2): take the pair's one pool folder, whatever its key.
+        found = sorted((a.root / "offline").glob(f"{p.label}-*/candidates"))
+        if len(found) != 1:
+            raise SystemExit(f"{a.root}/offline: {len(found)} pool folders for {p.label}")
+        cdir = found[0]
         names = [c["name"] for c in bank["candidates"]]
         if names != [s.name for s in specs]:
             raise SystemExit(f"{bank_path}: candidates differ from the config's pool")
@@ -158,18 +238,26 @@ def main(argv: list[str] | None = None) -> int:
             )
             for k, s in enumerate(specs)
         ]
-        res = map_tasks(_fqe_task, kws, ScaleConfig(workers=a.workers), f"fqe {p.label}", True)
-        states = bank.get("probe_states")
-        match = [
-            _probe_match(cdir / s.name / PRETRAINED, c, states)
-            for s, c in zip(specs, bank["candidates"], strict=True)
-        ]
+        scale = ScaleConfig(workers=a.workers)
+        ckpts = [cdir / s.name / PRETRAINED for s in specs]
+        mismatch = probe_mismatch(bank, ckpts)
+        same_pool = mismatch is not None and mismatch <= PROBE_TOLERANCE
+        res = map_tasks(_fqe_task, kws, scale, f"fqe {p.label}", True)
         ests = [estimates_of(r, a.steps) for r in res]
-        tr = truths(bank)
+        if same_pool:  # the bank's own pool: its true values, fine-tuned ones included
+            tr = truths(bank)
+        else:  # another pool from the same recipe: v_0 measured now, no fine-tuning curves
+            v0 = map_tasks(_v0_task, [dict(ckpt=str(c), env=p.env, episodes=a.v0_episodes,
+                                           seed=10_000 + k,
+                                           max_steps=cfg.dataset.max_episode_steps)
+                                      for k, c in enumerate(ckpts)],
+                           scale, f"v0 {p.label}", True)  # fmt: skip
+            tr = {"v0": v0}
         row: dict[str, Any] = {
             "pair": label,
             "bank": str(bank_path),
-            "probe_max_abs_diff": max((m for m in match if m is not None), default=None),
+            "probe_max_abs_diff": mismatch,
+            "same_pool_as_bank": same_pool,
             "committed_fqe_vs_rebuilt_3k": [
                 [float(c["fqe"]), e.get("fqe-3k")]
                 for c, e in zip(bank["candidates"], ests, strict=True)
@@ -187,7 +275,7 @@ def main(argv: list[str] | None = None) -> int:
                 )
             ],
         }
-        for t in ("v0", "vJ", "vmax"):
+        for t in tr:
             row[f"rho_{t}"] = {n: spearman([e[n] for e in ests], tr[t]) for n in ests[0]}
         rows.append(row)
         (a.out / "study.json").write_text(json.dumps({"rows": rows}, indent=1) + "\n")
@@ -198,6 +286,7 @@ def main(argv: list[str] | None = None) -> int:
     (a.out / "study.json").write_text(
         json.dumps({"rows": rows, "select": a.select, "chosen": chosen}, indent=1) + "\n"
     )
+    (a.out / "README.md").write_text(render({"rows": rows, "select": a.select, "chosen": chosen}))
     print(f"[ope-study] chosen on {', '.join(a.select)}: {chosen}", file=sys.stderr)
     return 0
 

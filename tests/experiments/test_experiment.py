@@ -24,7 +24,9 @@ from o2o_select.experiments.expconfig import (
     config_from_dict,
     dataset_key,
     load_config,
-    offline_key,
+    ope_stage_key,
+    pool_key,
+    sweep_key,
 )
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -141,20 +143,67 @@ def test_cli_refuses_bad_config_and_env_before_work(
 def test_keys_follow_the_config_slice_that_determines_each_stage() -> None:
     cfg = config_from_dict(_raw(), "tiny")
     env, kind = "Pendulum-v1", "medium"
-    d, o, b = dataset_key(cfg, env, 0), offline_key(cfg, env, kind, 0), bank_key(cfg, env, kind, 0)
+    d, o, b = dataset_key(cfg, env, 0), pool_key(cfg, env, kind, 0), bank_key(cfg, env, kind, 0)
     more_replay = replace(cfg, replay=replace(cfg.replay, seeds=7, strategies=("ours", "oe")))
     assert (dataset_key(more_replay, env, 0), bank_key(more_replay, env, kind, 0)) == (d, b)
     ft = replace(cfg, bank=replace(cfg.bank, finetune_steps=40))
-    assert offline_key(ft, env, kind, 0) == o and bank_key(ft, env, kind, 0) != b
+    assert pool_key(ft, env, kind, 0) == o and bank_key(ft, env, kind, 0) != b
     pool = replace(cfg, pool=replace(cfg.pool, pretrain_steps=70))
-    assert dataset_key(pool, env, 0) == d and offline_key(pool, env, kind, 0) != o
+    assert dataset_key(pool, env, 0) == d and pool_key(pool, env, kind, 0) != o
     ds = replace(cfg, dataset=replace(cfg.dataset, sac_steps=1200))
     assert dataset_key(ds, env, 0) != d and bank_key(ds, env, kind, 0) != b
-    assert dataset_key(cfg, env, 1) != d and offline_key(cfg, env, "random", 0) != o
+    assert dataset_key(cfg, env, 1) != d and pool_key(cfg, env, "random", 0) != o
     # A setting left at its default is not part of the key: spelling it out changes nothing.
     raw = _raw()
     raw["bank"]["explore_std"] = 0.1
     assert bank_key(config_from_dict(raw, "tiny"), env, kind, 0) == b
+
+
+def test_ope_is_its_own_stage() -> None:
+    """A new OPE setting re-estimates OPE and re-assembles; pool and sweep keys stay."""
+    cfg = config_from_dict(_raw(), "tiny")
+    env, kind = "Pendulum-v1", "medium"
+    keys = (pool_key, sweep_key, ope_stage_key, bank_key)
+    before = [k(cfg, env, kind, 0) for k in keys]
+    for change in ({"ope_steps": 77}, {"fqe_hidden": (8,)}):
+        new = replace(cfg, pool=replace(cfg.pool, **change))
+        after = [k(new, env, kind, 0) for k in keys]
+        assert after[:2] == before[:2] and after[2] != before[2] and after[3] != before[3]
+    # The ranking estimate changes the bank, not the OPE stage.
+    rk = replace(cfg, pool=replace(cfg.pool, ope_key="critic"))
+    after = [k(rk, env, kind, 0) for k in keys]
+    assert after[:3] == before[:3] and after[3] != before[3]
+    # The pretrained pool's own settings change every key below them.
+    pt = replace(cfg, pool=replace(cfg.pool, pretrain_steps=70))
+    assert all(k(pt, env, kind, 0) != v for k, v in zip(keys, before, strict=True))
+
+
+def test_a_v1_bank_proves_its_curves_by_its_recorded_config() -> None:
+    """A bank of the ``bank/1`` keys is matched by the sweep its own config implies."""
+    from o2o_select.experiments.expconfig import curves_key, legacy_bank_key
+
+    cfg = config_from_dict(_raw(), "tiny")
+    env, kind = "Pendulum-v1", "medium"
+    doc = {
+        "provenance": {
+            "config": cfg.to_dict(),
+            "stage_keys": {"bank": legacy_bank_key(cfg, env, kind, 0)},
+        }
+    }
+    assert curves_key(doc, env, kind, 0) == sweep_key(cfg, env, kind, 0)
+    # Another OPE in the recorded config: the same curves.
+    other = replace(cfg, pool=replace(cfg.pool, ope_steps=77))
+    doc2 = {
+        "provenance": {
+            "config": other.to_dict(),
+            "stage_keys": {"bank": legacy_bank_key(other, env, kind, 0)},
+        }
+    }
+    assert curves_key(doc2, env, kind, 0) == sweep_key(cfg, env, kind, 0)
+    # A key that its recorded config does not give proves nothing.
+    doc["provenance"]["stage_keys"]["bank"] = "0" * 64
+    assert curves_key(doc, env, kind, 0) is None
+    assert curves_key({}, env, kind, 0) is None
 
 
 def test_marker_detects_truncated_or_edited_output(tmp_path: Path) -> None:
@@ -267,10 +316,12 @@ def test_a_report_outlives_its_run_folder(tiny_run: Path, tmp_path: Path) -> Non
         ln for ln in after[after.index("## Compute") :].splitlines() if ln.startswith("| Pendulum")
     ]
     assert "51 timed tasks of 51." in after
+    assert "2 of 2 banks rank their candidates by this config's OPE" in after
     # A copy built with other bank settings is not this config's bank: it is left out.
     f = rep / "banks" / "Pendulum-v1-random-s0.json.gz"
     d = json.loads(gzip.decompress(f.read_bytes()))
     d["provenance"]["stage_keys"]["bank"] = "0" * 64
+    d["provenance"]["stage_keys"]["sweep"] = "0" * 64
     f.write_bytes(gzip.compress(json.dumps(d).encode()))
     write_report(cfg, tmp_path / "empty", select_pairs(cfg, None), rep, progress=False)
     page = (rep / "results.md").read_text()

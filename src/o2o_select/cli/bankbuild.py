@@ -132,7 +132,7 @@ _SacHiddenOpt = Annotated[
 ]
 _FqeHiddenOpt = Annotated[str | None, typer.Option(help=_h("fqe_hidden", "FQE hidden sizes."))]
 _OpeKeyOpt = Annotated[
-    str | None, typer.Option(help=_h("ope_key", "Ranking estimate: fqe or critic."))
+    str | None, typer.Option(help=_h("ope_key", "Ranking estimate: fqe, fqe-bounded or critic."))
 ]
 _WorkersOpt = Annotated[
     int | None,

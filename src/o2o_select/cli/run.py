@@ -149,7 +149,7 @@ _OpeStepsOpt = Annotated[
 ]
 _OpeKeyOpt = Annotated[
     str | None,
-    typer.Option("--ope-key", help=_h("ope_key", "Ranking estimate: fqe or critic.")),
+    typer.Option("--ope-key", help=_h("ope_key", "Ranking estimate: fqe, fqe-bounded or critic.")),
 ]
 _FinetuneStepsOpt = Annotated[
     int | None,

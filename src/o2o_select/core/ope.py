@@ -160,6 +160,7 @@ def ranking_confidence(
     resamples: int = 1000,
     seed: int = 0,
     min_p_top: float = MIN_P_TOP,
+    bounded: bool = True,
 ) -> OPEConfidence:
     """Bootstrap confidence of a ranking by bounded mean initial-state values.
 
@@ -180,6 +181,8 @@ def ranking_confidence(
         Seed of the resampling.
     min_p_top
         A top pick that survives fewer resamples than this raises a warning.
+    bounded
+        Rank by :func:`bounded_score` (``True``) or by the raw estimate.
 
     Returns
     -------
@@ -200,7 +203,13 @@ def ranking_confidence(
     rng = np.random.default_rng(seed)
     k = len(arrs)
     est = np.array([a.mean() for a in arrs])
-    score = np.array([bounded_score(e, lo, hi) for e in est])
+
+    def to_score(e: np.ndarray) -> np.ndarray:
+        if not bounded:
+            return np.asarray(e, dtype=float)
+        return np.vectorize(lambda x: bounded_score(float(x), lo, hi))(e)
+
+    score = to_score(est)
     top = int(np.argmax(score))
     draws = np.empty((resamples, k))
     for b in range(resamples):
@@ -208,8 +217,7 @@ def ranking_confidence(
         for c, a in enumerate(arrs):
             m = int(rng.integers(0, a.shape[0])) if a.shape[0] > 1 else 0
             draws[b, c] = a[m, idx].mean()
-    vscore = np.vectorize(lambda e: bounded_score(e, lo, hi))
-    tops = np.argmax(vscore(draws), axis=1)
+    tops = np.argmax(to_score(draws), axis=1)
     p_top = np.bincount(tops, minlength=k) / resamples
     cands = tuple(
         CandidateConfidence(
@@ -228,9 +236,10 @@ def ranking_confidence(
     n_out = sum(not c.in_range for c in cands)
     warns: list[str] = []
     if n_out:
+        how = "they are ranked last" if bounded else "ranking by the raw estimate trusts them"
         warns.append(
             f"{n_out} of {k} estimates lie outside the attainable range "
-            f"[{lo:.4g}, {hi:.4g}] (the evaluation extrapolated; they are ranked last)"
+            f"[{lo:.4g}, {hi:.4g}] (the evaluation extrapolated; {how})"
         )
     if p_top[top] < min_p_top:
         warns.append(

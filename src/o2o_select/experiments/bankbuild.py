@@ -505,8 +505,17 @@ def bank_candidate(
     ope_key: str,
     n_checkpoints: int | None = None,
 ) -> BankCandidate:
-    """The bank entry of one candidate from its sweep record and OPE estimates."""
+    """The bank entry of one candidate from its sweep record and OPE estimates.
+
+    Every named estimate (:func:`o2o_select.rl.ope.named_estimates`) goes into the
+    bank's ``estimates``; ``ope_key`` names the one that ranks (the bank's ``ope``).
+    """
+    from o2o_select.rl.ope import named_estimates
     from o2o_select.rl.pool import hparams
+
+    named = named_estimates(ope)
+    if ope_key not in named:
+        raise O2OError(f"candidate {spec.name!r}: its OPE result has no {ope_key!r} estimate")
 
     ckpts = []
     points = rec["checkpoints"] if n_checkpoints is None else rec["checkpoints"][:n_checkpoints]
@@ -526,11 +535,12 @@ def bank_candidate(
         name=spec.name,
         algo=spec.algo,
         hparams=hparams(spec),
-        ope=float(ope[ope_key]),
+        ope=named[ope_key],
         checkpoints=ckpts,
         extra={
-            "fqe": float(ope["fqe"]),
-            "critic": float(ope["critic"]),
+            "fqe": named["fqe"],
+            "critic": named["critic"],
+            "estimates": named,
             "overrides": spec.overrides,
         },
     )

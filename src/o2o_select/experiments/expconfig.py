@@ -110,8 +110,9 @@ class PoolConfig:
                 raise O2OError(
                     f"[pool] algos: unknown algorithm {a!r}; choose from {', '.join(PAPER_ALGOS)}"
                 )
-        if self.ope_key not in ("fqe", "critic"):
-            raise O2OError(f"[pool] ope_key: must be 'fqe' or 'critic', got {self.ope_key!r}")
+        from o2o_select.rl.ope import check_ranking_key
+
+        check_ranking_key(self.ope_key, "[pool] ope_key")
 
 
 @dataclass(frozen=True)
@@ -357,11 +358,72 @@ def dataset_key(cfg: ExperimentConfig, env: str, seed: int) -> str:
     )
 
 
-def offline_key(cfg: ExperimentConfig, env: str, kind: str, seed: int) -> str:
-    """Key of a pair's pretrained pool and OPE: the dataset's key plus ``[pool]``."""
-    return slice_key("offline/1", dataset_key(cfg, env, seed), kind, settings(cfg.pool))
+#: ``[pool]`` keys that configure the OPE stage, not the pretrained pool: changing them
+#: re-estimates OPE (and re-assembles the banks) without touching pretraining or sweeps.
+OPE_FIELDS = ("ope_steps", "fqe_hidden")
+
+
+def _pool_settings(cfg: ExperimentConfig, ope: bool) -> dict[str, Any]:
+    """``[pool]``'s non-default settings: the OPE stage's (``ope``) or the pool's own."""
+    own = settings(cfg.pool).items()
+    return {k: v for k, v in own if (k in OPE_FIELDS) == ope and k != "ope_key"}
+
+
+def pool_key(cfg: ExperimentConfig, env: str, kind: str, seed: int) -> str:
+    """Key of a pair's pretrained pool: the dataset's key plus ``[pool]`` without its OPE keys."""
+    return slice_key("pool/2", dataset_key(cfg, env, seed), kind, _pool_settings(cfg, False))
+
+
+def ope_stage_key(cfg: ExperimentConfig, env: str, kind: str, seed: int) -> str:
+    """Key of a pair's OPE estimates: the pool's key plus the OPE settings (:data:`OPE_FIELDS`)."""
+    return slice_key("ope/2", pool_key(cfg, env, kind, seed), _pool_settings(cfg, True))
+
+
+def sweep_key(cfg: ExperimentConfig, env: str, kind: str, seed: int) -> str:
+    """Key of a pair's fine-tuning sweep (the bank's curves): the pool's key plus ``[bank]``."""
+    return slice_key("sweep/2", pool_key(cfg, env, kind, seed), settings(cfg.bank))
 
 
 def bank_key(cfg: ExperimentConfig, env: str, kind: str, seed: int) -> str:
-    """Key of a pair's curve bank: the offline key plus ``[bank]``."""
-    return slice_key("bank/1", offline_key(cfg, env, kind, seed), settings(cfg.bank))
+    """Key of a pair's curve bank: its sweep, its OPE estimates and the one that ranks."""
+    return slice_key(
+        "bank/2",
+        sweep_key(cfg, env, kind, seed),
+        ope_stage_key(cfg, env, kind, seed),
+        cfg.pool.ope_key,
+    )
+
+
+def legacy_bank_key(cfg: ExperimentConfig, env: str, kind: str, seed: int) -> str:
+    """The ``bank/1`` key of banks built before OPE was its own stage (v1 of the suite).
+
+    Then one key covered the pool *and* its OPE, so a better OPE rebuilt everything.
+    Used only to check a v1 bank's provenance against the config it records.
+    """
+    off = slice_key("offline/1", dataset_key(cfg, env, seed), kind, settings(cfg.pool))
+    return slice_key("bank/1", off, settings(cfg.bank))
+
+
+def curves_key(bank_doc: dict[str, Any], env: str, kind: str, seed: int) -> str | None:
+    """The sweep key of a bank's curves (:func:`sweep_key`), from its provenance.
+
+    A bank of this version records it (``stage_keys.sweep``); a v1 bank is checked
+    against the config it records (its ``bank`` key must be that config's
+    :func:`legacy_bank_key`) and its sweep key is recomputed from that config.
+    ``None`` when the provenance does not prove either.
+    """
+    prov = bank_doc.get("provenance")
+    if not isinstance(prov, dict):
+        return None
+    keys = prov.get("stage_keys")
+    if not isinstance(keys, dict):
+        return None
+    if isinstance(keys.get("sweep"), str):
+        return str(keys["sweep"])
+    try:
+        bcfg = config_from_dict(prov["config"], "the bank's provenance")
+    except (O2OError, KeyError, TypeError, ValueError):
+        return None
+    if keys.get("bank") != legacy_bank_key(bcfg, env, kind, seed):
+        return None
+    return sweep_key(bcfg, env, kind, seed)

@@ -492,6 +492,7 @@ def run(
         cfg.offline, run_dir, scale, progress, dataset=preloaded, pool_file=pool_copy(cfg, run_dir)
     )
     cfg.online.check_budget(len(off.specs))
+    confidence = _ope_confidence(cfg, off, run_dir, progress)
     device = (scale or ScaleConfig(workers=1)).resolved_device()
     results = run_strategies(cfg, off, run_dir, scale or ScaleConfig(workers=1), device, progress)
     main = results[cfg.online.strategies[0]]
@@ -528,6 +529,7 @@ def run(
             for s, o, r in zip(off.specs, off.ope, ranks, strict=True)
         ],
         "ope_key": cfg.offline.ope_key,
+        "ope_confidence": confidence,
         "strategies": results,
         "dataset": off.info.get("dataset"),
         "config": cfg.to_dict(),
@@ -539,6 +541,32 @@ def run(
     atomic_write_text(run_dir / "summary.md", summary_markdown(report))
     write_figures(report, run_dir / "figures")
     return report
+
+
+def _ope_confidence(
+    cfg: RunConfig, off: OfflineResult, run_dir: Path, progress: bool
+) -> dict[str, Any] | None:
+    """The OPE confidence report, written and (when untrustworthy) warned of before going online.
+
+    ``ope-confidence.json`` in the run folder; each warning is one line on stderr and an
+    :class:`~o2o_select.core.errors.OPEConfidenceWarning`.
+    """
+    from o2o_select.core.errors import OPEConfidenceWarning
+    from o2o_select.rl.ope import confidence_report
+
+    conf = confidence_report(
+        [s.name for s in off.specs], off.ope, cfg.offline.ope_key, seed=cfg.offline.seed
+    )
+    if conf is None:
+        return None
+    d = conf.to_dict()
+    _atomic_json(run_dir / "ope-confidence.json", d)
+    for w in conf.warnings:
+        msg = f"OPE ranking ({cfg.offline.ope_key}): {w}"
+        if progress:
+            print(f"[ope] warning: {msg}", file=sys.stderr, flush=True)
+        warnings.warn(msg, OPEConfidenceWarning, stacklevel=2)
+    return d
 
 
 def _check_env_and_dataset(cfg: OfflineConfig) -> Any:

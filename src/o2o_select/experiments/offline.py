@@ -63,8 +63,9 @@ class OfflineConfig:
         from o2o_select.rl.envs import check_env_id
 
         check_env_id(self.env)
-        if self.ope_key not in ("fqe", "critic"):
-            raise O2OError(f"ope_key must be 'fqe' or 'critic', got {self.ope_key!r}")
+        from o2o_select.rl.ope import check_ranking_key
+
+        check_ranking_key(self.ope_key)
         for name in ("dataset_size", "sac_steps", "pretrain_steps", "ope_steps"):
             check_positive_int(getattr(self, name), name)
 
@@ -84,8 +85,11 @@ class OfflineResult:
     info: dict[str, Any] = field(default_factory=dict)
 
     def ope_scores(self, key: str) -> list[float]:
-        """Every candidate's OPE score ``key`` (``"fqe"`` or ``"critic"``), in pool order."""
-        return [float(o[key]) for o in self.ope]
+        """Every candidate's OPE score ``key`` (an :data:`~o2o_select.rl.ope.RANKING_KEYS`
+        name), in pool order."""
+        from o2o_select.rl.ope import named_estimates
+
+        return [named_estimates(o)[key] for o in self.ope]
 
 
 def _log(msg: str) -> None:
@@ -342,12 +346,14 @@ def _write_summary(
     run_dir: Path, specs: list[Any], ope: list[Any], ds: Any, random_value: Any
 ) -> None:
     """Write ``offline.json``: every candidate's OPE estimates, ``v_B`` and the random value."""
+    from o2o_select.rl.ope import named_estimates
+
     atomic_write_text(
         run_dir / "offline.json",
         json.dumps(
             {
                 "ope": [
-                    {"candidate": s.name, **{k: o[k] for k in ("fqe", "critic")}}
+                    {"candidate": s.name, **named_estimates(o)}
                     for s, o in zip(specs, ope, strict=True)
                 ],
                 "behavior_value": ds.behavior_value,

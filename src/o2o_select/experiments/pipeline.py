@@ -28,7 +28,9 @@ from o2o_select.experiments.expconfig import (
     ExperimentConfig,
     bank_key,
     dataset_key,
-    offline_key,
+    ope_stage_key,
+    pool_key,
+    sweep_key,
 )
 from o2o_select.experiments.measured import info_seconds
 from o2o_select.experiments.stages import Pair
@@ -55,11 +57,11 @@ class Layout:
         return self.root / "datasets" / f"{env}-s{seed}-{dataset_key(self.cfg, env, seed)[:_SHORT]}"
 
     def offline_dir(self, p: Pair) -> Path:
-        """Folder of pair ``p``'s offline stage (named by its config key)."""
+        """Folder of pair ``p``'s pretrained pool and its OPE (named by the pool's key)."""
         return (
             self.root
             / "offline"
-            / f"{p.label}-{offline_key(self.cfg, p.env, p.kind, p.seed)[:_SHORT]}"
+            / f"{p.label}-{pool_key(self.cfg, p.env, p.kind, p.seed)[:_SHORT]}"
         )
 
     def candidates_dir(self, p: Pair) -> Path:
@@ -67,9 +69,9 @@ class Layout:
         return self.offline_dir(p) / "candidates"
 
     def bank_dir(self, p: Pair) -> Path:
-        """Folder of pair ``p``'s curve bank (named by its config key)."""
+        """Folder of pair ``p``'s sweep and curve bank (named by the sweep's key)."""
         return (
-            self.root / "banks" / f"{p.label}-{bank_key(self.cfg, p.env, p.kind, p.seed)[:_SHORT]}"
+            self.root / "banks" / f"{p.label}-{sweep_key(self.cfg, p.env, p.kind, p.seed)[:_SHORT]}"
         )
 
     def bank_file(self, p: Pair) -> Path:
@@ -249,14 +251,18 @@ class _GraphBuilder:
 
     def add_pair(self, p: Pair) -> None:
         """Pair ``p``'s tasks: per candidate pretrain, OPE and sweep, then the bank's assembly."""
-        ok = offline_key(self.cfg, p.env, p.kind, p.seed)
+        pool = pool_key(self.cfg, p.env, p.kind, p.seed)
+        ope = ope_stage_key(self.cfg, p.env, p.kind, p.seed)
+        sweep = sweep_key(self.cfg, p.env, p.kind, p.seed)
         bk = bank_key(self.cfg, p.env, p.kind, p.seed)
-        sweep_keys = []
+        deps = []
         for k, s in enumerate(self.specs):
-            pk = self.add_pretrain(p, k, s, ok)
-            qk = self.add_ope(p, k, s, ok, pk)
-            sweep_keys.append(self.add_sweep(p, s, bk, qk))
-        self.add_assemble(p, ok, bk, sweep_keys)
+            pk = self.add_pretrain(p, k, s, pool)
+            # OPE and the sweep both need only the pretrained candidate: a new OPE
+            # re-estimates and re-assembles, it does not fine-tune again.
+            deps.append(self.add_ope(p, k, s, ope, pk))
+            deps.append(self.add_sweep(p, s, sweep, pk))
+        self.add_assemble(p, {"pool": pool, "ope": ope, "sweep": sweep}, bk, deps)
 
     def add_pretrain(self, p: Pair, k: int, s: Any, ok: str) -> str:
         """Candidate ``s`` (the ``k``-th) pretrained on the pair's dataset; returns its key."""
@@ -321,8 +327,8 @@ class _GraphBuilder:
         self.add(stage, key, done, fn, kw, [dep], n_steps, 0, cpu_s)
         return key
 
-    def add_sweep(self, p: Pair, s: Any, bk: str, qk: str) -> str:
-        """Candidate ``s`` fine-tuned and evaluated J times, after its OPE ``qk``; its key."""
+    def add_sweep(self, p: Pair, s: Any, bk: str, pk: str) -> str:
+        """Candidate ``s`` fine-tuned and evaluated J times, after its pretraining ``pk``."""
         cfg, b, bdir = self.cfg, self.cfg.bank, self.lay.bank_dir(p)
         wk = f"sweep:{p.label}:{s.name}"
         ft = b.iterations * b.finetune_steps
@@ -341,27 +347,26 @@ class _GraphBuilder:
                 kind=p.kind,
                 seed=p.seed,
                 bank=asdict(b),
-                ope_key=cfg.pool.ope_key,
                 dataset_folder=str(self.lay.dataset_dir(p.env, p.seed)),
                 max_episode_steps=cfg.dataset.max_episode_steps,
                 key=bk,
                 progress=self.progress,
             ),
-            [qk],
+            [pk],
             ft,
             ft + ev,
             costs.fit_seconds(s, ft, "online") + costs.eval_seconds(ev),
         )
         return wk
 
-    def add_assemble(self, p: Pair, ok: str, bk: str, sweep_keys: list[str]) -> None:
-        """The pair's bank assembled from its candidates' sweeps ``sweep_keys``."""
+    def add_assemble(self, p: Pair, keys: dict[str, str], bk: str, deps: list[str]) -> None:
+        """The pair's bank assembled from its candidates' OPE and sweeps (tasks ``deps``)."""
         cfg, bdir = self.cfg, self.lay.bank_dir(p)
         provenance = {
             "tool": "o2o experiment",
             "experiment": cfg.name,
             "config": cfg.to_dict(),
-            "stage_keys": {"dataset": dataset_key(cfg, p.env, p.seed), "offline": ok, "bank": bk},
+            "stage_keys": {"dataset": dataset_key(cfg, p.env, p.seed), **keys, "bank": bk},
             "versions": _versions(),
         }
         self.add(
@@ -381,7 +386,7 @@ class _GraphBuilder:
                 ope_key=cfg.pool.ope_key,
                 key=bk,
             ),
-            sweep_keys,
+            deps,
             0,
             0,
             len(self.specs) * 0.5,

@@ -461,7 +461,11 @@ def write_report(
     kept = kept_banks(cfg, report, [p for p in pairs if p not in done], progress)
     order = [p for p in pairs if p in done or p in kept]
     banks, stats = _copy_banks({p: done.get(p) or kept[p] for p in order}, report)
-    keys = {p: bank_key(cfg, p.env, p.kind, p.seed) for p in order}
+    # A kept bank's compute was recorded under the key it was built with.
+    keys = {
+        p: (bank_key(cfg, p.env, p.kind, p.seed) if p in done else stored_bank_key(kept[p]) or "")
+        for p in order
+    }
     record = merge_compute(
         load_compute(report / COMPUTE_FILE),
         measured_compute(root, cfg, {p: keys[p] for p in order if p in done}),
@@ -496,6 +500,7 @@ def write_report(
                 "",
             ]
     lines += _bank_lines({p.label: stats[p.label] for p in order})
+    lines += ope_status_lines(cfg, {p: done.get(p) or kept[p] for p in order})
     mixed = dataset_build_lines(banks)
     if mixed:
         lines += ["### Datasets rebuilt", "", *mixed, ""]
@@ -510,13 +515,17 @@ def write_report(
 def kept_banks(
     cfg: ExperimentConfig, report: Path, pairs: list[Pair], progress: bool = True
 ) -> dict[Pair, Path]:
-    """The pairs whose bank is already in ``report/banks`` with this config's bank key.
+    """The pairs whose bank is already in ``report/banks`` with this config's curves.
 
-    A copy built with other settings (or unreadable) is left out, and said so.
+    A copy is kept when its provenance proves the same sweep as this config's
+    (:func:`~o2o_select.experiments.expconfig.curves_key`): a bank whose OPE was made
+    with other settings (v1's, or one attached later) is still the same experiment's
+    curves, and :func:`ope_status_lines` says which OPE each bank carries.  A copy
+    built with other settings (or unreadable) is left out, and said so.
     """
     from o2o_select.core.bank.jsonio import read_bank_json
     from o2o_select.core.errors import BankError
-    from o2o_select.experiments.expconfig import bank_key
+    from o2o_select.experiments.expconfig import bank_key, curves_key, sweep_key
 
     out = {}
     for p in pairs:
@@ -524,17 +533,71 @@ def kept_banks(
         if not f.is_file():
             continue
         try:
-            got = read_bank_json(f).get("provenance", {}).get("stage_keys", {}).get("bank")
+            doc = read_bank_json(f)
+            got = doc.get("provenance", {}).get("stage_keys", {}).get("bank")
             load_bank(f)
         except (BankError, AttributeError) as e:
             _log(f"[report] {f}: left out, not a readable bank ({e})")
             continue
-        if got != bank_key(cfg, p.env, p.kind, p.seed):
+        same = got == bank_key(cfg, p.env, p.kind, p.seed)
+        if not same and curves_key(doc, p.env, p.kind, p.seed) != sweep_key(
+            cfg, p.env, p.kind, p.seed
+        ):
             if progress:
                 _log(f"[report] {f}: left out, built with other bank settings than {cfg.name}")
             continue
         out[p] = f
     return out
+
+
+def stored_bank_key(path: Path) -> str | None:
+    """The bank key a bank file's provenance records (``None`` if it records none)."""
+    from o2o_select.core.bank.jsonio import read_bank_json
+
+    got = read_bank_json(path).get("provenance", {}).get("stage_keys", {}).get("bank")
+    return got if isinstance(got, str) else None
+
+
+def ope_status_lines(cfg: ExperimentConfig, banks: dict[Pair, Path]) -> list[str]:
+    """Which OPE each reported bank ranks by: this config's, or another (and why).
+
+    A bank carries this config's OPE when its provenance's ``ope`` stage key and
+    ranking key match the config's.
+    """
+    from o2o_select.core.bank.jsonio import read_bank_json
+    from o2o_select.experiments.expconfig import ope_stage_key
+
+    rows = ["| bank | ranks by | OPE settings | its pool |", "|---|---|---|---|"]
+    current = 0
+    for p, f in banks.items():
+        doc = read_bank_json(f)
+        prov = doc.get("provenance", {})
+        keys = prov.get("stage_keys", {})
+        pool_cfg = prov.get("config", {}).get("pool", {})
+        ope_cfg = prov.get("ope_attached") or {}
+        key = ope_cfg.get("ope_key", pool_cfg.get("ope_key", "fqe"))
+        steps = ope_cfg.get("ope_steps", pool_cfg.get("ope_steps"))
+        mine = keys.get("ope") == ope_stage_key(cfg, p.env, p.kind, p.seed) and (
+            key == cfg.pool.ope_key
+        )
+        current += mine
+        kept = prov.get("kept_pool") or (
+            "kept" if mine else "not kept (its run folder is gone; the next suite rebuilds it)"
+        )
+        rows.append(
+            f"| {p.label} | `{key}` | FQE {steps} steps{' (this config)' if mine else ''} | "
+            f"{kept} |"
+        )
+    return [
+        "### Which OPE each bank ranks by",
+        "",
+        f"{current} of {len(banks)} banks rank their candidates by this config's OPE "
+        f"(`{cfg.pool.ope_key}`, FQE {cfg.pool.ope_steps} steps); the others keep the "
+        "estimate they were built with.",
+        "",
+        *rows,
+        "",
+    ]
 
 
 def _copy_banks(

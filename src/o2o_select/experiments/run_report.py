@@ -41,6 +41,14 @@ def summary_markdown(report: dict[str, Any]) -> str:
     ]
     for o in sorted(report["ope"], key=lambda o: o["rank"]):
         lines.append(f"| {o['rank']} | {o['candidate']} | {o['fqe']:.2f} | {o['critic']:.2f} |")
+    from o2o_select.rl.ope import confidence_lines
+
+    lines += [
+        "",
+        f"## How far to trust the OPE ranking (`{report.get('ope_key', 'fqe')}`)",
+        "",
+        *confidence_lines(report.get("ope_confidence")),
+    ]
     lines += [
         "",
         f"## History of `{report['strategy']}`",
@@ -104,7 +112,21 @@ def print_table(report: dict[str, Any]) -> str:
             )
         )
     w = [max(len(row[k]) for row in rows) for k in range(5)]
-    return "\n".join("  ".join(c.ljust(w[k]) for k, c in enumerate(row)) for row in rows)
+    table = "\n".join("  ".join(c.ljust(w[k]) for k, c in enumerate(row)) for row in rows)
+    return table + "\n" + ope_trust_line(report)
 
 
-__all__ = ["print_table", "summary_markdown", "write_figures"]
+def ope_trust_line(report: dict[str, Any]) -> str:
+    """One line: whether the run's OPE ranking could be trusted, and why not."""
+    conf = report.get("ope_confidence")
+    if conf is None:
+        return "OPE ranking: no confidence report (see summary.md)"
+    if not conf["warnings"]:
+        return (
+            f"OPE ranking: no warning (top pick {conf['top']} stays on top in "
+            f"{conf['p_top_stable']:.0%} of resamples)"
+        )
+    return f"OPE ranking: NOT trustworthy -- {conf['warnings'][0]} (see summary.md)"
+
+
+__all__ = ["ope_trust_line", "print_table", "summary_markdown", "write_figures"]

@@ -278,7 +278,6 @@ def sweep_task(
     kind: str,
     seed: int,
     bank: dict[str, Any],
-    ope_key: str,
     dataset_folder: str,
     max_episode_steps: int | None,
     key: str,
@@ -286,11 +285,11 @@ def sweep_task(
 ) -> dict[str, Any]:
     """Fine-tune one candidate J times and evaluate every checkpoint (resumable per checkpoint).
 
-    The OPE score comes from the candidate's ``ope.json`` and ``v_B`` from the
-    dataset stage's record, both written by earlier tasks.
+    ``v_B`` comes from the dataset stage's record.  The sweep does not depend on
+    OPE (every candidate is fine-tuned and evaluated): the bank takes its OPE
+    estimates at assembly, so a new OPE never repeats a sweep.
     """
     from o2o_select.experiments.bankbuild import build_candidate
-    from o2o_select.rl.ope import load_ope
 
     name = str(spec["name"])
     folder = Path(bank_folder)
@@ -298,7 +297,6 @@ def sweep_task(
     if done is not None:
         return done
     clock = _Clock()
-    score = load_ope(candidates, name, ope_key)
     behavior_value = dataset_info(dataset_folder, kind)["behavior_value"]
     build_candidate(
         spec,
@@ -311,7 +309,9 @@ def sweep_task(
         bank["eval_episodes"],
         bank["finetune_steps"],
         bank["explore_std"],
-        score,
+        # The arena's OPE score ranks nothing in a sweep (no strategy runs): v_B, a
+        # value every candidate shares, keeps the sweep independent of OPE.
+        behavior_value,
         behavior_value,
         progress=progress,
         env_kwargs=env_kwargs(max_episode_steps),

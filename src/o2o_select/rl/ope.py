@@ -30,6 +30,45 @@ from o2o_select.rl.pool import (
 
 OPE_FILE = "ope.json"
 
+#: The estimates that can rank a pool (``ope_key``): FQE's, FQE's bounded score
+#: (:func:`o2o_select.core.ope.bounded_score`), and the candidate's own critic.
+RANKING_KEYS = ("fqe", "fqe-bounded", "critic")
+
+
+def check_ranking_key(key: str, where: str = "ope_key") -> str:
+    """``key`` if it names a ranking estimate (:data:`RANKING_KEYS`), else a one-line error."""
+    if key not in RANKING_KEYS:
+        raise O2OError(f"{where}: must be one of {', '.join(RANKING_KEYS)}, got {key!r}")
+    return key
+
+
+def _step_tag(steps: int) -> str:
+    return f"{steps // 1000}k" if steps % 1000 == 0 else str(steps)
+
+
+def named_estimates(result: dict[str, Any]) -> dict[str, float]:
+    """Every estimate an :func:`estimate_ope` result holds, by name (a bank's ``estimates``).
+
+    ``fqe``, ``fqe-bounded`` and ``critic``; for results with bounds, the raw and
+    bounded FQE estimate at each recorded step count too (``fqe-3k``,
+    ``fqe-bounded-3k``, ..., the final step count included).  Results cached by
+    an older version (no bounds) give ``fqe`` and ``critic`` only.
+    """
+    from o2o_select.core.ope import bounded_score
+
+    out = {"fqe": float(result["fqe"]), "critic": float(result["critic"])}
+    bounds = result.get("bounds")
+    if bounds is None:
+        return out
+    lo, hi = float(bounds[0]), float(bounds[1])
+    out["fqe-bounded"] = bounded_score(out["fqe"], lo, hi)
+    steps = {int(k): float(v) for k, v in dict(result.get("fqe_snapshots", {})).items()}
+    steps[int(result["settings"]["n_steps"])] = out["fqe"]
+    for k, v in sorted(steps.items()):
+        out[f"fqe-{_step_tag(k)}"] = v
+        out[f"fqe-bounded-{_step_tag(k)}"] = bounded_score(v, lo, hi)
+    return out
+
 
 def behavior_value(dataset: Any) -> float:
     """``v_B``: mean undiscounted return of the dataset's episodes.
@@ -302,8 +341,63 @@ def estimate_candidate_ope(
     return estimate_ope(candidate_dir(out_dir, name) / PRETRAINED, dataset, n_steps, seed, **kwargs)
 
 
+def confidence_report(
+    names: Sequence[str], results: Sequence[dict[str, Any]], ope_key: str, seed: int = 0
+) -> Any:
+    """:func:`o2o_select.core.ope.ranking_confidence` of a pool's FQE results.
+
+    ``results`` are :func:`estimate_ope` results in pool order.  Returns ``None``
+    when the ranking is not FQE's (``ope_key == "critic"``) or a result was cached
+    by a version that did not keep per-state values.
+    """
+    from o2o_select.core.ope import ranking_confidence
+
+    if ope_key == "critic" or any("s0_values" not in r or "bounds" not in r for r in results):
+        return None
+    return ranking_confidence(
+        names,
+        [np.asarray(r["s0_values"], dtype=float) for r in results],
+        (float(results[0]["bounds"][0]), float(results[0]["bounds"][1])),
+        seed=seed,
+        bounded=ope_key == "fqe-bounded",
+    )
+
+
+def confidence_lines(conf: dict[str, Any] | None) -> list[str]:
+    """A confidence report (``OPEConfidence.to_dict()``) as markdown lines: table, warnings."""
+    if conf is None:
+        return ["No confidence report: the ranking is not FQE's, or its results are too old."]
+    lo, hi = conf["bounds"]
+    sources = " and ".join(conf["sources"])
+    lines = [
+        f"Attainable value range [{lo:.4g}, {hi:.4g}] (from the dataset's rewards and gamma). "
+        f"The top pick `{conf['top']}` stays on top in {conf['p_top_stable']:.0%} of "
+        f"{conf['resamples']} resamples of {sources}.",
+        "",
+        "| candidate | estimate | 95% interval | in range | P(top) |",
+        "|---|---|---|---|---|",
+    ]
+    for c in sorted(conf["candidates"], key=lambda c: -c["score"]):
+        lo_c, hi_c = c["interval"]
+        lines.append(
+            f"| {c['name']} | {c['estimate']:.4g} | [{lo_c:.4g}, {hi_c:.4g}] | "
+            f"{'yes' if c['in_range'] else '**no**'} | {c['p_top']:.0%} |"
+        )
+    lines.append("")
+    if conf["warnings"]:
+        lines += [f"**Warning:** {w}." for w in conf["warnings"]]
+    else:
+        lines.append("No warning: every estimate is in range and the top pick is stable.")
+    if len(conf["sources"]) == 1:
+        lines.append(
+            "The intervals resample initial states only: with one FQE run they do not "
+            "measure FQE's own error (an ensemble does)."
+        )
+    return lines
+
+
 def load_ope(out_dir: str | Path, name: str, key: str = "fqe") -> float:
-    """The cached estimate ``key`` (``"fqe"`` or ``"critic"``) of candidate ``name``.
+    """The cached estimate ``key`` (a :func:`named_estimates` name) of candidate ``name``.
 
     Raises
     ------
@@ -315,6 +409,7 @@ def load_ope(out_dir: str | Path, name: str, key: str = "fqe") -> float:
         data = json.loads(p.read_text())
     except (OSError, json.JSONDecodeError) as e:
         raise O2OError(f"{p}: no OPE result ({e}); run OPE first") from None
-    if key not in data:
+    named = named_estimates(data) if isinstance(data, dict) and "fqe" in data else {}
+    if key not in named:
         raise O2OError(f"{p}: has no {key!r} estimate")
-    return float(data[key])
+    return named[key]
