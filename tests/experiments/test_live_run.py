@@ -122,6 +122,26 @@ def test_report_and_policy(finished):
     assert (finished / "figures" / "ours-timeline.png").is_file()
 
 
+def test_the_run_reports_how_far_to_trust_its_ope(finished):
+    """The OPE confidence report: in the run folder, report.json, summary.md and the table."""
+    from o2o_select.experiments.run_report import print_table
+
+    rep = json.loads((finished / "report.json").read_text())
+    conf = rep["ope_confidence"]
+    assert conf == json.loads((finished / "ope-confidence.json").read_text())
+    names = {o["candidate"] for o in rep["ope"]}
+    assert {c["name"] for c in conf["candidates"]} == names and conf["top"] in names
+    assert sum(c["p_top"] for c in conf["candidates"]) == pytest.approx(1.0)
+    for c in conf["candidates"]:
+        assert c["interval"][0] <= c["estimate"] <= c["interval"][1]
+        assert c["in_range"] == (conf["bounds"][0] <= c["estimate"] <= conf["bounds"][1])
+    # Pendulum's rewards are <= 0: no value above 0 is attainable.
+    assert conf["bounds"][1] == 0.0
+    summary = (finished / "summary.md").read_text()
+    assert "## How far to trust the OPE ranking" in summary and conf["top"] in summary
+    assert print_table(rep).splitlines()[-1].startswith("OPE ranking: ")
+
+
 def test_resume_of_finished_run_spends_nothing(finished, capsys):
     before = json.loads((finished / "report.json").read_text())
     assert main(["run", "--resume", str(finished)]) == 0

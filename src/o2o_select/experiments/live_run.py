@@ -548,8 +548,8 @@ def _ope_confidence(
 ) -> dict[str, Any] | None:
     """The OPE confidence report, written and (when untrustworthy) warned of before going online.
 
-    ``ope-confidence.json`` in the run folder; each warning is one line on stderr and an
-    :class:`~o2o_select.core.errors.OPEConfidenceWarning`.
+    ``ope-confidence.json`` in the run folder; each warning is one line on stderr (with
+    ``progress``) or an :class:`~o2o_select.core.errors.OPEConfidenceWarning`.
     """
     from o2o_select.core.errors import OPEConfidenceWarning
     from o2o_select.rl.ope import confidence_report
@@ -563,9 +563,10 @@ def _ope_confidence(
     _atomic_json(run_dir / "ope-confidence.json", d)
     for w in conf.warnings:
         msg = f"OPE ranking ({cfg.offline.ope_key}): {w}"
-        if progress:
+        if progress:  # the command line: one line, before any budget is spent
             print(f"[ope] warning: {msg}", file=sys.stderr, flush=True)
-        warnings.warn(msg, OPEConfidenceWarning, stacklevel=2)
+        else:  # a quiet caller (the Python API, tests) gets the warning object
+            warnings.warn(msg, OPEConfidenceWarning, stacklevel=2)
     return d
 
 
