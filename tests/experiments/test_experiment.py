@@ -206,6 +206,35 @@ def test_a_v1_bank_proves_its_curves_by_its_recorded_config() -> None:
     assert curves_key({}, env, kind, 0) is None
 
 
+def test_the_results_page_says_which_ope_each_bank_ranks_by(tmp_path: Path) -> None:
+    from o2o_select.core.bank import write_bank
+    from o2o_select.core.synth import synth_bank
+    from o2o_select.experiments.expconfig import legacy_bank_key
+    from o2o_select.experiments.results_page import ope_status_lines
+    from o2o_select.experiments.stages import Pair
+
+    cfg = config_from_dict(_raw(), "tiny")
+    env, kind = "Pendulum-v1", "medium"
+    new, old = Pair(env, kind, 0), Pair(env, kind, 1)
+    files = {}
+    for p in (new, old):
+        b = synth_bank(n_candidates=2, n_checkpoints=2, episodes_per_checkpoint=2, seed=p.seed)
+        if p is new:
+            keys = {"ope": ope_stage_key(cfg, env, kind, 0), "bank": bank_key(cfg, env, kind, 0)}
+            conf = {"n_out_of_range": 1, "p_top_stable": 0.75, "candidates": [{}, {}]}
+        else:
+            keys, conf = {"bank": legacy_bank_key(cfg, env, kind, 1)}, None
+        b.extra["provenance"] = {"config": cfg.to_dict(), "stage_keys": keys,
+                                 "ope_confidence": conf}  # fmt: skip
+        files[p] = write_bank(b, tmp_path / f"{p.label}.json.gz")
+    lines = "\n".join(ope_status_lines(cfg, files))
+    assert "1 of 2 banks rank their candidates by this config's OPE" in lines
+    row_new = next(ln for ln in lines.splitlines() if ln.startswith(f"| {new.label} "))
+    row_old = next(ln for ln in lines.splitlines() if ln.startswith(f"| {old.label} "))
+    assert "(this config)" in row_new and "1 of 2" in row_new and "75%" in row_new
+    assert "(this config)" not in row_old and "no report" in row_old and "not kept" in row_old
+
+
 def test_marker_detects_truncated_or_edited_output(tmp_path: Path) -> None:
     (tmp_path / "a.bin").write_bytes(b"x" * 100)
     stages.write_marker(tmp_path, "k1", ["a.bin"], {"n": 1})

@@ -60,6 +60,7 @@ def attach_estimates(
     meta: dict[str, Any],
     out: Path,
     stage_keys: dict[str, str] | None = None,
+    confidence: dict[str, Any] | None = None,
 ) -> Path:
     """Write ``bank_path`` with ``results``' estimates attached and ``ope_key`` as ``ope``.
 
@@ -80,6 +81,9 @@ def attach_estimates(
         Where to write the bank (may be ``bank_path``).
     stage_keys
         Keys to add to ``provenance.stage_keys`` (e.g. ``ope`` and ``sweep``).
+    confidence
+        The new ranking's confidence report (``OPEConfidence.to_dict()``), kept as
+        ``provenance.ope_confidence``.
 
     Returns
     -------
@@ -110,6 +114,7 @@ def attach_estimates(
         c["ope"] = float(est[ope_key])
     prov = dict(doc.get("provenance", {}))
     prov["ope_attached"] = {**meta, "ope_key": ope_key}
+    prov["ope_confidence"] = confidence
     if stage_keys:
         prov["stage_keys"] = {**dict(prov.get("stage_keys", {})), **stage_keys}
     doc["provenance"] = prov

@@ -567,7 +567,10 @@ def ope_status_lines(cfg: ExperimentConfig, banks: dict[Pair, Path]) -> list[str
     from o2o_select.core.bank.jsonio import read_bank_json
     from o2o_select.experiments.expconfig import ope_stage_key
 
-    rows = ["| bank | ranks by | OPE settings | its pool |", "|---|---|---|---|"]
+    rows = [
+        "| bank | ranks by | OPE settings | out of range | top pick stable | its pool |",
+        "|---|---|---|---|---|---|",
+    ]
     current = 0
     for p, f in banks.items():
         doc = read_bank_json(f)
@@ -584,16 +587,24 @@ def ope_status_lines(cfg: ExperimentConfig, banks: dict[Pair, Path]) -> list[str
         kept = prov.get("kept_pool") or (
             "kept" if mine else "not kept (its run folder is gone; the next suite rebuilds it)"
         )
+        conf = prov.get("ope_confidence")
+        if isinstance(conf, dict):
+            n = len(conf.get("candidates", []))
+            out_of, stable = f"{conf['n_out_of_range']} of {n}", f"{conf['p_top_stable']:.0%}"
+        else:
+            out_of, stable = "-", "no report"
         rows.append(
             f"| {p.label} | `{key}` | FQE {steps} steps{' (this config)' if mine else ''} | "
-            f"{kept} |"
+            f"{out_of} | {stable} | {kept} |"
         )
     return [
         "### Which OPE each bank ranks by",
         "",
         f"{current} of {len(banks)} banks rank their candidates by this config's OPE "
         f"(`{cfg.pool.ope_key}`, FQE {cfg.pool.ope_steps} steps); the others keep the "
-        "estimate they were built with.",
+        "estimate they were built with. *Out of range*: candidates whose FQE estimate lies "
+        "outside the values the dataset's rewards allow (the OPE confidence report); *top pick "
+        "stable*: how often the top pick stays on top when the initial states are resampled.",
         "",
         *rows,
         "",

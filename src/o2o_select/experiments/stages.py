@@ -353,17 +353,26 @@ def assemble_task(
         else None
     )
     cands = []
+    opes = []
     for s in specs:
         spec = CandidateSpec.from_dict(s)
         rec = read_record(folder / "records" / f"{spec.name}.json")
         ope = json.loads((Path(candidates) / spec.name / "ope.json").read_text())
+        opes.append(ope)
         c = bank_candidate(spec, rec, ope, ope_key, bank["iterations"] + 1)
         if states is not None:
             c.extra["probe_actions"] = probe_actions(
                 Path(candidates) / spec.name / PRETRAINED, states
             )
         cands.append(c)
-    extra: dict[str, Any] = {"provenance": dict(provenance, dataset=dinfo)}
+    from o2o_select.rl.ope import confidence_report
+
+    conf = confidence_report([c.name for c in cands], opes, ope_key, seed=int(pair["seed"]))
+    extra: dict[str, Any] = {
+        "provenance": dict(
+            provenance, dataset=dinfo, ope_confidence=None if conf is None else conf.to_dict()
+        )
+    }
     if states is not None:
         extra["probe_states"] = states
     cb = CurveBank(
