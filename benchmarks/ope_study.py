@@ -20,8 +20,10 @@ steps on ties; the other pairs report the chosen estimate's rho.
 Usage (the committed study, ``benchmarks/results/ope-study/``)::
 
     o2o experiment configs/small.toml --out runs/small --until pretrain \\
-        --only HopperBulletEnv-v0:medium:0 ...      # the pools (rebuilt from their keys)
-    python benchmarks/ope_study.py --root runs/small --config configs/small.toml \\
+        --only HopperBulletEnv-v0:medium:0 ... \\
+        --keep benchmarks/suite-small/kept      # the pools, kept (rebuilt from their keys)
+    python benchmarks/ope_study.py --kept benchmarks/suite-small/kept \\
+        --config configs/small.toml \\
         --pairs HopperBulletEnv-v0:medium:0 HopperBulletEnv-v0:medium-replay:0 \\
                 HopperBulletEnv-v0:random:0 HopperBulletEnv-v0:medium-expert:0 \\
         --select HopperBulletEnv-v0:medium:0 HopperBulletEnv-v0:medium-replay:0 \\
@@ -68,12 +70,12 @@ def _v0_task(ckpt: str, env: str, episodes: int, seed: int, max_steps: int | Non
 
     from o2o_select.rl.envs import make_env
     from o2o_select.rl.evaluate import evaluate_episodes
-    from o2o_select.rl.pool import load_d3
+    from o2o_select.rl.pool import load_policy
 
     torch.set_num_threads(1)
     e = make_env(env, seed, **({} if max_steps is None else {"max_episode_steps": max_steps}))
     try:
-        r = evaluate_episodes(load_d3(Path(ckpt)), e, episodes, seed)
+        r = evaluate_episodes(load_policy(Path(ckpt)), e, episodes, seed)
     finally:
         e.close()
     return float(np.mean(r.returns))
@@ -182,7 +184,9 @@ def render(study: dict[str, Any]) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--root", type=Path, required=True, help="o2o experiment folder")
+    src = ap.add_mutually_exclusive_group(required=True)
+    src.add_argument("--root", type=Path, help="o2o experiment folder holding the pools")
+    src.add_argument("--kept", type=Path, help="folder of kept pools (o2o experiment --keep)")
     ap.add_argument("--config", type=Path, required=True, help="its experiment config")
     ap.add_argument("--pairs", nargs="+", required=True, help="ENV:KIND:SEED")
     ap.add_argument("--select", nargs="+", required=True, help="pairs the choice is made on")
@@ -202,12 +206,13 @@ def main(argv: list[str] | None = None) -> int:
     from o2o_select.core.ope import spearman
     from o2o_select.experiments.attach import PROBE_TOLERANCE, probe_mismatch
     from o2o_select.experiments.expconfig import load_config
+    from o2o_select.experiments.keep import load_kept
     from o2o_select.experiments.pipeline import Layout, _specs
     from o2o_select.rl.pool import PRETRAINED
     from o2o_select.rl.scale import ScaleConfig, map_tasks
 
     cfg = load_config(a.config)
-    lay = Layout(a.root, cfg)  # the datasets' folders (their keys did not change)
+    lay = Layout(a.root, cfg) if a.root is not None else None
     specs = _specs(cfg)
     snaps = [int(x) for x in a.snapshots.split(",") if x]
     rows: list[dict[str, Any]] = []
@@ -216,20 +221,27 @@ def main(argv: list[str] | None = None) -> int:
         p = _pair(label)
         bank_path = a.banks / f"{p.env}-{p.kind}-s{p.seed}.json.gz"
         bank = json.loads(gzip.open(bank_path).read())
-        # The pool's folder is named by its key, which changed with OPE becoming its own
-        # stage (pool/2): take the pair's one pool folder, whatever its key.
-        found = sorted((a.root / "offline").glob(f"{p.label}-*/candidates"))
-        if len(found) != 1:
-            raise SystemExit(f"{a.root}/offline: {len(found)} pool folders for {p.label}")
-        cdir = found[0]
         names = [c["name"] for c in bank["candidates"]]
         if names != [s.name for s in specs]:
             raise SystemExit(f"{bank_path}: candidates differ from the config's pool")
+        if lay is not None:
+            # The pool's folder is named by its key, which changed with OPE becoming its own
+            # stage (pool/2): take the pair's one pool folder, whatever its key.
+            found = sorted((a.root / "offline").glob(f"{p.label}-*/candidates"))
+            if len(found) != 1:
+                raise SystemExit(f"{a.root}/offline: {len(found)} pool folders for {p.label}")
+            ckpts = [found[0] / s.name / PRETRAINED for s in specs]
+            buffer = lay.buffer(p)
+        else:  # kept pools: verified against their manifests
+            kept = load_kept(a.kept / p.label)
+            if [c.name for c in kept.candidates] != names:
+                raise SystemExit(f"{kept.folder}: candidates differ from the bank's")
+            ckpts, buffer = [c.weights for c in kept.candidates], kept.dataset
         t0 = time.perf_counter()
         kws = [
             dict(
-                ckpt=str(cdir / s.name / PRETRAINED),
-                buffer=str(lay.buffer(p)),
+                ckpt=str(ckpts[k]),
+                buffer=str(buffer),
                 n_steps=a.steps,
                 seed=p.seed + k,  # the seed the pipeline's OPE stage gives candidate k
                 hidden=list(cfg.pool.fqe_hidden),
@@ -239,7 +251,6 @@ def main(argv: list[str] | None = None) -> int:
             for k, s in enumerate(specs)
         ]
         scale = ScaleConfig(workers=a.workers)
-        ckpts = [cdir / s.name / PRETRAINED for s in specs]
         mismatch = probe_mismatch(bank, ckpts)
         same_pool = mismatch is not None and mismatch <= PROBE_TOLERANCE
         res = map_tasks(_fqe_task, kws, scale, f"fqe {p.label}", True)

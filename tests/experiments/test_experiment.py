@@ -546,3 +546,20 @@ def test_per_env_dataset_overrides_change_only_that_env(tmp_path: Path) -> None:
         tmp_path,
         raw.replace('[dataset.env."AntBulletEnv-v0"]\nsac', '[dataset.env."Nope-v0"]\nsac'),
     )
+
+
+@pytest.mark.slow
+def test_keep_copies_the_pools_the_banks_were_made_from(tiny_run: Path, tmp_path: Path) -> None:
+    from o2o_select.experiments.attach import probe_mismatch
+    from o2o_select.experiments.keep import load_kept
+
+    args = ["--report-only", "--report", str(tmp_path / "rep"), "--keep", str(tmp_path / "kept")]
+    r = _run(["experiment", str(TINY), "--out", str(tiny_run), *args, "-q"])
+    assert r.returncode == 0, r.stderr[-3000:]
+    for bank in sorted((tiny_run / "report" / "banks").glob("*.json.gz")):
+        kept = load_kept(tmp_path / "kept" / bank.name.removesuffix(".json.gz"))
+        doc = json.loads(gzip.decompress(bank.read_bytes()))
+        assert [c.name for c in kept.candidates] == [c["name"] for c in doc["candidates"]]
+        assert kept.pool_key == doc["provenance"]["stage_keys"]["pool"]
+        # the kept networks act exactly as the pretrained candidates the bank probed
+        assert probe_mismatch(doc, [c.weights for c in kept.candidates]) == 0.0

@@ -62,6 +62,14 @@ _UntilOpt = Annotated[
         "--until", help="Stop after this stage (dataset, pretrain, ope, sweep, assemble)."
     ),
 ]
+_KeepOpt = Annotated[
+    Path | None,
+    typer.Option(
+        "--keep",
+        help="Copy each finished pair's dataset and pretrained pool (safe format, sha256 "
+        "manifest) to DIR/<ENV>-<KIND>-s<SEED>/, to attach new OPE later without a rebuild.",
+    ),
+]
 _ListPairsOpt = Annotated[
     bool,
     typer.Option("--list-pairs", help="Print the config's pairs (ENV:KIND:SEED) and exit."),
@@ -80,6 +88,7 @@ def experiment_cmd(
     report_only: _ReportOnlyOpt = False,
     until: _UntilOpt = None,
     list_pairs: _ListPairsOpt = False,
+    keep: _KeepOpt = None,
     quiet: QuietOpt = False,
 ) -> None:
     """The paper's Section 4 as one resumable pipeline, each stage keyed by its settings."""
@@ -108,6 +117,12 @@ def experiment_cmd(
     failed: dict[str, str] = {}
     if not report_only:
         failed = run_experiment(cfg, root, pairs, scale, progress=not quiet, until=until)
+    if keep is not None:
+        from o2o_select.experiments.keep import keep_experiment
+
+        kept = keep_experiment(root, cfg, pairs, keep)
+        if not quiet:
+            typer.echo(f"[experiment] kept {len(kept)} of {len(pairs)} pairs in {keep}", err=True)
     from o2o_select.experiments.results_page import write_report
 
     page = write_report(

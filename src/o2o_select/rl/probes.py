@@ -34,10 +34,10 @@ def probe_sample(dataset: Any, n: int, seed: int) -> list[list[float]]:
 
 def probe_actions(pretrained: Path | str, states: Any) -> list[list[float]]:
     """Greedy actions (``predict``) of a saved candidate on ``states``, as plain lists."""
-    from o2o_select.rl.pool import load_d3, quiet_d3rlpy
+    from o2o_select.rl.pool import load_policy, quiet_d3rlpy
 
     quiet_d3rlpy()
 
-    algo = load_d3(pretrained, "cpu:0", required=False)
+    algo = load_policy(pretrained, "cpu:0", required=False)
     acts = algo.predict(np.asarray(states, dtype=np.float32))
     return np.asarray(acts, dtype=np.float64).reshape(len(states), -1).tolist()

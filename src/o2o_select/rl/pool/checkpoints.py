@@ -40,22 +40,40 @@ def safe_paths(path: str | Path) -> tuple[Path, Path]:
     return p.with_suffix(".pt"), p.with_suffix(".json")
 
 
-def save_safe(algo: Any, path: str | Path) -> Path:
+def save_safe(algo: Any, path: str | Path, networks_only: bool = False) -> Path:
     """Write ``algo`` in the safe format.
 
     Weights as plain ``state_dict`` tensors in ``<stem>.pt`` (loadable with
     ``torch.load(weights_only=True)``) and its config as JSON in
     ``<stem>.json`` (with the weights' sha256).  No pickle of code objects is
     involved.
+
+    Parameters
+    ----------
+    algo
+        A built d3rlpy algorithm.
+    path
+        Where to write (``.pt`` and ``.json`` replace its suffix).
+    networks_only
+        Keep the networks (policy, critics, their targets) and drop the optimisers'
+        state: a third of the size with Adam, enough for greedy actions, OPE and the
+        critic's estimate; fine-tuning a policy loaded from it starts from fresh
+        optimiser moments (recorded as ``"optimizers": false``).
     """
     import io
 
+    import torch
     from d3rlpy import __version__ as d3_version
     from d3rlpy.base import LearnableConfigWithShape
 
     pt, js = safe_paths(path)
     buf = io.BytesIO()
-    algo.impl.save_model(buf)
+    if networks_only:
+        mods = algo.impl.modules.create_checkpointer("cpu:0").modules
+        torch.save({k: v.state_dict() for k, v in mods.items() if isinstance(v, torch.nn.Module)},
+                   buf)  # fmt: skip
+    else:
+        algo.impl.save_model(buf)
     data = buf.getvalue()
     config = LearnableConfigWithShape(
         observation_shape=algo.impl.observation_shape,
@@ -70,6 +88,7 @@ def save_safe(algo: Any, path: str | Path) -> Path:
         "config": json.loads(config.serialize()),
         "weights": pt.name,
         "weights_sha256": hashlib.sha256(data).hexdigest(),
+        "optimizers": not networks_only,
     }
     atomic_write_bytes(pt, data)
     atomic_write_text(js, json.dumps(doc, indent=1) + "\n")
@@ -108,17 +127,36 @@ def load_safe(path: str | Path, device: str = "cpu:0") -> Any:
             f"{pt}: sha256 differs from the one recorded in {js.name}; refusing to load it"
         )
     try:
-        torch.load(
+        states = torch.load(
             io.BytesIO(data), map_location="cpu", weights_only=True
         )  # tensors only, or refuse
         config = LearnableConfigWithShape.deserialize(json.dumps(doc["config"]))
         algo = config.create(device)
-        algo.impl.load_model(io.BytesIO(data))
+        if doc.get("optimizers", True):
+            algo.impl.load_model(io.BytesIO(data))
+        else:  # networks only (save_safe(networks_only=True)): optimisers stay fresh
+            mods = algo.impl.modules.create_checkpointer(device).modules
+            nets = {k: v for k, v in mods.items() if isinstance(v, torch.nn.Module)}
+            if set(nets) != set(states):
+                raise ValueError(f"networks {sorted(states)} != {sorted(nets)}")
+            for k, v in nets.items():
+                v.load_state_dict(states[k])
     except Exception as e:  # noqa: BLE001 - torch/d3rlpy raise assorted errors on foreign files
         raise O2OError(
             f"{pt}: not a loadable o2o policy ({type(e).__name__}: {str(e)[:80]})"
         ) from None
     return algo
+
+
+def load_policy(path: str | Path, device: str = "cpu:0", required: bool = True) -> Any:
+    """Load a policy file of either format: the safe ``.pt`` + ``.json`` or a ``.d3``.
+
+    ``required`` is :func:`load_d3`'s (a ``.d3`` needs its recorded sha256).
+    """
+    p = Path(path)
+    if p.suffix in (".pt", ".json"):
+        return load_safe(p, device)
+    return load_d3(p, device, required)
 
 
 def load_d3(path: str | Path, device: str = "cpu:0", required: bool = True) -> Any:
