@@ -563,3 +563,21 @@ def test_keep_copies_the_pools_the_banks_were_made_from(tiny_run: Path, tmp_path
         assert kept.pool_key == doc["provenance"]["stage_keys"]["pool"]
         # the kept networks act exactly as the pretrained candidates the bank probed
         assert probe_mismatch(doc, [c.weights for c in kept.candidates]) == 0.0
+    # a new OPE attached from the kept pool, without the run folder
+    banks = sorted((tiny_run / "report" / "banks").glob("*.json.gz"))
+    kept0, kept1 = (tmp_path / "kept" / b.name.removesuffix(".json.gz") for b in banks)
+    new = tmp_path / "attached.json.gz"
+    r = _run(["bank", "attach-ope", str(banks[0]), str(kept0), "--out", str(new),
+              "--ope-steps", "20", "--fqe-hidden", "16", "--workers", "1", "-q"])  # fmt: skip
+    assert r.returncode == 0, r.stderr[-3000:]
+    d = json.loads(gzip.decompress(new.read_bytes()))
+    assert all(c["ope"] == c["estimates"]["fqe-bounded"] for c in d["candidates"])
+    assert d["provenance"]["ope_attached"]["pool"]["probe_max_abs_diff"] == 0.0
+    assert d["provenance"]["ope_confidence"]["top"] in {c["name"] for c in d["candidates"]}
+    r = subprocess.run([sys.executable, str(CHECKER), str(new), "--budget", "100"],
+                       capture_output=True, text=True)  # fmt: skip
+    assert r.returncode == 0, r.stdout + r.stderr
+    # another pair's pool is refused in one line, before any FQE
+    r = _run(["bank", "attach-ope", str(banks[0]), str(kept1), "--out", str(tmp_path / "x.gz")])
+    assert r.returncode != 0 and "not the pool" in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "x.gz").exists()

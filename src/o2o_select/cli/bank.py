@@ -9,6 +9,7 @@ import numpy as np
 import typer
 
 from o2o_select.cli import app
+from o2o_select.cli.options import QuietOpt, parse_sizes
 from o2o_select.core.bank import BankError, load_bank, read_bank_json, validate_bank, write_bank
 from o2o_select.core.errors import O2OError
 from o2o_select.core.synth import SYNTH_DATASETS, SYNTH_ENVS, synth_bank
@@ -138,6 +139,38 @@ def info(
             f"{v[i, 0]:>8.1f}  {v[i, jm]:>8.1f}  {jm:>5}  {shape}"
         )
     typer.echo("\n".join(lines))
+
+
+@bank_app.command("attach-ope")
+def attach_ope(
+    bank_path: Annotated[Path, typer.Argument(metavar="BANK", help="Curve bank file.")],
+    kept: Annotated[
+        Path,
+        typer.Argument(metavar="KEPT", help="The bank's kept pool (o2o experiment --keep)."),
+    ],
+    out: Annotated[Path, typer.Option(help="Where to write the bank (may be BANK).")],
+    ope_steps: Annotated[int, typer.Option(help="FQE gradient steps per candidate.")] = 20_000,
+    ope_key: Annotated[
+        str, typer.Option(help="The estimate that becomes the bank's ope.")
+    ] = "fqe-bounded",
+    fqe_hidden: Annotated[str, typer.Option(help="FQE hidden units, comma-separated.")] = "64,64",
+    snapshots: Annotated[
+        str, typer.Option(help="Also record FQE at these step counts (comma-separated).")
+    ] = "",
+    workers: Annotated[int | None, typer.Option(help="Parallel FQE runs (Ray when > 1).")] = None,
+    quiet: QuietOpt = False,
+) -> None:
+    """Estimate OPE anew on a bank's kept pool and attach it, without rebuilding the bank."""
+    from o2o_select.experiments.attach import attach_kept
+    from o2o_select.rl.scale import ScaleConfig
+
+    path = attach_kept(
+        bank_path, kept, ope_steps, ope_key, out,
+        fqe_hidden=parse_sizes(fqe_hidden, "--fqe-hidden"),
+        snapshots=parse_sizes(snapshots, "--snapshots") if snapshots else (),
+        scale=ScaleConfig(workers=workers), progress=not quiet,
+    )  # fmt: skip
+    typer.echo(str(path))
 
 
 @app.command("plot")

@@ -126,4 +126,90 @@ def attach_estimates(
     return write_bank(bank, out)
 
 
-__all__ = ["PROBE_TOLERANCE", "attach_estimates", "probe_mismatch"]
+def _fqe_task(weights: str, dataset: str, n_steps: int, seed: int, hidden: list[int],
+              snapshots: list[int], cache: str) -> dict[str, Any]:  # fmt: skip
+    import torch
+
+    from o2o_select.rl.ope import estimate_ope
+
+    torch.set_num_threads(1)  # one task per core
+    return dict(estimate_ope(weights, dataset, n_steps, seed, fqe_hidden=tuple(hidden),
+                             snapshots=tuple(snapshots), ope_path=cache))  # fmt: skip
+
+
+def attach_kept(
+    bank_path: Path,
+    kept_dir: Path,
+    n_steps: int,
+    ope_key: str,
+    out: Path,
+    *,
+    fqe_hidden: Sequence[int] = (64, 64),
+    snapshots: Sequence[int] = (),
+    seed: int | None = None,
+    cache_dir: Path | None = None,
+    scale: Any = None,
+    progress: bool = True,
+) -> Path:
+    """Run FQE on a bank's kept pool (:mod:`o2o_select.experiments.keep`) and attach it.
+
+    Candidate ``k`` gets FQE seed ``seed + k`` (``seed`` defaults to the bank's pair
+    seed, as the pipeline's OPE stage does), so cached results of the same settings in
+    ``cache_dir`` (default ``KEPT/ope``) are reused.
+
+    Raises
+    ------
+    O2OError
+        The kept pool's candidates differ from the bank's, or its greedy actions differ
+        from the bank's probe actions (not the pool the bank was made from), before any
+        FQE runs.
+    """
+    from o2o_select.experiments.keep import load_kept
+    from o2o_select.rl.ope import check_ranking_key, confidence_report
+    from o2o_select.rl.scale import map_tasks
+
+    check_ranking_key(ope_key, "--ope-key")
+    doc = read_bank_json(bank_path)
+    kept = load_kept(kept_dir)
+    names = [str(c["name"]) for c in doc["candidates"]]
+    if [c.name for c in kept.candidates] != names:
+        raise O2OError(f"{kept.folder}: its candidates are not the bank's ({bank_path})")
+    weights = [c.weights for c in kept.candidates]
+    diff = probe_mismatch(doc, weights)
+    if diff is None:
+        raise O2OError(f"{bank_path}: records no probe actions; cannot check the kept pool")
+    if diff > PROBE_TOLERANCE:
+        raise O2OError(
+            f"{kept.folder}: not the pool {bank_path.name} was made from (greedy actions "
+            f"differ from its probe actions by up to {diff:.3g} > {PROBE_TOLERANCE})"
+        )
+    s0 = int(doc.get("seed", kept.seed)) if seed is None else int(seed)
+    cache = cache_dir if cache_dir is not None else kept.folder / "ope"
+    kws = [
+        dict(
+            weights=str(w),
+            dataset=str(kept.dataset),
+            n_steps=int(n_steps),
+            seed=s0 + k,
+            hidden=[int(h) for h in fqe_hidden],
+            snapshots=[int(x) for x in snapshots],
+            cache=str(cache / f"{n}.json"),
+        )  # fmt: skip
+        for k, (n, w) in enumerate(zip(names, weights, strict=True))
+    ]
+    results = map_tasks(_fqe_task, kws, scale, f"FQE {kept.label}", progress)
+    conf = confidence_report(names, results, ope_key, seed=s0)
+    meta = {
+        "estimator": "fqe",
+        "ope_steps": int(n_steps),
+        "fqe_hidden": [int(h) for h in fqe_hidden],
+        "snapshots": [int(x) for x in snapshots],
+        "seed": s0,
+        "pool": {"kept": kept.folder.name, "pool_key": kept.pool_key, "probe_max_abs_diff": diff},
+        "cpu_s": float(sum(float(r.get("wall_s", 0.0)) for r in results)),
+    }
+    return attach_estimates(bank_path, results, ope_key, meta, out,
+                            confidence=None if conf is None else conf.to_dict())  # fmt: skip
+
+
+__all__ = ["PROBE_TOLERANCE", "attach_estimates", "attach_kept", "probe_mismatch"]
