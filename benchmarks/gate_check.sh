@@ -3,8 +3,8 @@
 # and Pendulum's), 10 replay seeds, both budgets, with rliable-style CIs and the probability
 # of improvement over OE.  Writes benchmarks/results/gate-check/ (report.md, compare.json).
 # The gate's threshold (0.1) was fixed before these banks were replayed (see gate.py); the
-# Hopper random bank motivated it, so report.md's numbers with and without it are both given
-# in the README.   bash benchmarks/gate_check.sh      (about a minute)
+# Hopper random bank motivated it; benchmarks/RESULTS.md ("The dataset-quality gate") quotes
+# report.md.   bash benchmarks/gate_check.sh      (about a minute)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 O2O=${O2O:-.venv/bin/o2o}

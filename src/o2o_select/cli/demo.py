@@ -151,7 +151,7 @@ def demo_machine(scale: Any) -> dict[str, Any]:
     """What the demo ran on: CPUs, parallel tasks, torch threads per process, versions.
 
     The demo's outcome is deterministic for one machine and one set of versions;
-    across machines floating-point differences in torch change it (README).
+    across machines floating-point differences in torch change it (``benchmarks/RESULTS.md``).
     """
     import os
 
