@@ -2,7 +2,7 @@
 
 A curve bank records every candidate's evaluation episodes at every
 fine-tuning checkpoint for one (environment, dataset, seed); the contract is
-``curve-bank.md``.  :class:`BankArena` replays a bank exactly, so every
+``docs/curve-bank.md``.  :class:`BankArena` replays a bank exactly, so every
 selection strategy can be scored cheaply against the known oracle.
 
 One module per idea; this package re-exports their public names:

@@ -1,6 +1,6 @@
 """The curve-bank model: episodes, checkpoints, candidates, the bank, its oracle and score.
 
-The contract is ``curve-bank.md`` (format ``o2o-curve-bank/1``).
+The contract is ``docs/curve-bank.md`` (format ``o2o-curve-bank/1``).
 """
 
 from __future__ import annotations
