@@ -15,6 +15,7 @@ from o2o_select.core.forecast import (
     forecaster_from_name,
     max_ucb,
     percentile_ucb,
+    random_walk_ucb,
 )
 
 
@@ -121,9 +122,13 @@ def test_flat_series_falls_back_with_warning():
 def test_explosive_fit_falls_back():
     y = np.r_[np.full(5, 100.0), 100 * 1.3 ** np.arange(1, 12)]  # geometric growth
     with pytest.warns(ForecastFallbackWarning, match="explosive"):
-        fc = Forecaster().ucb(y, 10, np.random.default_rng(0))
+        fc = Forecaster().ucb(y, 10, np.random.default_rng(0), pseudo=5)
     assert np.all(np.isfinite(fc.ucb))
-    np.testing.assert_allclose(fc.ucb, fallback_ucb(y, 10, 95.0))
+    # spread from the real observations only (the default); legacy: every difference
+    np.testing.assert_allclose(fc.ucb, random_walk_ucb(y[5:], 10, 95.0))
+    with pytest.warns(ForecastFallbackWarning, match="explosive"):
+        old = Forecaster(unfittable="legacy").ucb(y, 10, np.random.default_rng(0), pseudo=5)
+    np.testing.assert_allclose(old.ucb, fallback_ucb(y, 10, 95.0))
     # with the guard disabled, the explosive paths are simulated as fitted
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -133,8 +138,14 @@ def test_explosive_fit_falls_back():
 
 def test_non_finite_series_falls_back():
     with pytest.warns(ForecastFallbackWarning):
-        fc = Forecaster().ucb(np.array([1.0, np.nan, 2.0]), 2, np.random.default_rng(0))
+        fc = Forecaster(unfittable="legacy").ucb(
+            np.array([1.0, np.nan, 2.0]), 2, np.random.default_rng(0)
+        )
     np.testing.assert_allclose(fc.ucb, [2.0, 2.0])  # finite part [1, 2]: one diff, sd 0
+    with pytest.warns(ForecastFallbackWarning):
+        fc = Forecaster().ucb(np.array([1.0, np.nan, 2.0]), 2, np.random.default_rng(0))
+    # the random walk's own estimate from one difference: s = |2 - 1|
+    np.testing.assert_allclose(fc.ucb, 2.0 + Z95 * np.sqrt([1.0, 2.0]))
 
 
 @pytest.mark.parametrize("n_obs", [1, 2, 3])
@@ -144,3 +155,117 @@ def test_shortest_series_never_crash(n_obs):
         warnings.simplefilter("ignore")
         fc = Forecaster().ucb(y, 3, np.random.default_rng(0))
     assert np.all(np.isfinite(fc.ucb))
+
+
+# -- where the paper's model is unfittable (issue 25) ------------------------------------------
+#: Five pseudo-observations of v_B = 76 and a first estimate far below it (the issue's bank).
+FIRST = np.r_[np.full(5, 76.0), 7.1]
+Z95 = 1.6448536269514722  # Phi^-1(0.95)
+
+
+def _ucb(mode, y, horizon, pseudo, **kw):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ForecastFallbackWarning)
+        return Forecaster(unfittable=mode, **kw).ucb(y, horizon, np.random.default_rng(0), pseudo)
+
+
+@pytest.mark.parametrize("n", [4, 5, 6, 7, 8])
+def test_fittable_says_what_arch_refuses(n):
+    """``Forecaster.fittable`` is arch's own parameter-count rule, for each rung of the ladder."""
+    from arch.univariate import ARX
+
+    y = np.random.default_rng(n).normal(size=n)
+    for mean, vol in Forecaster().ladder():
+        model = ARX(y, lags=mean.lags, volatility=vol.build(), rescale=False)
+        try:
+            model.fit(disp="off", show_warning=False)
+            refused = False
+        except ValueError as e:  # "number of parameters ..." or "Insufficient data ..."
+            refused = "parameters" in str(e) or "Insufficient data" in str(e)
+        assert refused == (not Forecaster.fittable(mean, vol, n)), (n, mean, vol)
+
+
+def test_the_paper_model_needs_seven_points():
+    f = Forecaster()
+    assert [f.fittable(f.mean, f.volatility, n) for n in (6, 7)] == [False, True]
+    assert [(m.lags, v.label) for m, v in f.ladder()] == [(2, "arch1"), (2, "const"), (1, "const")]
+
+
+def test_last_is_the_first_estimate_below_vb():
+    fc = _ucb("last", FIRST, 7, 5)
+    np.testing.assert_array_equal(fc.ucb, np.full(7, 7.1))
+    assert fc.model == "last" and "too few points" in fc.fallback
+    assert fc.max_ucb < 76.0  # an untried candidate (pushed at v_B) now comes first
+
+
+def test_legacy_spreads_the_pseudo_observation_jump():
+    """Hand-computed: diffs (0, 0, 0, 0, -68.9), s.d. (ddof 1) sqrt(3797.768 / 4) = 30.813,
+    so ucb_1 = 57.8 and the max-UCB over 7 steps, 7.1 + z * 30.813 * sqrt(7) = 141.2, is far
+    above v_B = 76."""
+    fc = _ucb("legacy", FIRST, 7, 5)
+    s = np.std(np.diff(FIRST), ddof=1)
+    assert s == pytest.approx(30.8130, abs=1e-4)
+    np.testing.assert_allclose(fc.ucb, 7.1 + Z95 * s * np.sqrt(np.arange(1, 8)))
+    assert fc.ucb[0] == pytest.approx(57.78, abs=0.01) and fc.max_ucb == pytest.approx(
+        141.2, abs=0.1
+    )
+    assert fc.model == "random-walk" and "number of parameters" in fc.fallback
+
+
+def test_random_walk_spreads_real_differences_only():
+    # no real difference yet: the bound is the estimate itself
+    np.testing.assert_array_equal(_ucb("random-walk", FIRST, 3, 5).ucb, np.full(3, 7.1))
+    # one pseudo-observation, real 7.1 -> 9.0 -> 8.0: s = sqrt((1.9^2 + 1^2) / 2) = 1.5182
+    y = np.array([76.0, 7.1, 9.0, 8.0])
+    fc = _ucb("random-walk", y, 3, 1)
+    s = np.sqrt((1.9**2 + 1.0**2) / 2)
+    assert s == pytest.approx(1.51822, abs=1e-5)
+    np.testing.assert_allclose(fc.ucb, 8.0 + Z95 * s * np.sqrt([1.0, 2.0, 3.0]))
+    assert fc.model == "random-walk"
+
+
+def test_ladder_ends_at_the_last_estimate_at_the_papers_constants():
+    """With five equal pseudo-observations every AR(p) regression is singular."""
+    fc = _ucb("ladder", FIRST, 4, 5)
+    np.testing.assert_array_equal(fc.ucb, np.full(4, 7.1))
+    assert fc.model == "last" and "ar2-const" in fc.fallback and "ar1-const" in fc.fallback
+
+
+def test_ladder_fits_the_largest_model_arch_can():
+    """Six points with one pseudo-observation: AR(2)-ARCH(1) is refused, AR(2)-const is
+    arch's own fit (standardised, simulated with the same shocks)."""
+    from arch.univariate import ARX, ConstantVariance
+
+    y = np.array([76.0, 7.1, 9.0, 12.0, 10.0, 14.0])
+    fc = _ucb("ladder", y, 5, 1)
+    assert fc.model == "ar2-const" and "too few points" in fc.fallback
+    c, s = y.mean(), y.std()
+    res = ARX((y - c) / s, lags=2, volatility=ConstantVariance(), rescale=False).fit(disp="off")
+    g = np.random.default_rng(0)
+    sims = res.forecast(
+        horizon=5, method="simulation", simulations=100, reindex=False,
+        rng=lambda size: g.standard_normal(size),
+    ).simulations.values[-1]  # fmt: skip
+    np.testing.assert_allclose(fc.ucb, np.percentile(sims * s + c, 95, axis=0), rtol=1e-6)
+
+
+def test_once_fittable_every_mode_uses_the_papers_model():
+    y = _noisy(3, n=6)
+    ucbs = [_ucb(m, y, 4, 5) for m in ("last", "random-walk", "ladder", "legacy")]
+    assert {fc.model for fc in ucbs} == {"ar2-arch1"}
+    for fc in ucbs[1:]:
+        np.testing.assert_array_equal(fc.ucb, ucbs[0].ucb)
+
+
+def test_raw_series_fit_is_a_different_finite_forecast():
+    y = _noisy(4)
+    std, raw = _ucb("last", y, 4, 5), _ucb("last", y, 4, 5, standardize=False)
+    assert raw.model in ("ar2-arch1", "random-walk") and np.all(np.isfinite(raw.ucb))
+    assert not np.allclose(std.ucb, raw.ucb)
+
+
+def test_unfittable_mode_and_pseudo_are_checked():
+    with pytest.raises(O2OError, match="unfittable must be one of last, random-walk"):
+        Forecaster(unfittable="zero")
+    with pytest.raises(ValueError, match="pseudo"):
+        Forecaster().ucb(FIRST, 3, np.random.default_rng(0), pseudo=6)

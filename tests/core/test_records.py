@@ -33,7 +33,7 @@ HEAD = ["iteration", "candidate", "index", "checkpoint", "estimate", "n_episodes
 KEYS = {
     EvaluatedStep: ["candidate", "index", "checkpoint", "estimate", "n_episodes", "sd", "spent"],
     FineTunedStep: ["candidate", "index", "checkpoint", "spent"],
-    OursStep: [*HEAD, "max_ucb", "ucb", "fallback", "queue", "spent"],
+    OursStep: [*HEAD, "max_ucb", "ucb", "fallback", "model", "queue", "spent"],
     TrackedStep: [*HEAD, "phase", "spent"],
 }
 
@@ -90,6 +90,7 @@ def test_histories_serialise_as_the_hand_built_dictionaries():
         "max_ucb": -1.0,
         "ucb": [-1.0, -1.0, -1.0],
         "fallback": None,
+        "model": None,  # the scripted forecast does not say
         "queue": ["c2", "c0", "c1"],
         "spent": 20,
     }
@@ -151,5 +152,5 @@ def test_live_report_entries_lead_with_the_shared_keys():
     }
     assert list(ft) == ["candidate", "checkpoint", "estimate", "max_ucb", "spent", "index"]
     lead = ["candidate", "checkpoint", "estimate", "max_ucb", "spent"]
-    rest = ["iteration", "index", "n_episodes", "sd", "source", "ucb", "fallback", "queue"]
+    rest = ["iteration", "index", "n_episodes", "sd", "source", "ucb", "fallback", "model", "queue"]
     assert list(_history_entry(_sample(OursStep))) == lead + rest

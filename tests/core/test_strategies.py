@@ -29,7 +29,7 @@ class StubForecaster(Forecaster):
         object.__setattr__(self, "_bounds", list(bounds))
         object.__setattr__(self, "seen", [])
 
-    def ucb(self, series, horizon, rng):
+    def ucb(self, series, horizon, rng, pseudo=0):
         self.seen.append((list(series), horizon))
         b = self._bounds.pop(0)
         return UCBForecast(np.full(horizon, b), b)
@@ -237,3 +237,46 @@ def test_each_strategy_declares_its_budget_shortfall_in_one_line():
     )
     assert {n for n, c in STRATEGIES.items() if c.takes_forecast_config} >= {"ours", "ours-explore"}
     assert not STRATEGIES["ours-repaired"].takes_forecast_config
+
+
+# -- issue 25: a first pick far below v_B gives way (the paper's forecaster, no stub) -------------
+def _first_pick_far_below_vb(unfittable):
+    """OPE ranks c0 first, but c0's first fine-tuned estimate is 7 against v_B = 76; c1 and c2
+    improve on v_B.  Budget: 4 iterations of 10 + 10 transitions."""
+    vals = np.array(
+        [
+            [6.0, 7.0, 7.5, 8.0, 8.5],  # the OPE pick: far below v_B
+            [70.0, 80.0, 85.0, 90.0, 95.0],
+            [60.0, 78.0, 79.0, 80.0, 81.0],
+        ]
+    )
+    arena = ScriptedArena(vals, ope=[9, 5, 1], budget=80, behavior_value=76.0)
+    cfg = OursConfig(forecaster=Forecaster(unfittable=unfittable))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return run_strategy(Ours(cfg), arena, np.random.default_rng(0))
+
+
+def test_default_switches_away_from_a_first_pick_far_below_vb():
+    """Hand-computed: after c0's first estimate (7) the series (76 x 5, 7) is unfittable, the
+    default UCB is 7 < v_B = 76, so the untried c1 (queued at v_B, OPE rank 2) is popped next;
+    c1's 80 > 76 keeps c1 (UCB 80, then the fitted model)."""
+    assert OursConfig().forecaster.unfittable == "last"
+    res = _first_pick_far_below_vb("last")
+    h = res.history
+    assert [s.candidate for s in h[:2]] == ["c0", "c1"]
+    assert h[0].max_ucb == 7.0 and h[0].model == "last"
+    assert h[1].max_ucb == 80.0 and h[1].model == "last"
+    assert h[0].queue[:2] == ("c1", "c2")  # both untried (v_B) ahead of c0 (7)
+    assert res.name != "c0"
+
+
+def test_legacy_keeps_a_first_pick_far_below_vb():
+    """The old bound: the pseudo-observation jump (76 -> 7) makes c0's max-UCB
+    7 + 1.645 * 30.8 * sqrt(3) = 94.9 > v_B, so c0 is fine-tuned again."""
+    h = _first_pick_far_below_vb("legacy").history
+    assert [s.candidate for s in h[:2]] == ["c0", "c0"]
+    assert h[0].max_ucb == pytest.approx(
+        7.0 + 1.6448536 * np.std([0, 0, 0, 0, -69.0], ddof=1) * np.sqrt(3)
+    )
+    assert h[0].model == "random-walk"

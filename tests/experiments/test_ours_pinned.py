@@ -1,10 +1,12 @@
 """`ours` stays the paper's Algorithm 1: its replay decisions on the committed Pendulum bank
-hash to a pinned digest (strategies added beside it must not move it)."""
+hash to a pinned digest (strategies added beside it must not move it), with its default
+`unfittable = "last"` and with the `legacy` bound it had before (issue 25)."""
 
 import hashlib
 import json
 from pathlib import Path
 
+from o2o_select.core.forecast_settings import ForecastSettings
 from o2o_select.experiments.replay import ReplaySpec, replay
 
 BANK = (
@@ -19,10 +21,16 @@ BANK = (
 #: maximum-likelihood fits land on different last digits with another CPU's BLAS and SIMD
 #: kernels or thread count, so a digest of them pins a machine, not the algorithm.
 PINNED = {
-    "ours": "a6c7a6c3548f54069af35c9fe445eacb49f2a8ba5362599c6939eafa8f71d802",
-    "ours-explore": "331522bf64f677247158727c5a63b544b69ca27fb0e4afdd622cfed2ddfc5a3d",
+    # unfittable = "last" (the default since issue 25), computed where it was introduced on the
+    # helper machine; the decisions differ from legacy's from the first unfittable step on.
+    ("ours", "last"): "d235cbbae22a5e617cbac5cbd05224637c2d270013db43885f05f996a973aee3",
+    ("ours-explore", "last"): "281f5e747048d727488819e4f184b4276eaa76f47e9ad0d3300d67b6fc4e39a5",
+    # the bound before issue 25, kept as "legacy": the digests pinned at d4144f4, unchanged
+    ("ours", "legacy"): "a6c7a6c3548f54069af35c9fe445eacb49f2a8ba5362599c6939eafa8f71d802",
+    ("ours-explore", "legacy"): "331522bf64f677247158727c5a63b544b69ca27fb0e4afdd622cfed2ddfc5a3d",
 }
-_FIT_DEPENDENT = ("ucb", "max_ucb", "fallback")
+#: ``model`` (which model produced the UCB) depends on whether a fit converged, like ``fallback``.
+_FIT_DEPENDENT = ("ucb", "max_ucb", "fallback", "model")
 
 
 def _round(x):
@@ -36,11 +44,11 @@ def _round(x):
     return x
 
 
-def decisions(strategy):
+def decisions(strategy, unfittable="last"):
     """The canonical decisions of ``strategy``'s replays (2 budgets x 3 seeds)."""
-    recs = replay(
-        [str(BANK)], ReplaySpec(budgets=(8000, 16000), seeds=(0, 1, 2), strategies=(strategy,))
-    )
+    ours = ForecastSettings(unfittable=unfittable).ours_config()
+    spec = ReplaySpec(budgets=(8000, 16000), seeds=(0, 1, 2), strategies=(strategy,), ours=ours)
+    recs = replay([str(BANK)], spec)
     keys = ("strategy", "seed", "budget", "selected", "spent", "estimate", "deployments")
     out = []
     for r in json.loads(json.dumps(recs, default=float)):
@@ -52,17 +60,19 @@ def decisions(strategy):
     return _round(out)
 
 
-def digest(strategy):
-    return hashlib.sha256(json.dumps(decisions(strategy), sort_keys=True).encode()).hexdigest()
+def digest(strategy, unfittable="last"):
+    d = decisions(strategy, unfittable)
+    return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()
 
 
 def test_ours_replay_is_pinned():
-    for s, want in PINNED.items():
-        assert digest(s) == want, s
+    assert ForecastSettings().unfittable == "last"
+    for (s, mode), want in PINNED.items():
+        assert digest(s, mode) == want, (s, mode)
 
 
 def test_the_digest_sees_a_changed_decision():
     d = decisions("ours")
     d[0]["history"][0]["candidate"] = "someone else"
     moved = hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()
-    assert moved != PINNED["ours"]
+    assert moved != PINNED[("ours", "last")]

@@ -35,6 +35,20 @@ MaxRootOpt = Annotated[
         "--max-root", help="AR spectral radius above which the fallback bound is used (inf: never)."
     ),
 ]
+UnfittableOpt = Annotated[
+    str,
+    typer.Option(
+        "--unfittable",
+        help="UCB while a series is too short for the model: last, random-walk, ladder "
+        "or legacy (the paper leaves it open).",
+    ),
+]
+StandardizeOpt = Annotated[
+    bool,
+    typer.Option(
+        "--standardize/--raw-series", help="Fit the standardised value series or the raw one."
+    ),
+]
 WorkersOpt = Annotated[
     int | None, typer.Option("--workers", help="Processes (default: all cores).")
 ]
@@ -43,22 +57,36 @@ OpeFieldOpt = Annotated[
     str,
     typer.Option(
         "--ope-field",
-        help="Candidate field that ranks the pool: ope, or an extra field such as fqe or critic.",
+        help="What ranks the pool: ope, another candidate field (fqe, critic), "
+        "estimates.NAME, v0 (true values) or v0@RHO#DRAW (v0 degraded to rank correlation RHO).",
     ),
 ]
 
 
 def forecast_settings(
-    model: str, simulations: int, quantile: float, pseudo: int, max_root: float
+    model: str,
+    simulations: int,
+    quantile: float,
+    pseudo: int,
+    max_root: float,
+    unfittable: str = FORECAST.unfittable,
+    standardize: bool = FORECAST.standardize,
 ) -> Any:
     """The ``OursConfig`` of the forecast options (refused in one line when out of range)."""
-    return ForecastSettings(
-        pseudo_observations=pseudo,
-        model=model,
-        simulations=simulations,
-        quantile=quantile,
-        max_root=max_root,
-    ).ours_config()
+    try:
+        return ForecastSettings(
+            pseudo_observations=pseudo,
+            model=model,
+            simulations=simulations,
+            quantile=quantile,
+            max_root=max_root,
+            unfittable=unfittable,
+            standardize=standardize,
+        ).ours_config()
+    except O2OError as e:
+        if str(e).startswith("unfittable "):
+            raise O2OError(f"--{e}") from None
+        raise
 
 
 def parse_sizes(text: str, what: str = "--hidden") -> tuple[int, ...]:

@@ -20,6 +20,8 @@ from o2o_select.cli.options import (
     PseudoOpt,
     QuantileOpt,
     SimulationsOpt,
+    StandardizeOpt,
+    UnfittableOpt,
     WorkersOpt,
     forecast_settings,
 )
@@ -136,6 +138,8 @@ def replay_cmd(
     quantile: QuantileOpt = FORECAST.quantile,
     pseudo: PseudoOpt = FORECAST.pseudo_observations,
     max_root: MaxRootOpt = FORECAST.max_root,
+    unfittable: UnfittableOpt = FORECAST.unfittable,
+    standardize: StandardizeOpt = FORECAST.standardize,
     workers: WorkersOpt = None,
     ope_field: OpeFieldOpt = "ope",
 ) -> None:
@@ -149,7 +153,9 @@ def replay_cmd(
         budgets=tuple(budget),
         seeds=tuple(range(seeds)),
         strategies=tuple(dict.fromkeys(strats)),
-        ours=forecast_settings(model, simulations, quantile, pseudo, max_root),
+        ours=forecast_settings(
+            model, simulations, quantile, pseudo, max_root, unfittable, standardize
+        ),
         ope_field=ope_field,
     )
     for b in banks:

@@ -77,6 +77,8 @@ RUN_OPTIONS: dict[str, tuple[str, str]] = {
     "simulations": ("online", "simulations"),
     "quantile": ("online", "quantile"),
     "max_root": ("online", "max_root"),
+    "unfittable": ("online", "unfittable"),
+    "standardize": ("online", "standardize"),
 }
 OPTIONS = ConfigOptions(
     RUN_OPTIONS,
@@ -220,6 +222,23 @@ _MaxRootOpt = Annotated[
         help=_h("max_root", "AR spectral radius above which the fallback bound is used."),
     ),
 ]
+_UnfittableOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--unfittable",
+        help=_h(
+            "unfittable",
+            "UCB while a series is too short for the model: last, random-walk, ladder or legacy.",
+        ),
+    ),
+]
+_StandardizeOpt = Annotated[
+    bool | None,
+    typer.Option(
+        "--standardize/--raw-series",
+        help=_h("standardize", "Fit the standardised value series or the raw one."),
+    ),
+]
 _WorkersOpt = Annotated[
     int | None,
     typer.Option("--workers", help="Parallel per-candidate tasks (1 = no Ray; default all cores)."),
@@ -266,6 +285,8 @@ def run_cmd(
     quantile: _QuantileOpt = None,
     pseudo: _PseudoOpt = None,
     max_root: _MaxRootOpt = None,
+    unfittable: _UnfittableOpt = None,
+    standardize: _StandardizeOpt = None,
     workers: _WorkersOpt = None,
     ray_address: _RayAddressOpt = None,
     gpus_per_task: _GpusPerTaskOpt = 0.0,

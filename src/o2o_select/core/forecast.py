@@ -31,6 +31,50 @@ the horizon (so a candidate is not dropped for lack of a model) but never
 extrapolates a trend -- conservative in exactly the way an explosive AR fit is
 not.
 
+Unfittable series (what the paper leaves open).  ``arch`` estimates a model
+only when it has at least as many usable observations as parameters: AR(p)
+uses ``n - p`` of ``n`` points and has ``1 + p`` mean and the volatility's
+parameters, so AR(2)-ARCH(1) (5 parameters) needs ``n >= 7``.  Algorithm 1
+opens each series with ``t̲ = 5`` pseudo-observations of ``v_B``, so after a
+candidate's first evaluation its series has 6 points and the paper's model
+cannot be fitted at all; the paper does not say what happens then.
+:attr:`Forecaster.unfittable` declares it (:data:`UNFITTABLE_MODES`):
+
+* ``"last"`` (the default): the UCB is the last estimate, flat over the
+  horizon.  With no real difference observed there is no estimate of the
+  candidate's own variability, and the pseudo-observations are a flat prior
+  (``v_B`` with no spread); so a first estimate below ``v_B`` ranks below every
+  untried candidate -- the paper's "if a selected policy is not improving,
+  other candidate policies are selected" -- and one above it keeps the pick.
+* ``"random-walk"``: the driftless random walk ``v_last + z_q s sqrt(h)``
+  with ``s`` estimated from real observations only,
+  ``s = sqrt(mean(d_k^2))`` over the differences ``d_k`` between consecutive
+  *real* estimates (the random walk's maximum-likelihood step s.d., defined
+  from one difference on); with no real difference yet, ``s = 0`` and the
+  bound is the last estimate.  The jump from the pseudo-observations to the
+  first estimate is never a step of the series.
+* ``"ladder"``: the largest model of the configured family that ``arch`` can
+  fit with the points there are, tried in the order AR(p)-volatility, then
+  AR(p)-const, ..., AR(1)-const (for the paper: AR(2)-ARCH(1), AR(2)-const,
+  AR(1)-const); a rung whose fit fails (or does not converge, or is
+  explosive) gives way to the next, and the last estimate is the UCB if none
+  fits.  With ``t̲ = 5`` and one real estimate every usable observation of an
+  AR(p) has the same lagged values (all ``v_B``), so the regression is
+  singular for every ``p >= 1`` and the ladder ends at the last estimate: at
+  the paper's constants it decides as ``"last"`` does.  (A constant-mean
+  rung is left out on purpose: its spread would again come from the jump off
+  the pseudo-observations.)
+* ``"legacy"``: the behaviour before this setting existed -- the fit is tried,
+  ``arch`` refuses it, and the random-walk fallback takes its spread from all
+  first differences, the pseudo-observation jump included, so a first
+  estimate far below ``v_B`` gets a *larger* UCB than ``v_B``.
+
+Outside ``"legacy"``, every random-walk fallback (failed, non-converged or
+explosive fits) takes its spread from real observations only, as above.
+Every :class:`UCBForecast` says which model produced it (``model``): the
+configured model's name, a smaller model of the ladder, ``"last"`` or
+``"random-walk"``.
+
 References
 ----------
 .. [1] A. K. Bozkurt, X. Xu, S. Zhang, M. Pajic and Y. Motai, "Adaptive Policy
@@ -111,6 +155,28 @@ def fallback_ucb(series: np.ndarray, horizon: int, q: float) -> np.ndarray:
     z = NormalDist().inv_cdf(q / 100.0)
     h = np.arange(1, horizon + 1, dtype=float)
     return series[-1] + z * s * np.sqrt(h)
+
+
+def random_walk_ucb(real: np.ndarray, horizon: int, q: float) -> np.ndarray:
+    """The random-walk bound with its spread from real observations only.
+
+    ``ucb_h = v_last + z_q * s * sqrt(h)`` with ``s = sqrt(mean(d_k^2))`` over
+    the first differences ``d_k`` of ``real`` (the driftless random walk's
+    maximum-likelihood step s.d.), 0 when ``real`` has fewer than two points;
+    ``real`` holds the candidate's estimates without the pseudo-observations.
+    """
+    real = np.asarray(real, dtype=float)
+    if real.size == 0:
+        raise ValueError("the random-walk bound needs at least one real observation")
+    diffs = np.diff(real)
+    s = float(np.sqrt(np.mean(diffs**2))) if diffs.size >= 1 else 0.0
+    z = NormalDist().inv_cdf(q / 100.0)
+    h = np.arange(1, horizon + 1, dtype=float)
+    return real[-1] + z * s * np.sqrt(h)
+
+
+#: What :class:`Forecaster` does where its model cannot be fitted (see the module docstring).
+UNFITTABLE_MODES = ("last", "random-walk", "ladder", "legacy")
 
 
 # --------------------------------------------------------------------------
@@ -213,13 +279,17 @@ Volatility = ConstantVariance | ARCH | GARCH
 class UCBForecast:
     """A forecast's UCB per future step and its maximum.
 
-    ``fallback`` names why the fallback bound was used (``None`` if the model was).
+    ``fallback`` names why the configured model did not produce the UCB
+    (``None`` if it did); ``model`` names what did: a model's name such as
+    ``ar2-arch1`` or ``ar2-const`` (a smaller model of the ladder),
+    ``"last"`` or ``"random-walk"`` (``""``: not said, e.g. a scripted forecast).
     """
 
     ucb: np.ndarray
     max_ucb: float
     fallback: str | None = None
     params: dict[str, float] = field(default_factory=dict)
+    model: str = ""
 
 
 @dataclass(frozen=True)
@@ -237,6 +307,13 @@ class Forecaster:
     max_root
         An AR fit whose companion spectral radius exceeds this is treated as
         explosive and replaced by the fallback.  ``inf`` disables the check.
+    unfittable
+        What gives the UCB where the series has too few points for the model:
+        one of :data:`UNFITTABLE_MODES` (module docstring).
+    standardize
+        Fit to ``(y - mean(y)) / sd(y)`` and map the paths back (AR-ARCH is
+        affine-equivariant; ``arch``'s optimiser is best conditioned near unit
+        scale), or fit the raw series.
     """
 
     mean: AR = field(default_factory=AR)
@@ -244,6 +321,8 @@ class Forecaster:
     simulations: int = ForecastSettings.simulations
     quantile: float = ForecastSettings.quantile
     max_root: float = ForecastSettings.max_root
+    unfittable: str = ForecastSettings.unfittable
+    standardize: bool = ForecastSettings.standardize
 
     def __post_init__(self) -> None:
         if self.simulations < 1:
@@ -252,6 +331,10 @@ class Forecaster:
             raise O2OError(f"quantile must be in (0, 100), got {self.quantile}")
         if self.mean.lags < 0:
             raise O2OError(f"AR lags must be >= 0, got {self.mean.lags}")
+        if self.unfittable not in UNFITTABLE_MODES:
+            raise O2OError(
+                f"unfittable must be one of {', '.join(UNFITTABLE_MODES)}, got {self.unfittable!r}"
+            )
 
     @property
     def name(self) -> str:
@@ -264,42 +347,109 @@ class Forecaster:
         d["name"] = self.name
         return d
 
-    def ucb(self, series: np.ndarray, horizon: int, rng: np.random.Generator) -> UCBForecast:
+    def ladder(self) -> list[tuple[AR, Volatility]]:
+        """The models tried where the configured one is unfittable, largest first.
+
+        AR(p)-volatility (the configured model), then AR(p)-const down to
+        AR(1)-const; for the paper's model: AR(2)-ARCH(1), AR(2)-const, AR(1)-const.
+        """
+        rungs: list[tuple[AR, Volatility]] = [(self.mean, self.volatility)]
+        for lags in range(self.mean.lags, 0, -1):
+            rung = (AR(lags), ConstantVariance())
+            if rung not in rungs:
+                rungs.append(rung)
+        return rungs
+
+    @staticmethod
+    def fittable(mean: AR, volatility: Volatility, n: int) -> bool:
+        """Whether ``arch`` fits ``mean`` with ``volatility`` to ``n`` points.
+
+        ``arch`` refuses more parameters (``1 + p`` mean, the volatility's) than
+        the ``n - p`` observations an AR(p) uses.
+        """
+        return 1 + mean.lags + volatility.n_params <= n - mean.lags
+
+    def ucb(
+        self, series: np.ndarray, horizon: int, rng: np.random.Generator, pseudo: int = 0
+    ) -> UCBForecast:
         """Fit to ``series`` and return the UCB over the next ``horizon`` steps.
 
-        Never raises for numerical reasons: falls back (with a
-        :class:`ForecastFallbackWarning`) as documented in the module.
+        ``pseudo`` is the number of leading pseudo-observations in ``series``
+        (Algorithm 1's ``t̲``): outside ``unfittable="legacy"`` no spread is
+        estimated from them.  Where the model has too few points, the UCB is
+        what :attr:`unfittable` says.  Never raises for numerical reasons:
+        falls back (with a :class:`ForecastFallbackWarning`) as documented in
+        the module.
         """
         y = np.asarray(series, dtype=float)
         if horizon < 1:
             raise ValueError(f"horizon must be >= 1, got {horizon}")
+        if not 0 <= pseudo < max(y.size, 1):
+            raise ValueError(f"pseudo must be in [0, {y.size}), got {pseudo}")
+        if self.unfittable == "legacy":
+            pseudo = 0  # the old bound: spread from every difference
         if not np.all(np.isfinite(y)):
-            finite = y[np.isfinite(y)]
+            keep = np.isfinite(y)
+            finite = y[keep]
             if finite.size == 0:
                 raise ValueError("cannot forecast a series with no finite value")
-            return self._fallback(finite, horizon, "non-finite values in the series")
+            pseudo = int(np.sum(keep[:pseudo]))
+            if finite.size == pseudo:
+                return self._bound(finite, horizon, "no finite real value", 0, "last")
+            return self._bound(finite, horizon, "non-finite values in the series", pseudo)
         scale = float(np.std(y))
         if scale <= 1e-12 * max(1.0, float(np.max(np.abs(y)))):
-            return self._fallback(y, horizon, "flat series")
-        # Standardise: AR-ARCH is affine-equivariant, and arch's optimiser is
-        # well-conditioned only near unit scale (else DataScaleWarning).
-        centre = float(np.mean(y))
+            return self._bound(y, horizon, "flat series", pseudo)
+        if self.unfittable == "legacy":
+            return self._fit(y, horizon, rng, self.mean, self.volatility, pseudo)
+        if self.fittable(self.mean, self.volatility, y.size):
+            return self._fit(y, horizon, rng, self.mean, self.volatility, pseudo)
+        why = f"too few points for {self.name} ({y.size})"
+        if self.unfittable == "ladder":
+            for mean, vol in self.ladder():
+                if not self.fittable(mean, vol, y.size):
+                    continue
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", ForecastFallbackWarning)
+                    fc = self._fit(y, horizon, rng, mean, vol, pseudo)
+                if fc.fallback is None:
+                    _warn(f"{self.name} forecast used {fc.model}: {why}")
+                    return UCBForecast(fc.ucb, fc.max_ucb, why, fc.params, fc.model)
+                why = f"{why}; {mean.label}-{vol.label}: {fc.fallback}"  # a rung arch cannot fit
+            return self._bound(y, horizon, why, pseudo, "last")
+        return self._bound(y, horizon, why, pseudo, self.unfittable)
+
+    def _fit(
+        self,
+        y: np.ndarray,
+        horizon: int,
+        rng: np.random.Generator,
+        mean: AR,
+        vol: Volatility,
+        pseudo: int,
+    ) -> UCBForecast:
+        """Fit ``mean`` with ``vol`` by QML with ``arch``, simulate, take the percentile UCB."""
+        label = f"{mean.label}-{vol.label}"
+        if self.standardize:
+            centre, scale = float(np.mean(y)), float(np.std(y))
+        else:
+            centre, scale = 0.0, 1.0
         z = (y - centre) / scale
         try:
             with warnings.catch_warnings(record=True) as caught:
                 warnings.simplefilter("always")
-                model = self.mean.build(z, self.volatility.build())
+                model = mean.build(z, vol.build())
                 res = model.fit(disp="off", show_warning=False)
             if res.convergence_flag != 0:
-                return self._fallback(
-                    y, horizon, f"fit did not converge (flag {res.convergence_flag})"
+                return self._bound(
+                    y, horizon, f"fit did not converge (flag {res.convergence_flag})", pseudo
                 )
             params = res.params
-            coefs = np.array([params.iloc[1 + k] for k in range(self.mean.lags)])
+            coefs = np.array([params.iloc[1 + k] for k in range(mean.lags)])
             radius = ar_spectral_radius(coefs)
             if radius > self.max_root:
-                return self._fallback(
-                    y, horizon, f"explosive AR fit (spectral radius {radius:.3f})"
+                return self._bound(
+                    y, horizon, f"explosive AR fit (spectral radius {radius:.3f})", pseudo
                 )
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
@@ -312,21 +462,31 @@ class Forecaster:
                 )
             paths = np.asarray(fc.simulations.values)[-1] * scale + centre  # (R, H)
         except (ValueError, np.linalg.LinAlgError, ZeroDivisionError, RuntimeError) as e:
-            return self._fallback(y, horizon, f"fit failed: {type(e).__name__}: {e}")
+            return self._bound(y, horizon, f"fit failed: {type(e).__name__}: {e}", pseudo)
         del caught
         if not np.all(np.isfinite(paths)):
-            return self._fallback(y, horizon, "non-finite simulated values")
+            return self._bound(y, horizon, "non-finite simulated values", pseudo)
         u = percentile_ucb(paths, self.quantile)
-        return UCBForecast(u, max_ucb(u), None, {k: float(v) for k, v in params.items()})
+        return UCBForecast(u, max_ucb(u), None, {k: float(v) for k, v in params.items()}, label)
 
-    def _fallback(self, y: np.ndarray, horizon: int, why: str) -> UCBForecast:
-        warnings.warn(
-            f"{self.name} forecast fell back to the random-walk bound: {why}",
-            ForecastFallbackWarning,
-            stacklevel=3,
-        )
-        u = fallback_ucb(y, horizon, self.quantile)
-        return UCBForecast(u, max_ucb(u), why, {})
+    def _bound(
+        self, y: np.ndarray, horizon: int, why: str, pseudo: int, kind: str = "random-walk"
+    ) -> UCBForecast:
+        """A model-free bound (``kind``: ``"random-walk"`` or ``"last"``), with a warning."""
+        if kind == "last":
+            _warn(f"{self.name} forecast used the last estimate: {why}")
+            u = np.full(horizon, float(y[-1]))
+        elif self.unfittable == "legacy":
+            _warn(f"{self.name} forecast fell back to the random-walk bound: {why}")
+            u = fallback_ucb(y, horizon, self.quantile)
+        else:
+            _warn(f"{self.name} forecast fell back to the random-walk bound: {why}")
+            u = random_walk_ucb(y[pseudo:], horizon, self.quantile)
+        return UCBForecast(u, max_ucb(u), why, {}, kind)
+
+
+def _warn(message: str) -> None:
+    warnings.warn(message, ForecastFallbackWarning, stacklevel=4)
 
 
 _NAME = re.compile(r"^ar(?P<lags>\d+)-(?P<vol>const|arch(?P<p>\d+)|garch(?P<gp>\d)(?P<gq>\d))$")
@@ -339,7 +499,8 @@ def forecaster_from_name(name: str, **kwargs: Any) -> Forecaster:
     """Build a :class:`Forecaster` from a name like ``ar2-arch1``.
 
     Grammar: ``ar<p>-const`` | ``ar<p>-arch<q>`` | ``ar<p>-garch<p'><q'>``.
-    Keyword arguments (``simulations``, ``quantile``, ``max_root``) are passed on.
+    Keyword arguments (``simulations``, ``quantile``, ``max_root``, ``unfittable``,
+    ``standardize``) are passed on.
     """
     m = _NAME.match(name.strip().lower())
     if m is None:

@@ -31,6 +31,18 @@ class ForecastSettings:
     max_root
         AR companion spectral radius above which the documented fallback bound
         is used (``inf``: never).
+    unfittable
+        What gives the UCB while a series has too few points for ``model``
+        (the paper leaves it open: AR(2)-ARCH(1) needs 7 points, a series has
+        6 after its first evaluation).  ``last`` (default): the last estimate,
+        so a candidate whose first estimate falls below ``v_B`` gives way to
+        the untried ones, as the paper describes; ``random-walk``: a random
+        walk whose spread comes from real observations only; ``ladder``: the
+        largest model of the family ``arch`` can fit; ``legacy``: the random
+        walk with the pseudo-observation jump in its spread (the behaviour
+        before this setting).  See :mod:`o2o_select.core.forecast`.
+    standardize
+        Fit the standardised series (``true``) or the raw one.
     """
 
     pseudo_observations: int = 5
@@ -38,6 +50,8 @@ class ForecastSettings:
     simulations: int = 100
     quantile: float = 95.0
     max_root: float = 1.0
+    unfittable: str = "last"
+    standardize: bool = True
 
     def ours_config(self) -> Any:
         """The :class:`~o2o_select.core.strategies.OursConfig` these settings describe.
@@ -55,5 +69,7 @@ class ForecastSettings:
             simulations=self.simulations,
             quantile=self.quantile,
             max_root=self.max_root,
+            unfittable=self.unfittable,
+            standardize=self.standardize,
         )
         return OursConfig(pseudo_observations=self.pseudo_observations, forecaster=f)

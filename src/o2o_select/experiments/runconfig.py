@@ -55,6 +55,8 @@ class OnlineConfig:
     simulations: int = _FS.simulations
     quantile: float = _FS.quantile
     max_root: float = _FS.max_root
+    unfittable: str = _FS.unfittable
+    standardize: bool = _FS.standardize
     settings: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -92,6 +94,8 @@ class OnlineConfig:
             simulations=self.simulations,
             quantile=self.quantile,
             max_root=self.max_root,
+            unfittable=self.unfittable,
+            standardize=self.standardize,
         )
 
     def ours_config(self) -> Any:

@@ -16,6 +16,22 @@ the rest of Algorithm 1 [1]_, line by line:
   :meth:`~o2o_select.core.forecast.Forecaster.ucb`;
 * lines 20-21 (``π* = max Π``): :meth:`Ours.recommend`.
 
+What the paper leaves open.  Line 14 fits AR(2)-ARCH(1) after every
+iteration, but ``arch`` cannot fit its 5 parameters to a series of ``t̲ + 1 =
+6`` points (AR(2) leaves 4 usable observations), so on each candidate's first
+iteration the paper's model does not exist.  What gives the UCB there is the
+declared setting ``unfittable`` of the forecaster
+(:class:`~o2o_select.core.forecast_settings.ForecastSettings`; ``[online]
+unfittable`` and ``--unfittable``).  Its default, ``"last"``, makes the UCB
+the first estimate itself: a candidate whose first estimate falls below
+``v_B`` ranks below every untried candidate (pushed at ``v_B``) and gives way
+to them -- the paper's "if a selected policy is not improving, other candidate
+policies are selected" -- while one that beats ``v_B`` keeps the pick.  The
+previous behaviour (a random walk whose spread includes the jump off the
+pseudo-observations, which ranks a poor first estimate *above* ``v_B``) stays
+available as ``"legacy"``; each step's history says which model produced its
+UCB (``model``).
+
 References
 ----------
 .. [1] A. K. Bozkurt, X. Xu, S. Zhang, M. Pajic and Y. Motai, "Adaptive Policy
@@ -247,17 +263,26 @@ class Ours(Strategy):
         ucb: list[float] = []
         m_ucb: float | None = None
         fallback: str | None = None
+        model: str | None = None
         if horizon >= 1:
             with warnings.catch_warnings(record=True) as caught:
                 warnings.simplefilter("always", ForecastFallbackWarning)
-                fc = self.config.forecaster.ucb(np.asarray(self.series[i]), horizon, self.rng)
+                fc = self.config.forecaster.ucb(
+                    np.asarray(self.series[i]),
+                    horizon,
+                    self.rng,
+                    pseudo=self.config.pseudo_observations,
+                )
             for w in caught:  # re-emit anything that is not ours to record
                 if not issubclass(w.category, ForecastFallbackWarning):
                     warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
             ucb, m_ucb, fallback = [float(x) for x in fc.ucb], fc.max_ucb, fc.fallback
+            model = fc.model or None
             ucb, m_ucb = self._bound(ucb, m_ucb)
             heapq.heappush(self.heap, (queue_key(m_ucb, 0, self.ranks[i]), i))
-        self._log(i, j, estimate, n_episodes, m_ucb, ucb, fallback, remaining_after, source, sd)
+        self._log(
+            i, j, estimate, n_episodes, m_ucb, ucb, fallback, remaining_after, source, sd, model
+        )
 
     def _priors(self) -> list[float]:
         """Pseudo-observations and initial heap values: ``v_B`` for each (the paper; lines 5-6)."""
@@ -279,6 +304,7 @@ class Ours(Strategy):
         remaining_after: int,
         source: str,
         sd: float | None = None,
+        model: str | None = None,
     ) -> None:
         self.history.append(
             OursStep(
@@ -293,6 +319,7 @@ class Ours(Strategy):
                 max_ucb=m_ucb,
                 ucb=tuple(ucb),
                 fallback=fallback,
+                model=model,
                 queue=tuple(self.p.candidates[k].name for _, k in sorted(self.heap)),
                 spent=self.p.budget - remaining_after,
             )
@@ -353,7 +380,10 @@ class RepairedConfig:
     prior_scale: float = 0.5
     clip: float | None = 0.25
     monitor: str = "eval"
-    forecaster: Forecaster = field(default_factory=Forecaster)
+    #: The forecast as this variant was cross-validated with: the ``legacy`` bound
+    #: where the model is unfittable (with one pseudo-observation, the first six
+    #: iterations), which its cap exists to tame.
+    forecaster: Forecaster = field(default_factory=lambda: Forecaster(unfittable="legacy"))
 
     def __post_init__(self) -> None:
         OursConfig(self.pseudo_observations, self.forecaster, self.monitor)  # same checks

@@ -91,13 +91,17 @@ class OursStep(IterationStep):
 
     ``source`` is ``"eval"``, ``"train"`` or ``"no estimate"``; ``max_ucb`` and
     ``ucb`` are the forecast the candidate was re-queued with (``None`` and
-    empty past the horizon), ``fallback`` the forecaster's fallback, if any,
-    and ``queue`` the candidates' names in priority order after the step.
+    empty past the horizon), ``fallback`` why the configured forecast model
+    did not produce them, if it did not, ``model`` what did (a model's name
+    such as ``ar2-arch1``, ``"last"`` or ``"random-walk"``; ``None`` where
+    nothing was forecast), and ``queue`` the candidates' names in priority
+    order after the step.
     """
 
     max_ucb: float | None
     ucb: tuple[float, ...]
     fallback: str | None
+    model: str | None
     queue: tuple[str, ...]
     spent: int
 
