@@ -213,6 +213,11 @@ def test_pendulum_bank(tmp_path, capsys):
         (["--budget", "40000", "--seeds", "0"], "--seeds"),
         (["--budget", "40000", "--reps", "0"], "--reps"),
         ([], "give at least one --budget"),
+        (["--budget", "40000", "--sensitivity", "x"], "--sensitivity: expected comma-separated"),
+        (["--budget", "40000", "--sensitivity", "2"], "must be in [-1, 1], got 2"),
+        (["--budget", "40000", "--ope-field", "estimates.fqe"], "no 'estimates' to rank by"),
+        (["--budget", "40000", "--ope-field", "v0@7"], "--ope-field 'v0@7'"),
+        (["--budget", "40000", "--unfittable", "zero"], "--unfittable must be one of last"),
     ],
 )
 def test_bad_input_is_one_line(banks, tmp_path, capsys, args, needle):
@@ -237,3 +242,24 @@ def test_missing_inputs(banks, tmp_path, capsys):
     (tmp_path / "r.json").write_text('[{"bank": "x"}]')
     assert main(["compare", "--from-json", str(tmp_path / "r.json")]) == 2
     assert "record 0 lacks" in capsys.readouterr().err
+
+
+def test_sensitivity_section(banks, tmp_path):
+    rc = main(
+        ["compare", *map(str, banks), "--budget", "40000", "--seeds", "2", "--reps", "50",
+         "--workers", "1", "--strategies", "ope", "oe", "ours", "--sensitivity", "1,0.4",
+         "--sensitivity-draws", "2", "--out", str(tmp_path)]
+    )  # fmt: skip
+    assert rc == 0
+    text = (tmp_path / "report.md").read_text()
+    assert "## OPE sensitivity" in text and (tmp_path / "score_vs_rho.png").stat().st_size > 0
+    assert "--sensitivity 1,0.4 --sensitivity-draws 2" in text
+    levels = json.loads((tmp_path / "compare.json").read_text())["ope_sensitivity"]["levels"]
+    by = {lv["ranking"]: lv for lv in levels}
+    assert set(by) == {"ope", "v0", "v0@0.4"} and by["v0@0.4"]["draws"] == 2
+    assert abs(by["v0@0.4"]["rho"] - 0.4) <= 0.02 and by["v0"]["rho"] == pytest.approx(1.0)
+    # the ranking of the main tables is the sensitivity's `ope` row
+    main_ope = json.loads((tmp_path / "compare.json").read_text())["aggregates"]["40000"]
+    assert by["ope"]["scores"]["40000"]["oe"]["mean"] == pytest.approx(
+        main_ope["oe"]["mean"]["point"]
+    )

@@ -20,6 +20,8 @@ from o2o_select.cli.options import (
     PseudoOpt,
     QuantileOpt,
     SimulationsOpt,
+    StandardizeOpt,
+    UnfittableOpt,
     WorkersOpt,
     forecast_settings,
 )
@@ -99,6 +101,18 @@ _FromJsonOpt = Annotated[
     ),
 ]
 _RepsOpt = Annotated[int, typer.Option("--reps", help="Bootstrap replications.")]
+_SensitivityOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--sensitivity",
+        help="Add the OPE-sensitivity section: replay every strategy with the ranking replaced "
+        "by v0 degraded to these comma-separated rank correlations (e.g. "
+        "1,0.8,0.6,0.4,0.2,0,-0.2), and by each estimate all banks record.",
+    ),
+]
+_SensitivityDrawsOpt = Annotated[
+    int, typer.Option("--sensitivity-draws", help="Seeded draws per correlation level below 1.")
+]
 _BootstrapSeedOpt = Annotated[int, typer.Option("--bootstrap-seed", help="Seed of the bootstrap.")]
 
 
@@ -130,6 +144,55 @@ def _check_options(
     for p in bank_paths:
         if not p.exists():
             raise O2OError(f"{p}: no such curve bank")
+
+
+def _sensitivity_fields(
+    text: str | None, draws: int, bank_paths: list[Path], ope_field: str
+) -> list[str]:
+    """The rankings of ``--sensitivity`` (none without it), checked before any work."""
+    from o2o_select.experiments.sensitivity import level_fields
+
+    if text is None:
+        return []
+    if not bank_paths:
+        raise O2OError("--sensitivity replays the banks: give them")
+    try:
+        rhos = [float(t) for t in text.split(",") if t.strip()]
+    except ValueError:
+        rhos = []
+    if not rhos:
+        raise O2OError(f"--sensitivity: expected comma-separated numbers in [-1, 1], got {text!r}")
+    return [f for f in level_fields(rhos, draws) if f != ope_field]
+
+
+def _estimate_fields(loaded: list[Any]) -> list[str]:
+    """``estimates.NAME`` for each estimate every candidate of every bank records."""
+    names: set[str] | None = None
+    for bank in loaded:
+        for c in bank.candidates:
+            est = c.extra.get("estimates")
+            have = set(est) if isinstance(est, dict) else set()
+            names = have if names is None else names & have
+    return [f"estimates.{n}" for n in sorted(names or ())]
+
+
+def _sensitivity(
+    loaded: list[Any], spec: Any, fields: list[str], workers: int | None
+) -> list[dict[str, Any]]:
+    """Replays of ``spec`` with each ranking of ``fields`` (progress and time on stderr)."""
+    import dataclasses
+
+    from o2o_select.experiments.replay import replay
+
+    paths = [str(b.path) for b in loaded]
+    out: list[dict[str, Any]] = []
+    t0 = time.perf_counter()
+    for n, f in enumerate(fields, 1):
+        recs = replay(paths, dataclasses.replace(spec, ope_field=f), workers=workers)
+        out += [{k: v for k, v in r.items() if k != "history"} for r in recs]
+        print(f"[{n}/{len(fields)}] sensitivity: ranked by {f}", file=sys.stderr)
+    print(f"sensitivity replays in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
+    return out
 
 
 def _from_records(
@@ -237,22 +300,25 @@ def _replay_argv(
     return argv
 
 
-def _forecast_argv(
-    model: str, simulations: int, quantile: float, pseudo: int, max_root: float, ope_field: str
-) -> list[str]:
-    """The forecast options and ``--ope-field`` that differ from their defaults, as argv."""
+def _forecast_argv(ours: Any, ope_field: str) -> list[str]:
+    """The forecast options (of ``ours``, an ``OursConfig``) and ``--ope-field`` that differ
+    from their defaults, as argv."""
+    f = ours.forecaster
     defaults = {
-        "--model": (model, FORECAST.model),
-        "--simulations": (simulations, FORECAST.simulations),
-        "--quantile": (quantile, FORECAST.quantile),
-        "--pseudo-obs": (pseudo, FORECAST.pseudo_observations),
-        "--max-root": (max_root, FORECAST.max_root),
+        "--model": (f.name, FORECAST.model),
+        "--simulations": (f.simulations, FORECAST.simulations),
+        "--quantile": (f.quantile, FORECAST.quantile),
+        "--pseudo-obs": (ours.pseudo_observations, FORECAST.pseudo_observations),
+        "--max-root": (f.max_root, FORECAST.max_root),
+        "--unfittable": (f.unfittable, FORECAST.unfittable),
         "--ope-field": (ope_field, "ope"),
     }
     argv: list[str] = []
     for opt, (v, d) in defaults.items():
         if v != d:
             argv += [opt, str(v)]
+    if f.standardize != FORECAST.standardize:
+        argv.append("--standardize" if f.standardize else "--raw-series")
     return argv
 
 
@@ -272,8 +338,12 @@ def compare_cmd(
     quantile: QuantileOpt = FORECAST.quantile,
     pseudo: PseudoOpt = FORECAST.pseudo_observations,
     max_root: MaxRootOpt = FORECAST.max_root,
+    unfittable: UnfittableOpt = FORECAST.unfittable,
+    standardize: StandardizeOpt = FORECAST.standardize,
     workers: WorkersOpt = None,
     ope_field: OpeFieldOpt = "ope",
+    sensitivity: _SensitivityOpt = None,
+    sensitivity_draws: _SensitivityDrawsOpt = 3,
 ) -> None:
     """Compare strategies with IQM, bootstrap CIs, probability of improvement and profiles."""
     from o2o_select.experiments.compare import compare_report
@@ -283,6 +353,7 @@ def compare_cmd(
     _check_options(bank_paths, budget, seeds, reps, bootstrap_seed, workers, from_json)
     strats = _known(_split_strategies(strategies), "--strategies") if strategies else None
     base = _known(_split_strategies(baselines), "--baselines") if baselines else None
+    sens_fields = _sensitivity_fields(sensitivity, sensitivity_draws, bank_paths, ope_field)
 
     records: list[dict[str, Any]] = []
     if from_json is not None:
@@ -297,20 +368,33 @@ def compare_cmd(
         budgets=table_budgets,
         seeds=seed_list,
         strategies=tuple(strats),
-        ours=forecast_settings(model, simulations, quantile, pseudo, max_root),
+        ours=forecast_settings(
+            model, simulations, quantile, pseudo, max_root, unfittable, standardize
+        ),
         ope_field=ope_field,
     )
     loaded = _load_banks(bank_paths, spec, from_json, records)
+    if sensitivity is not None:
+        sens_fields += [f for f in _estimate_fields(loaded) if f != ope_field]
 
     sweep = None
     if loaded:
         main_recs, sweep = _replay(loaded, spec, workers, include_main=from_json is None)
         if from_json is None:
             records = main_recs
+    summary = None
+    if sens_fields:
+        from o2o_select.experiments.sensitivity import sensitivity_summary
+
+        sens = _sensitivity(loaded, spec, sens_fields, workers)
+        main = [r for r in records if int(r["budget"]) in spec.budgets]
+        summary = sensitivity_summary([*main, *sens], spec.budgets)
 
     out_dir = out or Path("runs") / f"compare-{time.strftime('%Y%m%d-%H%M%S')}"
     argv = _replay_argv(bank_paths, budget, from_json, seeds, strats, base, reps, bootstrap_seed)
-    argv += _forecast_argv(model, simulations, quantile, pseudo, max_root, ope_field)
+    argv += _forecast_argv(spec.ours, ope_field)
+    if sensitivity is not None:
+        argv += ["--sensitivity", sensitivity, "--sensitivity-draws", str(sensitivity_draws)]
     argv += ["--out", str(out_dir)]
     report = compare_report(
         records,
@@ -321,6 +405,7 @@ def compare_cmd(
         sweep=sweep,
         reps=reps,
         command=shlex.join(argv),
+        sensitivity=summary,
     )
     print(
         f"wrote {report} (+ compare.json, records.json, score_vs_budget.png, "

@@ -48,15 +48,19 @@ class ReplaySpec:
     seeds: tuple[int, ...]
     strategies: tuple[str, ...] = ("ope", "best", "oe", "ft", "ours")
     ours: OursConfig = field(default_factory=OursConfig)
-    #: Candidate field that ranks the pool: ``ope`` (the format's field) or an
-    #: extra numeric field such as ``fqe`` or ``critic`` (banks built by
-    #: ``o2o bank build`` store both).
+    #: What ranks the pool: ``ope`` (the format's field), an extra numeric field
+    #: such as ``fqe`` or ``critic`` (banks built by ``o2o bank build`` store
+    #: both), ``estimates.NAME``, the true ``v0`` or ``v0@RHO#DRAW`` (true values
+    #: degraded to rank correlation RHO; :mod:`o2o_select.experiments.sensitivity`).
     ope_field: str = "ope"
     #: Named variants: label -> (registry name, config), usable in ``strategies``
     #: (e.g. ``"halving/s4": ("halving", HalvingConfig(shortlist=4))``).
     variants: dict[str, tuple[str, Any]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
+        from o2o_select.experiments.sensitivity import parse_ranking
+
+        parse_ranking(self.ope_field)  # a malformed ranking, refused before any bank is read
         for label, (name, _) in self.variants.items():
             if name not in STRATEGIES:
                 raise O2OError(
@@ -121,18 +125,28 @@ def _strategy(label: str, spec: ReplaySpec) -> Strategy:
 
 
 def rank_by(bank: CurveBank, field_name: str) -> CurveBank:
-    """``bank`` with each candidate's ``ope`` taken from the extra field ``field_name``."""
+    """``bank`` with each candidate's ``ope`` replaced by the ranking ``field_name``.
+
+    ``field_name`` is a ranking's text (:func:`~o2o_select.experiments.sensitivity.parse_ranking`):
+    ``ope``, another candidate field (``fqe``, ``critic``), ``estimates.NAME``,
+    ``v0`` or ``v0@RHO#DRAW``.
+
+    Raises
+    ------
+    O2OError, BankError
+        One line naming the field: a malformed ranking, a candidate without
+        it, a bank without ``estimates`` or without the named estimate.
+    """
+    from o2o_select.experiments.sensitivity import parse_ranking, ranking_scores
+
+    ranking = parse_ranking(field_name)
+    name = Path(bank.path).name if bank.path else f"{bank.env}-{bank.dataset}"
+    scores = ranking_scores(bank, ranking, name)
     if field_name == "ope":
         return bank
     ranked = copy.copy(bank)
     ranked.candidates = []
-    for i, c in enumerate(bank.candidates):
-        v = c.extra.get(field_name)
-        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-            raise BankError(
-                f"{bank.where}: candidate {i} ({c.name}): no finite number in field "
-                f"{field_name!r} to rank by (got {v!r})"
-            )
+    for c, v in zip(bank.candidates, scores, strict=True):
         cc = copy.copy(c)
         cc.ope = float(v)
         ranked.candidates.append(cc)
@@ -142,7 +156,10 @@ def rank_by(bank: CurveBank, field_name: str) -> CurveBank:
 def replay_bank(bank: CurveBank, spec: ReplaySpec) -> list[dict[str, Any]]:
     """Replay every (budget, strategy, seed) of ``spec`` on one bank."""
     name = Path(bank.path).name if bank.path else f"{bank.env}-{bank.dataset}"
+    from o2o_select.experiments.sensitivity import spearman, true_v0
+
     bank = rank_by(bank, spec.ope_field)
+    rho = spearman([c.ope for c in bank.candidates], true_v0(bank))  # recorded with each run
     records = []
     for budget in spec.budgets:
         check_bank_for(bank, budget, spec.strategies, spec.variants)
@@ -172,6 +189,8 @@ def replay_bank(bank: CurveBank, spec: ReplaySpec) -> list[dict[str, Any]]:
                         "estimate": res.estimate,
                         "selected": {"candidate": res.name, "checkpoint": res.checkpoint},
                         "spent": res.spent,
+                        "ranking": spec.ope_field,
+                        "ranking_rho": None if math.isnan(rho) else rho,
                         "deployments": deployments(res.history),
                         "history": [step_to_dict(h) for h in res.history],
                     }
@@ -238,6 +257,7 @@ def code_fingerprint() -> str:
     root = Path(o2o_select.__file__).parent
     h = hashlib.sha256()
     files = [*(root / "core").rglob("*.py"), root / "experiments" / "replay.py"]
+    files.append(root / "experiments" / "sensitivity.py")  # the rankings replay uses
     files.append(root / "experiments" / "strategy_cv.py")
     # The alias's target is part of the spec's fingerprint instead, where a spec uses it,
     # so naming a new recommended strategy keeps every other saved replay.

@@ -192,6 +192,7 @@ def compare_report(
     reps: int = 2000,
     alpha: float = 0.05,
     command: str | None = None,
+    sensitivity: dict[str, Any] | None = None,
 ) -> Path:
     """Write the comparison page ``report.md`` (with figures and ``compare.json``) to ``out_dir``.
 
@@ -217,6 +218,10 @@ def compare_report(
         One minus the CI coverage (0.05: 95 %).
     command
         The command line that produced the records, printed on the page.
+    sensitivity
+        An OPE-sensitivity summary
+        (:func:`~o2o_select.experiments.sensitivity.sensitivity_summary`): adds the
+        section, ``score_vs_rho.png`` and ``compare.json``'s ``ope_sensitivity``.
 
     Returns
     -------
@@ -253,6 +258,12 @@ def compare_report(
     lines += _profile_lines(level)
     doc = _numbers_doc(command, banks, seeds, strategies, baselines, budgets, reps, alpha, seed,
                        nums)  # fmt: skip
+    if sensitivity is not None:
+        from o2o_select.experiments.sensitivity import plot_sensitivity, sensitivity_lines
+
+        lines += sensitivity_lines(sensitivity, budgets, strategies)
+        plot_sensitivity(sensitivity, budgets, strategies, out / "score_vs_rho.png")
+        doc["ope_sensitivity"] = sensitivity
     return _write_files(out, doc, recs, lines)
 
 
