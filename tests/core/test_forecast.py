@@ -224,29 +224,84 @@ def test_random_walk_spreads_real_differences_only():
     assert fc.model == "random-walk"
 
 
-def test_ladder_ends_at_the_last_estimate_at_the_papers_constants():
-    """With five equal pseudo-observations every AR(p) regression is singular."""
-    fc = _ucb("ladder", FIRST, 4, 5)
-    np.testing.assert_array_equal(fc.ucb, np.full(4, 7.1))
-    assert fc.model == "last" and "ar2-const" in fc.fallback and "ar1-const" in fc.fallback
+@pytest.mark.parametrize("first", [7.1, 7.0, 0.0, 50.0, 120.0])
+def test_ladder_ends_at_the_last_estimate_at_the_papers_constants(first):
+    """With five equal pseudo-observations every AR(p) regressor is collinear with the
+    constant, so no smaller rung is fitted, whatever the first estimate (arch itself raises
+    LinAlgError for 7.1 but returns an arbitrary AR(1)-const fit for 7.0)."""
+    y = np.r_[np.full(5, 76.0), first]
+    fc = _ucb("ladder", y, 4, 5)
+    np.testing.assert_array_equal(fc.ucb, np.full(4, first))
+    assert fc.model == "last"
+    assert "ar2-const: collinear" in fc.fallback and "ar1-const: collinear" in fc.fallback
 
 
-def test_ladder_fits_the_largest_model_arch_can():
-    """Six points with one pseudo-observation: AR(2)-ARCH(1) is refused, AR(2)-const is
-    arch's own fit (standardised, simulated with the same shocks)."""
-    from arch.univariate import ARX, ConstantVariance
+def test_identified_is_full_column_rank_of_the_regressors():
+    flat_lags = np.r_[np.full(5, 76.0), 7.0]  # every AR(1) lag is 76: (1, 76) rows only
+    assert not AR(1).identified(flat_lags) and not AR(2).identified(flat_lags)
+    assert AR(0).identified(flat_lags)  # the constant alone
+    two = np.r_[np.full(5, 76.0), 7.0, 9.0]
+    assert AR(1).identified(two)  # lags 76 (x 5) and 7
+    # AR(2) rows (1, 76, 76) x 4 and (1, 7, 76): the second lag is 76 throughout, rank 2 < 3
+    assert not AR(2).identified(two)
+    assert AR(2).identified(np.r_[two, 12.0])  # adds (1, 9, 7): rank 3
+    assert not AR(2).identified(np.array([1.0, 2.0, 3.0]))  # 1 usable point, 3 columns
 
-    y = np.array([76.0, 7.1, 9.0, 12.0, 10.0, 14.0])
+
+def test_the_papers_model_is_fitted_where_arch_accepts_it_identified_or_not():
+    """Seven points (two real estimates): AR(2) is not identified, but line 14 says fit, and
+    arch does; only the ladder's smaller rungs are held to identification."""
+    y = np.r_[np.full(5, 76.0), 7.0, 9.0]
+    assert not Forecaster().mean.identified(y)
+    fits = [_ucb(mode, y, 3, 5, standardize=s) for mode in ("last", "ladder") for s in (1, 0)]
+    assert all(fc.model == "ar2-arch1" and fc.fallback is None for fc in fits)
+    np.testing.assert_array_equal(fits[0].ucb, fits[2].ucb)  # the same fit in both modes
+    # AR-ARCH is affine-equivariant, but here the mean is not identified: the standardised
+    # and the raw series lead QML to different fits
+    assert not np.allclose(fits[0].ucb, fits[1].ucb, rtol=0.05)
+
+
+#: One pseudo-observation of v_B = 76, then real estimates: the first n points make each rung
+#: of the ladder the largest model arch can fit (AR(1)-const: 3 parameters on n - 1 = 4
+#: usable points; AR(2)-const: 4 on 4; AR(2)-ARCH(1): 5 on 5).
+RUNGS = [76.0, 7.1, 9.0, 12.0, 10.0, 14.0, 13.0]
+
+
+@pytest.mark.parametrize(
+    ("n", "lags", "vol"),
+    [(5, 1, ConstantVariance), (6, 2, ConstantVariance), (7, 2, ARCH)],
+)
+def test_ladder_fits_the_largest_model_arch_can(n, lags, vol):
+    """Each rung is arch's own fit of the largest model the points allow (standardised,
+    simulated with the same shocks): n = 5 -> AR(1)-const, 6 -> AR(2)-const, 7 -> the
+    paper's AR(2)-ARCH(1) itself."""
+    from arch.univariate import ARX
+
+    y = np.array(RUNGS[:n])
     fc = _ucb("ladder", y, 5, 1)
-    assert fc.model == "ar2-const" and "too few points" in fc.fallback
+    want = f"ar{lags}-{vol().label}"
+    assert fc.model == want
+    if want == "ar2-arch1":
+        assert fc.fallback is None  # the configured model: no fallback at all
+    else:
+        assert fc.fallback.startswith(f"too few points for ar2-arch1 ({n})")
     c, s = y.mean(), y.std()
-    res = ARX((y - c) / s, lags=2, volatility=ConstantVariance(), rescale=False).fit(disp="off")
+    res = ARX((y - c) / s, lags=lags, volatility=vol().build(), rescale=False).fit(disp="off")
+    assert res.convergence_flag == 0
     g = np.random.default_rng(0)
     sims = res.forecast(
         horizon=5, method="simulation", simulations=100, reindex=False,
         rng=lambda size: g.standard_normal(size),
     ).simulations.values[-1]  # fmt: skip
     np.testing.assert_allclose(fc.ucb, np.percentile(sims * s + c, 95, axis=0), rtol=1e-6)
+    assert fc.max_ucb == pytest.approx(float(np.max(fc.ucb)))
+    # the other modes do not fit a smaller model: below seven points they give the estimate
+    # (last) or the real-differences random walk
+    if n < 7:
+        np.testing.assert_array_equal(_ucb("last", y, 5, 1).ucb, np.full(5, y[-1]))
+        np.testing.assert_allclose(
+            _ucb("random-walk", y, 5, 1).ucb, random_walk_ucb(y[1:], 5, 95.0)
+        )
 
 
 def test_once_fittable_every_mode_uses_the_papers_model():

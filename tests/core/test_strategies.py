@@ -271,6 +271,23 @@ def test_default_switches_away_from_a_first_pick_far_below_vb():
     assert res.name != "c0"
 
 
+@pytest.mark.parametrize(
+    ("mode", "model"), [("last", "last"), ("random-walk", "random-walk"), ("ladder", "last")]
+)
+def test_every_declared_mode_lets_a_first_pick_far_below_vb_go(mode, model):
+    """Hand-computed for each mode outside legacy: c0's series (76 x 5, 7) has no real
+    difference, so random-walk's spread is 0 (UCB 7); ladder's AR(2)-const and AR(1)-const
+    regressors on five equal lags are collinear with the constant, so it ends at 7 too.
+    7 < v_B = 76: c1 (untried, queued at v_B, OPE rank 2) is popped next."""
+    h = _first_pick_far_below_vb(mode).history
+    assert [s.candidate for s in h[:2]] == ["c0", "c1"]
+    assert h[0].max_ucb == 7.0 and h[0].ucb == (7.0,) * 3 and h[0].model == model
+    assert "too few points for ar2-arch1 (6)" in h[0].fallback
+    if mode == "ladder":
+        assert "ar1-const: collinear AR regressors" in h[0].fallback
+    assert "c0" not in [s.candidate for s in h[1:]]  # never fine-tuned again
+
+
 def test_legacy_keeps_a_first_pick_far_below_vb():
     """The old bound: the pseudo-observation jump (76 -> 7) makes c0's max-UCB
     7 + 1.645 * 30.8 * sqrt(3) = 94.9 > v_B, so c0 is fine-tuned again."""

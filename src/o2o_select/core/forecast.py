@@ -56,14 +56,27 @@ cannot be fitted at all; the paper does not say what happens then.
 * ``"ladder"``: the largest model of the configured family that ``arch`` can
   fit with the points there are, tried in the order AR(p)-volatility, then
   AR(p)-const, ..., AR(1)-const (for the paper: AR(2)-ARCH(1), AR(2)-const,
-  AR(1)-const); a rung whose fit fails (or does not converge, or is
+  AR(1)-const); a rung whose mean is not identified (collinear regressors,
+  :meth:`AR.identified`) or whose fit fails (or does not converge, or is
   explosive) gives way to the next, and the last estimate is the UCB if none
   fits.  With ``t̲ = 5`` and one real estimate every usable observation of an
-  AR(p) has the same lagged values (all ``v_B``), so the regression is
-  singular for every ``p >= 1`` and the ladder ends at the last estimate: at
-  the paper's constants it decides as ``"last"`` does.  (A constant-mean
-  rung is left out on purpose: its spread would again come from the jump off
-  the pseudo-observations.)
+  AR(p) has the same lagged values (all ``v_B``), so the regressors are
+  collinear for every ``p >= 1`` and the ladder ends at the last estimate: at
+  the paper's constants it decides as ``"last"`` does.  (The check is made
+  before ``arch`` is called: on such a design ``arch`` raises
+  ``LinAlgError`` for some first estimates and returns an arbitrary fit for
+  others -- 153 of 201 first estimates 0, 1, ..., 200 against ``v_B = 76``.
+  A constant-mean rung is left out on purpose: its spread would again come
+  from the jump off the pseudo-observations.)
+
+The configured model itself is fitted wherever ``arch`` accepts it (line 14
+of Algorithm 1 taken literally), identified or not.  With ``t̲ = 5`` its
+AR(2) mean is *not* identified at a candidate's second estimate either (7
+points: the second lag of every usable observation is ``v_B``, collinear
+with the constant), so there ``arch``'s QML returns one of a line of
+equally good mean fits -- the one its least-squares starting values lead to,
+which depends on how the series is scaled (``standardize``).  From the third
+estimate on (8 points) the model is identified.
 * ``"legacy"``: the behaviour before this setting existed -- the fit is tried,
   ``arch`` refuses it, and the random-walk fallback takes its spread from all
   first differences, the pseudo-observation jump included, so a first
@@ -202,6 +215,26 @@ class AR:
     def label(self) -> str:
         """Name part of the mean model, ``ar<p>``."""
         return f"ar{self.lags}"
+
+    def identified(self, y: np.ndarray) -> bool:
+        """Whether ``y`` identifies the mean: its regressors have full column rank.
+
+        The regressors of the ``n - p`` usable observations are ``(1, v_{t-1}, ...,
+        v_{t-p})``; where they are collinear (e.g. every lag a pseudo-observation
+        ``v_B``) the least-squares problem has no unique solution, and whatever
+        ``arch`` returns there (it raises ``LinAlgError`` for some values and
+        returns a fit for others) depends on rounding, not on the data.  The rank
+        is taken on the standardised series (affine maps keep it) with numpy's
+        default tolerance.
+        """
+        y = np.asarray(y, dtype=float)
+        n, p = y.size, self.lags
+        if n - p < 1 + p:
+            return False
+        sd = float(np.std(y))
+        z = (y - float(np.mean(y))) / (sd if sd > 0 else 1.0)
+        x = np.column_stack([np.ones(n - p), *(z[p - k : n - k] for k in range(1, p + 1))])
+        return int(np.linalg.matrix_rank(x)) == 1 + p
 
 
 @dataclass(frozen=True)
@@ -406,8 +439,11 @@ class Forecaster:
             return self._fit(y, horizon, rng, self.mean, self.volatility, pseudo)
         why = f"too few points for {self.name} ({y.size})"
         if self.unfittable == "ladder":
-            for mean, vol in self.ladder():
+            for mean, vol in self.ladder()[1:]:  # [0] is the configured model, refused above
                 if not self.fittable(mean, vol, y.size):
+                    continue
+                if not mean.identified(y):
+                    why = f"{why}; {mean.label}-{vol.label}: collinear AR regressors"
                     continue
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore", ForecastFallbackWarning)
