@@ -16,21 +16,63 @@ the rest of Algorithm 1 [1]_, line by line:
   :meth:`~o2o_select.core.forecast.Forecaster.ucb`;
 * lines 20-21 (``π* = max Π``): :meth:`Ours.recommend`.
 
-What the paper leaves open.  Line 14 fits AR(2)-ARCH(1) after every
-iteration, but ``arch`` cannot fit its 5 parameters to a series of ``t̲ + 1 =
-6`` points (AR(2) leaves 4 usable observations), so on each candidate's first
-iteration the paper's model does not exist.  What gives the UCB there is the
-declared setting ``unfittable`` of the forecaster
-(:class:`~o2o_select.core.forecast_settings.ForecastSettings`; ``[online]
-unfittable`` and ``--unfittable``).  Its default, ``"last"``, makes the UCB
-the first estimate itself: a candidate whose first estimate falls below
-``v_B`` ranks below every untried candidate (pushed at ``v_B``) and gives way
-to them -- the paper's "if a selected policy is not improving, other candidate
-policies are selected" -- while one that beats ``v_B`` keeps the pick.  The
-previous behaviour (a random walk whose spread includes the jump off the
-pseudo-observations, which ranks a poor first estimate *above* ``v_B``) stays
-available as ``"legacy"``; each step's history says which model produced its
-UCB (``model``).
+What the paper leaves open, and what this module chooses.  Algorithm 1 and
+its forecasting paragraphs fix ``t̲ = 5``, ``R = 100``, the 95th percentile
+and AR(2)-ARCH(1) fitted with ``arch``; those constants are kept.  They do not
+say:
+
+1. *What gives the UCB where the model cannot be fitted.*  Line 14 fits
+   AR(2)-ARCH(1) after every iteration, but ``arch`` refuses 5 parameters on
+   a series of ``t̲ + 1 = 6`` points (AR(2) leaves 4 usable observations), so
+   on each candidate's first iteration the paper's model does not exist.
+   This is the declared setting ``unfittable``
+   (:class:`~o2o_select.core.forecast_settings.ForecastSettings`; ``[online]
+   unfittable``, ``--unfittable``; the modes are defined in
+   :mod:`o2o_select.core.forecast`).  Chosen on principle, before any bank
+   was replayed with it: ``"last"``, the UCB is the first estimate itself.
+   One real estimate says nothing about the candidate's own variability (the
+   pseudo-observations are a point prior at ``v_B`` with no spread, so their
+   jump to the first estimate is not a step of the series), so there is no
+   spread to add; and it gives the behaviour the paper describes -- "if a
+   selected policy is not improving, other candidate policies are
+   selected": a candidate whose first estimate falls below ``v_B`` ranks
+   below every untried candidate (queued at ``v_B``) and gives way to them,
+   while one that beats ``v_B`` keeps the pick.  The two other principled
+   readings decide the same at ``t̲ = 5``: ``"random-walk"`` (spread from real
+   differences only: none yet, so 0) and ``"ladder"`` (the largest smaller
+   model of the family ``arch`` can fit: every AR(p) regressor is then the
+   constant ``v_B``, collinear with the intercept, so none is identified).
+   The bound used before this setting existed -- a random walk whose spread
+   includes the pseudo-observation jump, which ranks a first estimate far
+   below ``v_B`` *above* ``v_B`` and keeps it -- stays available as
+   ``"legacy"``.
+2. *Whether a fit of an unidentified model counts.*  At a candidate's second
+   iteration (7 points) ``arch`` accepts AR(2)-ARCH(1), but the second lag
+   of every usable observation is ``v_B``, so the AR(2) mean is not
+   identified; its QML fit is one of a line of equally good fits.  Line 14 is
+   taken literally: the fit is used.  From the third iteration on the model
+   is identified.
+3. *How the series is scaled for the fit.*  The model is affine-equivariant,
+   but ``arch``'s optimiser is well conditioned only near unit scale, so the
+   series is standardised (``standardize = true``) and the simulated paths
+   mapped back; ``--raw-series`` fits the raw values (where the fit is not
+   identified, item 2, the two differ).
+4. *What happens when a fit fails, does not converge or is explosive* (AR
+   spectral radius above ``max_root = 1``): the random walk ``v_last + z_q s
+   sqrt(h)`` with ``s`` from the differences of real estimates only
+   (``legacy``: all differences).
+5. *Ties*: in the heap among fine-tuned policies, the better OPE rank
+   (:func:`queue_key`); in ``π* = max Π``, the earlier entry.
+6. *The horizon*: the budget is counted in transitions; ``τ`` is the
+   iterations the remaining budget still pays for, and a candidate with none
+   is not re-queued.
+
+Each step's history says which model produced its UCB (``model``: the
+paper's ``ar2-arch1``, ``"last"``, ``"random-walk"`` or a smaller model) and
+why the paper's did not (``fallback``).  Every mode, measured on the
+committed real banks with each ranking of the pool, with the rate at which
+the paper's model produced the UCB per iteration:
+``benchmarks/results/first-fits/`` (``benchmarks/first_fits.sh``).
 
 References
 ----------
