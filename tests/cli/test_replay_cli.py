@@ -99,6 +99,10 @@ def test_latex_and_strategy_subset(bank, capsys):
         (["--budget", "900000"], "needs 91 checkpoints, the bank has 9"),
         (["--budget", "40000", "--model", "ar2-foo"], "unknown forecast model"),
         (["--budget", "40000", "--format", "html"], "--format"),
+        (["--budget", "40000", "--ope-field", "v0@2"], "must be in [-1, 1]"),
+        (["--budget", "40000", "--ope-field", "v0@x"], "expected v0@RHO or v0@RHO#DRAW"),
+        (["--budget", "40000", "--ope-field", "estimates.fqe"], "no 'estimates' to rank by"),
+        (["--budget", "40000", "--unfittable", "zero"], "--unfittable must be one of last"),
     ],
 )
 def test_bad_input_is_one_line(bank, capsys, args, needle):
