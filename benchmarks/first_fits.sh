@@ -5,10 +5,11 @@
 # Writes benchmarks/results/first-fits/ (README.md, summary.json, records.json.gz) for the 20
 # suite banks and benchmarks/results/first-fits/pendulum/ for the Pendulum bank.
 #   bash benchmarks/first_fits.sh
-# Cost: about 1.5 CPU-s per (bank, seed, ours mode) for both budgets, so SEEDS=2 (the
-# default: the run that made the committed pages, on a shared 2-core machine) is about
-# 10 CPU-min for `ope` and 6 for each other ranking; STOP_AFTER seconds (default 3000)
-# bound it: no ranking is started past it, and every finished one is kept.
+# Cost (measured): about 0.9 CPU-s per (bank, seed, ours mode) for both budgets, so SEEDS=2
+# (the default: the run that made the committed page, on a shared 2-core machine) is about
+# 3 CPU-min for `ope` (every mode) and 2.5 for each other ranking; STOP_AFTER seconds (3000)
+# bound it: no ranking is started past it, and every finished one is kept.  The committed
+# suite page was stopped by hand during its last ranking (v0@0#1): its README says so.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 # One BLAS thread: the AR-ARCH fits (so Algorithm 1's choices) differ in the last bits with more.
@@ -24,7 +25,7 @@ NOTE="Replay seeds restricted to ${SEEDS} (10 in the suite's tables) to fit a sh
   ${LOG:+--log "$LOG"}
 mkdir -p benchmarks/results/first-fits/pendulum
 "$PY" benchmarks/first_fits.py benchmarks/results/pendulum-bank/Pendulum-v1-medium-s0.json.gz \
-  --out benchmarks/results/first-fits/pendulum --seeds 10 --stop-after "${STOP_AFTER:-3000}" \
-  --all-modes-for ope v0 --note "One bank, 10 replay seeds." \
-  --rankings ope v0 'v0@0.6#0' 'v0@0.2#0' 'v0@0.6#1' 'v0@0.2#1' \
+  --out benchmarks/results/first-fits/pendulum --seeds "${PENDULUM_SEEDS:-3}" --stop-after 900 \
+  --all-modes-for ope --note "One bank, ${PENDULUM_SEEDS:-3} replay seeds (a saturated shared machine)." \
+  --rankings ope v0 'v0@0.6#0' 'v0@0.2#0' \
   ${LOG:+--log "$LOG"}
