@@ -16,6 +16,64 @@ the rest of Algorithm 1 [1]_, line by line:
   :meth:`~o2o_select.core.forecast.Forecaster.ucb`;
 * lines 20-21 (``π* = max Π``): :meth:`Ours.recommend`.
 
+What the paper leaves open, and what this module chooses.  Algorithm 1 and
+its forecasting paragraphs fix ``t̲ = 5``, ``R = 100``, the 95th percentile
+and AR(2)-ARCH(1) fitted with ``arch``; those constants are kept.  They do not
+say:
+
+1. *What gives the UCB where the model cannot be fitted.*  Line 14 fits
+   AR(2)-ARCH(1) after every iteration, but ``arch`` refuses 5 parameters on
+   a series of ``t̲ + 1 = 6`` points (AR(2) leaves 4 usable observations), so
+   on each candidate's first iteration the paper's model does not exist.
+   This is the declared setting ``unfittable``
+   (:class:`~o2o_select.core.forecast_settings.ForecastSettings`; ``[online]
+   unfittable``, ``--unfittable``; the modes are defined in
+   :mod:`o2o_select.core.forecast`).  Chosen on principle, before any bank
+   was replayed with it: ``"last"``, the UCB is the first estimate itself.
+   One real estimate says nothing about the candidate's own variability (the
+   pseudo-observations are a point prior at ``v_B`` with no spread, so their
+   jump to the first estimate is not a step of the series), so there is no
+   spread to add; and it gives the behaviour the paper describes -- "if a
+   selected policy is not improving, other candidate policies are
+   selected": a candidate whose first estimate falls below ``v_B`` ranks
+   below every untried candidate (queued at ``v_B``) and gives way to them,
+   while one that beats ``v_B`` keeps the pick.  The two other principled
+   readings decide the same at ``t̲ = 5``: ``"random-walk"`` (spread from real
+   differences only: none yet, so 0) and ``"ladder"`` (the largest smaller
+   model of the family ``arch`` can fit: every AR(p) regressor is then the
+   constant ``v_B``, collinear with the intercept, so none is identified).
+   The bound used before this setting existed -- a random walk whose spread
+   includes the pseudo-observation jump, which ranks a first estimate far
+   below ``v_B`` *above* ``v_B`` and keeps it -- stays available as
+   ``"legacy"``.
+2. *Whether a fit of an unidentified model counts.*  At a candidate's second
+   iteration (7 points) ``arch`` accepts AR(2)-ARCH(1), but the second lag
+   of every usable observation is ``v_B``, so the AR(2) mean is not
+   identified; its QML fit is one of a line of equally good fits.  Line 14 is
+   taken literally: the fit is used.  From the third iteration on the model
+   is identified.
+3. *How the series is scaled for the fit.*  The model is affine-equivariant,
+   but ``arch``'s optimiser is well conditioned only near unit scale, so the
+   series is standardised (``standardize = true``) and the simulated paths
+   mapped back; ``--raw-series`` fits the raw values (where the fit is not
+   identified, item 2, the two differ).
+4. *What happens when a fit fails, does not converge or is explosive* (AR
+   spectral radius above ``max_root = 1``): the random walk ``v_last + z_q s
+   sqrt(h)`` with ``s`` from the differences of real estimates only
+   (``legacy``: all differences).
+5. *Ties*: in the heap among fine-tuned policies, the better OPE rank
+   (:func:`queue_key`); in ``π* = max Π``, the earlier entry.
+6. *The horizon*: the budget is counted in transitions; ``τ`` is the
+   iterations the remaining budget still pays for, and a candidate with none
+   is not re-queued.
+
+Each step's history says which model produced its UCB (``model``: the
+paper's ``ar2-arch1``, ``"last"``, ``"random-walk"`` or a smaller model) and
+why the paper's did not (``fallback``).  Every mode, measured on the
+committed real banks with each ranking of the pool, with the rate at which
+the paper's model produced the UCB per iteration:
+``benchmarks/results/first-fits/`` (``benchmarks/first_fits.sh``).
+
 References
 ----------
 .. [1] A. K. Bozkurt, X. Xu, S. Zhang, M. Pajic and Y. Motai, "Adaptive Policy
@@ -247,17 +305,26 @@ class Ours(Strategy):
         ucb: list[float] = []
         m_ucb: float | None = None
         fallback: str | None = None
+        model: str | None = None
         if horizon >= 1:
             with warnings.catch_warnings(record=True) as caught:
                 warnings.simplefilter("always", ForecastFallbackWarning)
-                fc = self.config.forecaster.ucb(np.asarray(self.series[i]), horizon, self.rng)
+                fc = self.config.forecaster.ucb(
+                    np.asarray(self.series[i]),
+                    horizon,
+                    self.rng,
+                    pseudo=self.config.pseudo_observations,
+                )
             for w in caught:  # re-emit anything that is not ours to record
                 if not issubclass(w.category, ForecastFallbackWarning):
                     warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
             ucb, m_ucb, fallback = [float(x) for x in fc.ucb], fc.max_ucb, fc.fallback
+            model = fc.model or None
             ucb, m_ucb = self._bound(ucb, m_ucb)
             heapq.heappush(self.heap, (queue_key(m_ucb, 0, self.ranks[i]), i))
-        self._log(i, j, estimate, n_episodes, m_ucb, ucb, fallback, remaining_after, source, sd)
+        self._log(
+            i, j, estimate, n_episodes, m_ucb, ucb, fallback, remaining_after, source, sd, model
+        )
 
     def _priors(self) -> list[float]:
         """Pseudo-observations and initial heap values: ``v_B`` for each (the paper; lines 5-6)."""
@@ -279,6 +346,7 @@ class Ours(Strategy):
         remaining_after: int,
         source: str,
         sd: float | None = None,
+        model: str | None = None,
     ) -> None:
         self.history.append(
             OursStep(
@@ -293,6 +361,7 @@ class Ours(Strategy):
                 max_ucb=m_ucb,
                 ucb=tuple(ucb),
                 fallback=fallback,
+                model=model,
                 queue=tuple(self.p.candidates[k].name for _, k in sorted(self.heap)),
                 spent=self.p.budget - remaining_after,
             )
@@ -353,7 +422,10 @@ class RepairedConfig:
     prior_scale: float = 0.5
     clip: float | None = 0.25
     monitor: str = "eval"
-    forecaster: Forecaster = field(default_factory=Forecaster)
+    #: The forecast as this variant was cross-validated with: the ``legacy`` bound
+    #: where the model is unfittable (with one pseudo-observation, the first six
+    #: iterations), which its cap exists to tame.
+    forecaster: Forecaster = field(default_factory=lambda: Forecaster(unfittable="legacy"))
 
     def __post_init__(self) -> None:
         OursConfig(self.pseudo_observations, self.forecaster, self.monitor)  # same checks
