@@ -189,7 +189,7 @@ def evil_module(tmp_path, monkeypatch):
     sys.modules.pop("o2o_i8_evil", None)
 
 
-def test_env_with_a_module_import_is_refused(tmp_path, capsys, evil_module):
+def test_env_factory_named_by_env_is_imported_and_checked(tmp_path, capsys, evil_module):
     assert (
         main(
             [
@@ -208,8 +208,10 @@ def test_env_with_a_module_import_is_refused(tmp_path, capsys, evil_module):
         )
         == 2
     )
-    _one_line_error(capsys, "not a plain gymnasium id")
-    assert not evil_module.exists() and not (tmp_path / "r").exists()
+    # Named by --env itself, the factory path is the user's own code: imported, and
+    # refused in one line because what it returns is no env; nothing was written.
+    _one_line_error(capsys, "returned a Env, not a gymnasium env")
+    assert evil_module.exists() and not (tmp_path / "r").exists()
 
 
 def _fake_run(tmp_path: Path, env: str = "Pendulum-v1") -> Path:
@@ -234,7 +236,14 @@ def test_env_with_a_module_import_in_config_json_is_refused_at_resume(
 ):
     d = _fake_run(tmp_path, env="o2o_i8_evil:Env")
     assert main(["run", "--resume", str(d)]) == 2
-    _one_line_error(capsys, "not a plain gymnasium id")
+    _one_line_error(capsys, "is a factory path, which imports and runs that module")
+    assert not evil_module.exists()
+
+
+def test_gymnasium_module_import_form_stays_refused(tmp_path, capsys, evil_module):
+    d = _fake_run(tmp_path, env="o2o_i8_evil:Env-v0")
+    assert main(["run", "--resume", str(d)]) == 2
+    _one_line_error(capsys, "neither a plain gymnasium id")
     assert not evil_module.exists()
 
 

@@ -6,7 +6,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from o2o_select.core.arena import Arena, CandidateInfo
+from o2o_select.core.arena import Arena, CandidateInfo, Evaluation
 from o2o_select.core.ledger import BudgetLedger
 
 
@@ -35,9 +35,9 @@ class ScriptedArena(Arena):
     def true_value(self, i: int, j: int) -> float:
         return float(self.values[i, j])
 
-    def _finetune(self, i: int) -> None:
+    def perform_finetune(self, i: int) -> None:
         self.calls.append(("finetune", i))
 
-    def _evaluate(self, i: int, j: int, steps: int) -> tuple[float, int]:
+    def perform_evaluate(self, i: int, j: int, steps: int) -> Evaluation:
         self.calls.append(("evaluate", i))
-        return float(self.values[i, j]), 1
+        return Evaluation(i, j, float(self.values[i, j]), 1, steps)

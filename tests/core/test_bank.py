@@ -597,7 +597,7 @@ def test_finetune_past_the_last_checkpoint() -> None:
     a = BankArena(replay_bank([10]), BudgetLedger(L), 0)
     a._checkpoint[0] = 2  # as if the bank had been exhausted
     with pytest.raises(BankError, match=r"candidate 0 \(X\) checkpoint 3: not recorded"):
-        a._finetune(0)
+        a.perform_finetune(0)
 
 
 def test_replay_evaluation_reports_sd_of_the_drawn_episodes():

@@ -27,13 +27,13 @@ class Dying(ScriptedArena):
         if len(self.calls) == self.die_at:
             raise Killed
 
-    def _finetune(self, i):
+    def perform_finetune(self, i):
         self._tick()
-        super()._finetune(i)
+        super().perform_finetune(i)
 
-    def _evaluate(self, i, j, steps):
+    def perform_evaluate(self, i, j, steps):
         self._tick()
-        return super()._evaluate(i, j, steps)
+        return super().perform_evaluate(i, j, steps)
 
 
 def run(arena, journal=None):
@@ -129,13 +129,13 @@ class DyingAt(Probed):
         if len(self.calls) == self.die_at:
             raise Killed
 
-    def _finetune(self, i):
+    def perform_finetune(self, i):
         self._tick()
-        super()._finetune(i)
+        super().perform_finetune(i)
 
-    def _evaluate(self, i, j, steps):
+    def perform_evaluate(self, i, j, steps):
         self._tick()
-        return super()._evaluate(i, j, steps)
+        return super().perform_evaluate(i, j, steps)
 
 
 @pytest.mark.parametrize("name", STRATEGY_NAMES)

@@ -99,7 +99,14 @@ _ConfigOpt = Annotated[
 ]
 _EnvOpt = Annotated[
     str | None,
-    typer.Option("--env", help=_h("env", "Gymnasium env id (e.g. HopperBulletEnv-v0).")),
+    typer.Option(
+        "--env",
+        help=_h(
+            "env",
+            "Gymnasium env id (e.g. HopperBulletEnv-v0), or a factory path "
+            "package.module:factory for an env that is not registered.",
+        ),
+    ),
 ]
 _DatasetOpt = Annotated[
     str | None,
@@ -283,16 +290,35 @@ def run_cmd(
     if resume is not None:
         stored = prepare_run_dir(resume, None, resume=True)
         _check_resume(ctx, stored, config)
+        _check_env_consent(stored.offline.env, env, f"{resume / 'config.json'}")
         with _resume_hint(resume):
             report = run(stored, resume, scale, resume=True)
         _finish(report, resume)
         return
     off = cfg.offline
+    _check_env_consent(off.env, env, str(config))
     stamp = time.strftime("%Y%m%d-%H%M%S")
-    run_dir = out or Path("runs") / f"{off.env}-{Path(off.dataset).stem}-{stamp}"
+    label = off.env.replace(":", "-")
+    run_dir = out or Path("runs") / f"{label}-{Path(off.dataset).stem}-{stamp}"
     with _resume_hint(run_dir):
         report = run(cfg, run_dir, scale)
     _finish(report, run_dir)
+
+
+def _check_env_consent(env: str, given: str | None, where: str) -> None:
+    """A factory path imports and runs a module: only one named by ``--env`` itself is used.
+
+    One from a file (``--config``, or ``config.json`` at ``--resume``) is
+    refused unless ``--env`` repeats it, so a run folder or config from
+    elsewhere cannot run code by being resumed.
+    """
+    from o2o_select.rl.envs import is_factory_path
+
+    if is_factory_path(env) and given != env:
+        raise O2OError(
+            f"{where}: env {env!r} is a factory path, which imports and runs that module; "
+            f"give --env {env} to allow it"
+        )
 
 
 def _run_config(ctx: typer.Context, config: Path | None) -> Any:

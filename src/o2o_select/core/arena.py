@@ -3,9 +3,13 @@
 An :class:`Arena` owns the candidates and the :class:`~o2o_select.core.ledger.BudgetLedger`.
 Its two online operations -- fine-tune one iteration, evaluate for ``steps``
 transitions -- charge the ledger *first* and only then do the work, so no code
-path can spend more than the budget.  Subclasses implement ``_finetune`` and
-``_evaluate``: :class:`o2o_select.core.bank.BankArena` replays a curve bank,
-the RL backend's live arena runs d3rlpy.
+path can spend more than the budget.  Subclasses implement the two public,
+typed hooks :meth:`Arena.perform_finetune` and :meth:`Arena.perform_evaluate`
+(which returns an :class:`Evaluation`): :class:`o2o_select.core.bank.BankArena`
+replays a curve bank, the RL backend's live arena runs d3rlpy, and a user's own
+system can be one more subclass.  A :class:`~o2o_select.core.selection.Selection`
+charges when it asks and then calls :meth:`Arena.finetune_paid` /
+:meth:`Arena.evaluate_paid`, which do the work without charging again.
 """
 
 from __future__ import annotations
@@ -13,7 +17,7 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 from o2o_select.core.errors import O2OError, OracleUnavailableError
 from o2o_select.core.ledger import BudgetLedger
@@ -54,8 +58,36 @@ class Evaluation:
     sd: float | None = None
 
 
+@dataclass(frozen=True)
+class FineTuned:
+    """Outcome of one fine-tuning iteration: the candidate's new checkpoint index.
+
+    ``train_returns``: returns of the exploration episodes completed during
+    the iteration (free information; empty where the arena has none).
+    """
+
+    candidate: int
+    checkpoint: int
+    train_returns: tuple[float, ...] = ()
+
+
 class Arena(ABC):
-    """Candidates plus a ledger; the only door to online interaction."""
+    """Candidates plus a ledger; the only door to online interaction.
+
+    What :func:`~o2o_select.core.strategies.problem_for` reads of an arena is
+    declared here: :attr:`candidates`, :attr:`behavior_value`,
+    :attr:`finetune_steps`, :attr:`eval_steps`, the ledger's limit,
+    :attr:`has_oracle` (then :meth:`true_value`) and :attr:`random_value`.
+
+    Attributes
+    ----------
+    has_oracle : bool
+        Whether :meth:`true_value` knows ``v^i_j`` (recorded curve banks).
+    random_value : float or None
+        A uniform-random policy's mean return where the arena knows it.
+    """
+
+    has_oracle: ClassVar[bool] = False
 
     def __init__(
         self,
@@ -72,6 +104,7 @@ class Arena(ABC):
         self.finetune_steps = int(finetune_steps)
         self.eval_steps = int(eval_steps)
         self.ledger = ledger
+        self.random_value: float | None = None
         self._checkpoint = [0] * len(self.candidates)
 
     # -- state --------------------------------------------------------------
@@ -86,22 +119,51 @@ class Arena(ABC):
 
     # -- online operations (charged) ----------------------------------------
     def finetune(self, i: int) -> int:
-        """Fine-tune candidate ``i`` for one iteration; return its new checkpoint index."""
+        """Fine-tune candidate ``i`` for one iteration; return its new checkpoint index.
+
+        Charges ``finetune_steps`` first; a refused charge runs nothing.
+        """
         c = self.candidates[i]
         self.ledger.charge("finetune", self.finetune_steps, c.name, self._checkpoint[i] + 1)
-        self._finetune(i)
-        self._checkpoint[i] += 1
-        return self._checkpoint[i]
+        return self.finetune_paid(i).checkpoint
 
     def evaluate(self, i: int, steps: int | None = None) -> Evaluation:
-        """Evaluate candidate ``i`` at its current checkpoint for ``steps`` transitions."""
+        """Evaluate candidate ``i`` at its current checkpoint for ``steps`` transitions.
+
+        Charges ``steps`` (default ``eval_steps``) first; a refused charge runs nothing.
+        """
         steps = self.eval_steps if steps is None else int(steps)
-        c = self.candidates[i]
+        self.ledger.charge("evaluate", steps, self.candidates[i].name, self._checkpoint[i])
+        return self.evaluate_paid(i, steps)
+
+    def finetune_paid(self, i: int) -> FineTuned:
+        """One fine-tuning iteration of candidate ``i`` whose charge the caller already made.
+
+        Only a :class:`~o2o_select.core.selection.Selection` (which charges at
+        ``ask``) and :meth:`finetune` call it.
+        """
+        self.perform_finetune(i)
+        self._checkpoint[i] += 1
         j = self._checkpoint[i]
-        self.ledger.charge("evaluate", steps, c.name, j)
-        out = self._evaluate(i, j, steps)
-        sd = float(out[2]) if len(out) > 2 else None
-        return Evaluation(i, j, float(out[0]), int(out[1]), steps, sd)
+        return FineTuned(i, j, self.train_returns(i, j))
+
+    def evaluate_paid(self, i: int, steps: int) -> Evaluation:
+        """An evaluation of candidate ``i`` whose ``steps`` the caller already charged.
+
+        Raises
+        ------
+        O2OError
+            If the hook's :class:`Evaluation` is for another policy or step count.
+        """
+        j = self._checkpoint[i]
+        out = self.perform_evaluate(i, j, steps)
+        if (out.candidate, out.checkpoint, out.steps) != (i, j, steps):
+            raise O2OError(
+                f"{type(self).__name__}.perform_evaluate returned an evaluation of candidate "
+                f"{out.candidate} checkpoint {out.checkpoint} for {out.steps} transitions; "
+                f"asked candidate {i} checkpoint {j} for {steps}"
+            )
+        return out
 
     def train_returns(self, i: int, j: int) -> tuple[float, ...]:
         """Returns of the exploration episodes completed while fine-tuning ``pi^i_j``.
@@ -136,12 +198,20 @@ class Arena(ABC):
 
     # -- hooks ----------------------------------------------------------------
     @abstractmethod
-    def _finetune(self, i: int) -> None:
-        """Run one fine-tuning iteration of candidate ``i`` (already charged)."""
+    def perform_finetune(self, i: int) -> None:
+        """Run one fine-tuning iteration of candidate ``i`` (already charged).
+
+        Candidate ``i`` stands at checkpoint ``self.checkpoint(i)``; the
+        iteration makes checkpoint ``self.checkpoint(i) + 1`` (the base class
+        moves the counter once the hook returns).
+        """
 
     @abstractmethod
-    def _evaluate(self, i: int, j: int, steps: int) -> tuple[float, ...]:
+    def perform_evaluate(self, i: int, j: int, steps: int) -> Evaluation:
         """Evaluate ``pi^i_j`` for ``steps`` transitions (already charged).
 
-        Returns ``(estimate, n_episodes)`` or ``(estimate, n_episodes, sd)``.
+        Returns
+        -------
+        Evaluation
+            For candidate ``i``, checkpoint ``j`` and ``steps`` transitions.
         """

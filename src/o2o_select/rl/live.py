@@ -25,15 +25,16 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 
-from o2o_select.core.arena import Arena, CandidateInfo
+from o2o_select.core.arena import Arena, CandidateInfo, Evaluation
 from o2o_select.core.checks import check_positive_int, is_int
 from o2o_select.core.errors import O2OError
 from o2o_select.core.fsutil import atomic_output, atomic_write_text, copy_checked
 from o2o_select.core.ledger import BudgetLedger
 from o2o_select.rl import EXPLORE_STD
-from o2o_select.rl.envs import make_env
+from o2o_select.rl.envs import checked_env, make_env
 from o2o_select.rl.evaluate import EvalResult, StepCounter, evaluate_transitions
 from o2o_select.rl.ope import behavior_value as _behavior_value
 from o2o_select.rl.ope import load_ope
@@ -98,7 +99,10 @@ class LiveArena(Arena):
         The offline dataset (or a ``ReplayBuffer.dump`` path); each candidate's
         replay buffer starts as a copy of it and grows with its online episodes.
     env_id
-        Gymnasium id of the environment (made with :func:`make_env`).
+        The environment: a gymnasium id or factory path (made with
+        :func:`make_env`), a gymnasium env object (it serves both fine-tuning
+        and evaluation: every operation reseeds it), or a factory called with
+        no arguments (called twice: a training env and an evaluation env).
     ope
         OPE estimates, one per spec; read from ``ope.json`` (``ope_key``) if None.
     behavior_value
@@ -120,7 +124,7 @@ class LiveArena(Arena):
         self,
         specs: Sequence[CandidateSpec],
         dataset: Any,
-        env_id: str,
+        env_id: str | Any,
         out_dir: str | Path,
         *,
         finetune_steps: int,
@@ -182,7 +186,7 @@ class LiveArena(Arena):
         ]
         vb = _behavior_value(self.dataset) if behavior_value is None else float(behavior_value)
         super().__init__(infos, vb, finetune_steps, eval_steps, ledger)
-        self.env_id = env_id
+        self.env_id = env_id if isinstance(env_id, str) else type(env_id).__name__
         #: A uniform-random policy's mean return, if known (strategies may use it).
         self.random_value = None if random_value is None else float(random_value)
         self.seed = int(seed)
@@ -190,8 +194,21 @@ class LiveArena(Arena):
         self.explore_std = float(explore_std)
         self.max_loaded = max_loaded
         kw = env_kwargs or {}
-        self._train_env = StepCounter(make_env(env_id, derive_seed(self.seed, "train-env"), **kw))
-        self._eval_env = StepCounter(make_env(env_id, derive_seed(self.seed, "eval-env"), **kw))
+        train, ev = derive_seed(self.seed, "train-env"), derive_seed(self.seed, "eval-env")
+        self._own_envs = isinstance(env_id, str) or not isinstance(env_id, gym.Env)
+        if isinstance(env_id, str):
+            envs = make_env(env_id, train, **kw), make_env(env_id, ev, **kw)
+        elif isinstance(env_id, gym.Env):
+            envs = checked_env(env_id, self.env_id, train), env_id
+        elif callable(env_id):
+            envs = _made(env_id, train), _made(env_id, ev)
+        else:
+            raise O2OError(
+                f"env must be a gymnasium id, a gymnasium env or a factory, "
+                f"got {type(env_id).__name__}"
+            )
+        self._train_env = StepCounter(envs[0])
+        self._eval_env = StepCounter(envs[1])
         self._loaded: OrderedDict[int, _Live] = OrderedDict()
         self._eval_count: dict[tuple[int, int], int] = {}
         self._last_train: dict[int, dict[str, list[Any]]] = {}
@@ -307,7 +324,7 @@ class LiveArena(Arena):
         return NormalNoise(std=std)
 
     # -- hooks -------------------------------------------------------------------------
-    def _finetune(self, i: int) -> None:
+    def perform_finetune(self, i: int) -> None:
         import d3rlpy
         from d3rlpy.dataset.io import dump as dump_episodes
         from d3rlpy.logging import NoopAdapterFactory
@@ -372,7 +389,7 @@ class LiveArena(Arena):
         st.j = j
         self._last_train[i] = train
 
-    def _evaluate(self, i: int, j: int, steps: int) -> tuple[float, ...]:
+    def perform_evaluate(self, i: int, j: int, steps: int) -> Evaluation:
         st = self._state(i)
         k = self._eval_count.get((i, j), 0)
         self._eval_count[(i, j)] = k + 1
@@ -381,7 +398,7 @@ class LiveArena(Arena):
         )
         self._last_eval[i] = res
         sd = float(np.std(res.returns)) if res.returns else 0.0
-        return res.estimate, res.n_episodes, sd
+        return Evaluation(i, j, float(res.estimate), int(res.n_episodes), steps, sd)
 
     def replay_evaluate(self, i: int, j: int, steps: int) -> None:
         """Resume: count a journaled evaluation so later ones get the seeds they would have."""
@@ -459,7 +476,28 @@ class LiveArena(Arena):
         return copy_checked(src, path)
 
     def close(self) -> None:
-        """Close both environments and drop loaded candidates."""
+        """Drop loaded candidates; close the environments this arena made.
+
+        An env object the caller gave stays open (it is the caller's).
+        """
         self._loaded.clear()
-        self._train_env.close()
-        self._eval_env.close()
+        if self._own_envs:
+            self._train_env.close()
+            self._eval_env.close()
+
+
+def _made(factory: Any, seed: int) -> Any:
+    """``factory()``, checked to be a continuous-action gymnasium env and seeded."""
+    try:
+        env = factory()
+    except Exception as e:  # noqa: BLE001 - the factory is the user's code
+        raise O2OError(
+            f"env factory {getattr(factory, '__name__', factory)!r} raised "
+            f"{type(e).__name__}: {e}".replace("\n", " ")
+        ) from None
+    if not isinstance(env, gym.Env):
+        raise O2OError(
+            f"env factory {getattr(factory, '__name__', factory)!r} returned a "
+            f"{type(env).__name__}, not a gymnasium env"
+        )
+    return checked_env(env, getattr(factory, "__name__", "factory"), seed)

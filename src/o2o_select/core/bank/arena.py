@@ -6,7 +6,7 @@ from typing import Any
 
 import numpy as np
 
-from o2o_select.core.arena import Arena, CandidateInfo
+from o2o_select.core.arena import Arena, CandidateInfo, Evaluation
 from o2o_select.core.bank.model import CurveBank
 from o2o_select.core.errors import BankError
 from o2o_select.core.ledger import BudgetLedger
@@ -67,7 +67,7 @@ class BankArena(Arena):
         tr = self.bank.candidates[i].checkpoints[j].train
         return () if tr is None else tuple(float(x) for x in tr.returns)
 
-    def _finetune(self, i: int) -> None:
+    def perform_finetune(self, i: int) -> None:
         nxt = self._checkpoint[i] + 1
         if nxt >= self.bank.n_checkpoints:
             raise BankError(
@@ -75,11 +75,11 @@ class BankArena(Arena):
                 f"not recorded, the bank has {self.bank.n_checkpoints} checkpoints"
             )
 
-    def _evaluate(self, i: int, j: int, steps: int) -> tuple[float, ...]:
+    def perform_evaluate(self, i: int, j: int, steps: int) -> Evaluation:
         ep = self.bank.candidates[i].checkpoints[j].eval
         order = self.rng.permutation(len(ep))
         reached = np.cumsum(ep.lengths[order])
         # First prefix whose lengths reach ``steps``; all episodes if none does.
         n = min(int(np.searchsorted(reached, steps, side="left")) + 1, len(ep))
         drawn = ep.returns[order[:n]]
-        return float(drawn.mean()), n, float(drawn.std())
+        return Evaluation(i, j, float(drawn.mean()), n, steps, float(drawn.std()))

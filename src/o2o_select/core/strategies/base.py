@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any, ClassVar
 import numpy as np
 
 from o2o_select.core.arena import Arena, CandidateInfo, Evaluation
+from o2o_select.core.arena import FineTuned as FineTuned  # re-exported: strategies import it here
 from o2o_select.core.errors import O2OError
 from o2o_select.core.strategies.records import HistoryStep
 
@@ -46,19 +47,8 @@ class Evaluate:
 Action = FineTune | Evaluate
 
 
-@dataclass(frozen=True)
-class FineTuned:
-    """Outcome of :class:`FineTune`: the candidate's new checkpoint index.
-
-    ``train_returns``: returns of the exploration episodes completed during
-    the iteration (free information; empty where the arena has none).
-    """
-
-    candidate: int
-    checkpoint: int
-    train_returns: tuple[float, ...] = ()
-
-
+#: The outcome of :class:`FineTune` is a :class:`~o2o_select.core.arena.FineTuned`
+#: (defined beside :class:`~o2o_select.core.arena.Evaluation`, what arenas return).
 Outcome = FineTuned | Evaluation
 
 
@@ -219,18 +209,20 @@ def deployments(history: Sequence[HistoryStep]) -> int:
 
 
 def problem_for(arena: Arena) -> Problem:
-    """The :class:`Problem` a strategy sees for ``arena``."""
-    oracle: Callable[[int, int], float] | None = None
-    if getattr(arena, "has_oracle", False):
-        oracle = arena.true_value
+    """The :class:`Problem` a strategy sees for ``arena``.
+
+    It reads only what :class:`~o2o_select.core.arena.Arena` declares: the
+    candidates, ``behavior_value``, the step sizes, the ledger's limit,
+    ``random_value`` and, where ``has_oracle``, ``true_value``.
+    """
     return Problem(
         candidates=arena.candidates,
         behavior_value=arena.behavior_value,
         finetune_steps=arena.finetune_steps,
         eval_steps=arena.eval_steps,
         budget=arena.ledger.limit,
-        true_value=oracle,
-        random_value=getattr(arena, "random_value", None),
+        true_value=arena.true_value if arena.has_oracle else None,
+        random_value=arena.random_value,
     )
 
 
@@ -243,69 +235,24 @@ def run_strategy(
 ) -> SelectionResult:
     """Drive ``strategy`` on ``arena`` until it stops; return its selection.
 
-    The arena charges the ledger before every action, so the budget cannot be
-    exceeded whatever the strategy asks; a strategy asking for more than is
-    left is a bug and surfaces as :class:`~o2o_select.core.errors.BudgetExceededError`.
+    One loop: a :class:`~o2o_select.core.selection.Selection` over the
+    arena's ledger asks (charging the ledger before anything runs, so the
+    budget cannot be exceeded whatever the strategy asks; a strategy asking
+    for more than is left is a bug and surfaces as
+    :class:`~o2o_select.core.errors.BudgetExceededError`), the arena does the
+    paid-for work, and the selection is told its outcome.
 
     With a :class:`~o2o_select.core.journal.Journal`, every charge and outcome
     is logged as it happens, and a journal from an interrupted run is
-    replayed first (see :mod:`o2o_select.core.journal`).
+    replayed first (see :mod:`o2o_select.core.journal`); the replayed steps
+    reach ``on_event`` too, before the new ones.
     """
-    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
-    strategy.start(problem_for(arena), rng)
-    base = arena.ledger.spent
-    replaying = journal is not None and len(journal.outcomes) > 0
-    if journal is not None:
-        if not replaying:
-            arena.ledger.restore(base + journal.spent)
-        arena.ledger.listeners.append(journal.record_charge)
-    seq = 0
-    while True:
-        outcome: Outcome | None = None
-        if journal is not None and replaying:
-            # Re-drive the strategy through the recorded steps, showing it the
-            # budget exactly as it stood when it first asked.
-            if seq < len(journal.outcomes):
-                arena.ledger.restore(base + journal.spent_before(seq))
-            else:
-                arena.ledger.restore(base + journal.spent)
-                replaying = False
-        action = strategy.ask(arena.ledger.remaining)
-        if action is None:
-            if journal is not None and replaying:
-                raise O2OError(
-                    f"{journal.path}: resume diverged at step {seq}: the strategy stops "
-                    "where the journal goes on; was the configuration changed?"
-                )
-            break
-        if journal is not None and replaying:
-            outcome = journal.recorded(seq, action)
-            arena.ledger.restore(base + journal.spent_through(seq))
-            if isinstance(outcome, FineTuned):
-                arena.replay_finetune(outcome.candidate, outcome.checkpoint)
-            elif isinstance(outcome, Evaluation):
-                arena.replay_evaluate(outcome.candidate, outcome.checkpoint, outcome.steps)
-        elif isinstance(action, FineTune):
-            j = arena.finetune(action.candidate)
-            outcome = FineTuned(action.candidate, j, arena.train_returns(action.candidate, j))
-        else:
-            outcome = arena.evaluate(action.candidate, action.steps)
-        if outcome is None:  # pragma: no cover - recorded() returns or raises
-            raise RuntimeError("no outcome")
-        if journal is not None and seq >= len(journal.outcomes):
-            journal.record_outcome(seq, action, outcome)
-        strategy.tell(action, outcome)
-        if on_event is not None:
-            on_event(action, outcome)
-        seq += 1
-    i, j, est = strategy.recommend()
-    return SelectionResult(
-        strategy=strategy.name,
-        candidate=i,
-        name=arena.candidates[i].name,
-        checkpoint=j,
-        estimate=est,
-        spent=arena.ledger.spent,
-        budget=arena.ledger.limit,
-        history=strategy.history,
+    from o2o_select.core.selection import Selection
+
+    sel = Selection(
+        strategy, problem_for(arena), arena.ledger, seed=seed, journal=journal, system=arena
     )
+    if on_event is not None:
+        for action, outcome in sel.replayed:
+            on_event(action, outcome)
+    return sel.optimize(arena, on_event=on_event)
