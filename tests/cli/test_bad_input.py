@@ -240,6 +240,17 @@ def test_env_with_a_module_import_in_config_json_is_refused_at_resume(
     assert not evil_module.exists()
 
 
+def test_env_factory_from_a_config_file_needs_env_to_name_it(tmp_path, capsys, evil_module):
+    cfg = tmp_path / "run.toml"
+    cfg.write_text(
+        '[offline]\nenv = "o2o_i8_evil:Env"\ndataset = "random"\n[online]\nbudget = 1000\n'
+    )
+    args = ["run", "--config", str(cfg), "--out", str(tmp_path / "r"), "--workers", "1"]
+    assert main(args) == 2
+    _one_line_error(capsys, "give --env o2o_i8_evil:Env to allow it")
+    assert not evil_module.exists() and not (tmp_path / "r").exists()
+
+
 def test_gymnasium_module_import_form_stays_refused(tmp_path, capsys, evil_module):
     d = _fake_run(tmp_path, env="o2o_i8_evil:Env-v0")
     assert main(["run", "--resume", str(d)]) == 2
