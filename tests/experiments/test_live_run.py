@@ -787,3 +787,45 @@ def test_config_show_of_a_run_folder_loads_back_to_its_config(finished, capsys, 
     f = tmp_path / "again.toml"
     f.write_text(capsys.readouterr().out)
     assert load_run_toml(f) == load_run_config(finished)
+
+
+def test_an_env_factory_run_logs_every_online_step_to_tensorboard(
+    dataset, pool, tmp_path, monkeypatch
+):
+    """`o2o run --env module:factory` on an unregistered env, with --tracker tensorboard."""
+    pytest.importorskip("torch.utils.tensorboard")
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    (tmp_path / "o2o_my_envs.py").write_text(
+        "import gymnasium as gym\n\n\ndef pendulum(**kw):\n"
+        "    return gym.make('Pendulum-v1', **kw)\n"
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    out = tmp_path / "r"
+    args = run_args(dataset, pool, out)
+    args[args.index("Pendulum-v1")] = "o2o_my_envs:pendulum"
+    assert main([*args, "--tracker", "tensorboard"]) == 0
+    report = json.loads((out / "report.json").read_text())
+    assert report["env"] == "o2o_my_envs:pendulum"
+    journal = [
+        json.loads(x) for x in (out / "online" / "ours" / "journal.jsonl").read_text().splitlines()
+    ]
+    charges = [e for e in journal if e["event"] == "charge"]
+    ea = EventAccumulator(str(out / "tensorboard" / "ours"))
+    ea.Reload()
+    spent = ea.Scalars("o2o/spent")
+    # One point per online step, at the ledger's running total; the last is the report's spend.
+    assert len(spent) == len(charges)
+    running = np.cumsum([c["steps"] for c in charges]).tolist()
+    assert [e.value for e in spent] == running and running[-1] == report["spent"]
+    assert {"o2o/estimate", "o2o/switch", "o2o/ucb"} <= set(ea.Tags()["scalars"])
+    sys.modules.pop("o2o_my_envs", None)
+
+
+def test_tracker_options_are_checked_before_any_work(dataset, pool, tmp_path, capsys):
+    out = tmp_path / "r"
+    assert main([*run_args(dataset, pool, out), "--tracker", "wandb"]) == 2
+    assert "--tracker 'wandb': choose from tensorboard, mlflow" in capsys.readouterr().err
+    assert main([*run_args(dataset, pool, out), "--tracker-dir", str(tmp_path / "t")]) == 2
+    assert "--tracker-dir needs --tracker" in capsys.readouterr().err
+    assert not out.exists()

@@ -143,6 +143,22 @@ _ResumeOpt = Annotated[
     Path | None, typer.Option("--resume", help="Continue the run in this folder.")
 ]
 _SeedOpt = Annotated[int | None, typer.Option("--seed", help=_h("seed", "Seed."))]
+_TrackerOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--tracker",
+        help="Log each online step (estimate, forecast UCB, budget spent, switch) to "
+        "tensorboard or mlflow (extras of the same names). Not part of the run's config.",
+    ),
+]
+_TrackerDirOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--tracker-dir",
+        help="TensorBoard log dir or MLflow store/URI (default: the run folder's "
+        "tensorboard/ or mlruns/).",
+    ),
+]
 _PretrainStepsOpt = Annotated[
     int | None,
     typer.Option(
@@ -277,9 +293,15 @@ def run_cmd(
     ray_address: _RayAddressOpt = None,
     gpus_per_task: _GpusPerTaskOpt = 0.0,
     device: _DeviceOpt = None,
+    tracker: _TrackerOpt = None,
+    tracker_dir: _TrackerDirOpt = None,
 ) -> None:
     """Offline stage, then the online stage under a budget; writes a run folder."""
-    from o2o_select.experiments.live_run import prepare_run_dir, run
+    from o2o_select.experiments.live_run import Tracking, prepare_run_dir, run
+
+    if tracker_dir is not None and tracker is None:
+        raise O2OError("--tracker-dir needs --tracker tensorboard or --tracker mlflow")
+    tracking = None if tracker is None else Tracking(tracker, tracker_dir)
 
     if resume is None:  # refused before any heavy import: a usage error costs no d3rlpy start-up
         cfg = _run_config(ctx, config)
@@ -292,7 +314,7 @@ def run_cmd(
         _check_resume(ctx, stored, config)
         _check_env_consent(stored.offline.env, env, f"{resume / 'config.json'}")
         with _resume_hint(resume):
-            report = run(stored, resume, scale, resume=True)
+            report = run(stored, resume, scale, resume=True, tracking=tracking)
         _finish(report, resume)
         return
     off = cfg.offline
@@ -301,7 +323,7 @@ def run_cmd(
     label = off.env.replace(":", "-")
     run_dir = out or Path("runs") / f"{label}-{Path(off.dataset).stem}-{stamp}"
     with _resume_hint(run_dir):
-        report = run(cfg, run_dir, scale)
+        report = run(cfg, run_dir, scale, tracking=tracking)
     _finish(report, run_dir)
 
 

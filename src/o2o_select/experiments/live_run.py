@@ -376,10 +376,48 @@ def _progress_logger(
     return on_event
 
 
+@dataclasses.dataclass(frozen=True)
+class Tracking:
+    """Where a live run logs its online steps: ``tracker`` and its folder or URI.
+
+    ``where`` ``None``: inside the run folder, ``tensorboard/<strategy>/`` or
+    ``mlruns/`` (one MLflow run per strategy).
+    """
+
+    tracker: str
+    where: str | None = None
+
+    def __post_init__(self) -> None:
+        from o2o_select.tracking import TRACKERS
+
+        if self.tracker not in TRACKERS:
+            raise O2OError(f"--tracker {self.tracker!r}: choose from {', '.join(TRACKERS)}")
+
+
+def make_run_tracker(tracking: Tracking, run_dir: Path, strategy: str) -> Any:
+    """The tracker of one strategy's online stage."""
+    from o2o_select.tracking import make_tracker
+
+    if tracking.tracker == "tensorboard":
+        base = Path(tracking.where) if tracking.where else run_dir / "tensorboard"
+        return make_tracker("tensorboard", base / strategy)
+    where = tracking.where or run_dir / "mlruns"
+    return make_tracker("mlflow", where, run_name=f"{run_dir.name}/{strategy}")
+
+
 def run_online(
-    cfg: RunConfig, off: OfflineResult, run_dir: Path, strategy: str, device: str = "cpu:0"
+    cfg: RunConfig,
+    off: OfflineResult,
+    run_dir: Path,
+    strategy: str,
+    device: str = "cpu:0",
+    tracking: Tracking | None = None,
 ) -> dict[str, Any]:
-    """One strategy's online stage in ``run_dir/online/<strategy>`` (resumable)."""
+    """One strategy's online stage in ``run_dir/online/<strategy>`` (resumable).
+
+    With ``tracking``, each new online step is logged to TensorBoard or MLflow
+    (:func:`make_run_tracker`).
+    """
     on = cfg.online
     sdir = strategy_dir(run_dir, strategy)
     cdir = strategy_layout(run_dir, strategy).root
@@ -400,6 +438,7 @@ def run_online(
     strat = make_strategy(strategy) if config is None else make_strategy(strategy, config=config)
     t0 = time.perf_counter()
     names = [s.name for s in off.specs]
+    tracker = None if tracking is None else make_run_tracker(tracking, run_dir, strategy)
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", ForecastFallbackWarning)  # recorded in the history
@@ -409,12 +448,15 @@ def run_online(
                 seed=np.random.default_rng([cfg.offline.seed, 7]),
                 on_event=_progress_logger(strategy, strat, names, ledger, resumed),
                 journal=journal,
+                tracker=tracker,
             )
         policy = arena.export(res.candidate, res.checkpoint, sdir / "policy.d3")
         env_steps = arena.env_steps_by_kind
     finally:
         journal.close()
         arena.close()
+        if tracker is not None:
+            tracker.close()
     if res.spent > on.budget:  # pragma: no cover - the ledger forbids it
         raise RuntimeError("budget exceeded")
     out = {
@@ -444,6 +486,7 @@ def run_strategies(
     scale: ScaleConfig,
     device: str = "cpu:0",
     progress: bool = True,
+    tracking: Tracking | None = None,
 ) -> dict[str, dict[str, Any]]:
     """Every strategy's online stage, at the same time where ``scale`` has workers for it.
 
@@ -453,7 +496,14 @@ def run_strategies(
     """
     lite = dataclasses.replace(off, dataset=None)
     kwargs: dict[str, dict[str, Any]] = {
-        s: {"cfg": cfg, "off": lite, "run_dir": run_dir, "strategy": s, "device": device}
+        s: {
+            "cfg": cfg,
+            "off": lite,
+            "run_dir": run_dir,
+            "strategy": s,
+            "device": device,
+            "tracking": tracking,
+        }
         for s in cfg.online.strategies
     }
     # A strategy that finished before (its result.json exists) only re-reads its journal:
@@ -476,8 +526,13 @@ def run(
     scale: ScaleConfig | None = None,
     resume: bool = False,
     progress: bool = True,
+    tracking: Tracking | None = None,
 ) -> dict[str, Any]:
-    """Offline stage, then each strategy's online stage; writes the report. Resumable."""
+    """Offline stage, then each strategy's online stage; writes the report. Resumable.
+
+    ``tracking`` (not part of the run's config: it changes no result) logs
+    each strategy's online steps; see :func:`make_run_tracker`.
+    """
     run_dir = Path(run_dir)
     preloaded = None
     if cfg is not None:  # refuse bad input before anything is written
@@ -493,7 +548,9 @@ def run(
     )
     cfg.online.check_budget(len(off.specs))
     device = (scale or ScaleConfig(workers=1)).resolved_device()
-    results = run_strategies(cfg, off, run_dir, scale or ScaleConfig(workers=1), device, progress)
+    results = run_strategies(
+        cfg, off, run_dir, scale or ScaleConfig(workers=1), device, progress, tracking
+    )
     main = results[cfg.online.strategies[0]]
     copy_checked(run_dir / main["policy"], run_dir / "policy.d3")
     from o2o_select.rl.pool import load_d3, save_safe

@@ -24,6 +24,7 @@ from o2o_select.core.strategies.records import HistoryStep
 
 if TYPE_CHECKING:
     from o2o_select.core.journal import Journal
+    from o2o_select.core.selection import Tracker
 
 
 @dataclass(frozen=True)
@@ -232,6 +233,7 @@ def run_strategy(
     seed: int | np.random.Generator = 0,
     on_event: Callable[[Action, Outcome], None] | None = None,
     journal: Journal | None = None,
+    tracker: Tracker | None = None,
 ) -> SelectionResult:
     """Drive ``strategy`` on ``arena`` until it stops; return its selection.
 
@@ -245,12 +247,19 @@ def run_strategy(
     With a :class:`~o2o_select.core.journal.Journal`, every charge and outcome
     is logged as it happens, and a journal from an interrupted run is
     replayed first (see :mod:`o2o_select.core.journal`); the replayed steps
-    reach ``on_event`` too, before the new ones.
+    reach ``on_event`` too, before the new ones.  A ``tracker``
+    (:mod:`o2o_select.tracking`) gets each new step; the caller closes it.
     """
     from o2o_select.core.selection import Selection
 
     sel = Selection(
-        strategy, problem_for(arena), arena.ledger, seed=seed, journal=journal, system=arena
+        strategy,
+        problem_for(arena),
+        arena.ledger,
+        seed=seed,
+        journal=journal,
+        tracker=tracker,
+        system=arena,
     )
     if on_event is not None:
         for action, outcome in sel.replayed:
