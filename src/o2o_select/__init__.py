@@ -87,8 +87,14 @@ if TYPE_CHECKING:
     from o2o_select.core.strategies.base import SelectionResult
 
 
+#: Submodules reachable as attributes (``o2o_select.logging.set_verbosity``, as optuna's).
+_SUBMODULES = ("logging", "tracking")
+
+
 def __getattr__(name: str) -> Any:
     """Import a public name's module on first use (PEP 562)."""
+    if name in _SUBMODULES:
+        return importlib.import_module(f"o2o_select.{name}")
     module = _LAZY.get(name)
     if module is None:
         raise AttributeError(f"module 'o2o_select' has no attribute {name!r}")

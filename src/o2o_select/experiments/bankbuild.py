@@ -24,7 +24,6 @@ import json
 import math
 import platform
 import shutil
-import sys
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -42,6 +41,7 @@ from o2o_select.core.fsutil import (
     sha256_sidecar,
 )
 from o2o_select.experiments.offline import OfflineConfig, OfflineResult, run_offline
+from o2o_select.logging import get_logger
 from o2o_select.rl import EXPLORE_STD
 from o2o_select.rl.ope import file_sha256
 from o2o_select.rl.scale import ScaleConfig, map_tasks
@@ -121,8 +121,8 @@ class BankBuildConfig:
         return {"offline": d.pop("offline"), "bank": d}
 
 
-def _log(msg: str) -> None:
-    print(msg, file=sys.stderr, flush=True)
+#: Progress lines: INFO records of this module's logger (o2o_select.logging).
+_log = get_logger(__name__).info
 
 
 # -- per-candidate task --------------------------------------------------------------

@@ -24,7 +24,6 @@ import json
 import os
 import shutil
 import socket
-import sys
 import time
 import warnings
 from pathlib import Path
@@ -59,6 +58,7 @@ from o2o_select.experiments.offline import (
     run_offline,
 )
 from o2o_select.experiments.runconfig import FORMAT, OnlineConfig, RunConfig
+from o2o_select.logging import get_logger
 from o2o_select.rl.pool.layout import PRETRAINED_FILES, CheckpointLayout
 from o2o_select.rl.scale import ScaleConfig
 
@@ -67,8 +67,8 @@ CONFIG_FILE = "config.json"
 PROBE_STATES = 256
 
 
-def _log(msg: str) -> None:
-    print(msg, file=sys.stderr, flush=True)
+#: Progress lines: INFO records of this module's logger (o2o_select.logging).
+_log = get_logger(__name__).info
 
 
 def _atomic_json(path: Path, obj: Any) -> None:

@@ -13,7 +13,6 @@ folder is reused, never recomputed.
 from __future__ import annotations
 
 import json
-import sys
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -21,6 +20,7 @@ from typing import Any
 from o2o_select.core.checks import check_positive_int
 from o2o_select.core.errors import O2OError
 from o2o_select.core.fsutil import atomic_output, atomic_write_text
+from o2o_select.logging import get_logger
 from o2o_select.rl.datasets.config import DatasetConfig
 from o2o_select.rl.pool.layout import CheckpointLayout
 from o2o_select.rl.scale import ScaleConfig, map_tasks
@@ -88,8 +88,8 @@ class OfflineResult:
         return [float(o[key]) for o in self.ope]
 
 
-def _log(msg: str) -> None:
-    print(msg, file=sys.stderr, flush=True)
+#: Progress lines: INFO records of this module's logger (o2o_select.logging).
+_log = get_logger(__name__).info
 
 
 def resolve_dataset(cfg: OfflineConfig, run_dir: Path, progress: bool = True) -> Any:

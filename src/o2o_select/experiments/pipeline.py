@@ -17,7 +17,6 @@ stages downstream of it.
 from __future__ import annotations
 
 import json
-import sys
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -32,14 +31,15 @@ from o2o_select.experiments.expconfig import (
 )
 from o2o_select.experiments.measured import info_seconds
 from o2o_select.experiments.stages import Pair
+from o2o_select.logging import get_logger
 from o2o_select.rl.scale import GraphTask, ScaleConfig, run_graph
 
 STAGES = ("dataset", "pretrain", "ope", "sweep", "assemble")
 _SHORT = 12
 
 
-def _log(msg: str) -> None:
-    print(msg, file=sys.stderr, flush=True)
+#: Progress lines: INFO records of this module's logger (o2o_select.logging).
+_log = get_logger(__name__).info
 
 
 # -- layout -----------------------------------------------------------------------------------

@@ -9,7 +9,6 @@ replay only.
 from __future__ import annotations
 
 import json
-import sys
 from collections import defaultdict
 from importlib import resources
 from pathlib import Path
@@ -28,6 +27,7 @@ from o2o_select.experiments.measured import (
     merge_compute,
 )
 from o2o_select.experiments.stages import Pair
+from o2o_select.logging import get_logger
 
 #: Short names of the paper's environments.
 SHORT = {
@@ -46,8 +46,8 @@ def kfmt(n: int) -> str:
     return f"{n / 1000:g}K" if n >= 1000 else str(n)
 
 
-def _log(msg: str) -> None:
-    print(msg, file=sys.stderr, flush=True)
+#: Progress lines: INFO records of this module's logger (o2o_select.logging).
+_log = get_logger(__name__).info
 
 
 def paper_tables() -> dict[str, Any]:

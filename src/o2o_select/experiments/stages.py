@@ -18,7 +18,6 @@ Layout under the experiment folder ``OUT``::
 from __future__ import annotations
 
 import json
-import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,13 +25,14 @@ from typing import Any
 
 from o2o_select.core.errors import O2OError
 from o2o_select.core.fsutil import atomic_output
+from o2o_select.logging import get_logger
 
 MARKER = ".done.json"
 MARKER_FORMAT = "o2o-stage/1"
 
 
-def _log(msg: str) -> None:
-    print(msg, file=sys.stderr, flush=True)
+#: Progress lines: INFO records of this module's logger (o2o_select.logging).
+_log = get_logger(__name__).info
 
 
 # -- markers ------------------------------------------------------------------------------

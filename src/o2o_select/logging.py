@@ -1,0 +1,103 @@
+"""One ``o2o_select`` logger, on the shape of ``optuna/logging.py``.
+
+Long work (offline stage, bank building, live runs, experiments) reports its
+progress as ``INFO`` records of child loggers (``o2o_select.experiments.
+live_run``, ...).  By default they go to the standard error stream as bare
+lines, as they always have; :func:`set_verbosity` raises or lowers the
+threshold, :func:`disable_default_handler` hands the records to the
+application's own logging configuration.  Progress bars (tqdm) are separate
+and stay where they are.
+
+Examples
+--------
+>>> import logging, o2o_select.logging as o2o_logging
+>>> o2o_logging.set_verbosity(logging.WARNING)   # silence progress lines
+>>> o2o_logging.get_verbosity() == logging.WARNING
+True
+>>> o2o_logging.set_verbosity(logging.INFO)
+"""
+
+from __future__ import annotations
+
+import logging
+import sys
+import threading
+from typing import Any
+
+_ROOT = "o2o_select"
+_lock = threading.Lock()
+_default_handler: logging.Handler | None = None
+
+
+class _StderrHandler(logging.StreamHandler):  # type: ignore[type-arg]
+    """A handler that writes to whatever ``sys.stderr`` is *now*.
+
+    ``logging.StreamHandler(sys.stderr)`` keeps the stream it was made with, so
+    a redirected or captured ``sys.stderr`` (pytest's ``capsys``, a notebook)
+    would miss the lines; the ``print(..., file=sys.stderr)`` this replaces
+    never did.
+    """
+
+    def __init__(self) -> None:
+        super().__init__(sys.stderr)
+
+    @property  # type: ignore[override]
+    def stream(self) -> Any:
+        return sys.stderr
+
+    @stream.setter
+    def stream(self, value: Any) -> None:
+        pass  # always the current sys.stderr
+
+
+def _configure() -> logging.Logger:
+    global _default_handler
+    root = logging.getLogger(_ROOT)
+    with _lock:
+        if _default_handler is None:
+            _default_handler = _StderrHandler()
+            _default_handler.setFormatter(logging.Formatter("%(message)s"))
+            root.addHandler(_default_handler)
+            root.setLevel(logging.INFO)
+            root.propagate = False
+    return root
+
+
+def get_logger(name: str) -> logging.Logger:
+    """The logger ``name`` (a module's ``__name__``), under the ``o2o_select`` logger.
+
+    Raises
+    ------
+    ValueError
+        If ``name`` is not ``o2o_select`` or below it.
+    """
+    if name != _ROOT and not name.startswith(_ROOT + "."):
+        raise ValueError(f"logger {name!r} is not under {_ROOT!r}")
+    _configure()
+    return logging.getLogger(name)
+
+
+def set_verbosity(level: int) -> None:
+    """Set the ``o2o_select`` logger's threshold (``logging.INFO`` by default)."""
+    _configure().setLevel(level)
+
+
+def get_verbosity() -> int:
+    """The ``o2o_select`` logger's threshold."""
+    return _configure().getEffectiveLevel()
+
+
+def disable_default_handler() -> None:
+    """Stop writing to stderr; records propagate to the root logger instead."""
+    root = _configure()
+    if _default_handler is not None:
+        root.removeHandler(_default_handler)
+    root.propagate = True
+
+
+def enable_default_handler() -> None:
+    """Write to stderr again (the default)."""
+    root = _configure()
+    if _default_handler is not None and _default_handler not in root.handlers:
+        root.addHandler(_default_handler)
+    root.propagate = False
