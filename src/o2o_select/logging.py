@@ -19,9 +19,11 @@ True
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import sys
 import threading
+from collections.abc import Iterator
 from typing import Any
 
 _ROOT = "o2o_select"
@@ -85,6 +87,40 @@ def set_verbosity(level: int) -> None:
 def get_verbosity() -> int:
     """The ``o2o_select`` logger's threshold."""
     return _configure().getEffectiveLevel()
+
+
+def progress_enabled() -> bool:
+    """Whether progress is shown: the ``o2o_select`` logger passes ``INFO`` records.
+
+    Long work that draws a progress bar (tqdm) rather than logging lines asks
+    this, so ``set_verbosity(logging.WARNING)`` hides the bars too.
+    """
+    return _configure().isEnabledFor(logging.INFO)
+
+
+@contextlib.contextmanager
+def verbosity(level: int | None) -> Iterator[None]:
+    """Set the ``o2o_select`` logger's threshold inside a ``with`` block, then restore it.
+
+    ``None`` leaves it as it is (``verbosity(logging.WARNING if quiet else None)``).
+
+    Examples
+    --------
+    >>> import logging, o2o_select.logging as o2o_logging
+    >>> with o2o_logging.verbosity(logging.WARNING):
+    ...     o2o_logging.progress_enabled()
+    False
+    >>> o2o_logging.progress_enabled()
+    True
+    """
+    root = _configure()
+    before = root.level
+    if level is not None:
+        root.setLevel(level)
+    try:
+        yield
+    finally:
+        root.setLevel(before)
 
 
 def disable_default_handler() -> None:

@@ -70,7 +70,7 @@ class _Counts:
         self.evals = 0
         self.finetunes = 0
         self.kill_at: int | None = None
-        real_eval, real_ft = ev.evaluate_episodes, LiveArena._finetune
+        real_eval, real_ft = ev.evaluate_episodes, LiveArena.perform_finetune
 
         def evaluate(*a: Any, **kw: Any) -> Any:
             self.evals += 1
@@ -83,7 +83,7 @@ class _Counts:
             real_ft(arena, i)
 
         monkeypatch.setattr(ev, "evaluate_episodes", evaluate)
-        monkeypatch.setattr(LiveArena, "_finetune", finetune)
+        monkeypatch.setattr(LiveArena, "perform_finetune", finetune)
 
     def reset(self) -> None:
         self.evals = self.finetunes = 0

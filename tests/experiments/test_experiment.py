@@ -257,7 +257,7 @@ def test_a_report_outlives_its_run_folder(tiny_run: Path, tmp_path: Path) -> Non
     shutil.copytree(tiny_run / "report", rep)
     assert (rep / "compute.json").is_file() and (rep / "replays.json.gz").is_file()
     before = (rep / "results.md").read_text()
-    write_report(cfg, tmp_path / "empty", select_pairs(cfg, None), rep, progress=False)
+    write_report(cfg, tmp_path / "empty", select_pairs(cfg, None), rep)
     after = (rep / "results.md").read_text()
     assert "2 of these banks are not in this run folder" in after
     for name in ("table-100.md", "table-150.md"):
@@ -272,7 +272,7 @@ def test_a_report_outlives_its_run_folder(tiny_run: Path, tmp_path: Path) -> Non
     d = json.loads(gzip.decompress(f.read_bytes()))
     d["provenance"]["stage_keys"]["bank"] = "0" * 64
     f.write_bytes(gzip.compress(json.dumps(d).encode()))
-    write_report(cfg, tmp_path / "empty", select_pairs(cfg, None), rep, progress=False)
+    write_report(cfg, tmp_path / "empty", select_pairs(cfg, None), rep)
     page = (rep / "results.md").read_text()
     assert page.count("| Pendulum-v1-random-s0 |") == 0 and "1 of 2" in page
 

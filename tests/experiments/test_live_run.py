@@ -535,8 +535,8 @@ def _fault_targets():
     from o2o_select.rl.live import LiveArena
 
     return {
-        "finetune": (LiveArena, "_finetune"),
-        "evaluate": (LiveArena, "_evaluate"),
+        "finetune": (LiveArena, "perform_finetune"),
+        "evaluate": (LiveArena, "perform_evaluate"),
         "write": (fsutil.os, "replace"),
     }
 
@@ -624,7 +624,8 @@ from o2o_select.core import fsutil
 from o2o_select.rl.live import LiveArena
 from o2o_select.cli import main
 name, k = sys.argv[1], int(sys.argv[2])
-obj, attr = {"finetune": (LiveArena, "_finetune"), "evaluate": (LiveArena, "_evaluate"),
+obj, attr = {"finetune": (LiveArena, "perform_finetune"),
+             "evaluate": (LiveArena, "perform_evaluate"),
              "write": (fsutil.os, "replace")}[name]
 real, seen = getattr(obj, attr), [0]
 def dying(*a, **kw):

@@ -46,3 +46,48 @@ def test_disabled_default_handler_hands_records_to_the_application(capsys, caplo
 def test_only_o2o_select_loggers_are_made():
     with pytest.raises(ValueError, match="not under 'o2o_select'"):
         o2o_select.logging.get_logger("optuna")
+
+
+def test_verbosity_block_restores_and_gates_progress_bars(restore):
+    assert o2o_select.logging.progress_enabled()
+    with o2o_select.logging.verbosity(logging.WARNING):
+        assert not o2o_select.logging.progress_enabled()
+        with o2o_select.logging.verbosity(None):  # None: left as it is
+            assert o2o_select.logging.get_verbosity() == logging.WARNING
+    assert o2o_select.logging.get_verbosity() == logging.INFO
+    assert o2o_select.logging.progress_enabled()
+
+
+def test_task_status_lines_follow_the_verbosity(capsys, restore):
+    from o2o_select.rl.scale import ScaleConfig, map_tasks
+
+    assert map_tasks(dict, [{"a": 1}], ScaleConfig(workers=1), label="t") == [{"a": 1}]
+    assert capsys.readouterr().err.startswith("[t] 1/1 done (")
+    with o2o_select.logging.verbosity(logging.WARNING):
+        map_tasks(dict, [{"a": 1}], ScaleConfig(workers=1), label="t")
+    assert capsys.readouterr().err == ""
+    map_tasks(dict, [{"a": 1}], ScaleConfig(workers=1), label="t", progress=False)
+    assert capsys.readouterr().err == ""
+
+
+def test_a_ray_worker_runs_at_its_submitters_verbosity(restore):
+    from o2o_select.rl import scale
+
+    # _call is what a Ray worker runs: the submitting process's level comes with the task.
+    assert scale._call(o2o_select.logging.progress_enabled, {}, logging.WARNING) == (True, False)
+    assert scale._call(o2o_select.logging.progress_enabled, {}, logging.INFO) == (True, True)
+
+
+@pytest.mark.parametrize("quiet", [False, True])
+def test_quiet_cli_writes_no_progress_lines(tmp_path, capsys, restore, quiet):
+    from pathlib import Path
+
+    from o2o_select.cli import main
+
+    tiny = Path(__file__).resolve().parents[2] / "configs" / "tiny.toml"
+    args = ["experiment", str(tiny), "--out", str(tmp_path / "x"), "--report-only"]
+    assert main(args + ["-q"] * quiet) == 0
+    out = capsys.readouterr()
+    assert out.out.strip().endswith("results.md")
+    assert ("[report]" in out.err) is not quiet
+    assert o2o_select.logging.get_verbosity() == logging.INFO  # -q is undone after the command

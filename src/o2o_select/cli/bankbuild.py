@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -174,16 +175,12 @@ def build(
     cfg = _build_config(ctx, config)
     _check_inputs(cfg, out, workers)
     from o2o_select.experiments.bankbuild import build_bank
+    from o2o_select.logging import verbosity
     from o2o_select.rl.scale import ScaleConfig
 
     scale = ScaleConfig(workers=workers, ray_address=ray_address)
-    build_bank(
-        cfg,
-        out,
-        run_dir if run_dir is not None else default_run_dir(out),
-        scale,
-        progress=not quiet,
-    )
+    with verbosity(logging.WARNING if quiet else None):
+        build_bank(cfg, out, run_dir if run_dir is not None else default_run_dir(out), scale)
     typer.echo(str(out))
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 from typing import Annotated
 
@@ -92,6 +93,7 @@ def experiment_cmd(
         run_experiment,
         select_pairs,
     )
+    from o2o_select.logging import verbosity
     from o2o_select.rl.scale import ScaleConfig
 
     cfg = load_config(config)
@@ -102,17 +104,16 @@ def experiment_cmd(
         return
     scale = ScaleConfig(workers=workers, ray_address=ray_address)
     if plan:
-        g = build_graph(cfg, root, pairs, scale, progress=False)
+        g = build_graph(cfg, root, pairs, scale)
         typer.echo(format_plan(cfg, g, scale.resolved_workers()))
         return
     failed: dict[str, str] = {}
-    if not report_only:
-        failed = run_experiment(cfg, root, pairs, scale, progress=not quiet, until=until)
     from o2o_select.experiments.results_page import write_report
 
-    page = write_report(
-        cfg, root, select_pairs(cfg, None), report or root / "report", progress=not quiet
-    )
+    with verbosity(logging.WARNING if quiet else None):
+        if not report_only:
+            failed = run_experiment(cfg, root, pairs, scale, until=until)
+        page = write_report(cfg, root, select_pairs(cfg, None), report or root / "report")
     typer.echo(str(page))
     if failed:
         first = next(iter(failed.items()))

@@ -194,7 +194,6 @@ def build_candidate(
     explore_std: float,
     ope: float,
     behavior_value: float,
-    progress: bool = True,
     env_kwargs: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Fine-tune one candidate ``iterations`` times, evaluating every checkpoint (resumable).
@@ -230,8 +229,7 @@ def build_candidate(
     need = iterations + 1
     rec = _read_record(rec_path, settings)
     if rec is not None and len(rec["checkpoints"]) >= need:
-        if progress:
-            _log(f"[bank] {name}: {need} checkpoints already recorded")
+        _log(f"[bank] {name}: {need} checkpoints already recorded")
         return dict(rec, checkpoints=rec["checkpoints"][:need])
     ftdir = bdir / FT_DIR
     unverified = _unverified_checkpoints(ftdir / name) if rec is not None else []
@@ -261,8 +259,7 @@ def build_candidate(
                                              max_steps)  # fmt: skip
             rec["checkpoints"].append(ckpt)
             atomic_write_text(rec_path, json.dumps(rec, indent=1) + "\n")
-            if progress:
-                _log_checkpoint(name, j, iterations, res, time.perf_counter() - t0)
+            _log_checkpoint(name, j, iterations, res, time.perf_counter() - t0)
     finally:
         arena.close()
         eval_env.close()
@@ -541,7 +538,6 @@ def _sweep_records(
     off: OfflineResult,
     bdir: Path,
     scale: ScaleConfig | None,
-    progress: bool,
 ) -> list[dict[str, Any]]:
     """Every candidate's record (:func:`build_candidate`), one task per candidate."""
     oc = cfg.offline
@@ -561,13 +557,11 @@ def _sweep_records(
                 explore_std=cfg.explore_std,
                 ope=float(o[oc.ope_key]),
                 behavior_value=off.behavior_value,
-                progress=progress,
             )
             for s, o in zip(off.specs, off.ope, strict=True)
         ],
         scale,
         label="bank",
-        progress=progress,
     )
 
 
@@ -615,7 +609,6 @@ def build_bank(
     out: str | Path,
     run_dir: str | Path,
     scale: ScaleConfig | None = None,
-    progress: bool = True,
 ) -> CurveBank:
     """Run (or resume) the offline stage and the online sweep; write the bank to ``out``.
 
@@ -629,16 +622,15 @@ def build_bank(
     if not out.parent.is_dir():
         raise O2OError(f"{out}: folder {out.parent} does not exist")
     run_dir = Path(run_dir)
-    off: OfflineResult = run_offline(cfg.offline, run_dir, scale, progress=progress)
+    off: OfflineResult = run_offline(cfg.offline, run_dir, scale)
     bdir = run_dir / BANK_DIR
     bdir.mkdir(parents=True, exist_ok=True)
     oc = cfg.offline
-    if progress:
-        _log(
-            f"[bank] {len(off.specs)} candidates x {cfg.iterations} iterations of "
-            f"{cfg.finetune_steps} steps, {cfg.eval_episodes} evaluation episodes per checkpoint"
-        )
-    records = _sweep_records(cfg, off, bdir, scale, progress)
+    _log(
+        f"[bank] {len(off.specs)} candidates x {cfg.iterations} iterations of "
+        f"{cfg.finetune_steps} steps, {cfg.eval_episodes} evaluation episodes per checkpoint"
+    )
+    records = _sweep_records(cfg, off, bdir, scale)
     random_value, rv_source = _random_value(cfg, off)
     ds = off.dataset
     provenance = _provenance(cfg, ds, rv_source)
@@ -657,6 +649,5 @@ def build_bank(
         extra={"provenance": provenance},
     )
     write_bank(bank, out)
-    if progress:
-        _log_bank(bank, out)
+    _log_bank(bank, out)
     return bank

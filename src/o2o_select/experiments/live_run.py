@@ -485,7 +485,6 @@ def run_strategies(
     run_dir: Path,
     scale: ScaleConfig,
     device: str = "cpu:0",
-    progress: bool = True,
     tracking: Tracking | None = None,
 ) -> dict[str, dict[str, Any]]:
     """Every strategy's online stage, at the same time where ``scale`` has workers for it.
@@ -515,7 +514,6 @@ def run_strategies(
         [strategy_dir(run_dir, s) / "result.json" for s in names],
         scale,
         "online",
-        progress,
     )
     return dict(zip(names, outs, strict=True))
 
@@ -525,7 +523,6 @@ def run(
     run_dir: str | Path,
     scale: ScaleConfig | None = None,
     resume: bool = False,
-    progress: bool = True,
     tracking: Tracking | None = None,
 ) -> dict[str, Any]:
     """Offline stage, then each strategy's online stage; writes the report. Resumable.
@@ -544,13 +541,11 @@ def run(
         check_resumable(cfg, run_dir, specs)
     t0 = time.perf_counter()
     off = run_offline(
-        cfg.offline, run_dir, scale, progress, dataset=preloaded, pool_file=pool_copy(cfg, run_dir)
+        cfg.offline, run_dir, scale, dataset=preloaded, pool_file=pool_copy(cfg, run_dir)
     )
     cfg.online.check_budget(len(off.specs))
     device = (scale or ScaleConfig(workers=1)).resolved_device()
-    results = run_strategies(
-        cfg, off, run_dir, scale or ScaleConfig(workers=1), device, progress, tracking
-    )
+    results = run_strategies(cfg, off, run_dir, scale or ScaleConfig(workers=1), device, tracking)
     main = results[cfg.online.strategies[0]]
     copy_checked(run_dir / main["policy"], run_dir / "policy.d3")
     from o2o_select.rl.pool import load_d3, save_safe

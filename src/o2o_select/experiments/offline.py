@@ -20,7 +20,7 @@ from typing import Any
 from o2o_select.core.checks import check_positive_int
 from o2o_select.core.errors import O2OError
 from o2o_select.core.fsutil import atomic_output, atomic_write_text
-from o2o_select.logging import get_logger
+from o2o_select.logging import get_logger, progress_enabled
 from o2o_select.rl.datasets.config import DatasetConfig
 from o2o_select.rl.pool.layout import CheckpointLayout
 from o2o_select.rl.scale import ScaleConfig, map_tasks
@@ -92,7 +92,7 @@ class OfflineResult:
 _log = get_logger(__name__).info
 
 
-def resolve_dataset(cfg: OfflineConfig, run_dir: Path, progress: bool = True) -> Any:
+def resolve_dataset(cfg: OfflineConfig, run_dir: Path) -> Any:
     """Load ``cfg.dataset`` or make it (once) into ``run_dir/dataset.h5``."""
     from o2o_select.rl.datasets import KINDS, load_dataset, make_dataset, save_dataset
 
@@ -102,8 +102,7 @@ def resolve_dataset(cfg: OfflineConfig, run_dir: Path, progress: bool = True) ->
         if made.is_file():
             return load_dataset(made, cfg.env)
         sac = "" if cfg.dataset == "random" else f", behaviour SAC {cfg.sac_steps} steps"
-        if progress:
-            _log(f"[dataset] making {cfg.env} {cfg.dataset} ({cfg.dataset_size} transitions{sac})")
+        _log(f"[dataset] making {cfg.env} {cfg.dataset} ({cfg.dataset_size} transitions{sac})")
         ds = make_dataset(
             cfg.env,
             cfg.dataset,
@@ -111,7 +110,7 @@ def resolve_dataset(cfg: OfflineConfig, run_dir: Path, progress: bool = True) ->
             seed=cfg.seed,
             sac_steps=cfg.sac_steps,
             hidden=cfg.sac_hidden,
-            progress=progress,
+            progress=progress_enabled(),
         )
         save_dataset(ds, made)
         return load_dataset(made, cfg.env)
@@ -170,9 +169,11 @@ def _pretrain_task(
     seed: int,
     action_bounds: Any,
     device: str = "cpu:0",
-    progress: bool = False,
 ) -> dict[str, Any]:
     from o2o_select.rl.pool import CandidateSpec, pretrain
+
+    # A progress bar where this process's o2o_select logger shows INFO (a Ray worker
+    # has its submitter's verbosity: rl.scale).
 
     res = pretrain(
         CandidateSpec.from_dict(spec),
@@ -180,7 +181,7 @@ def _pretrain_task(
         n_steps,
         out_dir,
         seed,
-        progress=progress,
+        progress=progress_enabled(),
         action_bounds=action_bounds,
         device=device,
     )
@@ -209,7 +210,6 @@ def cached_or_mapped(
     marks: list[Path],
     scale: ScaleConfig | None,
     label: str,
-    progress: bool,
     costs: list[float] | None = None,
 ) -> list[Any]:
     """Run cached tasks in-process and dispatch only the rest.
@@ -227,11 +227,11 @@ def cached_or_mapped(
         todo_costs = None if costs is None else [costs[k] for k in todo]
         for k, r in zip(
             todo,
-            map_tasks(fn, [kwargs[k] for k in todo], scale, label, progress, todo_costs),
+            map_tasks(fn, [kwargs[k] for k in todo], scale, label, costs=todo_costs),
             strict=True,
         ):
             out[k] = r
-    elif progress:
+    else:
         _log(f"[{label}] all {len(kwargs)} reused from the run folder")
     return out
 
@@ -282,7 +282,6 @@ def _pretrain_all(
     bounds: Any,
     device: str,
     scale: ScaleConfig | None,
-    progress: bool,
 ) -> None:
     """Pretrain every candidate not yet in ``cdir`` (candidate ``k`` from seed ``seed + k``)."""
     from o2o_select.experiments.costs import fit_seconds
@@ -296,7 +295,6 @@ def _pretrain_all(
             seed=cfg.seed + k,
             action_bounds=bounds,
             device=device,
-            progress=progress,
         )
         for k, s in enumerate(specs)
     ]
@@ -306,7 +304,6 @@ def _pretrain_all(
         [CheckpointLayout(cdir).candidate(s.name).policy(0) for s in specs],
         scale,
         "pretrain",
-        progress,
         costs=[fit_seconds(s, cfg.pretrain_steps, "offline") for s in specs],
     )
 
@@ -318,7 +315,6 @@ def _ope_all(
     cdir: Path,
     device: str,
     scale: ScaleConfig | None,
-    progress: bool,
 ) -> list[Any]:
     """Every candidate's OPE estimates, in pool order (those in ``cdir`` reused)."""
     ope_kw = [
@@ -334,7 +330,7 @@ def _ope_all(
         for k, s in enumerate(specs)
     ]
     return cached_or_mapped(
-        _ope_task, ope_kw, [cdir / s.name / "ope.json" for s in specs], scale, "ope", progress
+        _ope_task, ope_kw, [cdir / s.name / "ope.json" for s in specs], scale, "ope"
     )
 
 
@@ -363,7 +359,6 @@ def run_offline(
     cfg: OfflineConfig,
     run_dir: str | Path,
     scale: ScaleConfig | None = None,
-    progress: bool = True,
     dataset: Any = None,
     pool_file: str | Path | None = None,
 ) -> OfflineResult:
@@ -375,19 +370,18 @@ def run_offline(
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     bounds = _action_bounds(cfg.env)
-    ds = dataset if dataset is not None else resolve_dataset(cfg, run_dir, progress)
+    ds = dataset if dataset is not None else resolve_dataset(cfg, run_dir)
     buf = _dump_buffer(cfg, ds, run_dir)
     specs = candidate_specs(cfg, pool_file)
     cdir = run_dir / CANDIDATES
     device = (scale or ScaleConfig(workers=1)).resolved_device()
-    if progress:
-        _log(
-            f"[offline] {len(specs)} candidates, {cfg.pretrain_steps} pretraining steps each; "
-            f"D: {ds.n_episodes} episodes, {ds.n_transitions} transitions, "
-            f"v_B = {ds.behavior_value:.2f}"
-        )
-    _pretrain_all(cfg, specs, buf, cdir, bounds, device, scale, progress)
-    ope = _ope_all(cfg, specs, buf, cdir, device, scale, progress)
+    _log(
+        f"[offline] {len(specs)} candidates, {cfg.pretrain_steps} pretraining steps each; "
+        f"D: {ds.n_episodes} episodes, {ds.n_transitions} transitions, "
+        f"v_B = {ds.behavior_value:.2f}"
+    )
+    _pretrain_all(cfg, specs, buf, cdir, bounds, device, scale)
+    ope = _ope_all(cfg, specs, buf, cdir, device, scale)
     random_value = ds.provenance.get("random_value")
     info = {"dataset": ds.info(), "config": asdict(cfg)}
     _write_summary(run_dir, specs, ope, ds, random_value)

@@ -179,7 +179,6 @@ class _GraphBuilder:
     facts: dict[str, dict[str, Any]]
     specs: list[Any]
     device: str
-    progress: bool
     #: Keys of the tasks to run; finished stages are no dependency.
     queued: set[str] = field(default_factory=set)
 
@@ -239,7 +238,6 @@ class _GraphBuilder:
                 settings=asdict(d),
                 folder=str(folder),
                 key=dk,
-                progress=self.progress,
             ),
             [],
             sac,
@@ -345,7 +343,6 @@ class _GraphBuilder:
                 dataset_folder=str(self.lay.dataset_dir(p.env, p.seed)),
                 max_episode_steps=cfg.dataset.max_episode_steps,
                 key=bk,
-                progress=self.progress,
             ),
             [qk],
             ft,
@@ -393,7 +390,6 @@ def build_graph(
     root: Path,
     pairs: list[Pair],
     scale: ScaleConfig | None = None,
-    progress: bool = True,
 ) -> Graph:
     """Every task the pairs still need, after their dependencies, with the plan of each stage."""
     scale = scale or ScaleConfig(workers=1)
@@ -401,7 +397,7 @@ def build_graph(
     facts = _env_facts(sorted({p.env for p in pairs}), cfg.dataset.max_episode_steps)
     specs = _specs(cfg)
     g = Graph(tasks=[], pairs=pairs)
-    builder = _GraphBuilder(cfg, lay, g, facts, specs, scale.resolved_device(), progress)
+    builder = _GraphBuilder(cfg, lay, g, facts, specs, scale.resolved_device())
     for env, seed in dict.fromkeys((p.env, p.seed) for p in pairs):
         builder.add_dataset(env, seed)
     for p in pairs:
@@ -505,7 +501,6 @@ def run_experiment(
     root: Path,
     pairs: list[Pair],
     scale: ScaleConfig | None = None,
-    progress: bool = True,
     until: str | None = None,
 ) -> dict[str, str]:
     """Run every task the pairs still need (up to stage ``until``); returns the failures.
@@ -516,17 +511,16 @@ def run_experiment(
     from o2o_select.core.fsutil import atomic_write_text
 
     atomic_write_text(root / "config.json", json.dumps(cfg.to_dict(), indent=1) + "\n")
-    g = build_graph(cfg, root, pairs, scale, progress)
+    g = build_graph(cfg, root, pairs, scale)
     if until is not None:
         if until not in STAGES:
             raise O2OError(f"--until {until!r}: choose from {', '.join(STAGES)}")
         g.tasks = [t for t in g.tasks if STAGES.index(t.stage) <= STAGES.index(until)]
-    if progress:
-        _log(
-            f"[experiment] {len(g.tasks)} tasks to run "
-            f"({', '.join(f'{s} {g.plan[s].todo}' for s in STAGES)})"
-        )
-    res = run_graph(g.tasks, scale, progress, stages=STAGES)
+    _log(
+        f"[experiment] {len(g.tasks)} tasks to run "
+        f"({', '.join(f'{s} {g.plan[s].todo}' for s in STAGES)})"
+    )
+    res = run_graph(g.tasks, scale, stages=STAGES)
     return res.failed
 
 

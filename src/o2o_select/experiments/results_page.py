@@ -120,9 +120,7 @@ def stats_table(stats: dict[str, dict[str, Any]]) -> str:
 REPLAY_FILE = "replays.json.gz"
 
 
-def replay_records(
-    cfg: ExperimentConfig, report: Path, banks: list[Path], progress: bool = True
-) -> list[dict[str, Any]]:
+def replay_records(cfg: ExperimentConfig, report: Path, banks: list[Path]) -> list[dict[str, Any]]:
     """Replay records of every strategy at every budget (kept in ``report/replays.json.gz``)."""
     from o2o_select.experiments.replay import ReplaySpec, replay_cached
 
@@ -130,15 +128,14 @@ def replay_records(
     spec = ReplaySpec(
         budgets=tuple(r.budgets), seeds=tuple(range(r.seeds)), strategies=tuple(r.strategies)
     )
-    if progress:
-        _log(
-            f"[replay] {len(banks)} banks x {len(r.strategies)} strategies "
-            f"x {len(r.budgets)} budgets x {r.seeds} seeds (kept replays reused)"
-        )
+    _log(
+        f"[replay] {len(banks)} banks x {len(r.strategies)} strategies "
+        f"x {len(r.budgets)} budgets x {r.seeds} seeds (kept replays reused)"
+    )
     got = replay_cached(
         [(spec, [str(b) for b in banks])],
         report / REPLAY_FILE,
-        progress=(lambda p: _log(f"[replay] {Path(p).name}")) if progress else None,
+        progress=lambda p: _log(f"[replay] {Path(p).name}"),
     )
     return [rec for g in got for rec in g.records]
 
@@ -441,9 +438,7 @@ def env_findings(
 
 
 # -- the page --------------------------------------------------------------------------------------
-def write_report(
-    cfg: ExperimentConfig, root: Path, pairs: list[Pair], report: Path, progress: bool = True
-) -> Path:
+def write_report(cfg: ExperimentConfig, root: Path, pairs: list[Pair], report: Path) -> Path:
     """Copy the finished banks, replay them, write tables, figures and results.md.
 
     The banks go into ``report/banks``.  A pair not finished in ``root`` whose bank is
@@ -458,7 +453,7 @@ def write_report(
     report.mkdir(parents=True, exist_ok=True)
     (report / "banks").mkdir(exist_ok=True)
     (report / "figures").mkdir(exist_ok=True)
-    kept = kept_banks(cfg, report, [p for p in pairs if p not in done], progress)
+    kept = kept_banks(cfg, report, [p for p in pairs if p not in done])
     order = [p for p in pairs if p in done or p in kept]
     banks, stats = _copy_banks({p: done.get(p) or kept[p] for p in order}, report)
     keys = {p: bank_key(cfg, p.env, p.kind, p.seed) for p in order}
@@ -475,7 +470,7 @@ def write_report(
             "",
         ]
     if banks:
-        recs = replay_records(cfg, report, banks, progress)
+        recs = replay_records(cfg, report, banks)
         for b in cfg.replay.budgets:
             md = _write_tables(report, recs, b)
             lines += _budget_lines(cfg, recs, b, md)
@@ -502,14 +497,11 @@ def write_report(
     lines += compute_lines(record, keys)
     page = report / "results.md"
     atomic_write_text(page, "\n".join(lines))
-    if progress:
-        _log(f"[report] {page}")
+    _log(f"[report] {page}")
     return page
 
 
-def kept_banks(
-    cfg: ExperimentConfig, report: Path, pairs: list[Pair], progress: bool = True
-) -> dict[Pair, Path]:
+def kept_banks(cfg: ExperimentConfig, report: Path, pairs: list[Pair]) -> dict[Pair, Path]:
     """The pairs whose bank is already in ``report/banks`` with this config's bank key.
 
     A copy built with other settings (or unreadable) is left out, and said so.
@@ -530,8 +522,7 @@ def kept_banks(
             _log(f"[report] {f}: left out, not a readable bank ({e})")
             continue
         if got != bank_key(cfg, p.env, p.kind, p.seed):
-            if progress:
-                _log(f"[report] {f}: left out, built with other bank settings than {cfg.name}")
+            _log(f"[report] {f}: left out, built with other bank settings than {cfg.name}")
             continue
         out[p] = f
     return out

@@ -25,7 +25,7 @@ from typing import Any
 
 from o2o_select.core.errors import O2OError
 from o2o_select.core.fsutil import atomic_output
-from o2o_select.logging import get_logger
+from o2o_select.logging import get_logger, progress_enabled
 
 MARKER = ".done.json"
 MARKER_FORMAT = "o2o-stage/1"
@@ -138,7 +138,6 @@ def dataset_task(
     settings: dict[str, Any],
     folder: str,
     key: str,
-    progress: bool = True,
 ) -> dict[str, Any]:
     """Make every kind of ``(env, seed)`` from one behaviour-SAC run; D4RL HDF5 + d3rlpy dump.
 
@@ -155,15 +154,16 @@ def dataset_task(
         return done
     clock = _Clock()
     out.mkdir(parents=True, exist_ok=True)
-    if progress:
-        _log(
-            f"[dataset] {env} seed {seed}: {', '.join(kinds)} from one behaviour SAC "
-            f"({settings['sac_steps']} steps), {settings['n_transitions']} transitions each"
-        )
+    _log(
+        f"[dataset] {env} seed {seed}: {', '.join(kinds)} from one behaviour SAC "
+        f"({settings['sac_steps']} steps), {settings['n_transitions']} transitions each"
+    )
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", UserWarning)
         recipe = DatasetConfig(**{**settings, "sac_hidden": tuple(settings["sac_hidden"])})
-        made = make_datasets(env, kinds, seed=seed, progress=progress, **recipe.make_kwargs())
+        made = make_datasets(
+            env, kinds, seed=seed, progress=progress_enabled(), **recipe.make_kwargs()
+        )
     warned = [str(w.message) for w in caught if issubclass(w.category, UserWarning)]
     files: list[str] = []
     info: dict[str, Any] = {"warnings": warned, "kinds": {}}
@@ -282,7 +282,6 @@ def sweep_task(
     dataset_folder: str,
     max_episode_steps: int | None,
     key: str,
-    progress: bool = True,
 ) -> dict[str, Any]:
     """Fine-tune one candidate J times and evaluate every checkpoint (resumable per checkpoint).
 
@@ -313,7 +312,6 @@ def sweep_task(
         bank["explore_std"],
         score,
         behavior_value,
-        progress=progress,
         env_kwargs=env_kwargs(max_episode_steps),
     )
     # A resumed sweep's seconds are those of the attempt that finished it.

@@ -18,6 +18,10 @@ from dataclasses import dataclass
 from typing import Any
 
 from o2o_select.core.errors import O2OError
+from o2o_select.logging import get_logger, get_verbosity, progress_enabled, set_verbosity
+
+#: Status lines: INFO records of this module's logger (o2o_select.logging).
+_log = get_logger(__name__).info
 
 
 @dataclass(frozen=True)
@@ -53,11 +57,7 @@ class ScaleConfig:
 
 
 def _status(label: str, done: int, total: int, t0: float) -> None:
-    print(
-        f"[{label}] {done}/{total} done ({time.perf_counter() - t0:.0f} s)",
-        file=sys.stderr,
-        flush=True,
-    )
+    _log(f"[{label}] {done}/{total} done ({time.perf_counter() - t0:.0f} s)")
 
 
 def map_tasks(
@@ -65,7 +65,7 @@ def map_tasks(
     kwargs_list: Sequence[dict[str, Any]],
     scale: ScaleConfig | None = None,
     label: str = "tasks",
-    progress: bool = True,
+    progress: bool | None = None,
     costs: Sequence[float] | None = None,
 ) -> list[Any]:
     """Run ``fn(**kw)`` for each ``kw``; results in input order.
@@ -76,8 +76,12 @@ def map_tasks(
     (estimated seconds per task) sends the longest first: Ray starts tasks in
     submission order, and longest-processing-time-first keeps a slow task from
     running alone at the end.  Results do not depend on the order.
+    ``progress``: a status line per finished task (default: when the
+    ``o2o_select`` logger shows ``INFO``, :func:`o2o_select.logging.set_verbosity`);
+    Ray workers log at this process's verbosity.
     """
     scale = scale or ScaleConfig(workers=1)
+    progress = progress_enabled() if progress is None else progress
     n = len(kwargs_list)
     t0 = time.perf_counter()
     if n == 0:
@@ -96,7 +100,8 @@ def map_tasks(
     if costs is not None and len(costs) != n:
         raise ValueError(f"costs has {len(costs)} entries for {n} tasks")
     order = range(n) if costs is None else sorted(range(n), key=lambda k: -costs[k])
-    index = {remote.remote(fn, kwargs_list[k]): k for k in order}
+    level = get_verbosity()
+    index = {remote.remote(fn, kwargs_list[k], level): k for k in order}
     refs = list(index)
     results: list[Any] = [None] * n
     pending = list(refs)
@@ -136,8 +141,11 @@ def _quiet_d3rlpy() -> None:
         pass
 
 
-def _call(fn: Callable[..., Any], kw: dict[str, Any]) -> tuple[bool, Any]:
-    # Ray wraps task exceptions; carry user errors back as plain messages.
+def _call(fn: Callable[..., Any], kw: dict[str, Any], level: int | None = None) -> tuple[bool, Any]:
+    # Ray wraps task exceptions; carry user errors back as plain messages.  ``level``:
+    # the submitting process's o2o_select verbosity, so a quiet run has quiet workers.
+    if level is not None:
+        set_verbosity(level)
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     try:
         import torch
@@ -183,7 +191,7 @@ def _progress_line(done: dict[str, int], total: dict[str, int], t0: float) -> st
 def run_graph(
     tasks: Sequence[GraphTask],
     scale: ScaleConfig | None = None,
-    progress: bool = True,
+    progress: bool | None = None,
     max_retries: int = 3,
     stages: Sequence[str] | None = None,
 ) -> GraphResult:
@@ -198,8 +206,13 @@ def run_graph(
     fails its dependents only; the others run on.  ``stages`` orders the
     stages, earliest first (default: the order they first appear in
     ``tasks``, which misleads when an early stage of the first pair is done).
+    ``progress``: a status line per finished task (default: when the
+    ``o2o_select`` logger shows ``INFO``); Ray workers log at this process's
+    verbosity.
     """
     scale = scale or ScaleConfig(workers=1)
+    progress = progress_enabled() if progress is None else progress
+    level = get_verbosity()
     known: set[str] = set()
     for t in tasks:
         for d in t.deps:
@@ -230,7 +243,7 @@ def run_graph(
                     failed[t.key] = str(e)
             done[t.stage] = done.get(t.stage, 0) + 1
             if progress:
-                print(_progress_line(done, total, t0), file=sys.stderr, flush=True)
+                _log(_progress_line(done, total, t0))
         return GraphResult(results, failed)
     _ray_init(scale)
     import ray
@@ -258,7 +271,7 @@ def run_graph(
         (results if ok else failed)[key] = value
         done[by_key[key].stage] = done.get(by_key[key].stage, 0) + 1
         if progress:
-            print(_progress_line(done, total, t0), file=sys.stderr, flush=True)
+            _log(_progress_line(done, total, t0))
         for c in children.get(key, []):
             if c in failed:
                 continue
@@ -276,7 +289,7 @@ def run_graph(
             if key in failed:  # skipped while it waited
                 continue
             t = by_key[key]
-            in_flight[remote.remote(t.fn, t.kwargs)] = key
+            in_flight[remote.remote(t.fn, t.kwargs, level)] = key
         if not in_flight:
             continue
         finished, _ = ray.wait(list(in_flight), num_returns=1)
