@@ -91,3 +91,14 @@ def test_quiet_cli_writes_no_progress_lines(tmp_path, capsys, restore, quiet):
     assert out.out.strip().endswith("results.md")
     assert ("[report]" in out.err) is not quiet
     assert o2o_select.logging.get_verbosity() == logging.INFO  # -q is undone after the command
+
+
+def test_status_lines_of_long_loops_are_records_too(capsys, restore):
+    from o2o_select.rl.pool.progress import StatusLine
+
+    line = StatusLine(total=4, desc="FQE", interval=0.0)
+    line.update(2)
+    assert capsys.readouterr().err.startswith("[FQE] 2/4 (50%) ")
+    with o2o_select.logging.verbosity(logging.WARNING):
+        line.update()
+    assert capsys.readouterr().err == ""

@@ -35,7 +35,6 @@ medium-expert: ``+ 100``); each env's reset and action space are seeded.
 from __future__ import annotations
 
 import io
-import sys
 import time
 import warnings
 from collections.abc import Callable, Sequence
@@ -46,6 +45,7 @@ from typing import Any
 import numpy as np
 
 from o2o_select.core.errors import BehaviorPolicyWarning, DataWarning, O2OError
+from o2o_select.logging import get_logger
 from o2o_select.rl.datasets import (
     KINDS,
     LoadedDataset,
@@ -56,12 +56,15 @@ from o2o_select.rl.datasets import (
 from o2o_select.rl.datasets.config import DatasetConfig
 from o2o_select.rl.envs import make_env, quiet_c_stdout
 
+#: Progress lines: INFO records of this module's logger (o2o_select.logging).
+_log = get_logger(__name__).info
+
 MEDIUM_FRACTION = 0.4
 DATASET_FORMAT = "o2o-dataset/1"
 
 
 class _Status:
-    """One-line progress messages on stderr, at most every ``every`` seconds."""
+    """One-line progress messages (the ``o2o_select`` logger), at most every ``every`` s."""
 
     def __init__(self, enabled: bool, every: float = 5.0) -> None:
         self.enabled, self.every = enabled, every
@@ -72,7 +75,7 @@ class _Status:
         now = time.monotonic()
         if self.enabled and (force or now - self._last >= self.every):
             self._last = now
-            print(f"[o2o dataset {now - self._t0:7.1f}s] {msg}", file=sys.stderr, flush=True)
+            _log(f"[o2o dataset {now - self._t0:7.1f}s] {msg}")
 
 
 @dataclass

@@ -6,9 +6,14 @@ import sys
 import time
 from typing import Any
 
+from o2o_select.logging import get_logger
+
+#: Status lines: INFO records of this module's logger (o2o_select.logging).
+_log = get_logger(__name__).info
+
 
 class StatusLine:
-    """Periodic one-line progress on stderr, for where a bar cannot draw.
+    """Periodic one-line progress (the ``o2o_select`` logger), for where a bar cannot draw.
 
     For Ray workers and logs: ``[desc] done/total (pct) elapsed`` every
     ``interval`` s.
@@ -25,11 +30,9 @@ class StatusLine:
         now = time.perf_counter()
         if now - self.last >= self.interval:
             self.last = now
-            print(
+            _log(
                 f"[{self.desc}] {self.n}/{self.total} ({100 * self.n / max(1, self.total):.0f}%) "
-                f"{now - self.t0:.0f} s",
-                file=sys.stderr,
-                flush=True,
+                f"{now - self.t0:.0f} s"
             )
 
     def close(self) -> None:
