@@ -102,3 +102,12 @@ def test_status_lines_of_long_loops_are_records_too(capsys, restore):
     with o2o_select.logging.verbosity(logging.WARNING):
         line.update()
     assert capsys.readouterr().err == ""
+
+
+def test_what_a_quiet_run_still_shows_is_a_warning(capsys, restore):
+    from o2o_select.experiments import stages
+
+    with o2o_select.logging.verbosity(logging.WARNING):
+        stages._log("[experiment] a progress line")
+        stages._warn("[experiment] out.bin: does not match its recorded sha256")
+    assert capsys.readouterr().err == "[experiment] out.bin: does not match its recorded sha256\n"

@@ -159,3 +159,43 @@ def test_bad_arguments_for_d3rlpy_models_are_refused(
     with pytest.raises(O2OError) as err:
         _selection(tmp_path, tiny_models, "Pendulum-v1", **kw)
     assert needle in str(err.value)
+
+
+def test_d3rlpy_models_resume_from_storage_as_if_never_stopped(tmp_path, tiny_models, pendulum_ds):
+    import json
+
+    def run(folder, stop_after=None):
+        sel = _selection(
+            folder, tiny_models, "Pendulum-v1", dataset=pendulum_ds, storage=folder / "s.jsonl"
+        )
+        n = 0
+        while not isinstance(a := sel.ask(), o2o_select.Done):
+            if n == stop_after:
+                sel.close()
+                return None
+            sel.tell(a, sel.system.finetune_paid(a.candidate))
+            n += 1
+        return sel
+
+    ref = run(tmp_path / "ref")
+    assert run(tmp_path / "cut", stop_after=2) is None  # the third iteration asked, never run
+    again = _selection(
+        tmp_path / "cut",
+        tiny_models,
+        "Pendulum-v1",
+        dataset=pendulum_ds,
+        storage=tmp_path / "cut" / "s.jsonl",
+    )
+    assert len(again.replayed) == 2 and again.spent == 150  # the untold ask stays spent
+    # The budget left (50) buys one more iteration: ft_3, made where ft_2 left off.
+    res = again.optimize()
+    assert (res.name, res.checkpoint, res.spent) == ("a", 3, 200)
+    assert again.system.env_steps == 50
+    assert ref.result().checkpoint == 4
+    # ft_3 after the resume is the uninterrupted run's ft_3: same seed, weights and buffer.
+    for j in (1, 2, 3):
+        train = [
+            json.loads((tmp_path / d / "c" / "a" / f"ft_{j}.json").read_text())["train"]
+            for d in ("ref", "cut")
+        ]
+        assert train[0] == train[1], j

@@ -121,8 +121,10 @@ class BankBuildConfig:
         return {"offline": d.pop("offline"), "bank": d}
 
 
-#: Progress lines: INFO records of this module's logger (o2o_select.logging).
+#: Progress lines: INFO records of this module's logger (o2o_select.logging); what a
+#: quiet run still shows (a stage rebuilt, a bank left out) is a WARNING record.
 _log = get_logger(__name__).info
+_warn = get_logger(__name__).warning
 
 
 # -- per-candidate task --------------------------------------------------------------
@@ -235,7 +237,7 @@ def build_candidate(
     unverified = _unverified_checkpoints(ftdir / name) if rec is not None else []
     if unverified:
         # A stage's output that cannot be proved is rebuilt, never trusted or refused.
-        _log(
+        _warn(
             f"[bank] {name}: {len(unverified)} fine-tuning checkpoint(s) carry no recorded "
             f"sha256 (written by an older o2o-select, or edited; first {unverified[0]}): "
             "rebuilding the candidate"

@@ -46,8 +46,10 @@ def kfmt(n: int) -> str:
     return f"{n / 1000:g}K" if n >= 1000 else str(n)
 
 
-#: Progress lines: INFO records of this module's logger (o2o_select.logging).
+#: Progress lines: INFO records of this module's logger (o2o_select.logging); what a
+#: quiet run still shows (a stage rebuilt, a bank left out) is a WARNING record.
 _log = get_logger(__name__).info
+_warn = get_logger(__name__).warning
 
 
 def paper_tables() -> dict[str, Any]:
@@ -519,7 +521,7 @@ def kept_banks(cfg: ExperimentConfig, report: Path, pairs: list[Pair]) -> dict[P
             got = read_bank_json(f).get("provenance", {}).get("stage_keys", {}).get("bank")
             load_bank(f)
         except (BankError, AttributeError) as e:
-            _log(f"[report] {f}: left out, not a readable bank ({e})")
+            _warn(f"[report] {f}: left out, not a readable bank ({e})")
             continue
         if got != bank_key(cfg, p.env, p.kind, p.seed):
             _log(f"[report] {f}: left out, built with other bank settings than {cfg.name}")

@@ -31,8 +31,10 @@ MARKER = ".done.json"
 MARKER_FORMAT = "o2o-stage/1"
 
 
-#: Progress lines: INFO records of this module's logger (o2o_select.logging).
+#: Progress lines: INFO records of this module's logger (o2o_select.logging); what a
+#: quiet run still shows (a stage rebuilt, a bank left out) is a WARNING record.
 _log = get_logger(__name__).info
+_warn = get_logger(__name__).warning
 
 
 # -- markers ------------------------------------------------------------------------------
@@ -99,7 +101,7 @@ def read_marker(folder: Path, key: str, name: str = "") -> dict[str, Any] | None
     for f, h in files.items():
         fp = folder / f
         if not fp.is_file() or _sha(fp) != h:
-            _log(f"[experiment] {fp}: does not match its recorded sha256; rebuilding the stage")
+            _warn(f"[experiment] {fp}: does not match its recorded sha256; rebuilding the stage")
             return None
     info = doc.get("info")
     return info if isinstance(info, dict) else {}
@@ -185,7 +187,7 @@ def dataset_task(
     info.update(clock.info())
     write_marker(out, key, files, info)
     for w in warned:
-        _log(f"[dataset] warning: {w}")
+        _warn(f"[dataset] warning: {w}")
     return info
 
 
