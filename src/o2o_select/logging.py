@@ -3,10 +3,12 @@
 Long work (offline stage, bank building, live runs, experiments) reports its
 progress as ``INFO`` records of child loggers (``o2o_select.experiments.
 live_run``, ...).  By default they go to the standard error stream as bare
-lines, as they always have; :func:`set_verbosity` raises or lowers the
-threshold, :func:`disable_default_handler` hands the records to the
-application's own logging configuration.  Progress bars (tqdm) are separate
-and stay where they are.
+lines, as they always have; :func:`set_verbosity` (or a :func:`verbosity`
+block) raises or lowers the threshold, :func:`disable_default_handler` hands
+the records to the application's own logging configuration.  What a quiet run
+still shows (a stage rebuilt, a bank left out) is logged as ``WARNING``.
+Progress bars (tqdm) are drawn only where :func:`progress_enabled`; Ray
+workers run at the verbosity of the process that sent them their task.
 
 Examples
 --------
