@@ -168,7 +168,7 @@ def attach_ope(
         bank_path, kept, ope_steps, ope_key, out,
         fqe_hidden=parse_sizes(fqe_hidden, "--fqe-hidden"),
         snapshots=parse_sizes(snapshots, "--snapshots") if snapshots else (),
-        scale=ScaleConfig(workers=workers), progress=not quiet,
+        scale=ScaleConfig(workers=workers), progress=False if quiet else None,
     )  # fmt: skip
     typer.echo(str(path))
 

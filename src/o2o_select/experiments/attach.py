@@ -149,7 +149,7 @@ def attach_kept(
     seed: int | None = None,
     cache_dir: Path | None = None,
     scale: Any = None,
-    progress: bool = True,
+    progress: bool | None = None,
 ) -> Path:
     """Run FQE on a bank's kept pool (:mod:`o2o_select.experiments.keep`) and attach it.
 

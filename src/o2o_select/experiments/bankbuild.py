@@ -24,7 +24,6 @@ import json
 import math
 import platform
 import shutil
-import sys
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -42,6 +41,7 @@ from o2o_select.core.fsutil import (
     sha256_sidecar,
 )
 from o2o_select.experiments.offline import OfflineConfig, OfflineResult, run_offline
+from o2o_select.logging import get_logger
 from o2o_select.rl import EXPLORE_STD
 from o2o_select.rl.ope import file_sha256
 from o2o_select.rl.scale import ScaleConfig, map_tasks
@@ -121,8 +121,10 @@ class BankBuildConfig:
         return {"offline": d.pop("offline"), "bank": d}
 
 
-def _log(msg: str) -> None:
-    print(msg, file=sys.stderr, flush=True)
+#: Progress lines: INFO records of this module's logger (o2o_select.logging); what a
+#: quiet run still shows (a stage rebuilt, a bank left out) is a WARNING record.
+_log = get_logger(__name__).info
+_warn = get_logger(__name__).warning
 
 
 # -- per-candidate task --------------------------------------------------------------
@@ -194,7 +196,6 @@ def build_candidate(
     explore_std: float,
     ope: float,
     behavior_value: float,
-    progress: bool = True,
     env_kwargs: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Fine-tune one candidate ``iterations`` times, evaluating every checkpoint (resumable).
@@ -230,14 +231,13 @@ def build_candidate(
     need = iterations + 1
     rec = _read_record(rec_path, settings)
     if rec is not None and len(rec["checkpoints"]) >= need:
-        if progress:
-            _log(f"[bank] {name}: {need} checkpoints already recorded")
+        _log(f"[bank] {name}: {need} checkpoints already recorded")
         return dict(rec, checkpoints=rec["checkpoints"][:need])
     ftdir = bdir / FT_DIR
     unverified = _unverified_checkpoints(ftdir / name) if rec is not None else []
     if unverified:
         # A stage's output that cannot be proved is rebuilt, never trusted or refused.
-        _log(
+        _warn(
             f"[bank] {name}: {len(unverified)} fine-tuning checkpoint(s) carry no recorded "
             f"sha256 (written by an older o2o-select, or edited; first {unverified[0]}): "
             "rebuilding the candidate"
@@ -261,8 +261,7 @@ def build_candidate(
                                              max_steps)  # fmt: skip
             rec["checkpoints"].append(ckpt)
             atomic_write_text(rec_path, json.dumps(rec, indent=1) + "\n")
-            if progress:
-                _log_checkpoint(name, j, iterations, res, time.perf_counter() - t0)
+            _log_checkpoint(name, j, iterations, res, time.perf_counter() - t0)
     finally:
         arena.close()
         eval_env.close()
@@ -551,7 +550,6 @@ def _sweep_records(
     off: OfflineResult,
     bdir: Path,
     scale: ScaleConfig | None,
-    progress: bool,
 ) -> list[dict[str, Any]]:
     """Every candidate's record (:func:`build_candidate`), one task per candidate."""
     oc = cfg.offline
@@ -571,13 +569,11 @@ def _sweep_records(
                 explore_std=cfg.explore_std,
                 ope=float(o[oc.ope_key]),
                 behavior_value=off.behavior_value,
-                progress=progress,
             )
             for s, o in zip(off.specs, off.ope, strict=True)
         ],
         scale,
         label="bank",
-        progress=progress,
     )
 
 
@@ -625,7 +621,6 @@ def build_bank(
     out: str | Path,
     run_dir: str | Path,
     scale: ScaleConfig | None = None,
-    progress: bool = True,
 ) -> CurveBank:
     """Run (or resume) the offline stage and the online sweep; write the bank to ``out``.
 
@@ -639,16 +634,15 @@ def build_bank(
     if not out.parent.is_dir():
         raise O2OError(f"{out}: folder {out.parent} does not exist")
     run_dir = Path(run_dir)
-    off: OfflineResult = run_offline(cfg.offline, run_dir, scale, progress=progress)
+    off: OfflineResult = run_offline(cfg.offline, run_dir, scale)
     bdir = run_dir / BANK_DIR
     bdir.mkdir(parents=True, exist_ok=True)
     oc = cfg.offline
-    if progress:
-        _log(
-            f"[bank] {len(off.specs)} candidates x {cfg.iterations} iterations of "
-            f"{cfg.finetune_steps} steps, {cfg.eval_episodes} evaluation episodes per checkpoint"
-        )
-    records = _sweep_records(cfg, off, bdir, scale, progress)
+    _log(
+        f"[bank] {len(off.specs)} candidates x {cfg.iterations} iterations of "
+        f"{cfg.finetune_steps} steps, {cfg.eval_episodes} evaluation episodes per checkpoint"
+    )
+    records = _sweep_records(cfg, off, bdir, scale)
     random_value, rv_source = _random_value(cfg, off)
     ds = off.dataset
     provenance = _provenance(cfg, ds, rv_source)
@@ -667,6 +661,5 @@ def build_bank(
         extra={"provenance": provenance},
     )
     write_bank(bank, out)
-    if progress:
-        _log_bank(bank, out)
+    _log_bank(bank, out)
     return bank

@@ -24,7 +24,6 @@ import json
 import os
 import shutil
 import socket
-import sys
 import time
 import warnings
 from pathlib import Path
@@ -59,6 +58,7 @@ from o2o_select.experiments.offline import (
     run_offline,
 )
 from o2o_select.experiments.runconfig import FORMAT, OnlineConfig, RunConfig
+from o2o_select.logging import get_logger
 from o2o_select.rl.pool.layout import PRETRAINED_FILES, CheckpointLayout
 from o2o_select.rl.scale import ScaleConfig
 
@@ -67,8 +67,8 @@ CONFIG_FILE = "config.json"
 PROBE_STATES = 256
 
 
-def _log(msg: str) -> None:
-    print(msg, file=sys.stderr, flush=True)
+#: Progress lines: INFO records of this module's logger (o2o_select.logging).
+_log = get_logger(__name__).info
 
 
 def _atomic_json(path: Path, obj: Any) -> None:
@@ -376,10 +376,48 @@ def _progress_logger(
     return on_event
 
 
+@dataclasses.dataclass(frozen=True)
+class Tracking:
+    """Where a live run logs its online steps: ``tracker`` and its folder or URI.
+
+    ``where`` ``None``: inside the run folder, ``tensorboard/<strategy>/`` or
+    ``mlruns/`` (one MLflow run per strategy).
+    """
+
+    tracker: str
+    where: str | None = None
+
+    def __post_init__(self) -> None:
+        from o2o_select.tracking import TRACKERS
+
+        if self.tracker not in TRACKERS:
+            raise O2OError(f"--tracker {self.tracker!r}: choose from {', '.join(TRACKERS)}")
+
+
+def make_run_tracker(tracking: Tracking, run_dir: Path, strategy: str) -> Any:
+    """The tracker of one strategy's online stage."""
+    from o2o_select.tracking import make_tracker
+
+    if tracking.tracker == "tensorboard":
+        base = Path(tracking.where) if tracking.where else run_dir / "tensorboard"
+        return make_tracker("tensorboard", base / strategy)
+    where = tracking.where or run_dir / "mlruns"
+    return make_tracker("mlflow", where, run_name=f"{run_dir.name}/{strategy}")
+
+
 def run_online(
-    cfg: RunConfig, off: OfflineResult, run_dir: Path, strategy: str, device: str = "cpu:0"
+    cfg: RunConfig,
+    off: OfflineResult,
+    run_dir: Path,
+    strategy: str,
+    device: str = "cpu:0",
+    tracking: Tracking | None = None,
 ) -> dict[str, Any]:
-    """One strategy's online stage in ``run_dir/online/<strategy>`` (resumable)."""
+    """One strategy's online stage in ``run_dir/online/<strategy>`` (resumable).
+
+    With ``tracking``, each new online step is logged to TensorBoard or MLflow
+    (:func:`make_run_tracker`).
+    """
     on = cfg.online
     sdir = strategy_dir(run_dir, strategy)
     cdir = strategy_layout(run_dir, strategy).root
@@ -400,6 +438,7 @@ def run_online(
     strat = make_strategy(strategy) if config is None else make_strategy(strategy, config=config)
     t0 = time.perf_counter()
     names = [s.name for s in off.specs]
+    tracker = None if tracking is None else make_run_tracker(tracking, run_dir, strategy)
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", ForecastFallbackWarning)  # recorded in the history
@@ -409,12 +448,15 @@ def run_online(
                 seed=np.random.default_rng([cfg.offline.seed, 7]),
                 on_event=_progress_logger(strategy, strat, names, ledger, resumed),
                 journal=journal,
+                tracker=tracker,
             )
         policy = arena.export(res.candidate, res.checkpoint, sdir / "policy.d3")
         env_steps = arena.env_steps_by_kind
     finally:
         journal.close()
         arena.close()
+        if tracker is not None:
+            tracker.close()
     if res.spent > on.budget:  # pragma: no cover - the ledger forbids it
         raise RuntimeError("budget exceeded")
     out = {
@@ -443,7 +485,7 @@ def run_strategies(
     run_dir: Path,
     scale: ScaleConfig,
     device: str = "cpu:0",
-    progress: bool = True,
+    tracking: Tracking | None = None,
 ) -> dict[str, dict[str, Any]]:
     """Every strategy's online stage, at the same time where ``scale`` has workers for it.
 
@@ -453,7 +495,14 @@ def run_strategies(
     """
     lite = dataclasses.replace(off, dataset=None)
     kwargs: dict[str, dict[str, Any]] = {
-        s: {"cfg": cfg, "off": lite, "run_dir": run_dir, "strategy": s, "device": device}
+        s: {
+            "cfg": cfg,
+            "off": lite,
+            "run_dir": run_dir,
+            "strategy": s,
+            "device": device,
+            "tracking": tracking,
+        }
         for s in cfg.online.strategies
     }
     # A strategy that finished before (its result.json exists) only re-reads its journal:
@@ -465,7 +514,6 @@ def run_strategies(
         [strategy_dir(run_dir, s) / "result.json" for s in names],
         scale,
         "online",
-        progress,
     )
     return dict(zip(names, outs, strict=True))
 
@@ -475,9 +523,13 @@ def run(
     run_dir: str | Path,
     scale: ScaleConfig | None = None,
     resume: bool = False,
-    progress: bool = True,
+    tracking: Tracking | None = None,
 ) -> dict[str, Any]:
-    """Offline stage, then each strategy's online stage; writes the report. Resumable."""
+    """Offline stage, then each strategy's online stage; writes the report. Resumable.
+
+    ``tracking`` (not part of the run's config: it changes no result) logs
+    each strategy's online steps; see :func:`make_run_tracker`.
+    """
     run_dir = Path(run_dir)
     preloaded = None
     if cfg is not None:  # refuse bad input before anything is written
@@ -489,12 +541,12 @@ def run(
         check_resumable(cfg, run_dir, specs)
     t0 = time.perf_counter()
     off = run_offline(
-        cfg.offline, run_dir, scale, progress, dataset=preloaded, pool_file=pool_copy(cfg, run_dir)
+        cfg.offline, run_dir, scale, dataset=preloaded, pool_file=pool_copy(cfg, run_dir)
     )
     cfg.online.check_budget(len(off.specs))
-    confidence = _ope_confidence(cfg, off, run_dir, progress)
+    confidence = _ope_confidence(cfg, off, run_dir)
     device = (scale or ScaleConfig(workers=1)).resolved_device()
-    results = run_strategies(cfg, off, run_dir, scale or ScaleConfig(workers=1), device, progress)
+    results = run_strategies(cfg, off, run_dir, scale or ScaleConfig(workers=1), device, tracking)
     main = results[cfg.online.strategies[0]]
     copy_checked(run_dir / main["policy"], run_dir / "policy.d3")
     from o2o_select.rl.pool import load_d3, save_safe
@@ -543,15 +595,15 @@ def run(
     return report
 
 
-def _ope_confidence(
-    cfg: RunConfig, off: OfflineResult, run_dir: Path, progress: bool
-) -> dict[str, Any] | None:
+def _ope_confidence(cfg: RunConfig, off: OfflineResult, run_dir: Path) -> dict[str, Any] | None:
     """The OPE confidence report, written and (when untrustworthy) warned of before going online.
 
-    ``ope-confidence.json`` in the run folder; each warning is one line on stderr (with
-    ``progress``) or an :class:`~o2o_select.core.errors.OPEConfidenceWarning`.
+    ``ope-confidence.json`` in the run folder; each warning is one ``WARNING`` record of
+    the ``o2o_select`` logger (one line on stderr) while progress is shown, else an
+    :class:`~o2o_select.core.errors.OPEConfidenceWarning`.
     """
     from o2o_select.core.errors import OPEConfidenceWarning
+    from o2o_select.logging import progress_enabled
     from o2o_select.rl.ope import confidence_report
 
     conf = confidence_report(
@@ -563,8 +615,8 @@ def _ope_confidence(
     _atomic_json(run_dir / "ope-confidence.json", d)
     for w in conf.warnings:
         msg = f"OPE ranking ({cfg.offline.ope_key}): {w}"
-        if progress:  # the command line: one line, before any budget is spent
-            print(f"[ope] warning: {msg}", file=sys.stderr, flush=True)
+        if progress_enabled():  # the command line: one line, before any budget is spent
+            get_logger(__name__).warning(f"[ope] warning: {msg}")
         else:  # a quiet caller (the Python API, tests) gets the warning object
             warnings.warn(msg, OPEConfidenceWarning, stacklevel=2)
     return d

@@ -17,7 +17,6 @@ stages downstream of it.
 from __future__ import annotations
 
 import json
-import sys
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -34,14 +33,15 @@ from o2o_select.experiments.expconfig import (
 )
 from o2o_select.experiments.measured import info_seconds
 from o2o_select.experiments.stages import Pair
+from o2o_select.logging import get_logger
 from o2o_select.rl.scale import GraphTask, ScaleConfig, run_graph
 
 STAGES = ("dataset", "pretrain", "ope", "sweep", "assemble")
 _SHORT = 12
 
 
-def _log(msg: str) -> None:
-    print(msg, file=sys.stderr, flush=True)
+#: Progress lines: INFO records of this module's logger (o2o_select.logging).
+_log = get_logger(__name__).info
 
 
 # -- layout -----------------------------------------------------------------------------------
@@ -181,7 +181,6 @@ class _GraphBuilder:
     facts: dict[str, dict[str, Any]]
     specs: list[Any]
     device: str
-    progress: bool
     #: Keys of the tasks to run; finished stages are no dependency.
     queued: set[str] = field(default_factory=set)
 
@@ -241,7 +240,6 @@ class _GraphBuilder:
                 settings=asdict(d),
                 folder=str(folder),
                 key=dk,
-                progress=self.progress,
             ),
             [],
             sac,
@@ -350,7 +348,6 @@ class _GraphBuilder:
                 dataset_folder=str(self.lay.dataset_dir(p.env, p.seed)),
                 max_episode_steps=cfg.dataset.max_episode_steps,
                 key=bk,
-                progress=self.progress,
             ),
             [pk],
             ft,
@@ -398,7 +395,6 @@ def build_graph(
     root: Path,
     pairs: list[Pair],
     scale: ScaleConfig | None = None,
-    progress: bool = True,
 ) -> Graph:
     """Every task the pairs still need, after their dependencies, with the plan of each stage."""
     scale = scale or ScaleConfig(workers=1)
@@ -406,7 +402,7 @@ def build_graph(
     facts = _env_facts(sorted({p.env for p in pairs}), cfg.dataset.max_episode_steps)
     specs = _specs(cfg)
     g = Graph(tasks=[], pairs=pairs)
-    builder = _GraphBuilder(cfg, lay, g, facts, specs, scale.resolved_device(), progress)
+    builder = _GraphBuilder(cfg, lay, g, facts, specs, scale.resolved_device())
     for env, seed in dict.fromkeys((p.env, p.seed) for p in pairs):
         builder.add_dataset(env, seed)
     for p in pairs:
@@ -510,7 +506,6 @@ def run_experiment(
     root: Path,
     pairs: list[Pair],
     scale: ScaleConfig | None = None,
-    progress: bool = True,
     until: str | None = None,
 ) -> dict[str, str]:
     """Run every task the pairs still need (up to stage ``until``); returns the failures.
@@ -521,17 +516,16 @@ def run_experiment(
     from o2o_select.core.fsutil import atomic_write_text
 
     atomic_write_text(root / "config.json", json.dumps(cfg.to_dict(), indent=1) + "\n")
-    g = build_graph(cfg, root, pairs, scale, progress)
+    g = build_graph(cfg, root, pairs, scale)
     if until is not None:
         if until not in STAGES:
             raise O2OError(f"--until {until!r}: choose from {', '.join(STAGES)}")
         g.tasks = [t for t in g.tasks if STAGES.index(t.stage) <= STAGES.index(until)]
-    if progress:
-        _log(
-            f"[experiment] {len(g.tasks)} tasks to run "
-            f"({', '.join(f'{s} {g.plan[s].todo}' for s in STAGES)})"
-        )
-    res = run_graph(g.tasks, scale, progress, stages=STAGES)
+    _log(
+        f"[experiment] {len(g.tasks)} tasks to run "
+        f"({', '.join(f'{s} {g.plan[s].todo}' for s in STAGES)})"
+    )
+    res = run_graph(g.tasks, scale, stages=STAGES)
     return res.failed
 
 

@@ -9,7 +9,6 @@ replay only.
 from __future__ import annotations
 
 import json
-import sys
 from collections import defaultdict
 from importlib import resources
 from pathlib import Path
@@ -28,6 +27,7 @@ from o2o_select.experiments.measured import (
     merge_compute,
 )
 from o2o_select.experiments.stages import Pair
+from o2o_select.logging import get_logger
 
 #: Short names of the paper's environments.
 SHORT = {
@@ -46,8 +46,10 @@ def kfmt(n: int) -> str:
     return f"{n / 1000:g}K" if n >= 1000 else str(n)
 
 
-def _log(msg: str) -> None:
-    print(msg, file=sys.stderr, flush=True)
+#: Progress lines: INFO records of this module's logger (o2o_select.logging); what a
+#: quiet run still shows (a stage rebuilt, a bank left out) is a WARNING record.
+_log = get_logger(__name__).info
+_warn = get_logger(__name__).warning
 
 
 def paper_tables() -> dict[str, Any]:
@@ -120,9 +122,7 @@ def stats_table(stats: dict[str, dict[str, Any]]) -> str:
 REPLAY_FILE = "replays.json.gz"
 
 
-def replay_records(
-    cfg: ExperimentConfig, report: Path, banks: list[Path], progress: bool = True
-) -> list[dict[str, Any]]:
+def replay_records(cfg: ExperimentConfig, report: Path, banks: list[Path]) -> list[dict[str, Any]]:
     """Replay records of every strategy at every budget (kept in ``report/replays.json.gz``)."""
     from o2o_select.experiments.replay import ReplaySpec, replay_cached
 
@@ -130,15 +130,14 @@ def replay_records(
     spec = ReplaySpec(
         budgets=tuple(r.budgets), seeds=tuple(range(r.seeds)), strategies=tuple(r.strategies)
     )
-    if progress:
-        _log(
-            f"[replay] {len(banks)} banks x {len(r.strategies)} strategies "
-            f"x {len(r.budgets)} budgets x {r.seeds} seeds (kept replays reused)"
-        )
+    _log(
+        f"[replay] {len(banks)} banks x {len(r.strategies)} strategies "
+        f"x {len(r.budgets)} budgets x {r.seeds} seeds (kept replays reused)"
+    )
     got = replay_cached(
         [(spec, [str(b) for b in banks])],
         report / REPLAY_FILE,
-        progress=(lambda p: _log(f"[replay] {Path(p).name}")) if progress else None,
+        progress=lambda p: _log(f"[replay] {Path(p).name}"),
     )
     return [rec for g in got for rec in g.records]
 
@@ -441,9 +440,7 @@ def env_findings(
 
 
 # -- the page --------------------------------------------------------------------------------------
-def write_report(
-    cfg: ExperimentConfig, root: Path, pairs: list[Pair], report: Path, progress: bool = True
-) -> Path:
+def write_report(cfg: ExperimentConfig, root: Path, pairs: list[Pair], report: Path) -> Path:
     """Copy the finished banks, replay them, write tables, figures and results.md.
 
     The banks go into ``report/banks``.  A pair not finished in ``root`` whose bank is
@@ -458,7 +455,7 @@ def write_report(
     report.mkdir(parents=True, exist_ok=True)
     (report / "banks").mkdir(exist_ok=True)
     (report / "figures").mkdir(exist_ok=True)
-    kept = kept_banks(cfg, report, [p for p in pairs if p not in done], progress)
+    kept = kept_banks(cfg, report, [p for p in pairs if p not in done])
     order = [p for p in pairs if p in done or p in kept]
     banks, stats = _copy_banks({p: done.get(p) or kept[p] for p in order}, report)
     # A kept bank's compute was recorded under the key it was built with.
@@ -479,7 +476,7 @@ def write_report(
             "",
         ]
     if banks:
-        recs = replay_records(cfg, report, banks, progress)
+        recs = replay_records(cfg, report, banks)
         for b in cfg.replay.budgets:
             md = _write_tables(report, recs, b)
             lines += _budget_lines(cfg, recs, b, md)
@@ -507,14 +504,11 @@ def write_report(
     lines += compute_lines(record, keys)
     page = report / "results.md"
     atomic_write_text(page, "\n".join(lines))
-    if progress:
-        _log(f"[report] {page}")
+    _log(f"[report] {page}")
     return page
 
 
-def kept_banks(
-    cfg: ExperimentConfig, report: Path, pairs: list[Pair], progress: bool = True
-) -> dict[Pair, Path]:
+def kept_banks(cfg: ExperimentConfig, report: Path, pairs: list[Pair]) -> dict[Pair, Path]:
     """The pairs whose bank is already in ``report/banks`` with this config's curves.
 
     A copy is kept when its provenance proves the same sweep as this config's
@@ -537,14 +531,13 @@ def kept_banks(
             got = doc.get("provenance", {}).get("stage_keys", {}).get("bank")
             load_bank(f)
         except (BankError, AttributeError) as e:
-            _log(f"[report] {f}: left out, not a readable bank ({e})")
+            _warn(f"[report] {f}: left out, not a readable bank ({e})")
             continue
         same = got == bank_key(cfg, p.env, p.kind, p.seed)
         if not same and curves_key(doc, p.env, p.kind, p.seed) != sweep_key(
             cfg, p.env, p.kind, p.seed
         ):
-            if progress:
-                _log(f"[report] {f}: left out, built with other bank settings than {cfg.name}")
+            _log(f"[report] {f}: left out, built with other bank settings than {cfg.name}")
             continue
         out[p] = f
     return out

@@ -18,7 +18,6 @@ Layout under the experiment folder ``OUT``::
 from __future__ import annotations
 
 import json
-import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,13 +25,16 @@ from typing import Any
 
 from o2o_select.core.errors import O2OError
 from o2o_select.core.fsutil import atomic_output
+from o2o_select.logging import get_logger, progress_enabled
 
 MARKER = ".done.json"
 MARKER_FORMAT = "o2o-stage/1"
 
 
-def _log(msg: str) -> None:
-    print(msg, file=sys.stderr, flush=True)
+#: Progress lines: INFO records of this module's logger (o2o_select.logging); what a
+#: quiet run still shows (a stage rebuilt, a bank left out) is a WARNING record.
+_log = get_logger(__name__).info
+_warn = get_logger(__name__).warning
 
 
 # -- markers ------------------------------------------------------------------------------
@@ -99,7 +101,7 @@ def read_marker(folder: Path, key: str, name: str = "") -> dict[str, Any] | None
     for f, h in files.items():
         fp = folder / f
         if not fp.is_file() or _sha(fp) != h:
-            _log(f"[experiment] {fp}: does not match its recorded sha256; rebuilding the stage")
+            _warn(f"[experiment] {fp}: does not match its recorded sha256; rebuilding the stage")
             return None
     info = doc.get("info")
     return info if isinstance(info, dict) else {}
@@ -138,7 +140,6 @@ def dataset_task(
     settings: dict[str, Any],
     folder: str,
     key: str,
-    progress: bool = True,
 ) -> dict[str, Any]:
     """Make every kind of ``(env, seed)`` from one behaviour-SAC run; D4RL HDF5 + d3rlpy dump.
 
@@ -155,15 +156,16 @@ def dataset_task(
         return done
     clock = _Clock()
     out.mkdir(parents=True, exist_ok=True)
-    if progress:
-        _log(
-            f"[dataset] {env} seed {seed}: {', '.join(kinds)} from one behaviour SAC "
-            f"({settings['sac_steps']} steps), {settings['n_transitions']} transitions each"
-        )
+    _log(
+        f"[dataset] {env} seed {seed}: {', '.join(kinds)} from one behaviour SAC "
+        f"({settings['sac_steps']} steps), {settings['n_transitions']} transitions each"
+    )
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", UserWarning)
         recipe = DatasetConfig(**{**settings, "sac_hidden": tuple(settings["sac_hidden"])})
-        made = make_datasets(env, kinds, seed=seed, progress=progress, **recipe.make_kwargs())
+        made = make_datasets(
+            env, kinds, seed=seed, progress=progress_enabled(), **recipe.make_kwargs()
+        )
     warned = [str(w.message) for w in caught if issubclass(w.category, UserWarning)]
     files: list[str] = []
     info: dict[str, Any] = {"warnings": warned, "kinds": {}}
@@ -185,7 +187,7 @@ def dataset_task(
     info.update(clock.info())
     write_marker(out, key, files, info)
     for w in warned:
-        _log(f"[dataset] warning: {w}")
+        _warn(f"[dataset] warning: {w}")
     return info
 
 
@@ -281,7 +283,6 @@ def sweep_task(
     dataset_folder: str,
     max_episode_steps: int | None,
     key: str,
-    progress: bool = True,
 ) -> dict[str, Any]:
     """Fine-tune one candidate J times and evaluate every checkpoint (resumable per checkpoint).
 
@@ -313,7 +314,6 @@ def sweep_task(
         # value every candidate shares, keeps the sweep independent of OPE.
         behavior_value,
         behavior_value,
-        progress=progress,
         env_kwargs=env_kwargs(max_episode_steps),
     )
     # A resumed sweep's seconds are those of the attempt that finished it.
