@@ -6,7 +6,7 @@ import pytest
 from scripted import ScriptedArena
 
 from o2o_select.core.errors import O2OError
-from o2o_select.core.journal import Journal
+from o2o_select.core.journal import CHAIN_KEY, Journal, chain_hash
 from o2o_select.core.strategies import FT, Ours, run_strategy
 
 VALS = np.cumsum(np.random.default_rng(0).normal(0, 1, (4, 12)), axis=1)
@@ -217,10 +217,23 @@ def test_damaged_or_edited_journal_is_refused_with_one_line(tmp_path, mutate, ne
     path = tmp_path / "j.jsonl"
     lines = _finished_journal(path, header)
     assert json.loads(lines[0])["event"] == "header"
-    path.write_text("\n".join(mutate(lines)) + "\n")
+    # A forger who re-computes the chain: the checks behind the chain still hold.
+    path.write_text("\n".join(rechain(mutate(lines))) + "\n")
     with pytest.raises(O2OError, match=needle) as e:
         Journal(path, header, n_candidates=4)
     assert "\n" not in str(e.value)
+
+
+def rechain(lines):
+    """The lines with their chain hashes re-computed (what a careful forger would do)."""
+    out, prev = [], ""
+    for line in lines:
+        e = json.loads(line)
+        if isinstance(e, dict):
+            e[CHAIN_KEY] = prev = chain_hash(prev, e)
+            line = json.dumps(e)
+        out.append(line)
+    return out
 
 
 def test_charges_past_the_budget_are_refused(tmp_path):
@@ -228,6 +241,95 @@ def test_charges_past_the_budget_are_refused(tmp_path):
     path = tmp_path / "j.jsonl"
     lines = _finished_journal(path, header)
     extra = dict(json.loads(lines[1]), n=len(lines) - 1)
-    path.write_text("\n".join(lines + [json.dumps(extra)]) + "\n")
+    path.write_text("\n".join(rechain(lines + [json.dumps(extra)])) + "\n")
     with pytest.raises(O2OError, match="more than the budget 200"):
         Journal(path, header, n_candidates=4)
+
+
+HEADER = {"budget": 200, "config_sha256": "c", "pool_sha256": "p"}
+NAMES = ["c0", "c1", "c2", "c3"]
+
+
+def _open(path, header=HEADER):
+    return Journal(path, header, names=NAMES, finetune_steps=10, eval_steps=10)
+
+
+def _refuses(path, lines, needle):
+    """Write ``lines`` as the journal; opening it is refused in one line matching ``needle``."""
+    path.write_text("\n".join(lines) + "\n")
+    with pytest.raises(O2OError, match=needle) as err:
+        _open(path)
+    assert "\n" not in str(err.value)
+
+
+@pytest.mark.parametrize("field", ["estimate", "steps", "candidate", "checkpoint", "n"])
+def test_any_edit_of_any_line_breaks_the_chain(tmp_path, field):
+    """Issue 22.2: an edited estimate (or any field) used to change the pick silently."""
+    path = tmp_path / "j.jsonl"
+    lines = _finished_journal(path, HEADER)
+    for k in range(1, len(lines)):
+        e = json.loads(lines[k])
+        target = e["outcome"] if e["event"] == "outcome" and field == "estimate" else e
+        if field not in target or not isinstance(target[field], (int, float)):
+            continue
+        target[field] = 99999 if field == "estimate" else target[field] + 1
+        path.write_text("\n".join([*lines[:k], json.dumps(e), *lines[k + 1 :]]) + "\n")
+        with pytest.raises(O2OError, match=f"line {k + 1} does not match the chain") as err:
+            _open(path)
+        assert "\n" not in str(err.value)
+
+
+def test_removed_or_reordered_lines_break_the_chain(tmp_path):
+    path = tmp_path / "j.jsonl"
+    lines = _finished_journal(path, HEADER)
+    for bad in (lines[:3] + lines[5:], lines[:3] + [lines[4], lines[3]] + lines[5:]):
+        _refuses(path, bad, "line 4 does not match the chain")
+
+
+def test_a_journal_of_the_old_unchained_format_is_refused_in_one_line(tmp_path):
+    path = tmp_path / "j.jsonl"
+    lines = _finished_journal(path, HEADER)
+    old = []
+    for line in lines:
+        e = json.loads(line)
+        e.pop(CHAIN_KEY)
+        if e["event"] == "header":
+            e["format"] = "o2o-journal/1"
+        old.append(json.dumps(e))
+    _refuses(path, old, "format 'o2o-journal/1'.*new folder")
+
+
+def test_a_fine_tuning_charge_below_its_nominal_cost_is_refused_even_rechained(tmp_path):
+    """Issue 22.1: two FT charges edited from 200 to 1 let a resumed run overspend."""
+    path = tmp_path / "j.jsonl"
+    lines = _finished_journal(path, HEADER)
+    cheap = [
+        line.replace('"kind": "finetune", "steps": 10', '"kind": "finetune", "steps": 1')
+        for line in lines
+    ]
+    assert cheap != lines
+    _refuses(
+        path,
+        rechain(cheap),
+        "line 2 charges 1 transitions for a fine-tuning iteration, which costs 10",
+    )
+    # without the nominal costs the forged journal would have been believed
+    assert Journal(path, HEADER, n_candidates=4).spent < 200
+
+
+def test_an_evaluation_charge_that_differs_from_its_outcome_is_refused(tmp_path):
+    path = tmp_path / "j.jsonl"
+    lines = _finished_journal(path, HEADER)
+    k = next(i for i, line in enumerate(lines) if '"kind": "evaluate"' in line)
+    forged = [*lines[:k], lines[k].replace('"steps": 10', '"steps": 3'), *lines[k + 1 :]]
+    _refuses(
+        path, rechain(forged), f"line {k + 1} charges 3 transitions for an action that costs 10"
+    )
+
+
+def test_an_outcome_must_complete_a_charge_of_its_own_candidate(tmp_path):
+    path = tmp_path / "j.jsonl"
+    lines = _finished_journal(path, HEADER)
+    forged = [lines[0], lines[1].replace('"candidate": "c0"', '"candidate": "c1"'), *lines[2:]]
+    _refuses(path, rechain(forged), "line 3 completes a charge for 'c1'")
+    _refuses(path, rechain([lines[0], *lines[2:]]), "event number|no charge paid")

@@ -394,6 +394,32 @@ def _tampered(finished, tmp_path):
     return out
 
 
+def _cheap_charges(events):
+    hits = [e for e in events if e.get("event") == "charge" and e["kind"] == "finetune"][:2]
+    assert len(hits) == 2
+    for e in hits:
+        e["steps"] = 1
+
+
+def _big_estimate(events):
+    e = next(e for e in events if e.get("event") == "outcome" and "estimate" in e["outcome"])
+    e["outcome"]["estimate"] = 99999.0
+
+
+def _edit_journal(d, strategy, fn, rechain):
+    from o2o_select.core.journal import CHAIN_KEY, chain_hash
+
+    path = d / "online" / strategy / "journal.jsonl"
+    events = [json.loads(x) for x in path.read_text().splitlines()]
+    fn(events)
+    prev = ""
+    for e in events:
+        if rechain:
+            e[CHAIN_KEY] = chain_hash(prev, e)
+        prev = e[CHAIN_KEY]
+    path.write_text("".join(json.dumps(e) + "\n" for e in events))
+
+
 def _edit_json(path, fn):
     d = json.loads(path.read_text())
     fn(d)
@@ -409,7 +435,18 @@ def _edit_json(path, fn):
                 .read_text()
                 .replace('"steps": 200', '"steps": -200', 1)
             ),
-            "not a positive integer",
+            "does not match the chain hash",
+        ),
+        # issue 22.1: two FT charges edited from 200 to 1 used to buy a 6th iteration
+        (
+            lambda d: _edit_journal(d, "ft", _cheap_charges, rechain=False),
+            "does not match the chain",
+        ),
+        (lambda d: _edit_journal(d, "ft", _cheap_charges, rechain=True), "which costs 200"),
+        # issue 22.2: an edited OE estimate used to change the pick
+        (
+            lambda d: _edit_journal(d, "oe", _big_estimate, rechain=False),
+            "does not match the chain",
         ),
         (
             lambda d: (d / "online/ours/journal.jsonl").write_text(

@@ -13,7 +13,7 @@ from __future__ import annotations
 import importlib
 import sys
 from importlib import metadata
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
@@ -176,12 +176,56 @@ def _register() -> None:
         importlib.import_module(f"o2o_select.cli.{name}")
 
 
+def _multi_options_of(argv: list[str]) -> tuple[str, ...]:
+    """The options of ``argv``'s command that take several values (``multiple=True``).
+
+    Only those are rewritten from ``--opt a b`` to ``--opt a --opt b``: a command
+    whose ``--budget`` takes one value then sees ``--budget 100 150`` as an extra
+    argument and refuses it (a usage error, exit 2) instead of keeping the last.
+    """
+    from o2o_select.cli.replay import MULTI_VALUE_OPTIONS
+
+    cmd: Any = typer.main.get_command(app)
+    for tok in argv:
+        sub = getattr(cmd, "commands", None)
+        if sub is None or tok.startswith("-"):
+            if sub is None:
+                break
+            continue
+        if tok not in sub:
+            break
+        cmd = sub[tok]
+    if getattr(cmd, "commands", None) is not None:
+        return ()
+    multi = {o for p in cmd.params if getattr(p, "multiple", False) for o in p.opts}
+    return tuple(o for o in MULTI_VALUE_OPTIONS if o in multi)
+
+
+def _second_budget(argv: list[str], multi: tuple[str, ...]) -> str | None:
+    """A usage error for ``--budget A B`` where the command takes one budget, else ``None``.
+
+    Without it, a command with a list of paths would read ``B`` as one more path.
+    """
+    if "--budget" in multi:
+        return None
+    for k, tok in enumerate(argv[:-2]):
+        if tok == "--budget" and argv[k + 2].replace("_", "").isdigit():
+            return f"--budget takes one value here; got a second one ({argv[k + 2]})"
+    return None
+
+
 def main(argv: list[str] | None = None) -> int:
     """Console entry point: run the app, turning user errors into one line."""
     _register()
     from o2o_select.cli.replay import expand_multi_options
 
-    args = expand_multi_options(list(sys.argv[1:] if argv is None else argv))
+    raw = list(sys.argv[1:] if argv is None else argv)
+    multi = _multi_options_of(raw)
+    second = _second_budget(raw, multi)
+    if second is not None:
+        print(f"error: {second}", file=sys.stderr)
+        return 2
+    args = expand_multi_options(raw, multi)
     try:
         # standalone_mode=False makes click *return* typer.Exit codes.
         rc = app(args=args, standalone_mode=False, prog_name="o2o")

@@ -14,7 +14,9 @@ import contextlib
 import hashlib
 import os
 import shutil
+import stat
 import tempfile
+import zlib
 from collections.abc import Iterator
 from pathlib import Path
 from typing import IO, Any
@@ -27,9 +29,12 @@ __all__ = [
     "atomic_savefig",
     "atomic_write_bytes",
     "atomic_write_text",
+    "check_regular_file",
     "check_sha256",
     "copy_checked",
     "fsync_dir",
+    "gunzip_capped",
+    "read_input_bytes",
     "record_sha256",
     "sha256_file",
     "sha256_sidecar",
@@ -262,3 +267,105 @@ def copy_checked(src: str | Path, dst: str | Path, required: bool = True) -> Pat
             raise O2OError(f"{src}: changed while being copied")
         record_sha256(dst, digest)
     return Path(dst)
+
+
+#: The most bytes an input file (or a gzip file's content) may hold: far above any
+#: bank, config or pool (a 100-candidate, 100-checkpoint bank is a few MB), far
+#: below what exhausts a machine's memory.
+MAX_INPUT_BYTES = 256 * 2**20
+
+
+def check_regular_file(path: str | Path, what: str = "file") -> Path:
+    """Refuse, before opening it, a path that is not a regular file (a FIFO, a device, a folder).
+
+    Opening a FIFO for reading blocks until a writer comes, so a named pipe given
+    as an input would hang the command; a device could be endless.
+
+    Raises
+    ------
+    O2OError
+        One line naming the path and what it is instead.
+    """
+    from o2o_select.core.errors import O2OError
+
+    p = Path(path)
+    try:
+        mode = p.stat().st_mode
+    except FileNotFoundError:
+        raise O2OError(f"{p}: cannot read the {what}: no such file") from None
+    except OSError as e:
+        raise O2OError(f"{p}: cannot read the {what}: {e.strerror or e}") from None
+    if not stat.S_ISREG(mode):
+        kind = (
+            "a folder"
+            if stat.S_ISDIR(mode)
+            else "a named pipe (FIFO)"
+            if stat.S_ISFIFO(mode)
+            else "a socket"
+            if stat.S_ISSOCK(mode)
+            else "a device"
+            if stat.S_ISCHR(mode) or stat.S_ISBLK(mode)
+            else "not a regular file"
+        )
+        raise O2OError(f"{p}: cannot read the {what}: it is {kind}, not a regular file")
+    return p
+
+
+def read_input_bytes(path: str | Path, what: str = "file", limit: int = MAX_INPUT_BYTES) -> bytes:
+    """The bytes of an input file: a regular file of at most ``limit`` bytes.
+
+    Raises
+    ------
+    O2OError
+        One line: not a regular file, unreadable, or larger than ``limit``.
+    """
+    from o2o_select.core.errors import O2OError
+
+    p = check_regular_file(path, what)
+    try:
+        with open(p, "rb") as f:
+            data = f.read(limit + 1)
+    except OSError as e:
+        raise O2OError(f"{p}: cannot read the {what}: {e.strerror or e}") from None
+    if len(data) > limit:
+        raise O2OError(f"{p}: the {what} is larger than {limit >> 20} MiB; refused")
+    return data
+
+
+def gunzip_capped(data: bytes, where: str, limit: int = MAX_INPUT_BYTES) -> bytes:
+    """Decompress gzip ``data``, streaming, refusing content beyond ``limit`` bytes.
+
+    A gzip bomb (a small file that expands to gigabytes) is refused after at most
+    ``limit`` bytes were produced, instead of exhausting memory.  Concatenated
+    gzip members are read as :func:`gzip.decompress` reads them.
+
+    Raises
+    ------
+    O2OError
+        One line naming ``where``: not gzip, truncated, or too large once expanded.
+    """
+    from o2o_select.core.errors import O2OError
+
+    out: list[bytes] = []
+    size = 0
+    rest = data
+    try:
+        while rest:
+            d = zlib.decompressobj(wbits=31)  # 31: a gzip header and trailer
+            chunk_in = rest
+            while chunk_in:
+                piece = d.decompress(chunk_in, limit + 1 - size)
+                size += len(piece)
+                out.append(piece)
+                if size > limit:
+                    raise O2OError(
+                        f"{where}: cannot read: expands to more than {limit >> 20} MiB "
+                        "(a gzip bomb?); refused"
+                    )
+                chunk_in = d.unconsumed_tail
+            if not d.eof:
+                raise O2OError(f"{where}: cannot read: not a valid gzip file (truncated)")
+            rest = d.unused_data.lstrip(b"\0")  # members may be followed by padding
+    except zlib.error as e:
+        raise O2OError(f"{where}: cannot read: not a valid gzip file ({e})") from None
+    return b"".join(out)

@@ -16,16 +16,19 @@ budget-charged event stream.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import os
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 from o2o_select.core.arena import Evaluation
 from o2o_select.core.checks import is_int
 from o2o_select.core.errors import O2OError
-from o2o_select.core.fsutil import atomic_write_text
+from o2o_select.core.fsutil import atomic_write_text, check_regular_file
+from o2o_select.core.jsonutil import refuse_constant as _refuse_constant
 from o2o_select.core.ledger import CHARGE_KINDS, Charge
 from o2o_select.core.strategies.base import Action, FineTune, FineTuned, Outcome
 
@@ -79,12 +82,34 @@ def outcome_from_dict(d: dict[str, Any]) -> Outcome:
     )
 
 
-JOURNAL_FORMAT = "o2o-journal/1"
-#: Ledger charge kinds a journal accepts.
+#: Version 2 chains the lines (each carries ``chain``, a sha256 over the line
+#: before it); version 1 journals (unchained) are refused, see :class:`Journal`.
+JOURNAL_FORMAT = "o2o-journal/2"
+#: The key of each line's chain hash.
+CHAIN_KEY = "chain"
+
+
+def chain_hash(prev: str, event: dict[str, Any]) -> str:
+    """The chain hash of ``event`` after a line whose hash is ``prev`` (``""`` for line 1).
+
+    ``sha256(prev + "\\n" + canonical JSON of event without its own hash)``, as an
+    append-only log chains its records: editing, inserting, removing or reordering
+    any line changes every hash from there on.
+    """
+    body = {k: v for k, v in event.items() if k != CHAIN_KEY}
+    text = json.dumps(body, sort_keys=True, separators=(",", ":"), allow_nan=False)
+    return hashlib.sha256(f"{prev}\n{text}".encode()).hexdigest()
 
 
 class Journal:
     """The event log of one strategy run (``journal.jsonl`` in a run folder).
+
+    Every line carries a chain hash (:func:`chain_hash`) over itself and the
+    line before it, so an edited line is refused, not silently believed.
+    Charges are also checked against the nominal cost of the action they paid
+    for (``finetune_steps`` per iteration; an evaluation's charge equals the
+    transitions its outcome records), so even a re-hashed journal cannot
+    under-report what a completed action spent.
 
     Parameters
     ----------
@@ -98,14 +123,23 @@ class Journal:
         or checked (a journal used outside a run folder).
     n_candidates
         When given, every candidate index in the journal must be below it.
+    names
+        When given, the candidates' names (index order): every charge must
+        name one, and the charge an outcome completes must name its candidate.
+    finetune_steps, eval_steps
+        When given, the nominal costs: every fine-tuning charge must be
+        ``finetune_steps``; an evaluation of the default length must be
+        charged ``eval_steps``.
 
     Raises
     ------
     O2OError
         On a malformed line (not an object, unknown event, a charge that is
         not a positive number of transitions of a known kind, an outcome that
-        does not parse, events out of order), on a header mismatch, and when
-        the charges add up to more than the header's budget.
+        does not parse, events out of order), a line whose chain hash does not
+        match, a journal of an older format, a charge that differs from the
+        nominal cost of its action, on a header mismatch, and when the charges
+        add up to more than the header's budget.
     """
 
     def __init__(
@@ -113,17 +147,28 @@ class Journal:
         path: str | Path,
         header: dict[str, Any] | None = None,
         n_candidates: int | None = None,
+        *,
+        names: Sequence[str] | None = None,
+        finetune_steps: int | None = None,
+        eval_steps: int | None = None,
     ) -> None:
         self.path = Path(path)
         self.header = (
             None if header is None else {"event": "header", "format": JOURNAL_FORMAT, **header}
         )
-        self.n_candidates = n_candidates
+        self.n_candidates = n_candidates if names is None else len(names)
+        self.names = None if names is None else list(names)
+        self.finetune_steps = finetune_steps
+        self.eval_steps = eval_steps
         self.charges: list[dict[str, Any]] = []
         self.outcomes: list[dict[str, Any]] = []
+        self._chain = ""
+        self._line_of: dict[int, int] = {}  # event number -> line index in the file
         if self.path.exists():
             self._load()
         elif self.header is not None:
+            self.header[CHAIN_KEY] = chain_hash("", self.header)
+            self._chain = self.header[CHAIN_KEY]
             atomic_write_text(self.path, json.dumps(self.header) + "\n")
         self._fh = open(self.path, "a", encoding="utf-8")  # noqa: SIM115 - lives with the object
 
@@ -135,16 +180,20 @@ class Journal:
             raise self._bad(n, f"names candidate {v!r}, not one of the run's")
 
     def _load(self) -> None:
+        check_regular_file(self.path, "journal")
         try:
             lines = self.path.read_text(encoding="utf-8").splitlines()
         except (OSError, UnicodeDecodeError) as err:
             raise O2OError(f"{self.path}: unreadable journal ({err})") from None
         found_header: dict[str, Any] | None = None
+        kept: list[str] = []
         for n, line in enumerate(lines):
             if not line.strip():
                 continue
             try:
-                e = json.loads(line)
+                e = json.loads(line, parse_constant=_refuse_constant)
+            except RecursionError:
+                raise self._bad(n, "is nested too deeply") from None
             except ValueError:
                 if n == len(lines) - 1:
                     break  # torn last line of a killed writer: the event never happened
@@ -152,6 +201,21 @@ class Journal:
             if not isinstance(e, dict):
                 raise self._bad(n, "is not a JSON object")
             kind = e.get("event")
+            if kind == "header" and e.get("format") != JOURNAL_FORMAT:
+                raise O2OError(
+                    f"{self.path}: a journal of format {e.get('format')!r}, not "
+                    f"{JOURNAL_FORMAT!r} (an older o2o-select's, whose lines are not "
+                    "chained, so edits cannot be detected); start the run again in a new folder"
+                )
+            if e.get(CHAIN_KEY) != chain_hash(self._chain, e):
+                raise self._bad(
+                    n,
+                    "does not match the chain hash of the lines before it"
+                    if CHAIN_KEY in e
+                    else "has no chain hash (an older o2o-select's journal?)",
+                )
+            self._chain = e[CHAIN_KEY]
+            kept.append(line)
             if kind == "header":
                 if found_header is not None or self.charges or self.outcomes:
                     raise self._bad(n, "is a second header or a header after events")
@@ -163,11 +227,13 @@ class Journal:
                     f"has event number {e.get('n')!r}, expected "
                     f"{len(self.charges) + len(self.outcomes)}",
                 )
+            self._line_of[int(e["n"])] = n
             if kind == "charge":
                 self._check_charge(n, e)
                 self.charges.append(e)
             elif kind == "outcome":
                 self._check_outcome(n, e)
+                self._check_paid(n, e)
                 self.outcomes.append(e)
             else:
                 raise O2OError(f"{self.path}: line {n + 1} has unknown event {kind!r}")
@@ -180,18 +246,9 @@ class Journal:
                     f"the budget {budget}; the journal is damaged or was edited"
                 )
         self.header = found_header if found_header is not None else self.header
-        # Re-write without a torn tail so appends start on a fresh line.
-        head = [] if self.header is None else [json.dumps(self.header) + "\n"]
-        atomic_write_text(
-            self.path,
-            "".join(
-                head
-                + [
-                    json.dumps(e) + "\n"
-                    for e in sorted(self.charges + self.outcomes, key=lambda e: int(e["n"]))
-                ]
-            ),
-        )
+        # Re-write without a torn tail so appends start on a fresh line (the kept
+        # lines verbatim: their chain hashes stay valid).
+        atomic_write_text(self.path, "".join(line + "\n" for line in kept))
 
     def _check_header(self, found: dict[str, Any] | None) -> None:
         expected = self.header or {}
@@ -202,7 +259,7 @@ class Journal:
                     "o2o-select, or edited); cannot check it belongs to this run"
                 )
             return
-        for k in sorted(set(expected) | set(found)):
+        for k in sorted((set(expected) | set(found)) - {CHAIN_KEY}):
             if found.get(k) != expected.get(k):
                 raise O2OError(
                     f"{self.path}: the journal was written for {k} = {found.get(k)!r}, "
@@ -217,6 +274,45 @@ class Journal:
             raise self._bad(n, f"charges {e.get('steps')!r} transitions, not a positive integer")
         if not isinstance(e.get("candidate"), str) or not is_int(e.get("checkpoint"), 0):
             raise self._bad(n, "is a charge without a candidate name and checkpoint")
+        if self.names is not None and e["candidate"] not in self.names:
+            raise self._bad(n, f"charges candidate {e['candidate']!r}, not one of the run's")
+        if e["kind"] == "finetune" and self.finetune_steps not in (None, e["steps"]):
+            raise self._bad(
+                n,
+                f"charges {e['steps']} transitions for a fine-tuning iteration, which costs "
+                f"{self.finetune_steps}",
+            )
+        budget = (self.header or {}).get("budget")
+        if is_int(budget, 0) and e["steps"] > budget:
+            raise self._bad(n, f"charges {e['steps']} transitions, more than the budget {budget}")
+
+    def _nominal(self, action: dict[str, Any]) -> int | None:
+        """What the action costs, where the journal knows the nominal costs."""
+        if action["type"] == "finetune":
+            return self.finetune_steps
+        steps = action.get("steps")
+        return self.eval_steps if steps is None else int(steps)
+
+    def _check_paid(self, n: int, e: dict[str, Any]) -> None:
+        """The charge just before an outcome is the one its action paid: same work, same cost."""
+        own = self.charges[-1] if self.charges else None
+        if own is None or int(own["n"]) != int(e["n"]) - 1:
+            raise self._bad(n, "is an outcome that no charge paid for")
+        a, o = e["action"], e["outcome"]
+        kind = "finetune" if a["type"] == "finetune" else "evaluate"
+        cost = self._nominal(a)
+        if own["kind"] != kind or int(own["checkpoint"]) != int(o["checkpoint"]):
+            raise self._bad(n, f"completes a {own['kind']} charge of another action")
+        if self.names is not None and own["candidate"] != self.names[a["candidate"]]:
+            raise self._bad(n, f"completes a charge for {own['candidate']!r}, not its candidate")
+        if (cost is not None and own["steps"] != cost) or (
+            kind == "evaluate" and own["steps"] != o.get("steps")
+        ):
+            raise self._bad(
+                self._line_of[int(own["n"])],
+                f"charges {own['steps']} transitions for an action that costs "
+                f"{cost if cost is not None else o.get('steps')}",
+            )
 
     def _check_outcome(self, n: int, e: dict[str, Any]) -> None:
         if e.get("seq") != len(self.outcomes):
@@ -265,7 +361,8 @@ class Journal:
 
     def _write(self, e: dict[str, Any]) -> None:
         e["n"] = len(self.charges) + len(self.outcomes)
-        self._fh.write(json.dumps(e) + "\n")
+        e[CHAIN_KEY] = self._chain = chain_hash(self._chain, e)
+        self._fh.write(json.dumps(e, allow_nan=False) + "\n")
         self._fh.flush()
         os.fsync(self._fh.fileno())
 

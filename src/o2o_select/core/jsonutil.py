@@ -6,6 +6,7 @@ Those are numpy scalars and arrays, paths and dataclasses.
 from __future__ import annotations
 
 import dataclasses
+import json
 from pathlib import Path
 from typing import Any
 
@@ -58,3 +59,68 @@ def numpy_default(o: Any) -> Any:
     if isinstance(o, np.ndarray):
         return o.tolist()
     raise TypeError(f"{type(o).__name__} is not JSON serialisable")
+
+
+def refuse_constant(name: str) -> Any:
+    """``parse_constant=`` hook of :func:`json.loads`: ``NaN`` / ``Infinity`` are not JSON.
+
+    Raises
+    ------
+    ValueError
+        Always, naming the constant (strict JSON has no non-finite numbers).
+    """
+    raise ValueError(f"{name} is not a JSON number")
+
+
+def load_json_text(text: str | bytes, where: str, *, strict: bool = False) -> Any:
+    """Parse JSON ``text``, refusing bad input in one line naming ``where``.
+
+    Parameters
+    ----------
+    text
+        The JSON document.
+    where
+        What to name in the error (a file, a file and a line).
+    strict
+        Refuse ``NaN`` / ``Infinity`` (which :mod:`json` accepts by default).
+
+    Raises
+    ------
+    O2OError
+        Not JSON, not UTF-8, ``NaN`` with ``strict``, or nested too deeply
+        (Python's parser recurses: ``[[[[...]]]]`` would end in ``RecursionError``).
+    """
+    from o2o_select.core.errors import O2OError
+
+    try:
+        if strict:
+            return json.loads(text, parse_constant=refuse_constant)
+        return json.loads(text)
+    except RecursionError:
+        raise O2OError(f"{where}: cannot read: JSON nested too deeply") from None
+    except UnicodeDecodeError as e:
+        raise O2OError(f"{where}: cannot read: not UTF-8 text ({e.reason})") from None
+    except json.JSONDecodeError as e:
+        raise O2OError(
+            f"{where}: cannot read: not valid JSON ({e.msg} at line {e.lineno} column {e.colno})"
+        ) from None
+    except ValueError as e:  # refuse_constant
+        raise O2OError(f"{where}: cannot read: {e}") from None
+
+
+def dumps_strict(obj: Any, where: str, **kwargs: Any) -> str:
+    """``json.dumps`` refusing ``NaN`` / ``Infinity`` (invalid JSON) in one line naming ``where``.
+
+    Raises
+    ------
+    O2OError
+        If ``obj`` holds a non-finite number.
+    """
+    from o2o_select.core.errors import O2OError
+
+    try:
+        return json.dumps(obj, allow_nan=False, **kwargs)
+    except ValueError:
+        raise O2OError(
+            f"{where}: a result is not finite (NaN or infinite); not written as JSON"
+        ) from None

@@ -207,6 +207,21 @@ def journal_header(cfg: RunConfig, specs: list[Any], strategy: str) -> dict[str,
     }
 
 
+def open_journal(path: Path, cfg: RunConfig, specs: list[Any], strategy: str) -> Journal:
+    """A strategy's journal, checked against the run: its header, names and nominal costs.
+
+    The costs make a charge that under-reports its action a refusal, so the
+    budget holds whatever the journal says (issue 22).
+    """
+    return Journal(
+        path,
+        journal_header(cfg, specs, strategy),
+        names=[s.name for s in specs],
+        finetune_steps=cfg.online.finetune_steps,
+        eval_steps=cfg.online.eval_steps,
+    )
+
+
 def strategy_dir(run_dir: Path, strategy: str) -> Path:
     """``run_dir/online/<strategy>``: one strategy's journal, result and candidates."""
     return run_dir / "online" / strategy
@@ -228,7 +243,7 @@ def check_resumable(cfg: RunConfig, run_dir: Path, specs: list[Any]) -> None:
         jpath = sdir / "journal.jsonl"
         paid: set[tuple[str, int]] = set()
         if jpath.is_file():
-            j = Journal(jpath, journal_header(cfg, specs, s), n_candidates=len(specs))
+            j = open_journal(jpath, cfg, specs, s)
             j.close()
             paid = {(c["candidate"], c["checkpoint"]) for c in j.charges if c["kind"] == "finetune"}
         why = "its journal is missing" if not jpath.is_file() else "the journal never paid for it"
@@ -385,11 +400,7 @@ def run_online(
     cdir = strategy_layout(run_dir, strategy).root
     _stage_candidates(off, cdir)
     arena, ledger = _live_arena(cfg, off, strategy, cdir, device)
-    journal = Journal(
-        sdir / "journal.jsonl",
-        journal_header(cfg, off.specs, strategy),
-        n_candidates=len(off.specs),
-    )
+    journal = open_journal(sdir / "journal.jsonl", cfg, off.specs, strategy)
     resumed = len(journal.outcomes)
     if resumed:
         _log(
