@@ -24,3 +24,15 @@ def test_a_second_budget_value_is_a_usage_error_where_one_is_taken(tmp_path, cap
     # where several budgets are meant, they still are
     assert main(["replay", str(bank), "--budget", "20", "40", "--strategies", "oe"]) == 0
     assert capsys.readouterr().out.count("budget") >= 2
+
+
+def test_a_gzip_bomb_bank_is_refused_in_one_line(tmp_path, capsys):
+    """22.4: 70 MiB of JSON whitespace in a 70 KB .json.gz was decompressed whole."""
+    import gzip
+
+    bomb = tmp_path / "bomb.json.gz"
+    bomb.write_bytes(gzip.compress(b" " * (70 << 20), compresslevel=9))
+    assert bomb.stat().st_size < 200_000
+    rc = main(["bank", "validate", str(bomb)])
+    err = _err(capsys)
+    assert rc in (1, 2) and len(err) == 1 and "expands to more than 64 MiB" in err[0], err

@@ -99,3 +99,42 @@ def test_every_file_is_written_through_the_helper():
             if FORBIDDEN.search(line) and not any(rel == f and s and s in line for f, s in ALLOWED):
                 bad.append(f"{rel}:{n}: {line.strip()}")
     assert not bad, "\n".join(bad)
+
+
+def test_gunzip_capped_streams_and_refuses_a_bomb_in_one_line():
+    """Issue 22.4: a small .json.gz expanding without limit exhausted memory."""
+    import gzip
+
+    from o2o_select.core.errors import O2OError
+    from o2o_select.core.fsutil import gunzip_capped
+
+    assert gunzip_capped(gzip.compress(b"x" * 500), "f", limit=1000) == b"x" * 500
+    two = gzip.compress(b"ab") + gzip.compress(b"cd")
+    assert gunzip_capped(two, "f") == gzip.decompress(two) == b"abcd"
+    for data, needle in (
+        (gzip.compress(b"x" * 10_000), "expands to more than"),
+        (gzip.compress(b"x" * 500)[:-9], "truncated"),
+        (b"\x1f\x8bnot gzip", "not a valid gzip file"),
+    ):
+        with pytest.raises(O2OError, match=needle) as e:
+            gunzip_capped(data, "f", limit=1000)
+        assert "\n" not in str(e.value)
+
+
+def test_input_files_must_be_regular_and_bounded(tmp_path):
+    """Issue 22.13: a FIFO given as an input hung the command (open blocks for a writer)."""
+    import os
+
+    from o2o_select.core.errors import O2OError
+    from o2o_select.core.fsutil import check_regular_file, read_input_bytes
+
+    fifo = tmp_path / "pipe"
+    os.mkfifo(fifo)
+    for p, needle in ((fifo, "named pipe"), (tmp_path, "folder"), (tmp_path / "no", "no such")):
+        with pytest.raises(O2OError, match=needle):
+            check_regular_file(p, "bank")
+    big = tmp_path / "big"
+    big.write_bytes(b"0" * 2048)
+    assert read_input_bytes(big, limit=2048) == b"0" * 2048
+    with pytest.raises(O2OError, match="larger than"):
+        read_input_bytes(big, limit=2047)

@@ -132,8 +132,32 @@ def test_replay_cached_reuses_only_unchanged_banks(banks, tmp_path, monkeypatch)
     assert [r.reused for r in rp.replay_cached([(spec2, own)], cache)] == [False, False]
     # An unreadable cache is replayed over, not an error; fresh ignores a good one.
     cache.write_bytes(b"not gzip")
-    assert [r.reused for r in rp.replay_cached([(spec2, own)], cache)] == [False, False]
+    with pytest.warns(rp.ReplayCacheWarning, match="differs from the recorded"):
+        assert [r.reused for r in rp.replay_cached([(spec2, own)], cache)] == [False, False]
     assert [r.reused for r in rp.replay_cached([(spec2, own)], cache, fresh=True)] == [False] * 2
+
+
+def test_edited_saved_replays_never_reach_a_table(banks, tmp_path):
+    """Issue 22.17: an edit to a report's replays.json.gz showed up in the tables unnoticed."""
+    import gzip
+    import json
+
+    from o2o_select.experiments import replay as rp
+
+    cache = tmp_path / "replays.json.gz"
+    spec = ReplaySpec(budgets=(40_000,), seeds=(0,), strategies=("oe", "ft"))
+    want = [r.records for r in rp.replay_cached([(spec, banks)], cache, workers=1)]
+    doc = json.loads(gzip.decompress(cache.read_bytes()))
+    for e in doc["banks"].values():
+        e["records"][0]["score"] = 12345.0
+    cache.write_bytes(gzip.compress(json.dumps(doc).encode()))
+    with pytest.warns(rp.ReplayCacheWarning, match="replayed again"):
+        got = rp.replay_cached([(spec, banks)], cache, workers=1)
+    assert [r.reused for r in got] == [False, False] and [r.records for r in got] == want
+    (tmp_path / "replays.json.gz.sha256").unlink()
+    with pytest.warns(rp.ReplayCacheWarning, match="no recorded sha256"):
+        assert not any(r.reused for r in rp.replay_cached([(spec, banks)], cache, workers=1))
+    assert all(r.reused for r in rp.replay_cached([(spec, banks)], cache, workers=1))
 
 
 def test_spec_fingerprint_follows_what_recommended_names(monkeypatch):

@@ -55,3 +55,7 @@ class DataWarning(UserWarning):
 
 class BehaviorPolicyWarning(UserWarning):
     """The behaviour SAC that makes a dataset never beat the random policy."""
+
+
+class ReplayCacheWarning(UserWarning):
+    """Saved replays were changed since they were written (or have no sha256): replayed again."""

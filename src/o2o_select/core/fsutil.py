@@ -269,10 +269,10 @@ def copy_checked(src: str | Path, dst: str | Path, required: bool = True) -> Pat
     return Path(dst)
 
 
-#: The most bytes an input file (or a gzip file's content) may hold: far above any
-#: bank, config or pool (a 100-candidate, 100-checkpoint bank is a few MB), far
-#: below what exhausts a machine's memory.
-MAX_INPUT_BYTES = 256 * 2**20
+#: The most bytes an input file (or a gzip file's content) may hold: 60 times the
+#: largest bank of the suite (1 MB of JSON), and small enough that the parsed
+#: objects (several times the text) fit a laptop's memory.
+MAX_INPUT_BYTES = 64 * 2**20
 
 
 def check_regular_file(path: str | Path, what: str = "file") -> Path:
@@ -292,9 +292,9 @@ def check_regular_file(path: str | Path, what: str = "file") -> Path:
     try:
         mode = p.stat().st_mode
     except FileNotFoundError:
-        raise O2OError(f"{p}: cannot read the {what}: no such file") from None
+        raise O2OError(f"{p}: cannot read: no such file") from None
     except OSError as e:
-        raise O2OError(f"{p}: cannot read the {what}: {e.strerror or e}") from None
+        raise O2OError(f"{p}: cannot read: {e.strerror or e}") from None
     if not stat.S_ISREG(mode):
         kind = (
             "a folder"
@@ -307,7 +307,7 @@ def check_regular_file(path: str | Path, what: str = "file") -> Path:
             if stat.S_ISCHR(mode) or stat.S_ISBLK(mode)
             else "not a regular file"
         )
-        raise O2OError(f"{p}: cannot read the {what}: it is {kind}, not a regular file")
+        raise O2OError(f"{p}: cannot read: it is {kind}, not a regular file (the {what})")
     return p
 
 
@@ -326,7 +326,7 @@ def read_input_bytes(path: str | Path, what: str = "file", limit: int = MAX_INPU
         with open(p, "rb") as f:
             data = f.read(limit + 1)
     except OSError as e:
-        raise O2OError(f"{p}: cannot read the {what}: {e.strerror or e}") from None
+        raise O2OError(f"{p}: cannot read: {e.strerror or e}") from None
     if len(data) > limit:
         raise O2OError(f"{p}: the {what} is larger than {limit >> 20} MiB; refused")
     return data

@@ -26,8 +26,20 @@ from typing import Any
 import numpy as np
 
 from o2o_select.core.bank import BankArena, BankError, CurveBank, load_bank
-from o2o_select.core.errors import BudgetError, ForecastFallbackWarning, O2OError
-from o2o_select.core.fsutil import atomic_write_bytes
+from o2o_select.core.errors import (
+    BudgetError,
+    ForecastFallbackWarning,
+    O2OError,
+    ReplayCacheWarning,
+)
+from o2o_select.core.fsutil import (
+    atomic_write_bytes,
+    check_sha256,
+    gunzip_capped,
+    read_input_bytes,
+    record_sha256,
+)
+from o2o_select.core.jsonutil import load_json_text
 from o2o_select.core.ledger import BudgetLedger
 from o2o_select.core.strategies import (
     STRATEGIES,
@@ -310,13 +322,7 @@ def replay_cached(
     code = code_fingerprint()
     saved: dict[str, Any] = {}
     if cache.exists() and not fresh:
-        try:
-            with gzip.open(cache, "rt") as f:
-                saved = json.load(f).get("banks", {})
-        except (OSError, ValueError, AttributeError):
-            saved = {}  # unreadable or of an older layout: replay, then rewrite it
-        if not isinstance(saved, dict):
-            saved = {}
+        saved = _read_cache(cache)
     keep: dict[str, Any] = {}
     out: dict[str, BankReplay] = {}
     todo: list[tuple[str, str, ReplaySpec]] = []
@@ -362,8 +368,26 @@ def replay_cached(
     return [out[k] for k in order]
 
 
+def _read_cache(cache: Path) -> dict[str, Any]:
+    """The saved replays of ``cache``; ``{}`` (replay them) where they cannot be trusted.
+
+    That is a file changed since it was written (its sha256 sidecar differs or is
+    missing: warned, so an edited record never reaches a table), unreadable, too
+    large once expanded, or of an older layout.
+    """
+    try:
+        check_sha256(cache, required=True)
+        doc = load_json_text(gunzip_capped(read_input_bytes(cache), str(cache)), str(cache))
+    except O2OError as e:
+        warnings.warn(f"{e}; its banks are replayed again", ReplayCacheWarning, stacklevel=3)
+        return {}
+    saved = doc.get("banks") if isinstance(doc, dict) else None
+    return saved if isinstance(saved, dict) else {}
+
+
 def _write_cache(path: Path, banks: dict[str, Any]) -> None:
     atomic_write_bytes(path, gzip.compress(json.dumps({"banks": banks}).encode()))
+    record_sha256(path)
 
 
 def _timed_replay(path: str, spec: ReplaySpec) -> tuple[list[dict[str, Any]], float]:

@@ -12,9 +12,9 @@ import numpy as np
 
 from o2o_select.core.bank.model import FORMAT, BankCandidate, BankCheckpoint, CurveBank, Episodes
 from o2o_select.core.bank.validate import raise_first, validate_bank
-from o2o_select.core.errors import BankError
-from o2o_select.core.fsutil import atomic_write_bytes
-from o2o_select.core.jsonutil import numpy_default
+from o2o_select.core.errors import BankError, O2OError
+from o2o_select.core.fsutil import atomic_write_bytes, gunzip_capped, read_input_bytes
+from o2o_select.core.jsonutil import load_json_text, numpy_default
 
 # Fields this module understands; everything else is carried in ``extra``.
 _BANK_KEYS = (
@@ -150,30 +150,16 @@ def read_bank_json(path: str | os.PathLike[str]) -> Any:
     """
     p = str(path)
     try:
-        data = Path(p).read_bytes()
-    except FileNotFoundError:
-        raise BankError(f"{p}: cannot read: no such file") from None
-    except OSError as e:
-        raise BankError(f"{p}: cannot read: {e.strerror or e}") from None
-    if p.endswith(".gz"):
-        try:
-            data = gzip.decompress(data)
-        except (OSError, EOFError) as e:
-            raise BankError(f"{p}: cannot read: not a valid gzip file ({e})") from None
-    elif data[:2] == b"\x1f\x8b":
-        raise BankError(f"{p}: cannot read: the file is gzip-compressed; name it *.json.gz")
-    try:
-        return json.loads(data.decode("utf-8"))
-    except RecursionError:
-        raise BankError(f"{p}: cannot read: JSON nested too deeply") from None
-    except UnicodeDecodeError as e:
-        raise BankError(
-            f"{p}: cannot read: not UTF-8 text ({e.reason} at byte {e.start})"
-        ) from None
-    except json.JSONDecodeError as e:
-        raise BankError(
-            f"{p}: cannot read: not valid JSON ({e.msg} at line {e.lineno} column {e.colno})"
-        ) from None
+        data = read_input_bytes(p, "bank")
+        if p.endswith(".gz"):
+            data = gunzip_capped(data, p)
+        elif data[:2] == b"\x1f\x8b":
+            raise BankError(f"{p}: cannot read: the file is gzip-compressed; name it *.json.gz")
+        return load_json_text(data, p)
+    except BankError:
+        raise
+    except O2OError as e:
+        raise BankError(str(e)) from None
 
 
 def load_bank(path: str | os.PathLike[str]) -> CurveBank:
