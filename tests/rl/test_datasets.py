@@ -404,3 +404,23 @@ def test_medium_replay_short_of_sac_steps_keeps_what_sac_saw() -> None:
         ds = make_dataset("Pendulum-v1", "medium-replay", 100, **kw)
     assert ds.n_transitions == 60
     assert ds.provenance["sac"]["replay_window"] == [0, 60]
+
+
+@pytest.mark.parametrize(
+    "key, value, needle",
+    [
+        ("random_value", [1, 2], "random_value must be a finite number"),
+        ("random_value", "x", "random_value must be a finite number"),
+        ("random_value", True, "random_value must be a finite number"),
+        ("random_value", 1e400, "random_value must be a finite number"),
+        ("kind", 3, "kind must be a string"),
+        ("sac", [1], "sac must be a JSON object"),
+    ],
+)
+def test_provenance_fields_a_run_reads_are_checked_at_load(tmp_path, key, value, needle):
+    """Issue 22.5: random_value = [1, 2] passed dataset info, then failed after pretraining."""
+    text = json.dumps({key: value}).replace("1e+400", "Infinity")
+    p = _write_d4rl(tmp_path / "p.hdf5", _flat(), {PROVENANCE_ATTR: text})
+    with pytest.raises(O2OError, match=needle) as e:
+        load_dataset(p)
+    assert "\n" not in str(e.value)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 import re
 from pathlib import Path
@@ -49,6 +50,22 @@ def _read_provenance(src: str, attrs: Any) -> dict[str, Any]:
             raise O2OError(
                 f"{src}: provenance {key} must be a list of episode indices (integers >= 0), "
                 f"got {str(v)[:60]}"
+            )
+    # Every other key a run reads, checked here (before any work) so that a bad one
+    # is refused by ``o2o dataset info`` too, not after the whole offline stage.
+    rv = prov.get("random_value")
+    if rv is not None and (
+        isinstance(rv, bool) or not isinstance(rv, int | float) or not math.isfinite(rv)
+    ):
+        raise O2OError(
+            f"{src}: provenance random_value must be a finite number (a uniform-random "
+            f"policy's mean return), got {str(rv)[:60]}"
+        )
+    for key, kind in (("kind", str), ("env", str), ("sac", dict)):
+        if key in prov and not isinstance(prov[key], kind):
+            raise O2OError(
+                f"{src}: provenance {key} must be a {'string' if kind is str else 'JSON object'}, "
+                f"got {str(prov[key])[:60]}"
             )
     return prov
 
