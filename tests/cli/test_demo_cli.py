@@ -117,7 +117,8 @@ def test_demo_end_to_end_tiny(tmp_path, monkeypatch, capsys):
     "args, needle",
     [
         (["evaluate", "/nonexistent/policy.d3", "--env", "Pendulum-v1"], "no such policy file"),
-        (["evaluate", __file__, "--env", "Pendulum-v1"], "not a d3rlpy policy"),
+        (["evaluate", __file__, "--env", "Pendulum-v1", "--trust-pickle"], "not a d3rlpy policy"),
+        (["evaluate", __file__, "--env", "Pendulum-v1"], "pass --trust-pickle"),
     ],
 )
 def test_evaluate_bad_input(capsys, args, needle):

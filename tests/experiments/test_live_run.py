@@ -545,6 +545,33 @@ def test_swapped_or_unrecorded_d3_in_a_run_folder_is_refused(finished, tmp_path,
         assert not (out / "x.d3").exists()
 
 
+def test_a_d3_without_a_verified_sha256_needs_trust_pickle(finished, tmp_path, capsys):
+    """Issue 22 (no pickle without consent): a .d3 from anywhere used to load with a warning."""
+    import shutil
+
+    p = tmp_path / "policy.d3"
+    shutil.copyfile(finished / "policy.d3", p)
+    args = ["evaluate", str(p), "--env", "Pendulum-v1", "--episodes", "1"]
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no recorded sha256" in err[0] and "--trust-pickle" in err[0], err
+    assert main([*args, "--trust-pickle"]) == 0
+    assert "warning:" in capsys.readouterr().err
+    # the run folder's own files load (their sidecars verify) without the flag
+    assert (
+        main(["evaluate", str(finished / "policy.d3"), "--env", "Pendulum-v1", "--episodes", "1"])
+        == 0
+    )
+
+
+def test_evaluate_on_an_env_of_another_shape_is_one_line(finished, capsys):
+    """Issue 22.9: a policy evaluated on an env with another observation shape: RuntimeError."""
+    capsys.readouterr()
+    rc = main(["evaluate", str(finished / "policy.d3"), "--env", "MountainCarContinuous-v0"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "observations of shape (3,)" in err[0], err
+
+
 def test_evaluate_refuses_tampered_and_truncated_d3(finished, tmp_path, capsys):
     import shutil
 
@@ -557,7 +584,8 @@ def test_evaluate_refuses_tampered_and_truncated_d3(finished, tmp_path, capsys):
     assert len(err) == 1 and "differs from the recorded" in err[0]
     t = tmp_path / "truncated.d3"
     t.write_bytes((finished / "policy.d3").read_bytes()[:100])
-    assert main(["evaluate", str(t), "--env", "Pendulum-v1", "--episodes", "1"]) == 2
+    args = ["evaluate", str(t), "--env", "Pendulum-v1", "--episodes", "1", "--trust-pickle"]
+    assert main(args) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert err[-1].startswith("error:") and "not a d3rlpy policy, or a damaged one" in err[-1]
     assert "Traceback" not in "\n".join(err)

@@ -15,12 +15,19 @@ from o2o_select.core.errors import O2OError
 from o2o_select.core.fsutil import copy_checked
 
 
-def evaluate_policy(path: Path, env_id: str, episodes: int, seed: int) -> dict[str, Any]:
+def evaluate_policy(
+    path: Path, env_id: str, episodes: int, seed: int, trust_pickle: bool = False
+) -> dict[str, Any]:
     """:func:`o2o_select.rl.evaluate.evaluate_policy_file`, with its trust warning on stderr."""
     from o2o_select.rl.evaluate import evaluate_policy_file
 
     return evaluate_policy_file(
-        path, env_id, episodes, seed, warn=lambda m: print(m, file=sys.stderr)
+        path,
+        env_id,
+        episodes,
+        seed,
+        warn=lambda m: print(m, file=sys.stderr),
+        trust_pickle=trust_pickle,
     )
 
 
@@ -30,12 +37,20 @@ def evaluate_cmd(
     env: Annotated[str, typer.Option("--env", help="Gymnasium env id.")],
     episodes: Annotated[int, typer.Option("--episodes", help="Full greedy episodes.")] = 10,
     seed: Annotated[int, typer.Option("--seed")] = 12345,
+    trust_pickle: Annotated[
+        bool,
+        typer.Option(
+            "--trust-pickle",
+            help="Load a .d3 that has no recorded sha256 (a pickle runs its code: only "
+            "files from sources you trust).",
+        ),
+    ] = False,
 ) -> None:
     """Evaluate an exported policy independently (simulator check, no budget involved)."""
     _quiet()
     if episodes < 1:
         raise O2OError(f"--episodes must be >= 1, got {episodes}")
-    v = evaluate_policy(policy, env, episodes, seed)
+    v = evaluate_policy(policy, env, episodes, seed, trust_pickle)
     print(f"{policy}: mean return {v['mean']:.2f} ± {v['sd']:.2f} over {v['episodes']} episodes")
     print(json.dumps(v), file=sys.stderr)
 

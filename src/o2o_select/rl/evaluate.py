@@ -198,14 +198,47 @@ def evaluate_episodes(
     return res
 
 
+def check_policy_fits_env(algo: Any, env_id: str, path: Path) -> None:
+    """Refuse, in one line, a policy whose observation or action shape is not ``env_id``'s.
+
+    Without it, torch fails on the first forward pass with a shape ``RuntimeError``.
+    """
+    from o2o_select.rl.envs import make_env
+
+    impl = getattr(algo, "impl", None)
+    if impl is None:
+        return
+    env = make_env(env_id, 0)
+    try:
+        obs = tuple(env.observation_space.shape or ())
+        act = env.action_space.shape
+    finally:
+        env.close()
+    want_act = int(np.prod(act)) if act else None
+    got_obs = tuple(impl.observation_shape)
+    if got_obs != obs or (want_act is not None and int(impl.action_size) != want_act):
+        raise O2OError(
+            f"{path}: the policy takes observations of shape {got_obs} and gives "
+            f"{impl.action_size} actions, but {env_id} has observations of shape {obs} and "
+            f"{want_act} actions; evaluate it on the env it was trained for"
+        )
+
+
 def evaluate_policy_file(
-    path: Path, env_id: str, episodes: int, seed: int, warn: Callable[[str], None] | None = None
+    path: Path,
+    env_id: str,
+    episodes: int,
+    seed: int,
+    warn: Callable[[str], None] | None = None,
+    trust_pickle: bool = False,
 ) -> dict[str, Any]:
     """Load a saved policy and roll it out greedily for ``episodes`` full episodes.
 
     The safe format (``x.pt`` + ``x.json``: tensors and JSON, no code) is
-    preferred where it exists; a ``.d3`` is a pickle, so one without a recorded
-    sha256 is loaded with a warning (``warn``).
+    preferred where it exists.  A ``.d3`` is a pickle (loading it runs whatever
+    code it holds), so, as torch's ``weights_only=True`` default does, one without
+    a verified sha256 record is refused unless ``trust_pickle`` (then loaded
+    with a warning, ``warn``).
 
     Returns
     -------
@@ -215,7 +248,9 @@ def evaluate_policy_file(
     Raises
     ------
     O2OError
-        If the file is missing, or its recorded sha256 does not match.
+        If the file is missing, its recorded sha256 does not match or is
+        missing (without ``trust_pickle``), or the policy's observation or action
+        shape is not the env's.
     """
     from o2o_select.core.fsutil import check_sha256
     from o2o_select.rl.envs import make_env
@@ -227,12 +262,20 @@ def evaluate_policy_file(
     else:
         if not path.is_file():
             raise O2OError(f"{path}: no such policy file")
-        if check_sha256(path, required=False) is None and warn is not None:
-            warn(
-                f"warning: {path} has no recorded sha256; a .d3 is a pickle that can run code, "
-                "load only files you trust"
-            )
+        if check_sha256(path, required=False) is None:
+            if not trust_pickle:
+                raise O2OError(
+                    f"{path}: no recorded sha256 ({path.name}.sha256); a .d3 is a pickle that "
+                    "runs code when loaded: pass --trust-pickle if you trust its source, or use "
+                    "the safe format (o2o export ... -o FILE.pt)"
+                )
+            if warn is not None:
+                warn(
+                    f"warning: {path} has no recorded sha256; loading the pickle as "
+                    "--trust-pickle asks"
+                )
         algo = load_d3(path, "cpu:0", required=False)
+    check_policy_fits_env(algo, env_id, path)
     env = make_env(env_id, seed)
     try:
         res = evaluate_episodes(algo, env, episodes, seed)

@@ -124,7 +124,7 @@ def estimate_ope(
             return cached
 
     t0 = time.perf_counter()
-    algo = load_d3(ckpt, device, required=False) if ckpt is not None else algo_or_path
+    algo = load_d3(ckpt, device, required=True) if ckpt is not None else algo_or_path
     if getattr(algo, "impl", None) is None:
         raise O2OError("estimate_ope needs a built (trained or loaded) algorithm")
     s0 = initial_observations(ds)

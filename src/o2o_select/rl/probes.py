@@ -38,6 +38,6 @@ def probe_actions(pretrained: Path | str, states: Any) -> list[list[float]]:
 
     quiet_d3rlpy()
 
-    algo = load_d3(pretrained, "cpu:0", required=False)
+    algo = load_d3(pretrained, "cpu:0", required=True)
     acts = algo.predict(np.asarray(states, dtype=np.float32))
     return np.asarray(acts, dtype=np.float64).reshape(len(states), -1).tolist()
