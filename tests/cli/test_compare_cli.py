@@ -233,7 +233,7 @@ def test_missing_inputs(banks, tmp_path, capsys):
     assert "no such file" in capsys.readouterr().err
     (tmp_path / "r.json").write_text("{")
     assert main(["compare", "--from-json", str(tmp_path / "r.json")]) == 2
-    assert "not a JSON file" in capsys.readouterr().err
+    assert "not valid JSON" in capsys.readouterr().err
     (tmp_path / "r.json").write_text('[{"bank": "x"}]')
     assert main(["compare", "--from-json", str(tmp_path / "r.json")]) == 2
     assert "record 0 lacks" in capsys.readouterr().err

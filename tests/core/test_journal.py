@@ -333,3 +333,12 @@ def test_an_outcome_must_complete_a_charge_of_its_own_candidate(tmp_path):
     forged = [lines[0], lines[1].replace('"candidate": "c0"', '"candidate": "c1"'), *lines[2:]]
     _refuses(path, rechain(forged), "line 3 completes a charge for 'c1'")
     _refuses(path, rechain([lines[0], *lines[2:]]), "event number|no charge paid")
+
+
+@pytest.mark.parametrize("depth", [900, 100_000])
+def test_a_deeply_nested_line_is_refused_in_one_line(tmp_path, depth):
+    """Issue 22.6: a deeply nested journal line must not end in RecursionError."""
+    path = tmp_path / "j.jsonl"
+    lines = _finished_journal(path, HEADER)
+    deep = '{"event": "charge", "x": ' + "[" * depth + "]" * depth + "}"
+    _refuses(path, [*lines[:2], deep, *lines[2:]], "line 3 ")

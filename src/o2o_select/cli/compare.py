@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import shlex
 import sys
 import time
@@ -24,7 +23,10 @@ from o2o_select.cli.options import (
     forecast_settings,
 )
 from o2o_select.cli.replay import _replay_progress, _split_strategies
+from o2o_select.core.checks import check_depth
 from o2o_select.core.errors import O2OError
+from o2o_select.core.fsutil import read_input_bytes
+from o2o_select.core.jsonutil import load_json_text
 
 DEFAULT_STRATEGIES = ("ope", "best", "oe", "ft", "ours")
 DEFAULT_BASELINES = ("oe", "ft", "ours")
@@ -42,13 +44,9 @@ def _known(names: list[str], what: str) -> list[str]:
 def _load_records(path: Path) -> list[dict[str, Any]]:
     from o2o_select.experiments.compare import check_records
 
-    if not path.exists():
-        raise O2OError(f"--from-json {path}: no such file")
-    try:
-        obj = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise O2OError(f"--from-json {path}: not a JSON file of replay records ({e})") from e
-    return check_records(obj, str(path))
+    where = f"--from-json {path}"
+    obj = load_json_text(read_input_bytes(path, "replay records"), where)
+    return check_records(check_depth(obj, where), str(path))
 
 
 _BanksArg = Annotated[

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 from typing import Annotated, Any
@@ -12,6 +11,7 @@ import typer
 from o2o_select.cli import app
 from o2o_select.cli.run import _finish, _quiet, _resume_hint, _scale
 from o2o_select.core.fsutil import atomic_write_text
+from o2o_select.core.jsonutil import dumps_strict
 
 #: Episodes of the demo's independent check of the exported policy.
 DEMO_VERIFY_EPISODES = 20
@@ -99,7 +99,7 @@ def demo_cmd(
     report["independent_check"] = checks
     report["demo_wall_s"] = wall
     report["machine"] = machine
-    atomic_write_text(run_dir / "report.json", json.dumps(report, indent=1, default=str))
+    atomic_write_text(run_dir / "report.json", dumps_strict(report, indent=1, default=str))
 
 
 def _independent_check(report: dict[str, Any], run_dir: Path, env_id: str) -> dict[str, Any]:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import sys
 import time
 from collections.abc import Callable
@@ -165,8 +164,9 @@ def replay_cmd(
         print()
     if json_out is not None:
         from o2o_select.core.fsutil import atomic_write_text
+        from o2o_select.core.jsonutil import dumps_strict
 
-        atomic_write_text(json_out, json.dumps(records, indent=1))
+        atomic_write_text(json_out, dumps_strict(records, indent=1))
         print(f"wrote {len(records)} records to {json_out}", file=sys.stderr)
     if plot is not None:
         _plot_timelines(banks, records, spec.budgets, spec.seeds[0], plot)

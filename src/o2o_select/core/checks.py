@@ -57,3 +57,30 @@ def check_positive_int(value: Any, what: str, *, error: type[O2OError] = O2OErro
     if not is_positive_int(value):
         raise error(f"{what} must be a positive integer, got {value!r}")
     return value
+
+
+#: How deeply an input document (config, pool, bank, records) may nest.  The real
+#: formats need at most 8 levels; far below Python's recursion limit, so code
+#: that walks a document recursively never ends in ``RecursionError``.
+MAX_DEPTH = 64
+
+
+def check_depth(doc: Any, where: str, limit: int = MAX_DEPTH) -> Any:
+    """Return ``doc`` if its lists and dicts nest at most ``limit`` deep, else refuse it.
+
+    Walked without recursion, so any depth is measured safely.
+
+    Raises
+    ------
+    O2OError
+        One line naming ``where`` and the limit.
+    """
+    stack = [(doc, 1)]
+    while stack:
+        node, depth = stack.pop()
+        if isinstance(node, dict | list):
+            if depth > limit:
+                raise O2OError(f"{where}: nested more than {limit} levels deep; refused")
+            items = node.values() if isinstance(node, dict) else node
+            stack.extend((v, depth + 1) for v in items if isinstance(v, dict | list))
+    return doc

@@ -26,8 +26,9 @@ from typing import Any
 
 import tomli_w
 
-from o2o_select.core.checks import is_int
+from o2o_select.core.checks import check_depth, is_int
 from o2o_select.core.errors import ConfigError, O2OError
+from o2o_select.core.fsutil import read_input_bytes
 
 __all__ = [
     "ConfigError",
@@ -249,8 +250,11 @@ def load_toml(path: str | Path) -> dict[str, Any]:
     """Parse a TOML file, refusing an unreadable or invalid one in one line naming it."""
     p = Path(path)
     try:
-        return tomllib.loads(p.read_text())
-    except OSError as e:
-        raise ConfigError(f"{p}: cannot read ({e.strerror or e})") from None
+        text = read_input_bytes(p, "config").decode("utf-8")
+        return check_depth(tomllib.loads(text), str(p))
+    except O2OError as e:
+        raise ConfigError(str(e)) from None
+    except RecursionError:
+        raise ConfigError(f"{p}: not valid TOML (nested too deeply)") from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
         raise ConfigError(f"{p}: not valid TOML ({e})") from None

@@ -108,19 +108,31 @@ def load_json_text(text: str | bytes, where: str, *, strict: bool = False) -> An
         raise O2OError(f"{where}: cannot read: {e}") from None
 
 
-def dumps_strict(obj: Any, where: str, **kwargs: Any) -> str:
-    """``json.dumps`` refusing ``NaN`` / ``Infinity`` (invalid JSON) in one line naming ``where``.
+def nulls_for_non_finite(obj: Any) -> Any:
+    """``obj`` with every NaN / infinite float (numpy's too) replaced by ``None``.
 
-    Raises
-    ------
-    O2OError
-        If ``obj`` holds a non-finite number.
+    What :func:`dumps_strict` writes: ``NaN`` is not JSON (``json.dumps`` writes it
+    by default, and strict readers -- ``jq``, browsers -- refuse the file).
     """
-    from o2o_select.core.errors import O2OError
+    if isinstance(obj, float | np.floating):
+        return float(obj) if np.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: nulls_for_non_finite(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [nulls_for_non_finite(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return nulls_for_non_finite(obj.tolist())
+    return obj
 
-    try:
-        return json.dumps(obj, allow_nan=False, **kwargs)
-    except ValueError:
-        raise O2OError(
-            f"{where}: a result is not finite (NaN or infinite); not written as JSON"
-        ) from None
+
+def dumps_strict(obj: Any, **kwargs: Any) -> str:
+    """Strict JSON of ``obj``: a non-finite number (undefined, e.g. a spread of one) is ``null``.
+
+    Parameters
+    ----------
+    obj
+        What to write; dataclasses and paths need a ``default=`` hook in ``kwargs``.
+    **kwargs
+        Passed to :func:`json.dumps` (``indent``, ``default``, ...).
+    """
+    return json.dumps(nulls_for_non_finite(obj), allow_nan=False, **kwargs)

@@ -32,10 +32,17 @@ from typing import Any
 
 import numpy as np
 
+from o2o_select.core.checks import check_depth
 from o2o_select.core.errors import ForecastFallbackWarning, O2OError
-from o2o_select.core.fsutil import atomic_copy, atomic_path, atomic_write_text, copy_checked
+from o2o_select.core.fsutil import (
+    atomic_copy,
+    atomic_path,
+    atomic_write_text,
+    copy_checked,
+    read_input_bytes,
+)
 from o2o_select.core.journal import Journal
-from o2o_select.core.jsonutil import json_default
+from o2o_select.core.jsonutil import dumps_strict, json_default, load_json_text
 from o2o_select.core.ledger import BudgetLedger
 from o2o_select.core.strategies import (
     STRATEGIES,
@@ -72,7 +79,10 @@ def _log(msg: str) -> None:
 
 
 def _atomic_json(path: Path, obj: Any) -> None:
-    atomic_write_text(path, json.dumps(obj, indent=1, default=json_default))
+    # Strict JSON: NaN is not JSON, so an undefined number is written as null.
+    atomic_write_text(
+        path, dumps_strict(json.loads(json.dumps(obj, default=json_default)), indent=1)
+    )
 
 
 LOCK_FILE = ".lock"
@@ -263,10 +273,7 @@ def load_run_config(run_dir: Path) -> RunConfig:
     cpath = run_dir / CONFIG_FILE
     if not cpath.is_file():
         raise O2OError(f"{run_dir}: not a run folder (no {CONFIG_FILE})")
-    try:
-        raw = json.loads(cpath.read_text())
-    except (ValueError, RecursionError) as e:  # not JSON, not UTF-8, nested too deep
-        raise O2OError(f"{cpath}: unreadable ({type(e).__name__})") from None
+    raw = check_depth(load_json_text(read_input_bytes(cpath, "run config"), str(cpath)), str(cpath))
     return RunConfig.from_dict(raw, str(cpath))  # its refusals name cpath and the key
 
 

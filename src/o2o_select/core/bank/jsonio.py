@@ -12,6 +12,7 @@ import numpy as np
 
 from o2o_select.core.bank.model import FORMAT, BankCandidate, BankCheckpoint, CurveBank, Episodes
 from o2o_select.core.bank.validate import raise_first, validate_bank
+from o2o_select.core.checks import check_depth
 from o2o_select.core.errors import BankError, O2OError
 from o2o_select.core.fsutil import atomic_write_bytes, gunzip_capped, read_input_bytes
 from o2o_select.core.jsonutil import load_json_text, numpy_default
@@ -155,7 +156,7 @@ def read_bank_json(path: str | os.PathLike[str]) -> Any:
             data = gunzip_capped(data, p)
         elif data[:2] == b"\x1f\x8b":
             raise BankError(f"{p}: cannot read: the file is gzip-compressed; name it *.json.gz")
-        return load_json_text(data, p)
+        return check_depth(load_json_text(data, p), p)
     except BankError:
         raise
     except O2OError as e:

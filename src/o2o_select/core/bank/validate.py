@@ -14,15 +14,28 @@ from o2o_select.core.errors import BankError
 #: Largest count (steps, lengths) a bank may state: far beyond any real run, and
 #: small enough that sums over a bank stay exact in int64 and float64.
 MAX_COUNT = 10**12
+#: Largest magnitude of a value (return, OPE estimate) a bank may state: returns of
+#: real envs are below 10^6; beyond 10^15 the squares and sums of replay
+#: statistics overflow or lose every digit (1.7e308 gave ``nan ± nan`` tables).
+MAX_MAGNITUDE = 1e15
 
 
 def _is_number(x: Any) -> bool:
     if isinstance(x, bool) or not isinstance(x, int | float):
         return False
     try:
-        return math.isfinite(x)
+        return math.isfinite(x) and abs(x) <= MAX_MAGNITUDE
     except OverflowError:  # an int beyond float range (e.g. 10**400)
         return False
+
+
+def _huge(x: Any) -> str:
+    """`` (beyond ±1e15)`` for a finite number too large for :func:`_is_number`, else ``""``."""
+    try:
+        big = isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
+    except OverflowError:
+        return ""
+    return f" (beyond ±{MAX_MAGNITUDE:.0e})" if big and abs(x) > MAX_MAGNITUDE else ""
 
 
 def _is_pos_int(x: Any) -> bool:
@@ -43,7 +56,7 @@ def _episode_problems(label: str, block: Any, required: bool) -> list[str]:
     # One message per list: a broken list of 100 numbers is one problem.
     for k, x in enumerate(r):
         if not _is_number(x):
-            out.append(f"{label}: returns[{k}] = {x!r} is not a finite number")
+            out.append(f"{label}: returns[{k}] = {x!r} is not a finite number{_huge(x)}")
             break
     for k, x in enumerate(ln):
         if not _is_pos_int(x):
@@ -79,7 +92,9 @@ def validate_bank(obj: Any, path: str | os.PathLike[str], budget: int | None = N
             )
     for key in ("behavior_value", "random_value"):
         if not _is_number(obj.get(key)):
-            out.append(f"{path}: {key} must be a finite number, got {obj.get(key)!r}")
+            out.append(
+                f"{path}: {key} must be a finite number, got {obj.get(key)!r}{_huge(obj.get(key))}"
+            )
     cands = obj.get("candidates")
     if not isinstance(cands, list) or not cands:
         out.append(f"{path}: candidates must be a non-empty list")
@@ -102,7 +117,9 @@ def validate_bank(obj: Any, path: str | os.PathLike[str], budget: int | None = N
         if not isinstance(c.get("name"), str) or not c["name"]:
             out.append(f"{where}: name must be a non-empty string")
         if not _is_number(c.get("ope")):
-            out.append(f"{where}: ope must be a finite number, got {c.get('ope')!r}")
+            out.append(
+                f"{where}: ope must be a finite number, got {c.get('ope')!r}{_huge(c.get('ope'))}"
+            )
         ck = c.get("checkpoints")
         if not isinstance(ck, list) or not ck:
             out.append(f"{where}: checkpoints must be a non-empty list")

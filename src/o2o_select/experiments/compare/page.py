@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import os
 from collections.abc import Sequence
 from pathlib import Path
@@ -11,6 +10,7 @@ from typing import Any
 from o2o_select.core.checks import is_int
 from o2o_select.core.errors import O2OError
 from o2o_select.core.fsutil import atomic_write_text
+from o2o_select.core.jsonutil import dumps_strict
 from o2o_select.experiments.compare.figures import _plots
 from o2o_select.experiments.compare.numbers import TAUS, _Numbers, _numbers
 from o2o_select.experiments.compare.records import (
@@ -293,9 +293,9 @@ def _write_files(
     out: Path, numbers: dict[str, Any], recs: Sequence[dict[str, Any]], lines: list[str]
 ) -> Path:
     """Write ``compare.json``, ``records.json`` (records without histories) and ``report.md``."""
-    _write(out / "compare.json", json.dumps(numbers, indent=1))
+    _write(out / "compare.json", dumps_strict(numbers, indent=1))  # NaN -> null: strict JSON
     slim = [{k: v for k, v in r.items() if k != "history"} for r in recs]
-    _write(out / "records.json", json.dumps(slim, indent=1))
+    _write(out / "records.json", dumps_strict(slim, indent=1))
     report = out / "report.md"
     _write(report, "\n".join(lines))
     return report

@@ -9,12 +9,15 @@ from typing import Any
 
 import numpy as np
 
+from o2o_select.core.bank.validate import MAX_MAGNITUDE
 from o2o_select.core.errors import O2OError
 from o2o_select.core.strategies import PAPER_ORDER, STRATEGIES
 from o2o_select.experiments.tables import LABELS
 
 #: Keys every record must carry.
 REQUIRED_KEYS = ("bank", "env", "dataset", "strategy", "seed", "budget", "score")
+#: Keys whose values must be non-empty strings (they label table rows and columns).
+TEXT_KEYS = ("bank", "env", "dataset", "strategy")
 #: Mark of strategies that use the oracle.
 ORACLE_MARK = "†"
 
@@ -52,7 +55,9 @@ def check_records(records: Any, where: str = "records") -> list[dict[str, Any]]:
     ------
     O2OError
         If ``records`` is not a non-empty list of records, a key is missing,
-        ``budget``/``seed`` is not an integer or ``score`` not a finite number.
+        ``bank``/``env``/``dataset``/``strategy`` is not a non-empty string,
+        ``budget``/``seed`` is not an integer or ``score`` not a finite number
+        within ``±MAX_MAGNITUDE``.
     """
     if not isinstance(records, list) or not records:
         raise O2OError(f"{where}: expected a non-empty JSON list of replay records")
@@ -62,11 +67,24 @@ def check_records(records: Any, where: str = "records") -> list[dict[str, Any]]:
         missing = [key for key in REQUIRED_KEYS if key not in r]
         if missing:
             raise O2OError(f"{where}: record {k} lacks {', '.join(missing)}")
+        for key in TEXT_KEYS:
+            if not isinstance(r[key], str) or not r[key]:
+                raise O2OError(
+                    f"{where}: record {k}: {key} must be a non-empty string, got {r[key]!r}"
+                )
         if not _is_int(r["budget"]) or not _is_int(r["seed"]):
             raise O2OError(f"{where}: record {k}: budget and seed must be integers")
         s = r["score"]
-        if isinstance(s, bool) or not isinstance(s, int | float) or not math.isfinite(s):
-            raise O2OError(f"{where}: record {k}: score must be a finite number, got {s!r}")
+        if (
+            isinstance(s, bool)
+            or not isinstance(s, int | float)
+            or not math.isfinite(s)
+            or abs(s) > MAX_MAGNITUDE
+        ):
+            raise O2OError(
+                f"{where}: record {k}: score must be a finite number within ±{MAX_MAGNITUDE:.0e},"
+                f" got {s!r}"
+            )
     return records
 
 

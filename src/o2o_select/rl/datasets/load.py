@@ -13,6 +13,7 @@ import numpy as np
 
 from o2o_select.core.checks import is_int
 from o2o_select.core.errors import O2OError
+from o2o_select.core.fsutil import check_regular_file
 from o2o_select.rl.datasets.arrays import (
     as_2d,
     as_flags,
@@ -242,7 +243,7 @@ def load_dataset(path: str | os.PathLike[str], env_id: str | None = None) -> Loa
     import h5py
 
     import_d3rlpy()
-    p = _resolve(path)
+    p = check_regular_file(_resolve(path), "dataset")  # h5py would block on a FIFO
     src = str(p)
     try:
         h5 = h5py.File(p, "r")

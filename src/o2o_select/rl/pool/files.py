@@ -8,8 +8,9 @@ from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
+from o2o_select.core.checks import check_depth
 from o2o_select.core.errors import O2OError
-from o2o_select.core.fsutil import atomic_write_text
+from o2o_select.core.fsutil import atomic_write_text, read_input_bytes
 from o2o_select.rl.pool.registry import PAPER_ALGOS, resolve_algo
 from o2o_select.rl.pool.spec import CandidateSpec, grid_spec, validate_spec
 
@@ -30,19 +31,19 @@ def load_pool_file(path: str | Path) -> list[CandidateSpec]:
         Naming the file, candidate and field of any problem.
     """
     p = Path(path)
-    try:
-        raw = p.read_bytes()
-    except OSError as e:
-        raise O2OError(f"{p}: cannot read pool file ({e.strerror})") from None
+    if p.suffix.lower() not in (".json", ".toml"):
+        raise O2OError(f"{p}: pool files must end in .json or .toml")
+    raw = read_input_bytes(p, "pool file")
     try:
         if p.suffix.lower() == ".json":
             data: Any = json.loads(raw)
-        elif p.suffix.lower() == ".toml":
-            data = tomllib.loads(raw.decode("utf-8"))
         else:
-            raise O2OError(f"{p}: pool files must end in .json or .toml")
+            data = tomllib.loads(raw.decode("utf-8"))
+    except RecursionError:
+        raise O2OError(f"{p}: not valid {p.suffix[1:].upper()}: nested too deeply") from None
     except (json.JSONDecodeError, tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
         raise O2OError(f"{p}: not valid {p.suffix[1:].upper()}: {e}") from None
+    check_depth(data, str(p))
     entries: list[Any]
     if isinstance(data, list):
         entries = data
