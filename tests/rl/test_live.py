@@ -174,6 +174,51 @@ def test_checkpoints_restore_resume_and_export(pool, pendulum_ds, tmp_path):
         again.export(0, 9, tmp_path / "x.d3")
 
 
+def test_foreign_older_or_damaged_online_buffers_are_refused(pool, pendulum_ds, tmp_path):
+    """Issue 22.10: a foreign ft_j.buffer.h5 ended in a KeyError traceback at resume, an older
+    one swapped in was resumed on silently; ft_j.json now records the buffer's sha256."""
+    import shutil
+
+    import h5py
+
+    out_dir, specs = pool
+    work = tmp_path / "run"
+    for s in specs:
+        shutil.copytree(out_dir / s.name, work / s.name, ignore=shutil.ignore_patterns("ft_*"))
+    ar = _arena(pool, pendulum_ds, 10_000, out=work)
+    ar.finetune(0)
+    ar.finetune(0)
+    folder = work / "IQL-t"
+    b1, b2 = folder / "ft_1.buffer.h5", folder / "ft_2.buffer.h5"
+    assert json.loads((folder / "ft_2.json").read_text())["buffer_sha256"]
+    good = b2.read_bytes()
+
+    def restore_fails(needle):
+        with pytest.raises(O2OError, match=needle) as e:
+            _arena(pool, pendulum_ds, 10_000, out=work).restore(0, 2)
+        assert "\n" not in str(e.value) and "ft_2.buffer.h5" in str(e.value)
+
+    shutil.copyfile(b1, b2)  # an older buffer swapped in
+    restore_fails("differs from the one recorded in ft_2.json")
+    b2.unlink()
+    restore_fails("no such file")
+    with h5py.File(b2, "w") as f:  # a foreign HDF5 file
+        f["x"] = np.zeros(3)
+    restore_fails("differs from the one recorded")
+    # a record without the sha256 (an older o2o-select's): the content is still checked
+    meta = json.loads((folder / "ft_2.json").read_text())
+    meta.pop("buffer_sha256")
+    (folder / "ft_2.json").write_text(json.dumps(meta))
+    restore_fails("not a d3rlpy episode file")
+    b2.write_bytes(good)
+    meta["n_online_transitions"] += 1
+    (folder / "ft_2.json").write_text(json.dumps(meta))
+    restore_fails("its record")
+    meta["n_online_transitions"] -= 1
+    (folder / "ft_2.json").write_text(json.dumps(meta))
+    _arena(pool, pendulum_ds, 10_000, out=work).restore(0, 2)
+
+
 def test_arena_input_errors(pool, pendulum_ds, tmp_path, tiny_spec):
     with pytest.raises(O2OError, match="no pretrained checkpoint"):
         LiveArena(

@@ -30,7 +30,13 @@ import numpy as np
 from o2o_select.core.arena import Arena, CandidateInfo
 from o2o_select.core.checks import check_positive_int, is_int
 from o2o_select.core.errors import O2OError
-from o2o_select.core.fsutil import atomic_output, atomic_write_text, copy_checked
+from o2o_select.core.fsutil import (
+    atomic_output,
+    atomic_write_text,
+    check_regular_file,
+    copy_checked,
+    sha256_file,
+)
 from o2o_select.core.ledger import BudgetLedger
 from o2o_select.rl import EXPLORE_STD
 from o2o_select.rl.envs import make_env
@@ -273,17 +279,48 @@ class LiveArena(Arena):
             km = self._read_meta(i, k)
             if int(km.get("n_online_episodes", 0)) == 0:
                 continue
-            bp = self._buffer_path(i, k)
-            try:
-                with bp.open("rb") as f:
-                    eps = load_episodes(Episode, f)
-            except OSError as e:
-                raise O2OError(
-                    f"candidate {name!r}: online buffer {bp} unreadable ({e.strerror})"
-                ) from None
-            for ep in eps:
+            for ep in self._online_episodes(i, k, km, Episode, load_episodes):
                 buffer.append_episode(ep)
         return _Live(algo, buffer, j, self._deterministic(algo))
+
+    def _online_episodes(
+        self, i: int, k: int, meta: dict[str, Any], episode_cls: Any, load_episodes: Any
+    ) -> list[Any]:
+        """The online episodes of ``ft_k.buffer.h5``, checked against the record ``ft_k.json``.
+
+        The record (written last, after the buffer) holds the buffer's sha256 and its
+        episode and transition counts, so a foreign, older or damaged buffer is refused
+        instead of being resumed on.
+        """
+        name = self.specs[i].name
+        bp = self._buffer_path(i, k)
+
+        def bad(why: str) -> O2OError:
+            return O2OError(f"candidate {name!r}: online buffer {bp} {why}; start the run again")
+
+        try:
+            check_regular_file(bp, "online buffer")
+            digest = sha256_file(bp)
+        except O2OError as e:
+            raise bad(f"unusable ({e})") from None
+        except OSError as e:
+            raise bad(f"unreadable ({e.strerror or e})") from None
+        want = meta.get("buffer_sha256")
+        if want is not None and digest != want:
+            raise bad(f"differs from the one recorded in {self._meta_path(i, k).name}")
+        try:
+            with bp.open("rb") as f:
+                eps = list(load_episodes(episode_cls, f))
+        except Exception as e:  # h5py/d3rlpy raise KeyError, OSError, ValueError, ...
+            raise bad(f"is not a d3rlpy episode file ({type(e).__name__}: {e})") from None
+        n_eps = len(eps)
+        n_tr = sum(int(e.transition_count) for e in eps)
+        if n_eps != meta.get("n_online_episodes") or n_tr != meta.get("n_online_transitions"):
+            raise bad(
+                f"holds {n_eps} episodes / {n_tr} transitions, its record "
+                f"{meta.get('n_online_episodes')!r} / {meta.get('n_online_transitions')!r}"
+            )
+        return eps
 
     def _deterministic(self, algo: Any) -> bool:
         """Whether ``sample_action`` adds no noise (then an explorer is needed)."""
@@ -342,10 +379,12 @@ class LiveArena(Arena):
             _drop_dangling_row(st.buffer)
             new_eps = list(st.buffer.episodes[n_eps:])
             d = self._dir(i)
+            buffer_sha256 = None
             if new_eps:
                 bp = self._buffer_path(i, j)
                 with atomic_output(bp, "w+b") as f:  # h5py reads back while writing
                     dump_episodes(new_eps, f)
+                buffer_sha256 = sha256_file(bp)  # verified when a resume loads it
             atomic_save_algo(st.algo, self.checkpoint_path(i, j))
             train: dict[str, list[Any]] = {
                 "returns": list(env.episode_returns),
@@ -361,6 +400,7 @@ class LiveArena(Arena):
                 "explorer_std": self.explore_std if st.deterministic else None,
                 "n_online_episodes": len(new_eps),
                 "n_online_transitions": int(sum(e.transition_count for e in new_eps)),
+                "buffer_sha256": buffer_sha256,
                 "train": train,
                 "wall_s": round(time.perf_counter() - t0, 3),
             }
