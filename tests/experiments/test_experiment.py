@@ -116,6 +116,12 @@ def test_shipped_configs_load() -> None:
             "[suite] envs: must be a non-empty list of strings",
         ),
         ('name = "x"\n[suite\n', "not valid TOML"),
+        # issue 22.14: a name is the folder runs/<name>; it used to write outside runs/
+        ('name = "../../x"\n[suite]\nenvs = ["Pendulum-v1"]\n', "name must be a folder name"),
+        ('name = "/tmp/x"\n[suite]\nenvs = ["Pendulum-v1"]\n', "name must be a folder name"),
+        ('name = ".."\n[suite]\nenvs = ["Pendulum-v1"]\n', "name must be a folder name"),
+        ('name = "a\\\\b"\n[suite]\nenvs = ["Pendulum-v1"]\n', "name must be a folder name"),
+        ('name = "x\\u001b[31m"\n[suite]\nenvs = ["Pendulum-v1"]\n', "name must be a folder"),
     ],
 )
 def test_bad_config_is_one_line_naming_the_key(tmp_path: Path, text: str, fragment: str) -> None:

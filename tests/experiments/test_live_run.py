@@ -852,3 +852,44 @@ def test_config_show_of_a_run_folder_loads_back_to_its_config(finished, capsys, 
     f = tmp_path / "again.toml"
     f.write_text(capsys.readouterr().out)
     assert load_run_toml(f) == load_run_config(finished)
+
+
+def _hold_lock(folder):
+    """A second process that holds ``folder``'s lock until killed; its Popen."""
+    code = (
+        "import sys, time; from pathlib import Path\n"
+        "from o2o_select.experiments.live_run import lock_run_dir\n"
+        "lock_run_dir(Path(sys.argv[1])); print('locked', flush=True); time.sleep(600)\n"
+    )
+    folder.mkdir(parents=True, exist_ok=True)
+    holder = subprocess.Popen(
+        [sys.executable, "-c", code, str(folder)], stdout=subprocess.PIPE, text=True
+    )
+    assert holder.stdout.readline().strip() == "locked"
+    return holder
+
+
+@pytest.mark.parametrize("command", ["bank build", "experiment"])
+def test_bank_build_and_experiment_folders_are_locked(tmp_path, capsys, command):
+    """Issue 22.11: `o2o bank build --out DIR` ignored DIR/.lock; `o2o experiment` folders had
+    no lock, so two experiments on one folder both proceeded."""
+    import o2o_select.cli.bankbuild  # noqa: F401  (registers `bank build`)
+
+    folder = tmp_path / "shared"
+    holder = _hold_lock(folder)
+    try:
+        if command == "bank build":
+            args = ["bank", "build", "--env", "Pendulum-v1", "--dataset", "random"]
+            args += ["-J", "1", "-M", "1", "-o", str(tmp_path / "b.json.gz"), "--out", str(folder)]
+        else:
+            tiny = os.path.join(os.path.dirname(__file__), "..", "..", "configs", "tiny.toml")
+            args = ["experiment", tiny, "--out", str(folder), "--workers", "1", "-q"]
+        capsys.readouterr()
+        assert main(args) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert err[-1].startswith("error:"), err
+        assert f"in use by another o2o process (pid {holder.pid})" in err[-1], err
+        assert sorted(p.name for p in folder.iterdir()) == [".lock"]  # nothing was done
+    finally:
+        holder.kill()
+        holder.wait()

@@ -105,6 +105,10 @@ def experiment_cmd(
         g = build_graph(cfg, root, pairs, scale, progress=False)
         typer.echo(format_plan(cfg, g, scale.resolved_workers()))
         return
+    from o2o_select.experiments.live_run import lock_run_dir
+
+    root.mkdir(parents=True, exist_ok=True)
+    lock_run_dir(root)  # one process per experiment folder (two would race on every stage)
     failed: dict[str, str] = {}
     if not report_only:
         failed = run_experiment(cfg, root, pairs, scale, progress=not quiet, until=until)

@@ -629,6 +629,10 @@ def build_bank(
     if not out.parent.is_dir():
         raise O2OError(f"{out}: folder {out.parent} does not exist")
     run_dir = Path(run_dir)
+    from o2o_select.experiments.live_run import lock_run_dir
+
+    run_dir.mkdir(parents=True, exist_ok=True)
+    lock_run_dir(run_dir)  # the folder `o2o run` shares: one process at a time
     off: OfflineResult = run_offline(cfg.offline, run_dir, scale, progress=progress)
     bdir = run_dir / BANK_DIR
     bdir.mkdir(parents=True, exist_ok=True)

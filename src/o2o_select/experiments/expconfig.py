@@ -20,6 +20,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import re
 from dataclasses import MISSING, asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
@@ -31,6 +32,10 @@ from o2o_select.experiments.bankbuild import BankBuildConfig
 from o2o_select.experiments.offline import OfflineConfig
 from o2o_select.rl.datasets.config import DatasetConfig
 from o2o_select.rl.pool import PAPER_ALGOS
+
+#: An experiment's ``name``: the folder ``runs/<name>`` it writes to by default, so
+#: one plain folder name -- no ``/``, no ``..``, nothing absolute or hidden.
+NAME_RE = re.compile(r"[^\W][\w.+ -]{0,99}")
 
 #: Dataset kinds of the paper's tables, in their row order.
 PAPER_KINDS = ("random", "medium-replay", "medium", "medium-expert")
@@ -282,8 +287,11 @@ def config_from_dict(raw: dict[str, Any], source: str = "<config>") -> Experimen
         if key not in known:
             raise O2OError(f"{source}: unknown table or key {key!r}; known: {', '.join(known)}")
     name = raw.get("name", Path(source).stem)
-    if not isinstance(name, str) or not name:
-        raise O2OError(f"{source}: name must be a non-empty string, got {name!r}")
+    if not isinstance(name, str) or not NAME_RE.fullmatch(name):
+        raise O2OError(
+            f"{source}: name must be a folder name (letters, digits, '_', '-', '.', '+' and "
+            f"spaces, at most 100, not starting with '.', '-' or a space), got {name!r}"
+        )
     per_env = {}
     if isinstance(raw.get("dataset"), dict) and "env" in raw["dataset"]:
         raw = dict(raw, dataset=dict(raw["dataset"]))
