@@ -424,3 +424,47 @@ def test_provenance_fields_a_run_reads_are_checked_at_load(tmp_path, key, value,
     with pytest.raises(O2OError, match=needle) as e:
         load_dataset(p)
     assert "\n" not in str(e.value)
+
+
+@pytest.mark.parametrize(
+    "key, value, needle",
+    [
+        ("terminated_0", np.zeros(0, np.float32), r"'terminated_0' must hold one flag.*empty"),
+        ("terminated_0", np.array([0.5]), r"'terminated_0' must hold one flag"),
+        ("num_episodes", np.array([1, 2]), r"'num_episodes' must hold one non-negative integer"),
+        ("num_episodes", np.array(-1), r"'num_episodes' must hold one non-negative integer"),
+        ("num_episodes", np.array(1.5), r"'num_episodes' must hold one non-negative integer"),
+    ],
+)
+def test_d3rlpy_dump_with_odd_counts_is_one_line(tmp_path: Path, key, value, needle) -> None:
+    """Issue 22.8: an empty ``terminated_0`` or ``num_episodes = [1, 2]`` were tracebacks."""
+    src = load_dataset(_write_minari(tmp_path / "m.hdf5", _minari_eps()))
+    p = tmp_path / "dump.h5"
+    with open(p, "w+b") as f:
+        src.buffer.dump(f)
+    with h5py.File(p, "a") as f:
+        del f[key]
+        f.create_dataset(key, data=value)
+    with pytest.raises(O2OError, match=needle) as e:
+        load_dataset(p)
+    assert "\n" not in str(e.value) and str(p) in str(e.value)
+
+
+def test_arrays_each_under_the_limit_are_refused_when_they_exceed_it_together(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Issue 22.18: the size guard checked each array alone, so six arrays each under the
+    limit could exhaust memory together."""
+    import o2o_select.rl.datasets.load as load_mod
+
+    d = _flat()
+    p = _write_d4rl(tmp_path / "d.hdf5", d)
+    biggest = max(np.asarray(v).nbytes for v in d.values())
+    total = sum(np.asarray(d[k]).nbytes for k in d)
+    monkeypatch.setattr(load_mod, "max_dataset_bytes", lambda: total)
+    assert load_dataset(p).n_transitions == sum(LENS)  # exactly at the limit: loads
+    monkeypatch.setattr(load_mod, "max_dataset_bytes", lambda: max(biggest, total // 2))
+    with pytest.raises(O2OError, match=r"together, more than this machine can load") as e:
+        load_dataset(p)
+    assert "\n" not in str(e.value)
+    assert load_mod._READ_BYTES.get() is None  # the count ends with the load

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextvars
 import json
 import math
 import os
@@ -99,12 +100,38 @@ def _dataset(src: str, h5: Any, key: str) -> np.ndarray:
         if obj.shape
         else obj.dtype.itemsize
     )
-    if declared > max_dataset_bytes():
+    limit = max_dataset_bytes()
+    if declared > limit:
         raise O2OError(
             f"{src}: key {key!r} declares shape {tuple(obj.shape)} ({declared / 2**30:.1f} GiB), "
-            f"more than this machine can load ({max_dataset_bytes() / 2**30:.1f} GiB per array)"
+            f"more than this machine can load ({limit / 2**30:.1f} GiB per array)"
         )
+    read = _READ_BYTES.get()
+    if read is not None:  # inside load_dataset: the arrays read together count too
+        read[0] += declared
+        if read[0] > limit:
+            raise O2OError(
+                f"{src}: its arrays up to key {key!r} declare {read[0] / 2**30:.1f} GiB together, "
+                f"more than this machine can load ({limit / 2**30:.1f} GiB per dataset)"
+            )
     return np.asarray(obj[()])
+
+
+#: Bytes the arrays read so far by the current :func:`load_dataset` declare (a
+#: one-item list), so six arrays each under the limit cannot exhaust memory together.
+_READ_BYTES: contextvars.ContextVar[list[int] | None] = contextvars.ContextVar(
+    "_READ_BYTES", default=None
+)
+
+
+def _scalar_count(src: str, key: str, arr: np.ndarray) -> int:
+    """The non-negative integer held by the one-element array ``arr``, else a one-line refusal."""
+    flat = np.asarray(arr).reshape(-1)
+    v = flat[0].item() if flat.size == 1 and flat.dtype.kind in "iub" else None
+    if not is_int(v, 0):
+        shown = np.array2string(flat[:4], threshold=4) if flat.size else "[]"
+        raise O2OError(f"{src}: key {key!r} must hold one non-negative integer, got {shown}")
+    return int(v)
 
 
 def _load_d4rl(src: str, h5: Any, path: Path) -> LoadedDataset:
@@ -165,7 +192,7 @@ def _load_d3rlpy(src: str, h5: Any, path: Path) -> LoadedDataset:
     for need in ("observations", "actions", "rewards", "terminated"):
         if need not in cols:
             raise O2OError(f"{src}: d3rlpy dump lacks column {need!r}")
-    n_eps = int(_dataset(src, h5, "num_episodes"))
+    n_eps = _scalar_count(src, "num_episodes", _dataset(src, h5, "num_episodes"))
     prov = _read_provenance(src, h5.attrs)
     p_set = set(prov.get("partial_episodes", ()))
     c_set = set(prov.get("cut_start_episodes", ()))
@@ -180,7 +207,11 @@ def _load_d3rlpy(src: str, h5: Any, path: Path) -> LoadedDataset:
         obs = as_2d(src, f"observations_{i}", _dataset(src, h5, f"observations_{i}"))
         act = as_2d(src, f"actions_{i}", _dataset(src, h5, f"actions_{i}"))
         rew = as_rewards(src, f"rewards_{i}", _dataset(src, h5, f"rewards_{i}"))
-        done = bool(np.asarray(_dataset(src, h5, f"terminated_{i}")).reshape(-1)[0])
+        term = np.asarray(_dataset(src, h5, f"terminated_{i}")).reshape(-1)
+        if term.size != 1 or term.dtype.kind not in "iubf" or term[0] not in (0, 1):
+            shown = np.array2string(term[:4], threshold=4) if term.size else "[] (empty)"
+            raise O2OError(f"{src}: key 'terminated_{i}' must hold one flag (0 or 1), got {shown}")
+        done = bool(term[0])
         for k, arr in ((f"actions_{i}", act), (f"rewards_{i}", rew)):
             if arr.shape[0] != obs.shape[0]:
                 raise O2OError(
@@ -240,10 +271,18 @@ def load_dataset(path: str | os.PathLike[str], env_id: str | None = None) -> Loa
         Missing/unreadable file, unknown layout, empty data, missing key,
         NaN/inf, mismatched lengths, no episode flags, shape mismatch.
     """
-    import h5py
-
     import_d3rlpy()
     p = check_regular_file(_resolve(path), "dataset")  # h5py would block on a FIFO
+    token = _READ_BYTES.set([0])
+    try:
+        return _load_checked(p, env_id)
+    finally:
+        _READ_BYTES.reset(token)
+
+
+def _load_checked(p: Path, env_id: str | None) -> LoadedDataset:
+    import h5py
+
     src = str(p)
     try:
         h5 = h5py.File(p, "r")
