@@ -275,3 +275,26 @@ def test_replay_json_that_cannot_be_written_fails_before_any_work(tmp_path, caps
     )
     cap = capsys.readouterr()
     assert cap.out == "" and "--json" in cap.err.strip().splitlines()[-1]
+
+
+@pytest.mark.parametrize("seed", ["4294967296", str(2**31), "-1"])
+def test_a_seed_outside_its_range_is_refused_naming_the_key_before_a_run_folder(
+    tmp_path, capsys, seed
+):
+    """Issue 22.22: seeds outside [0, 2^32) passed validation, a run folder was made, then an
+    error that did not name the key."""
+    out = tmp_path / "r"
+    args = ["run", "--env", "Pendulum-v1", "--dataset", "random", "--budget", "1000"]
+    rc = main([*args, f"--seed={seed}", "--out", str(out)])
+    assert rc == 2
+    line = _one_line_error(capsys, "seed")
+    assert "2^31" in line or "-1" in line, line
+    assert not out.exists()
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(f"[offline]\nenv = 'Pendulum-v1'\ndataset = 'random'\nseed = {seed}\n")
+    assert main(["config", "show", str(cfg)]) == 2
+    _one_line_error(capsys, "seed")
+    exp = tmp_path / "e.toml"
+    exp.write_text(f'name = "x"\n[suite]\nenvs = ["Pendulum-v1"]\nseeds = [{seed}]\n')
+    assert main(["experiment", str(exp), "--plan"]) == 2
+    _one_line_error(capsys, "[suite] seeds")

@@ -144,3 +144,46 @@ def test_shortest_series_never_crash(n_obs):
         warnings.simplefilter("ignore")
         fc = Forecaster().ucb(y, 3, np.random.default_rng(0))
     assert np.all(np.isfinite(fc.ucb))
+
+
+@pytest.mark.parametrize(
+    "kwargs, needle",
+    [
+        ({"name": "ar999-garch99"}, r"AR lags must be in \[0, 8\], got 999"),
+        ({"name": "ar2-garch99"}, r"garch99: order p must be in \[0, 8\], got 9"),
+        ({"name": "ar2-arch12"}, r"arch12: order p must be in \[0, 8\]"),
+        ({"simulations": 10**10}, r"simulations must be an integer in \[1, 100000\]"),
+        ({"simulations": 1e10}, r"simulations must be an integer"),
+        ({"simulations": 100.0}, r"simulations must be an integer"),
+        ({"max_root": float("nan")}, r"max_root must be a number > 0"),
+        ({"max_root": 0.0}, r"max_root must be a number > 0"),
+        ({"max_root": "1"}, r"max_root must be a number > 0"),
+        ({"quantile": float("nan")}, r"quantile must be in \(0, 100\)"),
+        ({"quantile": True}, r"quantile must be in \(0, 100\)"),
+    ],
+)
+def test_settings_that_would_only_fall_back_are_refused(kwargs, needle):
+    """Issue 22.21: ar999-garch99, --simulations 1e10, max_root = nan were accepted and every
+    forecast silently fell back."""
+    kw = dict(kwargs)
+    with pytest.raises(O2OError, match=needle) as e:
+        forecaster_from_name(kw.pop("name", "ar2-arch1"), **kw)
+    assert "\n" not in str(e.value)
+
+
+def test_limits_themselves_are_accepted():
+    f = forecaster_from_name("ar8-garch88", simulations=100_000, max_root=float("inf"))
+    assert f.name == "ar8-garch88" and f.simulations == 100_000
+
+
+@pytest.mark.parametrize("pseudo, ok", [(10**11, False), (0, False), (2.0, False), (10_000, True)])
+def test_pseudo_observations_are_bounded(pseudo, ok):
+    """Issue 22.20: --pseudo-obs 1e11 ended in an allocation traceback."""
+    from o2o_select.core.forecast_settings import ForecastSettings
+
+    s = ForecastSettings(pseudo_observations=pseudo)
+    if ok:
+        assert s.ours_config().pseudo_observations == pseudo
+    else:
+        with pytest.raises(O2OError, match=r"pseudo_observations must be an integer in \[1, 1"):
+            s.ours_config()

@@ -59,6 +59,24 @@ def check_positive_int(value: Any, what: str, *, error: type[O2OError] = O2OErro
     return value
 
 
+#: Seeds are below 2^31: numpy, torch and d3rlpy take 32-bit seeds, and a run adds
+#: per-candidate offsets (``seed + k``) that must stay below 2^32.
+MAX_SEED = 2**31
+
+
+def check_seed(value: Any, what: str, *, error: type[O2OError] = O2OError) -> int:
+    """Return ``value`` if it is an integer in ``[0, MAX_SEED)``, else refuse it naming ``what``.
+
+    Raises
+    ------
+    O2OError
+        (or ``error``) One line naming ``what`` and the value.
+    """
+    if not is_int(value, 0) or value >= MAX_SEED:
+        raise error(f"{what} must be an integer in [0, 2^31), got {value!r}")
+    return int(value)
+
+
 #: How deeply an input document (config, pool, bank, records) may nest.  The real
 #: formats need at most 8 levels; far below Python's recursion limit, so code
 #: that walks a document recursively never ends in ``RecursionError``.

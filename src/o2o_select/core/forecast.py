@@ -53,8 +53,17 @@ from typing import Any
 
 import numpy as np
 
+from o2o_select.core.checks import is_int
 from o2o_select.core.errors import ForecastFallbackWarning, O2OError
 from o2o_select.core.forecast_settings import ForecastSettings
+
+#: Largest AR lag and ARCH/GARCH order a model name may ask for: a budget's
+#: series has a few dozen points, so higher orders cannot be fitted and would
+#: only ever fall back (``ar999-garch99`` silently did).
+MAX_ORDER = 8
+#: Most simulated paths per forecast (paper: 100); beyond it the simulation
+#: cannot be allocated (``--simulations 1e10`` silently fell back).
+MAX_SIMULATIONS = 100_000
 
 # --------------------------------------------------------------------------
 # pure math
@@ -222,6 +231,12 @@ class UCBForecast:
     params: dict[str, float] = field(default_factory=dict)
 
 
+def _is_real(x: Any) -> bool:
+    """A real number (int or float, numpy's too), not a bool; NaN and inf included."""
+    real = int | float | np.integer | np.floating
+    return not isinstance(x, bool | np.bool_) and isinstance(x, real)
+
+
 @dataclass(frozen=True)
 class Forecaster:
     """Mean model + volatility model, fitted by QML with ``arch``; UCB by simulation.
@@ -246,12 +261,23 @@ class Forecaster:
     max_root: float = ForecastSettings.max_root
 
     def __post_init__(self) -> None:
-        if self.simulations < 1:
-            raise O2OError(f"simulations must be >= 1, got {self.simulations}")
-        if not 0.0 < self.quantile < 100.0:
-            raise O2OError(f"quantile must be in (0, 100), got {self.quantile}")
-        if self.mean.lags < 0:
-            raise O2OError(f"AR lags must be >= 0, got {self.mean.lags}")
+        if not is_int(self.simulations, 1, numpy_ints=True) or self.simulations > MAX_SIMULATIONS:
+            raise O2OError(
+                f"simulations must be an integer in [1, {MAX_SIMULATIONS}], "
+                f"got {self.simulations!r}"
+            )
+        if not _is_real(self.quantile) or not 0.0 < self.quantile < 100.0:
+            raise O2OError(f"quantile must be in (0, 100), got {self.quantile!r}")
+        if not _is_real(self.max_root) or not self.max_root > 0:  # NaN fails too; inf is allowed
+            raise O2OError(f"max_root must be a number > 0 (inf: no check), got {self.max_root!r}")
+        if not is_int(self.mean.lags, 0, numpy_ints=True) or self.mean.lags > MAX_ORDER:
+            raise O2OError(f"AR lags must be in [0, {MAX_ORDER}], got {self.mean.lags!r}")
+        for order in ("p", "q"):
+            v = getattr(self.volatility, order, 0)
+            if not is_int(v, 0, numpy_ints=True) or v > MAX_ORDER:
+                raise O2OError(
+                    f"{self.volatility.label}: order {order} must be in [0, {MAX_ORDER}], got {v!r}"
+                )
 
     @property
     def name(self) -> str:

@@ -12,6 +12,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+#: Most pseudo-observations of ``v_B`` a series may start with (paper: 5); more
+#: would only allocate (``--pseudo-obs 1e11`` exhausted memory).
+MAX_PSEUDO_OBSERVATIONS = 10_000
+
 
 @dataclass(frozen=True)
 class ForecastSettings:
@@ -47,8 +51,19 @@ class ForecastSettings:
         O2OError
             An unknown model name or a value out of range, naming it.
         """
+        from o2o_select.core.checks import is_int
+        from o2o_select.core.errors import O2OError
         from o2o_select.core.forecast import forecaster_from_name
         from o2o_select.core.strategies.ours import OursConfig
+
+        p = self.pseudo_observations
+        if not is_int(p, 1, numpy_ints=True) or p > MAX_PSEUDO_OBSERVATIONS:
+            raise O2OError(
+                f"pseudo_observations must be an integer in [1, {MAX_PSEUDO_OBSERVATIONS}], "
+                f"got {p!r}"
+            )
+        if not isinstance(self.model, str):
+            raise O2OError(f"model must be a name like 'ar2-arch1', got {self.model!r}")
 
         f = forecaster_from_name(
             self.model,

@@ -25,7 +25,7 @@ from dataclasses import MISSING, asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
-from o2o_select.core.checks import is_int
+from o2o_select.core.checks import check_seed, is_int
 from o2o_select.core.configio import convert, from_table, load_toml, where
 from o2o_select.core.errors import O2OError
 from o2o_select.experiments.bankbuild import BankBuildConfig
@@ -49,6 +49,8 @@ def _int_list(table: str, key: str, v: Any, positive: bool = True) -> tuple[int,
         if not is_int(x, 1 if positive else 0):
             sign = "positive" if positive else "non-negative"
             raise O2OError(f"{where(table, key)}: entries must be {sign} integers, got {x!r}")
+        if key == "seeds":
+            check_seed(x, f"{where(table, key)}: entries")
         out.append(x)
     return tuple(out)
 

@@ -18,7 +18,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from o2o_select.core.checks import check_positive_int
+from o2o_select.core.checks import check_positive_int, check_seed
 from o2o_select.core.errors import O2OError
 from o2o_select.core.fsutil import atomic_output, atomic_write_text
 from o2o_select.rl.datasets.config import DatasetConfig
@@ -67,6 +67,7 @@ class OfflineConfig:
             raise O2OError(f"ope_key must be 'fqe' or 'critic', got {self.ope_key!r}")
         for name in ("dataset_size", "sac_steps", "pretrain_steps", "ope_steps"):
             check_positive_int(getattr(self, name), name)
+        check_seed(self.seed, "seed")
 
 
 @dataclass
