@@ -414,6 +414,32 @@ def _tampered(finished, tmp_path):
     return out
 
 
+def _cheap_charges(events):
+    hits = [e for e in events if e.get("event") == "charge" and e["kind"] == "finetune"][:2]
+    assert len(hits) == 2
+    for e in hits:
+        e["steps"] = 1
+
+
+def _big_estimate(events):
+    e = next(e for e in events if e.get("event") == "outcome" and "estimate" in e["outcome"])
+    e["outcome"]["estimate"] = 99999.0
+
+
+def _edit_journal(d, strategy, fn, rechain):
+    from o2o_select.core.journal import CHAIN_KEY, chain_hash
+
+    path = d / "online" / strategy / "journal.jsonl"
+    events = [json.loads(x) for x in path.read_text().splitlines()]
+    fn(events)
+    prev = ""
+    for e in events:
+        if rechain:
+            e[CHAIN_KEY] = chain_hash(prev, e)
+        prev = e[CHAIN_KEY]
+    path.write_text("".join(json.dumps(e) + "\n" for e in events))
+
+
 def _edit_json(path, fn):
     d = json.loads(path.read_text())
     fn(d)
@@ -429,7 +455,18 @@ def _edit_json(path, fn):
                 .read_text()
                 .replace('"steps": 200', '"steps": -200', 1)
             ),
-            "not a positive integer",
+            "does not match the chain hash",
+        ),
+        # issue 22.1: two FT charges edited from 200 to 1 used to buy a 6th iteration
+        (
+            lambda d: _edit_journal(d, "ft", _cheap_charges, rechain=False),
+            "does not match the chain",
+        ),
+        (lambda d: _edit_journal(d, "ft", _cheap_charges, rechain=True), "which costs 200"),
+        # issue 22.2: an edited OE estimate used to change the pick
+        (
+            lambda d: _edit_journal(d, "oe", _big_estimate, rechain=False),
+            "does not match the chain",
         ),
         (
             lambda d: (d / "online/ours/journal.jsonl").write_text(
@@ -528,6 +565,33 @@ def test_swapped_or_unrecorded_d3_in_a_run_folder_is_refused(finished, tmp_path,
         assert not (out / "x.d3").exists()
 
 
+def test_a_d3_without_a_verified_sha256_needs_trust_pickle(finished, tmp_path, capsys):
+    """Issue 22 (no pickle without consent): a .d3 from anywhere used to load with a warning."""
+    import shutil
+
+    p = tmp_path / "policy.d3"
+    shutil.copyfile(finished / "policy.d3", p)
+    args = ["evaluate", str(p), "--env", "Pendulum-v1", "--episodes", "1"]
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no recorded sha256" in err[0] and "--trust-pickle" in err[0], err
+    assert main([*args, "--trust-pickle"]) == 0
+    assert "warning:" in capsys.readouterr().err
+    # the run folder's own files load (their sidecars verify) without the flag
+    assert (
+        main(["evaluate", str(finished / "policy.d3"), "--env", "Pendulum-v1", "--episodes", "1"])
+        == 0
+    )
+
+
+def test_evaluate_on_an_env_of_another_shape_is_one_line(finished, capsys):
+    """Issue 22.9: a policy evaluated on an env with another observation shape: RuntimeError."""
+    capsys.readouterr()
+    rc = main(["evaluate", str(finished / "policy.d3"), "--env", "MountainCarContinuous-v0"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "observations of shape (3,)" in err[0], err
+
+
 def test_evaluate_refuses_tampered_and_truncated_d3(finished, tmp_path, capsys):
     import shutil
 
@@ -540,7 +604,8 @@ def test_evaluate_refuses_tampered_and_truncated_d3(finished, tmp_path, capsys):
     assert len(err) == 1 and "differs from the recorded" in err[0]
     t = tmp_path / "truncated.d3"
     t.write_bytes((finished / "policy.d3").read_bytes()[:100])
-    assert main(["evaluate", str(t), "--env", "Pendulum-v1", "--episodes", "1"]) == 2
+    args = ["evaluate", str(t), "--env", "Pendulum-v1", "--episodes", "1", "--trust-pickle"]
+    assert main(args) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert err[-1].startswith("error:") and "not a d3rlpy policy, or a damaged one" in err[-1]
     assert "Traceback" not in "\n".join(err)
@@ -850,3 +915,44 @@ def test_tracker_options_are_checked_before_any_work(dataset, pool, tmp_path, ca
     assert main([*run_args(dataset, pool, out), "--tracker-dir", str(tmp_path / "t")]) == 2
     assert "--tracker-dir needs --tracker" in capsys.readouterr().err
     assert not out.exists()
+
+
+def _hold_lock(folder):
+    """A second process that holds ``folder``'s lock until killed; its Popen."""
+    code = (
+        "import sys, time; from pathlib import Path\n"
+        "from o2o_select.experiments.live_run import lock_run_dir\n"
+        "lock_run_dir(Path(sys.argv[1])); print('locked', flush=True); time.sleep(600)\n"
+    )
+    folder.mkdir(parents=True, exist_ok=True)
+    holder = subprocess.Popen(
+        [sys.executable, "-c", code, str(folder)], stdout=subprocess.PIPE, text=True
+    )
+    assert holder.stdout.readline().strip() == "locked"
+    return holder
+
+
+@pytest.mark.parametrize("command", ["bank build", "experiment"])
+def test_bank_build_and_experiment_folders_are_locked(tmp_path, capsys, command):
+    """Issue 22.11: `o2o bank build --out DIR` ignored DIR/.lock; `o2o experiment` folders had
+    no lock, so two experiments on one folder both proceeded."""
+    import o2o_select.cli.bankbuild  # noqa: F401  (registers `bank build`)
+
+    folder = tmp_path / "shared"
+    holder = _hold_lock(folder)
+    try:
+        if command == "bank build":
+            args = ["bank", "build", "--env", "Pendulum-v1", "--dataset", "random"]
+            args += ["-J", "1", "-M", "1", "-o", str(tmp_path / "b.json.gz"), "--out", str(folder)]
+        else:
+            tiny = os.path.join(os.path.dirname(__file__), "..", "..", "configs", "tiny.toml")
+            args = ["experiment", tiny, "--out", str(folder), "--workers", "1", "-q"]
+        capsys.readouterr()
+        assert main(args) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert err[-1].startswith("error:"), err
+        assert f"in use by another o2o process (pid {holder.pid})" in err[-1], err
+        assert sorted(p.name for p in folder.iterdir()) == [".lock"]  # nothing was done
+    finally:
+        holder.kill()
+        holder.wait()

@@ -116,6 +116,10 @@ def experiment_cmd(
         g = build_graph(cfg, root, pairs, scale)
         typer.echo(format_plan(cfg, g, scale.resolved_workers()))
         return
+    from o2o_select.experiments.live_run import lock_run_dir
+
+    root.mkdir(parents=True, exist_ok=True)
+    lock_run_dir(root)  # one process per experiment folder (two would race on every stage)
     failed: dict[str, str] = {}
     from o2o_select.experiments.results_page import write_report
 

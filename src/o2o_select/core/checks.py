@@ -57,3 +57,48 @@ def check_positive_int(value: Any, what: str, *, error: type[O2OError] = O2OErro
     if not is_positive_int(value):
         raise error(f"{what} must be a positive integer, got {value!r}")
     return value
+
+
+#: Seeds are below 2^31: numpy, torch and d3rlpy take 32-bit seeds, and a run adds
+#: per-candidate offsets (``seed + k``) that must stay below 2^32.
+MAX_SEED = 2**31
+
+
+def check_seed(value: Any, what: str, *, error: type[O2OError] = O2OError) -> int:
+    """Return ``value`` if it is an integer in ``[0, MAX_SEED)``, else refuse it naming ``what``.
+
+    Raises
+    ------
+    O2OError
+        (or ``error``) One line naming ``what`` and the value.
+    """
+    if not is_int(value, 0) or value >= MAX_SEED:
+        raise error(f"{what} must be an integer in [0, 2^31), got {value!r}")
+    return int(value)
+
+
+#: How deeply an input document (config, pool, bank, records) may nest.  The real
+#: formats need at most 8 levels; far below Python's recursion limit, so code
+#: that walks a document recursively never ends in ``RecursionError``.
+MAX_DEPTH = 64
+
+
+def check_depth(doc: Any, where: str, limit: int = MAX_DEPTH) -> Any:
+    """Return ``doc`` if its lists and dicts nest at most ``limit`` deep, else refuse it.
+
+    Walked without recursion, so any depth is measured safely.
+
+    Raises
+    ------
+    O2OError
+        One line naming ``where`` and the limit.
+    """
+    stack = [(doc, 1)]
+    while stack:
+        node, depth = stack.pop()
+        if isinstance(node, dict | list):
+            if depth > limit:
+                raise O2OError(f"{where}: nested more than {limit} levels deep; refused")
+            items = node.values() if isinstance(node, dict) else node
+            stack.extend((v, depth + 1) for v in items if isinstance(v, dict | list))
+    return doc

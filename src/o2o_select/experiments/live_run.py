@@ -31,10 +31,17 @@ from typing import Any
 
 import numpy as np
 
+from o2o_select.core.checks import check_depth
 from o2o_select.core.errors import ForecastFallbackWarning, O2OError
-from o2o_select.core.fsutil import atomic_copy, atomic_path, atomic_write_text, copy_checked
+from o2o_select.core.fsutil import (
+    atomic_copy,
+    atomic_path,
+    atomic_write_text,
+    copy_checked,
+    read_input_bytes,
+)
 from o2o_select.core.journal import Journal
-from o2o_select.core.jsonutil import json_default
+from o2o_select.core.jsonutil import dumps_strict, json_default, load_json_text
 from o2o_select.core.ledger import BudgetLedger
 from o2o_select.core.strategies import (
     STRATEGIES,
@@ -72,7 +79,10 @@ _log = get_logger(__name__).info
 
 
 def _atomic_json(path: Path, obj: Any) -> None:
-    atomic_write_text(path, json.dumps(obj, indent=1, default=json_default))
+    # Strict JSON: NaN is not JSON, so an undefined number is written as null.
+    atomic_write_text(
+        path, dumps_strict(json.loads(json.dumps(obj, default=json_default)), indent=1)
+    )
 
 
 LOCK_FILE = ".lock"
@@ -207,6 +217,21 @@ def journal_header(cfg: RunConfig, specs: list[Any], strategy: str) -> dict[str,
     }
 
 
+def open_journal(path: Path, cfg: RunConfig, specs: list[Any], strategy: str) -> Journal:
+    """A strategy's journal, checked against the run: its header, names and nominal costs.
+
+    The costs make a charge that under-reports its action a refusal, so the
+    budget holds whatever the journal says (issue 22).
+    """
+    return Journal(
+        path,
+        journal_header(cfg, specs, strategy),
+        names=[s.name for s in specs],
+        finetune_steps=cfg.online.finetune_steps,
+        eval_steps=cfg.online.eval_steps,
+    )
+
+
 def strategy_dir(run_dir: Path, strategy: str) -> Path:
     """``run_dir/online/<strategy>``: one strategy's journal, result and candidates."""
     return run_dir / "online" / strategy
@@ -228,7 +253,7 @@ def check_resumable(cfg: RunConfig, run_dir: Path, specs: list[Any]) -> None:
         jpath = sdir / "journal.jsonl"
         paid: set[tuple[str, int]] = set()
         if jpath.is_file():
-            j = Journal(jpath, journal_header(cfg, specs, s), n_candidates=len(specs))
+            j = open_journal(jpath, cfg, specs, s)
             j.close()
             paid = {(c["candidate"], c["checkpoint"]) for c in j.charges if c["kind"] == "finetune"}
         why = "its journal is missing" if not jpath.is_file() else "the journal never paid for it"
@@ -248,10 +273,7 @@ def load_run_config(run_dir: Path) -> RunConfig:
     cpath = run_dir / CONFIG_FILE
     if not cpath.is_file():
         raise O2OError(f"{run_dir}: not a run folder (no {CONFIG_FILE})")
-    try:
-        raw = json.loads(cpath.read_text())
-    except (ValueError, RecursionError) as e:  # not JSON, not UTF-8, nested too deep
-        raise O2OError(f"{cpath}: unreadable ({type(e).__name__})") from None
+    raw = check_depth(load_json_text(read_input_bytes(cpath, "run config"), str(cpath)), str(cpath))
     return RunConfig.from_dict(raw, str(cpath))  # its refusals name cpath and the key
 
 
@@ -423,11 +445,7 @@ def run_online(
     cdir = strategy_layout(run_dir, strategy).root
     _stage_candidates(off, cdir)
     arena, ledger = _live_arena(cfg, off, strategy, cdir, device)
-    journal = Journal(
-        sdir / "journal.jsonl",
-        journal_header(cfg, off.specs, strategy),
-        n_candidates=len(off.specs),
-    )
+    journal = open_journal(sdir / "journal.jsonl", cfg, off.specs, strategy)
     resumed = len(journal.outcomes)
     if resumed:
         _log(
