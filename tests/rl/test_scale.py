@@ -239,3 +239,37 @@ def test_graph_on_ray_runs_a_ready_later_stage_first(
     assert (res2.results, res2.failed) == (res.results, res.failed)
     with pytest.raises(O2OError, match="stage 'sweep', not in"):
         run_graph(_graph(log2), ray_scale, progress=False, stages=("assemble",))
+
+
+def test_an_unreachable_ray_address_is_one_line_not_endless_retries() -> None:
+    """Issue 22.12: an unreachable --ray-address retried forever (killed at 155 s)."""
+    import socket
+    import time
+
+    from o2o_select.rl.scale import _check_reachable
+
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.listen()
+    _check_reachable(f"127.0.0.1:{port}")  # a listening port passes
+    _check_reachable("auto")  # left to Ray
+    s.close()  # now nothing listens there: refused at once
+    for addr, needle in (
+        (f"127.0.0.1:{port}", "cannot reach 127.0.0.1"),
+        (f"ray://127.0.0.1:{port}", "cannot reach 127.0.0.1"),
+        ("host:99999", "port must be a number"),
+    ):
+        t0 = time.monotonic()
+        with pytest.raises(O2OError, match=needle) as e:
+            _check_reachable(addr, timeout=0.5)
+        assert time.monotonic() - t0 < 10 and "\n" not in str(e.value)
+    # wired into the Ray start: a fresh process gives up in one line, well within a minute
+    code = (
+        "from o2o_select.core.errors import O2OError\n"
+        "from o2o_select.rl.scale import ScaleConfig, _ray_init\n"
+        f"try:\n    _ray_init(ScaleConfig(ray_address='127.0.0.1:{port}'))\n"
+        "except O2OError as e:\n    print('refused:', e)\n"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.stdout.startswith("refused: --ray-address 127.0.0.1:"), (r.stdout, r.stderr[-2000:])

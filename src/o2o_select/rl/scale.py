@@ -306,6 +306,41 @@ def _ray_capacity(scale: ScaleConfig) -> int:
     return max(1, cap)
 
 
+#: Seconds to wait for a ``--ray-address``'s port to accept a connection (Ray itself
+#: retries an unreachable head for minutes).
+RAY_CONNECT_TIMEOUT_S = 15.0
+
+
+def _check_reachable(address: str, timeout: float | None = None) -> None:
+    """Refuse, in one line, a ``host:port`` Ray address whose port does not accept a connection.
+
+    ``auto`` (and an address without a port) is left to Ray, which looks the
+    cluster up locally.
+
+    Raises
+    ------
+    O2OError
+        Naming the address, what failed and the timeout.
+    """
+    import socket
+
+    hostport = address.removeprefix("ray://")
+    host, sep, port = hostport.rpartition(":")
+    if not sep or not host or address == "auto":
+        return
+    if not port.isdigit() or not 0 < int(port) < 65536:
+        raise O2OError(f"--ray-address {address!r}: the port must be a number in 1-65535")
+    wait = RAY_CONNECT_TIMEOUT_S if timeout is None else timeout
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=wait).close()
+    except OSError as e:
+        why = "no answer" if isinstance(e, TimeoutError) else (e.strerror or str(e))
+        raise O2OError(
+            f"--ray-address {address}: cannot reach {host}:{port} ({why}, waited up to "
+            f"{wait:g} s); is the Ray head running and its port open?"
+        ) from None
+
+
 def _ray_init(scale: ScaleConfig) -> None:
     """Connect to ``scale.ray_address`` or start a local Ray of ``workers`` CPUs (once)."""
     try:
@@ -323,6 +358,7 @@ def _ray_init(scale: ScaleConfig) -> None:
         "configure_logging": False,
     }
     if scale.ray_address is not None:
+        _check_reachable(scale.ray_address)
         init_kw["address"] = scale.ray_address
         ray.init(**init_kw)
         return
