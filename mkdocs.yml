@@ -29,11 +29,13 @@ nav:
   - Architecture: architecture.md
   - Reference:
       - reference/index.md
+      - The Python API: reference/api.md
       - Budget and arenas: reference/budget.md
       - Strategies: reference/strategies.md
       - Forecasts: reference/forecast.md
       - Curve banks: reference/bank.md
       - Journal: reference/journal.md
+      - Kept pools and attached OPE: reference/keep.md
       - Errors and warnings: reference/errors.md
 
 markdown_extensions:
