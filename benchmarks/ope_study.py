@@ -17,16 +17,16 @@ Settings are *chosen* on the ``--select`` pairs only, by a rule fixed in advance
 (:func:`choose`): the estimate with the highest mean rho(., v_0) over them, fewer FQE
 steps on ties; the other pairs report the chosen estimate's rho.
 
-Usage (the committed study, ``benchmarks/results/ope-study/``)::
+Usage (the committed study, ``benchmarks/results/ope-study/``; the pools are kept in
+``benchmarks/suite-small/kept/``, so the second command alone reruns it)::
 
     o2o experiment configs/small.toml --out runs/small --until pretrain \\
-        --only HopperBulletEnv-v0:medium:0 ... \\
-        --keep benchmarks/suite-small/kept      # the pools, kept (rebuilt from their keys)
-    python benchmarks/ope_study.py --kept benchmarks/suite-small/kept \\
+        --only HopperBulletEnv-v0:medium:0 --only HopperBulletEnv-v0:random:0 \\
+        --keep benchmarks/suite-small/kept
+    OMP_NUM_THREADS=1 python benchmarks/ope_study.py --kept benchmarks/suite-small/kept \\
         --config configs/small.toml \\
-        --pairs HopperBulletEnv-v0:medium:0 HopperBulletEnv-v0:medium-replay:0 \\
-                HopperBulletEnv-v0:random:0 HopperBulletEnv-v0:medium-expert:0 \\
-        --select HopperBulletEnv-v0:medium:0 HopperBulletEnv-v0:medium-replay:0 \\
+        --pairs HopperBulletEnv-v0:medium:0 HopperBulletEnv-v0:random:0 \\
+        --select HopperBulletEnv-v0:medium:0 --steps 10000 --snapshots 1000,3000 \\
         --out benchmarks/results/ope-study
 
 Resumable: each (pair, candidate) FQE result is cached under ``OUT/raw/``.
@@ -159,15 +159,29 @@ def render(study: dict[str, Any]) -> str:
             f"| `{n}` | " + " | ".join(cells) + f" | {_mean_ci([r['rho_v0'][n] for r in sel])} | "
             f"{_mean_ci([r['rho_v0'][n] for r in rep])} |"
         )
-    out += ["", "## The pools", ""]
-    out += ["| pool | same pool as the v1 bank | true values from | FQE s per candidate "
-            "(30K-step run) | value bounds |", "|---|---|---|---|---|"]  # fmt: skip
+    out += [
+        "",
+        "## The pools",
+        "",
+        "Each pool is kept (dataset and pretrained candidates, sha256-checked) in the "
+        "`--kept` folder, so this page reruns from the repository without a rebuild. A "
+        "pool counts as a v1 bank's own only when its greedy actions match the bank's "
+        "probe actions within 1e-4; otherwise v_0 is measured afresh (16 greedy episodes "
+        "per candidate) and v_J / v_max, which need the bank's fine-tuning curves, are not "
+        "reported. With one selection pool and one report pool an interval over pools "
+        "cannot be formed: the means above are single values, a lead rather than a "
+        "suite-wide result.",
+        "",
+    ]
+    out += ["| pool | same pool as the v1 bank | true values from | FQE CPU s per candidate "
+            f"(one {study.get('steps', '?')}-step run, shared machine) | value bounds |",
+            "|---|---|---|---|---|"]  # fmt: skip
     for r in rows:
         src = "the bank (8 episodes)" if r.get("same_pool_as_bank") else "fresh greedy episodes"
         lo, hi = r["bounds"]
         out.append(
             f"| {r['pair']} | {'yes' if r.get('same_pool_as_bank') else 'no'} "
-            f"(probe diff {r['probe_max_abs_diff']}) | {src} | "
+            f"(probe diff {r['probe_max_abs_diff']:.3g}) | {src} | "
             f"{r['fqe_cpu_s_per_candidate']:.0f} | [{lo:.4g}, {hi:.4g}] |"
         )
     for t, what in (("vJ", "after the last fine-tuning iteration"), ("vmax", "best checkpoint")):
@@ -294,10 +308,10 @@ def main(argv: list[str] | None = None) -> int:
               f"rho(fqe-bounded-30k, v0) {row['rho_v0'].get('fqe-bounded-30k', float('nan')):+.2f}",
               file=sys.stderr, flush=True)  # fmt: skip
     chosen = choose(rows, set(a.select))
-    (a.out / "study.json").write_text(
-        json.dumps({"rows": rows, "select": a.select, "chosen": chosen}, indent=1) + "\n"
-    )
-    (a.out / "README.md").write_text(render({"rows": rows, "select": a.select, "chosen": chosen}))
+    study = {"rows": rows, "select": a.select, "chosen": chosen, "steps": a.steps,
+             "snapshots": snaps}  # fmt: skip
+    (a.out / "study.json").write_text(json.dumps(study, indent=1) + "\n")
+    (a.out / "README.md").write_text(render(study))
     print(f"[ope-study] chosen on {', '.join(a.select)}: {chosen}", file=sys.stderr)
     return 0
 
