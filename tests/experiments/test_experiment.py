@@ -587,3 +587,31 @@ def test_keep_copies_the_pools_the_banks_were_made_from(tiny_run: Path, tmp_path
     r = _run(["bank", "attach-ope", str(banks[0]), str(kept1), "--out", str(tmp_path / "x.gz")])
     assert r.returncode != 0 and "not the pool" in r.stderr and "Traceback" not in r.stderr
     assert not (tmp_path / "x.gz").exists()
+
+
+def test_a_recorded_config_with_per_env_datasets_reads_back() -> None:
+    """small.toml's [dataset.env."AntBulletEnv-v0"] survives to_dict -> config_from_record,
+    so a v1 bank built from it proves its curves (the results page keeps it)."""
+    from o2o_select.experiments.expconfig import (
+        config_from_record,
+        curves_key,
+        legacy_bank_key,
+        load_config,
+        sweep_key,
+    )
+
+    cfg = load_config(ROOT / "configs" / "small.toml")
+    rec = cfg.to_dict()
+    assert "dataset_env" in rec
+    back = config_from_record(json.loads(json.dumps(rec)))
+    assert back.to_dict() == rec
+    pair = ("AntBulletEnv-v0", "medium", 0)
+    doc = {"provenance": {"config": rec, "stage_keys": {"bank": legacy_bank_key(cfg, *pair)}}}
+    assert curves_key(doc, *pair) == sweep_key(cfg, *pair)
+    # every committed v1 bank of the suite proves its curves against its recorded config
+    banks = sorted((ROOT / "benchmarks" / "suite-small" / "banks").glob("*.json.gz"))
+    assert len(banks) == 20
+    for bank in banks:
+        d = json.loads(gzip.decompress(bank.read_bytes()))
+        key = curves_key(d, d["env"], d["dataset"], int(d["seed"]))
+        assert key == sweep_key(cfg, d["env"], d["dataset"], int(d["seed"])), bank.name

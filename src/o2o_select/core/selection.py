@@ -632,7 +632,9 @@ def check_storage(path: str | Path, header: dict[str, Any]) -> None:
         raise O2OError(f"{p}: not a selection's storage (its first line is not JSON)") from None
     if not isinstance(first, dict) or first.get("event") != "header":
         raise O2OError(f"{p}: not a selection's storage (no header line)")
-    keys = [*header, *(k for k in first if k not in header and k not in ("event", "format"))]
+    # "chain" is the line's own hash (the journal checks it), not a setting
+    skip = ("event", "format", "chain")
+    keys = [*header, *(k for k in first if k not in header and k not in skip)]
     for k in keys:  # the header's own order: the most telling field first
         if first.get(k) != header.get(k):
             raise O2OError(

@@ -552,6 +552,8 @@ def _sweep_records(
     scale: ScaleConfig | None,
 ) -> list[dict[str, Any]]:
     """Every candidate's record (:func:`build_candidate`), one task per candidate."""
+    from o2o_select.rl.ope import named_estimates
+
     oc = cfg.offline
     return map_tasks(
         build_candidate,
@@ -567,7 +569,7 @@ def _sweep_records(
                 eval_episodes=cfg.eval_episodes,
                 finetune_steps=cfg.finetune_steps,
                 explore_std=cfg.explore_std,
-                ope=float(o[oc.ope_key]),
+                ope=float(named_estimates(o)[oc.ope_key]),
                 behavior_value=off.behavior_value,
             )
             for s, o in zip(off.specs, off.ope, strict=True)

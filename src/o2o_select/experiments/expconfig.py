@@ -283,6 +283,23 @@ def _suite(raw: Any) -> SuiteConfig:
     )
 
 
+def config_from_record(rec: dict[str, Any], source: str = "<record>") -> ExperimentConfig:
+    """The config :meth:`ExperimentConfig.to_dict` recorded (a bank's provenance).
+
+    ``to_dict`` writes per-env dataset settings as ``dataset_env`` (each a whole
+    ``[dataset]``); they go back as the ``[dataset.env."ENV"]`` overrides they came from.
+    """
+    rec = dict(rec)
+    per_env = rec.pop("dataset_env", None)
+    if isinstance(per_env, dict) and per_env:
+        base = dict(rec.get("dataset", {}))
+        rec["dataset"] = dict(
+            base,
+            env={e: {k: v for k, v in d.items() if base.get(k) != v} for e, d in per_env.items()},
+        )
+    return config_from_dict(rec, source)
+
+
 def config_from_dict(raw: dict[str, Any], source: str = "<config>") -> ExperimentConfig:
     """Validate a parsed TOML document into an :class:`ExperimentConfig`."""
     known = ("name", "suite", *_TABLES)
@@ -410,8 +427,19 @@ def legacy_bank_key(cfg: ExperimentConfig, env: str, kind: str, seed: int) -> st
     Then one key covered the pool *and* its OPE, so a better OPE rebuilt everything.
     Used only to check a v1 bank's provenance against the config it records.
     """
-    off = slice_key("offline/1", dataset_key(cfg, env, seed), kind, settings(cfg.pool))
+    pool = settings(cfg.pool)
+    for k, v1_default in _V1_POOL_DEFAULTS.items():  # hashed against v1's defaults
+        if getattr(cfg.pool, k) == v1_default:
+            pool.pop(k, None)
+        else:
+            pool[k] = getattr(cfg.pool, k)
+    off = slice_key("offline/1", dataset_key(cfg, env, seed), kind, pool)
     return slice_key("bank/1", off, settings(cfg.bank))
+
+
+#: ``[pool]`` defaults of v1 that changed since (``ope_key``: ``fqe`` -> ``fqe-bounded``,
+#: chosen by benchmarks/ope_study.py); :func:`legacy_bank_key` hashes against these.
+_V1_POOL_DEFAULTS: dict[str, Any] = {"ope_key": "fqe"}
 
 
 def curves_key(bank_doc: dict[str, Any], env: str, kind: str, seed: int) -> str | None:
@@ -431,8 +459,8 @@ def curves_key(bank_doc: dict[str, Any], env: str, kind: str, seed: int) -> str 
     if isinstance(keys.get("sweep"), str):
         return str(keys["sweep"])
     try:
-        bcfg = config_from_dict(prov["config"], "the bank's provenance")
-    except (O2OError, KeyError, TypeError, ValueError):
+        bcfg = config_from_record(prov["config"], "the bank's provenance")
+    except (O2OError, KeyError, TypeError, ValueError, AttributeError):
         return None
     if keys.get("bank") != legacy_bank_key(bcfg, env, kind, seed):
         return None

@@ -20,14 +20,13 @@ behaviour SAC is not bit-reproducible across machines and thread counts), so
 from __future__ import annotations
 
 import json
-import shutil
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from o2o_select.core.errors import O2OError
-from o2o_select.core.fsutil import atomic_write_text, sha256_file
+from o2o_select.core.fsutil import atomic_copy, atomic_write_text, sha256_file
 
 KEEP_FORMAT = "o2o-kept-pair/1"
 MANIFEST = "kept.json"
@@ -102,7 +101,7 @@ def keep_pair(
             return man
     folder.mkdir(parents=True, exist_ok=True)
     man.unlink(missing_ok=True)  # written last: its presence means the folder is complete
-    shutil.copyfile(dataset, folder / DATASET)
+    atomic_copy(dataset, folder / DATASET)
     (folder / "candidates").mkdir(exist_ok=True)
     for name, ckpt in candidates:
         save_safe(load_d3(ckpt, required=True), folder / "candidates" / f"{name}.pt",

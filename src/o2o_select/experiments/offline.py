@@ -57,7 +57,7 @@ class OfflineConfig:
     pretrain_steps: int = 200_000
     ope_steps: int = 100_000
     fqe_hidden: tuple[int, ...] = (256, 256)
-    ope_key: str = "fqe"
+    ope_key: str = "fqe-bounded"
 
     def __post_init__(self) -> None:
         from o2o_select.rl.envs import check_env_id
