@@ -159,6 +159,9 @@ def test_keys_follow_the_config_slice_that_determines_each_stage() -> None:
     ds = replace(cfg, dataset=replace(cfg.dataset, sac_steps=1200))
     assert dataset_key(ds, env, 0) != d and bank_key(ds, env, kind, 0) != b
     assert dataset_key(cfg, env, 1) != d and pool_key(cfg, env, "random", 0) != o
+    # A gate refuses or lets a dataset through unchanged: not part of any key.
+    gated = replace(cfg, dataset=replace(cfg.dataset, medium_range=(0.2, 0.7)))
+    assert (dataset_key(gated, env, 0), bank_key(gated, env, kind, 0)) == (d, b)
     # A setting left at its default is not part of the key: spelling it out changes nothing.
     raw = _raw()
     raw["bank"]["explore_std"] = 0.1

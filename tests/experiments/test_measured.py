@@ -128,3 +128,49 @@ def test_a_missing_record_is_empty(tmp_path: Path) -> None:
     from o2o_select.experiments.measured import load_compute
 
     assert load_compute(tmp_path / "none.json") == {"pairs": {}, "datasets": {}}
+
+
+def _stage(cpu_h: float, timed: int = 1, tasks: int = 1) -> dict:
+    return {"cpu_s": cpu_h * 3600, "wall_s": None, "timed": timed, "tasks": tasks}
+
+
+def _pair_rec(cpu_h: float, timed: bool = True) -> dict:
+    # All the pair's hours in the sweep; the other stages cost nothing but are timed.
+    return {
+        "bank_key": "k",
+        "stages": {
+            "pretrain": _stage(0.0),
+            "ope": _stage(0.0),
+            "sweep": _stage(cpu_h, timed=1 if timed else 0),
+            "assemble": _stage(0.0),
+        },
+    }
+
+
+def test_the_projection_of_four_seeds_by_hand() -> None:
+    from o2o_select.experiments.measured import project, projection_lines
+    from o2o_select.experiments.stages import Pair
+
+    pairs = {Pair("A", "k1", 0): "k", Pair("A", "k2", 0): "k", Pair("B", "k1", 0): "k"}
+    record = {
+        "pairs": {
+            "A-k1-s0": _pair_rec(1.0),
+            "A-k2-s0": _pair_rec(2.0),
+            "B-k1-s0": _pair_rec(9.0, timed=False),  # partly timed: not a measurement
+        },
+        "datasets": {"A s0": _stage(0.5)},
+    }
+    pr = project(record, pairs, seeds=4)
+    assert pr is not None
+    # A: 2 kinds x 4 seeds x mean 1.5 + 4 datasets x 0.5 = 14; B borrows A's: 1 x 4 x 1.5 + 2 = 8.
+    assert pr.cpu_h == pytest.approx(22.0)
+    assert (pr.low, pr.high) == (pytest.approx(16.0), pytest.approx(28.0))
+    assert pr.banks == 12 and pr.done_h == pytest.approx(3.5)
+    assert pr.measured_envs == ("A",) and pr.borrowed_envs == ("B",)
+    text = projection_lines(record, pairs)[0]
+    assert "**22 CPU hours** (range 16–28" in text and "B has no fully timed bank" in text
+    none = {"pairs": {"B-k1-s0": _pair_rec(9.0, timed=False)}, "datasets": {}}
+    assert (
+        project(none, pairs) is None
+        and "no bank is fully timed" in projection_lines(none, pairs)[0]
+    )

@@ -1,3 +1,6 @@
+from pathlib import Path
+
+import numpy as np
 import pytest
 
 from o2o_select.experiments.tables import format_table, mean_sd, table_rows
@@ -167,3 +170,29 @@ def test_seed_spread_by_hand():
     # Winners: Hopper FT / OE (differ), Ant OE / OE (same).
     assert md[-1] == "The winner is the same for every seed in 1 of 2 (pair, budget) rows."
     assert seed_spread(recs[-1:], (8000,)) == ""
+
+
+def test_the_bank_table_gives_each_datasets_position_and_flags_a_low_medium() -> None:
+    from o2o_select.core.bank import load_bank
+    from o2o_select.experiments.results_page import (
+        _low_medium_lines,
+        bank_stats,
+        dataset_position,
+        stats_table,
+    )
+
+    # By hand: v_B 60, random 20, oracle 120: (60 - 20) / (120 - 20) = 40 %.
+    assert dataset_position(60.0, 20.0, 120.0) == pytest.approx(0.4)
+    assert np.isnan(dataset_position(10.0, 20.0, 20.0))  # no checkpoint beats random
+    root = Path(__file__).resolve().parents[2] / "benchmarks/suite-small/banks"
+    bank = load_bank(root / "HalfCheetahBulletEnv-v0-medium-s1.json.gz")
+    s = bank_stats(bank)
+    v = bank.values()
+    want = (bank.behavior_value - bank.random_value) / (v.max() - bank.random_value)
+    assert s["dataset_position"] == pytest.approx(want)
+    table = stats_table({"hc-s1": s})
+    assert f"| {100 * want:.0f} % |" in table
+    assert all(row.count("|") == 12 for row in table.splitlines())  # 11 columns
+    flagged = _low_medium_lines({"hc-s1": dict(s, kind="medium")})
+    assert want < 0.2 and flagged and "hc-s1" in flagged[0]
+    assert _low_medium_lines({"hc-s1": dict(s, kind="random")}) == []

@@ -10,10 +10,11 @@ import h5py
 import numpy as np
 import pytest
 
-from o2o_select.core.errors import DataWarning, O2OError
-from o2o_select.rl.behavior import MEDIUM_FRACTION, pick_snapshots
+from o2o_select.core.errors import ConfigError, DatasetQualityError, DataWarning, O2OError
+from o2o_select.rl.behavior import MEDIUM_FRACTION, check_levels, medium_position, pick_snapshots
 from o2o_select.rl.datasets import (
     PROVENANCE_ATTR,
+    DatasetConfig,
     action_scaler_for,
     dataset_from_arrays,
     import_d3rlpy,
@@ -330,6 +331,41 @@ def test_pick_snapshots_rule() -> None:
     assert (mi, ei) == (1, 3) and target == pytest.approx(-100 + MEDIUM_FRACTION * 200)
 
 
+def test_medium_position_by_hand() -> None:
+    # random 20, medium 50, best 95: (50 - 20) / (95 - 20) = 0.4; negative returns alike.
+    assert medium_position(20.0, 50.0, 95.0) == pytest.approx(0.4)
+    assert medium_position(-1200.0, -930.0, -125.0) == pytest.approx(270 / 1075)
+    assert np.isnan(medium_position(20.0, 18.0, 20.0))  # best never beat random: no scale
+
+
+def test_check_levels_refuses_a_medium_outside_its_range() -> None:
+    check_levels("E", 0, 20.0, 50.0, 95.0, (0.2, 0.7))  # 0.4: inside
+    check_levels("E", 0, 20.0, 21.0, 95.0, None)  # no gate: anything goes
+    with pytest.raises(
+        DatasetQualityError, match=r"E seed 1: .* 0\.15 of the way .*\[0\.2, 0\.7\]"
+    ):
+        check_levels("E", 1, -286.0, -220.0, 154.0, (0.2, 0.7))  # v1's HalfCheetah s1, roughly
+    with pytest.raises(DatasetQualityError, match="does not beat the random policy"):
+        check_levels("E", 0, 20.0, 19.0, 19.5, (0.2, 0.7))
+    with pytest.raises(ConfigError, match=r"\[dataset\] medium_range"):
+        DatasetConfig(medium_range=(0.7, 0.2))
+
+
+def test_a_gated_dataset_is_refused_before_any_rollout(monkeypatch: pytest.MonkeyPatch) -> None:
+    # One snapshot: medium is the best snapshot, at position 1 (or nan): outside [0, 0.5].
+    import o2o_select.rl.behavior as behavior
+
+    def no_rollout(*a: object, **k: object) -> None:
+        raise AssertionError("a rollout ran before the gate")
+
+    monkeypatch.setattr(behavior, "rollout", no_rollout)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        with pytest.raises(DatasetQualityError, match="Pendulum-v1 seed 3"):
+            make_datasets("Pendulum-v1", ["medium"], 70, seed=3,
+                          **{**TINY, "n_snapshots": 1, "medium_range": (0.0, 0.5)})  # fmt: skip
+
+
 TINY = dict(sac_steps=300, hidden=(32, 32), batch_size=32, n_snapshots=3, eval_episodes=1,
             random_episodes=1, random_steps=50, max_episode_steps=50, progress=False)  # fmt: skip
 
@@ -369,6 +405,9 @@ def test_make_all_kinds_exact_counts_and_provenance(made: dict, tmp_path: Path) 
     assert made["expert"].provenance["sac"]["expert_snapshot"]["index"] == int(
         np.argmax(sac["snapshot_returns"])
     )
+    rv = made["medium"].provenance["random_value"]
+    pos = medium_position(rv, sac["medium_snapshot"]["value"], sac["expert_snapshot"]["value"])
+    assert sac["medium_position"] == (None if np.isnan(pos) else pytest.approx(pos))
     # random: 50-step episode + 20-step cut one.
     assert made["random"].n_episodes == 2 and made["random"].partial_episodes == (1,)
     # medium-expert: 35 medium steps then 35 expert steps, both halves cut.

@@ -60,6 +60,10 @@ class DataWarning(UserWarning):
     """A dataset is usable but suspicious (actions outside the env's bounds, ...)."""
 
 
+class DatasetQualityError(O2OError):
+    """A dataset would not be what its kind says (a ``medium`` outside its declared range)."""
+
+
 class BehaviorPolicyWarning(UserWarning):
     """The behaviour SAC that makes a dataset never beat the random policy."""
 

@@ -378,11 +378,15 @@ def settings(section: Any) -> dict[str, Any]:
     return json.loads(json.dumps(out))
 
 
+#: ``[dataset]`` keys that only gate a dataset (refuse it or let it through unchanged), so they
+#: are not part of its key: a folder's datasets made before a gate was set stay valid.
+DATASET_GATES = ("medium_range",)
+
+
 def dataset_key(cfg: ExperimentConfig, env: str, seed: int) -> str:
     """Key of the datasets of ``(env, seed)``: every kind comes from one SAC run."""
-    return slice_key(
-        "dataset/1", env, int(seed), sorted(cfg.suite.kinds), settings(cfg.dataset_for(env))
-    )
+    recipe = {k: v for k, v in settings(cfg.dataset_for(env)).items() if k not in DATASET_GATES}
+    return slice_key("dataset/1", env, int(seed), sorted(cfg.suite.kinds), recipe)
 
 
 #: ``[pool]`` keys that configure the OPE stage, not the pretrained pool: changing them

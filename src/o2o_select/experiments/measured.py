@@ -232,4 +232,98 @@ def compute_lines(record: dict[str, Any], pairs: dict[Pair, str]) -> list[str]:
         f"In all: {everything.cpu_s / 3600:.2f} CPU hours over {everything.timed} timed tasks "
         f"of {everything.tasks}.",
         "",
+        *projection_lines(record, pairs),
+    ]
+
+
+@dataclass(frozen=True)
+class Projection:
+    """CPU hours of ``seeds`` seeds of every (env, kind) of a suite, from measured banks.
+
+    ``cpu_h`` uses each env's mean fully timed bank (and dataset); ``low`` / ``high`` its
+    cheapest / dearest one, so the range shows the spread of the measurements, not a CI.
+    """
+
+    seeds: int
+    banks: int
+    cpu_h: float
+    low: float
+    high: float
+    done_h: float
+    measured_envs: tuple[str, ...]
+    borrowed_envs: tuple[str, ...]
+
+
+def _fully_timed(rec: dict[str, Any]) -> float | None:
+    """A recorded pair's CPU hours when every task of every stage was timed, else ``None``."""
+    s = Spent()
+    for k in COMPUTE_STAGES:
+        s = s + spent_from_json(rec["stages"][k], k)
+    return s.cpu_s / 3600 if s.tasks and s.timed == s.tasks else None
+
+
+def project(record: dict[str, Any], pairs: dict[Pair, str], seeds: int = 4) -> Projection | None:
+    """What ``seeds`` seeds of every (env, kind) in ``pairs`` cost, from the fully timed banks.
+
+    Each env's bank cost is the mean of its fully timed banks (any kind, any seed: the kinds
+    of one env cost alike, as the table above shows), and its dataset cost the mean of its
+    timed datasets; an env with none borrows the mean over the measured envs.  ``None`` when
+    no bank is fully timed.
+    """
+    per_env: dict[str, list[float]] = {}
+    for p in pairs:
+        rec = record["pairs"].get(p.label)
+        h = _fully_timed(rec) if rec is not None else None
+        if h is not None:
+            per_env.setdefault(p.env, []).append(h)
+    if not per_env:
+        return None
+    ds_env: dict[str, list[float]] = {}
+    for name, d in record["datasets"].items():
+        sp = spent_from_json(d, name)
+        if sp.tasks and sp.timed == sp.tasks:
+            ds_env.setdefault(name.rsplit(" s", 1)[0], []).append(sp.cpu_s / 3600)
+    every = [h for hs in per_env.values() for h in hs]
+    every_ds = [h for hs in ds_env.values() for h in hs] or [0.0]
+    kinds: dict[str, set[str]] = {}
+    for p in pairs:
+        kinds.setdefault(p.env, set()).add(p.kind)
+    mid = low = high = 0.0
+    for env, ks in kinds.items():
+        hs = per_env.get(env, every)
+        ds = ds_env.get(env, every_ds)
+        n = len(ks) * seeds
+        mid += n * sum(hs) / len(hs) + seeds * sum(ds) / len(ds)
+        low += n * min(hs) + seeds * min(ds)
+        high += n * max(hs) + seeds * max(ds)
+    done = sum(every) + sum(h for hs in ds_env.values() for h in hs)
+    return Projection(
+        seeds=seeds,
+        banks=sum(len(k) for k in kinds.values()) * seeds,
+        cpu_h=mid,
+        low=low,
+        high=high,
+        done_h=done,
+        measured_envs=tuple(sorted(per_env)),
+        borrowed_envs=tuple(sorted(set(kinds) - set(per_env))),
+    )
+
+
+def projection_lines(record: dict[str, Any], pairs: dict[Pair, str], seeds: int = 4) -> list[str]:
+    """The Compute section's closing paragraph: what the paper's seed count would cost here."""
+    pr = project(record, pairs, seeds)
+    if pr is None:
+        return ["Projection: no bank is fully timed yet, so none is made.", ""]
+    borrowed = (
+        f" {', '.join(pr.borrowed_envs)} has no fully timed bank and borrows the others' mean."
+        if pr.borrowed_envs
+        else ""
+    )
+    return [
+        f"Projection for {pr.seeds} seeds of every pair (the paper's count; {pr.banks} banks "
+        f"and their datasets): **{pr.cpu_h:.0f} CPU hours** (range {pr.low:.0f}–{pr.high:.0f}: "
+        "every env's cheapest to dearest measured bank), about "
+        f"{pr.cpu_h / 2 / 24:.1f} days on a 2-core machine with both cores busy; the fully "
+        f"timed banks and datasets above account for {pr.done_h:.1f} of them.{borrowed}",
+        "",
     ]

@@ -67,6 +67,24 @@ def _spearman(a: np.ndarray, b: np.ndarray) -> float:
     return float(spearmanr(a, b).statistic)
 
 
+#: A ``medium`` dataset whose v_B lies below this fraction of the way from random to the
+#: bank's oracle is flagged on the page: its kind is not what its name says (issue 23).
+LOW_MEDIUM_POSITION = 0.2
+
+
+def dataset_position(behavior_value: float, random_value: float, oracle: float) -> float:
+    """``(v_B - random) / (v* - random)``: where the dataset's behaviour lies, 0 random, 1 oracle.
+
+    ``nan`` when no checkpoint of the bank beats the random policy.
+    """
+    scale = float(oracle) - float(random_value)
+    return (float(behavior_value) - float(random_value)) / scale if scale > 0 else float("nan")
+
+
+def _pct(x: float) -> str:
+    return "–" if x != x else f"{100 * x:.0f} %"
+
+
 def bank_stats(bank: CurveBank) -> dict[str, Any]:
     """What makes a bank meaningful: v_B vs random, spread of the true curves, oracle vs Best."""
     v = bank.values()
@@ -80,6 +98,7 @@ def bank_stats(bank: CurveBank) -> dict[str, Any]:
         "random_value": bank.random_value,
         "best_v0": float(v[:, 0].max()),
         "oracle": float(v.max()),
+        "dataset_position": dataset_position(bank.behavior_value, bank.random_value, v.max()),
         "best_final": float(v[:, -1].max()),
         "ope_pick_v0": float(v[pick, 0]),
         "ope_pick_final": float(v[pick, -1]),
@@ -93,6 +112,24 @@ def bank_stats(bank: CurveBank) -> dict[str, Any]:
     }
 
 
+def _low_medium_lines(stats: dict[str, dict[str, Any]]) -> list[str]:
+    """A paragraph naming the ``medium`` banks whose dataset sits near the random policy."""
+    low = [
+        f"{name} ({_pct(s['dataset_position'])})"
+        for name, s in stats.items()
+        if s.get("kind") == "medium" and s["dataset_position"] < LOW_MEDIUM_POSITION
+    ]
+    if not low:
+        return []
+    return [
+        f"Not clearly medium (v_B below {LOW_MEDIUM_POSITION:.0%} of the way from random to "
+        f"the oracle): {', '.join(low)}. Where `[dataset] medium_range` is set, the dataset "
+        "stage gates the medium snapshot against the behaviour SAC's best before any pool is "
+        "trained.",
+        "",
+    ]
+
+
 def _f(x: float) -> str:
     return "–" if x != x else f"{x:.1f}"
 
@@ -100,13 +137,16 @@ def _f(x: float) -> str:
 def stats_table(stats: dict[str, dict[str, Any]]) -> str:
     """Markdown: one row per bank."""
     head = (
-        "| bank | v_B | random | Best v_0 | oracle v* | best v_J | OPE pick v_0 → v_J "
-        "| improve / stagnate / collapse | ρ(OPE, v_0) | ρ(OPE, v_J) |\n|" + "---|" * 10
+        "| bank | v_B | random | v_B's position | Best v_0 | oracle v* | best v_J "
+        "| OPE pick v_0 → v_J | improve / stagnate / collapse | ρ(OPE, v_0) | ρ(OPE, v_J) |\n|"
+        + "---|"
+        * 11
     )
     rows = [head]
     for name, s in stats.items():
         rows.append(
-            f"| {name} | {_f(s['behavior_value'])} | {_f(s['random_value'])} | {_f(s['best_v0'])} "
+            f"| {name} | {_f(s['behavior_value'])} | {_f(s['random_value'])} "
+            f"| {_pct(s['dataset_position'])} | {_f(s['best_v0'])} "
             f"| {_f(s['oracle'])} | {_f(s['best_final'])} | {_f(s['ope_pick_v0'])} → "
             f"{_f(s['ope_pick_final'])} | {s['improve']} / {s['stagnate']} / {s['collapse']} "
             f"| {s['rank_corr_v0']:+.2f} | {s['rank_corr_final']:+.2f} |"
@@ -623,7 +663,7 @@ def _copy_banks(
             atomic_copy(src, dst)
         banks.append(dst)
         bank = load_bank(dst)
-        stats[p.label] = dict(bank_stats(bank), env=p.env)
+        stats[p.label] = dict(bank_stats(bank), env=p.env, kind=p.kind)
         fig = report / "figures" / f"{p.label}.png"
         if not fig.is_file() or (fresh and fig.stat().st_mtime < dst.stat().st_mtime):
             from o2o_select.experiments.plots import plot_bank
@@ -706,10 +746,13 @@ def _bank_lines(stats: dict[str, dict[str, Any]]) -> list[str]:
         "",
         "Improve / stagnate / collapse: the mean of the last 4 checkpoints against j = 0, "
         f"beyond ±{TREND_BAND:.0%} of (v* − random). ρ: Spearman rank correlation of the "
-        "OPE estimate with the true value.",
+        "OPE estimate with the true value. v_B's position: (v_B − random) / (v* − random), where "
+        "the dataset's behaviour lies between the random policy (0 %) and the best checkpoint "
+        "of the bank (100 %).",
         "",
         stats_table(stats) if stats else "(none yet)",
         "",
+        *_low_medium_lines(stats),
         "Figures (value curves, as in the paper's Figure 2): `figures/`.",
         "",
     ]

@@ -44,7 +44,12 @@ from typing import Any
 
 import numpy as np
 
-from o2o_select.core.errors import BehaviorPolicyWarning, DataWarning, O2OError
+from o2o_select.core.errors import (
+    BehaviorPolicyWarning,
+    DatasetQualityError,
+    DataWarning,
+    O2OError,
+)
 from o2o_select.logging import get_logger
 from o2o_select.rl.datasets import (
     KINDS,
@@ -275,6 +280,53 @@ def pick_snapshots(values: Sequence[float], random_value: float) -> tuple[int, i
     return medium, expert, target
 
 
+def medium_position(random_value: float, medium_value: float, expert_value: float) -> float:
+    """Where the ``medium`` snapshot lies between the random policy (0) and the SAC's best (1).
+
+    ``(v_medium - v_random) / (v_expert - v_random)`` (D4RL's normalised score
+    with the behaviour SAC's best snapshot as the expert); ``nan`` when the
+    best did not beat the random policy (the scale has no length).
+    """
+    gain = float(expert_value) - float(random_value)
+    if not gain > 0.0:
+        return float("nan")
+    return (float(medium_value) - float(random_value)) / gain
+
+
+def check_levels(
+    env_id: str,
+    seed: int,
+    random_value: float,
+    medium_value: float,
+    expert_value: float,
+    medium_range: Sequence[float] | None,
+) -> None:
+    """Refuse (:class:`DatasetQualityError`) a ``medium`` snapshot outside ``medium_range``.
+
+    A ``medium`` dataset must be clearly between random and expert, or the
+    decision problem it poses is not the one its kind names (issue: v1's
+    HalfCheetah s1 ``medium`` sat at 15 % of the way to the oracle).
+    ``None`` accepts every position.
+    """
+    if medium_range is None:
+        return
+    lo, hi = float(medium_range[0]), float(medium_range[1])
+    where = f"{env_id} seed {seed}"
+    p = medium_position(random_value, medium_value, expert_value)
+    if p != p:  # nan: the SAC's best never beat the random policy
+        raise DatasetQualityError(
+            f"{where}: the behaviour SAC's best snapshot ({expert_value:.4g}) does not beat the "
+            f"random policy ({random_value:.4g}), so no medium dataset exists; raise "
+            "[dataset] sac_steps"
+        )
+    if not lo <= p <= hi:
+        raise DatasetQualityError(
+            f"{where}: the medium snapshot ({medium_value:.4g}) lies at {p:.2f} of the way from "
+            f"random ({random_value:.4g}) to the SAC's best ({expert_value:.4g}), outside "
+            f"[dataset] medium_range [{lo:g}, {hi:g}]; raise [dataset] snapshots or sac_steps"
+        )
+
+
 def _versions() -> dict[str, str]:
     out = {}
     for pkg in ("o2o-select", "d3rlpy", "gymnasium", "torch", "numpy", "h5py",
@@ -300,6 +352,7 @@ def make_datasets(
     random_episodes: int = _DC.random_episodes,
     random_steps: int | None = _DC.random_steps,
     max_episode_steps: int | None = _DC.max_episode_steps,
+    medium_range: Sequence[float] | None = _DC.medium_range,
     progress: bool = True,
 ) -> dict[str, LoadedDataset]:
     """Make D4RL-style datasets of several kinds sharing one behaviour-SAC run.
@@ -326,6 +379,9 @@ def make_datasets(
         Uniform-random warm-up steps of SAC; default ``min(10_000, sac_steps // 10)``.
     max_episode_steps
         Override the env's time limit (``gym.make`` argument).
+    medium_range
+        Refuse (before any rollout) when the ``medium`` snapshot lies outside
+        this ``(lo, hi)`` position (:func:`check_levels`); ``None``: record only.
     progress
         Print one-line status messages to stderr.
 
@@ -353,6 +409,9 @@ def make_datasets(
             random_steps, record="medium-replay" in kinds, status=job.status,
         )  # fmt: skip
         mi, ei = _pick_levels(job, snaps, base["random_value"], sac_info)
+        if any(k.startswith("medium") for k in kinds):  # the kinds made from the medium snapshot
+            check_levels(env_id, seed, base["random_value"], snaps[mi].value, snaps[ei].value,
+                         medium_range)  # fmt: skip
         rollouts.update(_snapshot_rollouts(job, algo, snaps[mi], snaps[ei], recorder, sac_info))
     return {kind: _finish_kind(job, kind, rollouts[kind], base, sac_info) for kind in kinds}
 
@@ -460,6 +519,7 @@ def _pick_levels(job: _Job, snaps: Sequence[Snapshot], random_value: float,
     Warns (:class:`BehaviorPolicyWarning`) when no snapshot beat the random policy.
     """
     mi, ei, target = pick_snapshots([s.value for s in snaps], random_value)
+    pos = medium_position(random_value, snaps[mi].value, snaps[ei].value)
     sac_info["beat_random"] = bool(snaps[ei].value > random_value)
     if snaps[ei].value <= random_value:
         warnings.warn(
@@ -472,6 +532,7 @@ def _pick_levels(job: _Job, snaps: Sequence[Snapshot], random_value: float,
     sac_info.update(
         medium_fraction=MEDIUM_FRACTION,
         medium_target=target,
+        medium_position=None if pos != pos else pos,  # strict JSON: no NaN
         medium_snapshot={"index": mi, "step": snaps[mi].step, "value": snaps[mi].value},
         expert_snapshot={"index": ei, "step": snaps[ei].step, "value": snaps[ei].value},
     )

@@ -12,6 +12,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+from o2o_select.core.errors import ConfigError
+
 
 @dataclass(frozen=True)
 class DatasetConfig:
@@ -37,6 +39,13 @@ class DatasetConfig:
     max_episode_steps
         Overrides the env's time limit everywhere (dataset, fine-tuning,
         evaluation); ``None`` keeps the env's (1000 for the bullet envs).
+    medium_range
+        ``(lo, hi)``: refuse to make the SAC kinds when the ``medium`` snapshot's
+        position (:func:`~o2o_select.rl.behavior.medium_position`: 0 at the random
+        policy, 1 at the SAC's best snapshot) falls outside ``[lo, hi]``, or when
+        the SAC never beat the random policy; ``None`` (the default) only records
+        the position.  A gate, not a recipe setting: it changes no dataset it
+        lets through, so it is not part of a dataset's stage key.
     """
 
     n_transitions: int = 1_000_000
@@ -48,6 +57,16 @@ class DatasetConfig:
     random_episodes: int = 10
     random_steps: int | None = None
     max_episode_steps: int | None = None
+    medium_range: tuple[float, ...] | None = None
+
+    def __post_init__(self) -> None:
+        r = self.medium_range
+        if r is not None and not (
+            len(r) == 2 and all(0.0 <= float(x) <= 1.0 for x in r) and float(r[0]) < float(r[1])
+        ):
+            raise ConfigError(
+                f"[dataset] medium_range: must be [lo, hi] with 0 <= lo < hi <= 1, got {list(r)}"
+            )
 
     def make_kwargs(self) -> dict[str, Any]:
         """The keyword arguments of ``make_datasets`` beside ``env_id`` and ``kinds``."""
@@ -61,4 +80,5 @@ class DatasetConfig:
             "random_episodes": self.random_episodes,
             "random_steps": self.random_steps,
             "max_episode_steps": self.max_episode_steps,
+            "medium_range": self.medium_range,
         }
