@@ -5,16 +5,6 @@ from __future__ import annotations
 from typing import Any
 
 from o2o_select.core.errors import O2OError
-from o2o_select.core.strategies.adaptive import (
-    RUCBE,
-    CoverConfig,
-    CoverThenCommit,
-    ETCConfig,
-    ExploreThenCommit,
-    HalvingConfig,
-    RUCBEConfig,
-    SuccessiveHalving,
-)
 from o2o_select.core.strategies.aops import AOPS, AOPSConfig
 from o2o_select.core.strategies.base import (
     Action,
@@ -30,7 +20,10 @@ from o2o_select.core.strategies.base import (
     run_strategy,
 )
 from o2o_select.core.strategies.baselines import FT, OE, OPE, Best
+from o2o_select.core.strategies.cover import CoverConfig, CoverThenCommit
+from o2o_select.core.strategies.etc import ETCConfig, ExploreThenCommit
 from o2o_select.core.strategies.gate import DatasetGate, GateConfig, dataset_quality
+from o2o_select.core.strategies.halving import HalvingConfig, SuccessiveHalving
 from o2o_select.core.strategies.ours import (
     Ours,
     OursConfig,
@@ -48,6 +41,7 @@ from o2o_select.core.strategies.records import (
     TrackedStep,
     step_to_dict,
 )
+from o2o_select.core.strategies.rucbe import RUCBE, RUCBEConfig
 
 #: Registry: name -> class.  ``best`` needs an oracle (curve banks only).
 STRATEGIES: dict[str, type[Strategy]] = {

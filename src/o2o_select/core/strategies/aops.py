@@ -24,13 +24,9 @@ from typing import ClassVar
 import numpy as np
 
 from o2o_select.core.errors import O2OError
-from o2o_select.core.strategies.adaptive import (
-    ETCConfig,
-    ExploreThenCommit,
-    _check_frac,
-    _check_nonneg,
-)
 from o2o_select.core.strategies.base import Action, Evaluate
+from o2o_select.core.strategies.etc import ETCConfig, ExploreThenCommit
+from o2o_select.core.strategies.tracked import _check_frac, _check_nonneg
 
 
 @dataclass(frozen=True)

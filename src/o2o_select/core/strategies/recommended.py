@@ -21,7 +21,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from o2o_select.core.strategies.adaptive import CoverConfig
+from o2o_select.core.strategies.cover import CoverConfig
 
 #: Registry name of the recommended strategy.
 RECOMMENDED = "cover"
