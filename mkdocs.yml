@@ -32,6 +32,7 @@ nav:
       - The Python API: reference/api.md
       - Budget and arenas: reference/budget.md
       - Strategies: reference/strategies.md
+      - Testing strategies: reference/testing.md
       - Forecasts: reference/forecast.md
       - Curve banks: reference/bank.md
       - Journal: reference/journal.md

@@ -4,7 +4,6 @@ import math
 
 import numpy as np
 import pytest
-from scripted import ScriptedArena
 
 from o2o_select.core.errors import BudgetError, O2OError
 from o2o_select.core.strategies import (
@@ -24,6 +23,7 @@ from o2o_select.core.strategies import (
     run_strategy,
 )
 from o2o_select.core.strategies.adaptive import lower_bound, recent_mean, rucbe_index
+from o2o_select.testing import ScriptedArena
 
 
 def test_pure_helpers_by_hand():

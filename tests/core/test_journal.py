@@ -3,11 +3,11 @@ import warnings
 
 import numpy as np
 import pytest
-from scripted import ScriptedArena
 
 from o2o_select.core.errors import O2OError
 from o2o_select.core.journal import CHAIN_KEY, Journal, chain_hash
 from o2o_select.core.strategies import FT, Ours, run_strategy
+from o2o_select.testing import ScriptedArena
 
 VALS = np.cumsum(np.random.default_rng(0).normal(0, 1, (4, 12)), axis=1)
 

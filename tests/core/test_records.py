@@ -6,7 +6,6 @@ import warnings
 
 import numpy as np
 import pytest
-from scripted import ScriptedArena
 from test_strategies import ours
 
 from o2o_select.core.errors import ForecastFallbackWarning
@@ -27,6 +26,7 @@ from o2o_select.core.strategies import (
 from o2o_select.core.synth import synth_bank
 from o2o_select.experiments.live_run import _history_entry
 from o2o_select.experiments.replay import ReplaySpec, replay_bank
+from o2o_select.testing import ScriptedArena
 
 #: The keys, in order, that each kind of step had as a hand-built dictionary.
 HEAD = ["iteration", "candidate", "index", "checkpoint", "estimate", "n_episodes", "sd", "source"]

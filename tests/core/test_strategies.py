@@ -3,7 +3,6 @@ import warnings
 
 import numpy as np
 import pytest
-from scripted import ScriptedArena
 
 from o2o_select.core.errors import BudgetExceededError, O2OError
 from o2o_select.core.forecast import Forecaster, UCBForecast
@@ -20,6 +19,7 @@ from o2o_select.core.strategies import (
     queue_key,
     run_strategy,
 )
+from o2o_select.testing import ScriptedArena
 
 
 class StubForecaster(Forecaster):

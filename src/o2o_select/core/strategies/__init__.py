@@ -39,6 +39,7 @@ from o2o_select.core.strategies.records import (
     IterationStep,
     OursStep,
     TrackedStep,
+    step_from_dict,
     step_to_dict,
 )
 from o2o_select.core.strategies.rucbe import RUCBE, RUCBEConfig
@@ -155,5 +156,6 @@ __all__ = [
     "problem_for",
     "queue_key",
     "run_strategy",
+    "step_from_dict",
     "step_to_dict",
 ]

@@ -19,8 +19,8 @@ import numpy as np
 
 from o2o_select.core.arena import Arena, CandidateInfo, Evaluation
 from o2o_select.core.arena import FineTuned as FineTuned  # re-exported: strategies import it here
-from o2o_select.core.errors import O2OError
-from o2o_select.core.strategies.records import HistoryStep
+from o2o_select.core.errors import BudgetError, O2OError
+from o2o_select.core.strategies.records import HistoryStep, step_from_dict
 
 if TYPE_CHECKING:
     from o2o_select.core.journal import Journal
@@ -92,6 +92,23 @@ class SelectionResult:
         d["history"] = [h.to_dict() for h in self.history]
         return d
 
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> SelectionResult:
+        """The result :meth:`to_dict` wrote (the history through :func:`step_from_dict`).
+
+        Raises
+        ------
+        O2OError
+            If a key is missing or unknown, or a history record matches no record class.
+        """
+        names = [f.name for f in fields(cls)]
+        if not isinstance(d, dict) or set(d) != set(names):
+            got = sorted(d) if isinstance(d, dict) else type(d).__name__
+            raise O2OError(f"a selection result has the keys {names}, got {got}")
+        kw = dict(d)
+        kw["history"] = [step_from_dict(h) for h in d["history"]]
+        return cls(**kw)
+
 
 class Strategy(ABC):
     """One online selection strategy.
@@ -119,9 +136,23 @@ class Strategy(ABC):
         self.history: list[HistoryStep] = []
 
     def start(self, problem: Problem, rng: np.random.Generator) -> None:
-        """Reset all state for a new online stage."""
+        """Reset all state for a new online stage.
+
+        Raises
+        ------
+        O2OError
+            If the strategy needs an oracle and ``problem`` has none.
+        BudgetError
+            If ``problem.budget`` is below :meth:`minimum_budget` (one line, from
+            :meth:`budget_shortfall`), before anything is asked or spent.
+        """
         if self.needs_oracle and problem.true_value is None:
             raise O2OError(f"strategy {self.name!r} needs true values, which only a curve bank has")
+        short = self.budget_shortfall(
+            problem.budget, problem.finetune_steps, problem.eval_steps, problem.n_candidates
+        )
+        if short is not None:
+            raise BudgetError(short)
         self.problem = problem
         self.rng = rng
         self.history = []
@@ -139,7 +170,13 @@ class Strategy(ABC):
 
     @classmethod
     def minimum_budget(cls, finetune_steps: int, eval_steps: int, n_candidates: int) -> int:
-        """The smallest budget this strategy can use (0: any budget, even none)."""
+        """The smallest budget this strategy can use (0: any budget, even none).
+
+        A subclass that needs some online work to make any decision declares
+        what that work costs here; :meth:`start` refuses a smaller budget, and
+        the contract suite (:mod:`o2o_select.testing`) checks both the refusal
+        and that the minimum itself is enough to run.
+        """
         return 0
 
     @classmethod

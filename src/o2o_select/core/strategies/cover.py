@@ -75,7 +75,6 @@ class CoverThenCommit(ExploreThenCommit):
         return OE._minimum_reason(finetune_steps, eval_steps, n_candidates)  # the same split
 
     def _start(self) -> None:
-        self._check_budget()
         self._reset()
         p = self.p
         self.todo = self.shortlist(self.cover.shortlist)

@@ -54,7 +54,6 @@ class ExploreThenCommit(Tracked):
         self.lcb = self.config.lcb
 
     def _start(self) -> None:
-        self._check_budget()
         self._reset()
         c = self.config
         self.todo = self.shortlist(c.shortlist)

@@ -64,7 +64,6 @@ class SuccessiveHalving(Tracked):
         self.lcb = self.config.lcb
 
     def _start(self) -> None:
-        self._check_budget()
         self._reset()
         c = self.config
         self.survivors = self.shortlist(c.shortlist)

@@ -138,6 +138,58 @@ def step_to_dict(step: HistoryStep) -> dict[str, Any]:
     return out
 
 
+def _record_classes(root: type[HistoryStep] = HistoryStep) -> list[type[HistoryStep]]:
+    """Every concrete record class: ``root``'s dataclass subclasses, at any depth."""
+    out: list[type[HistoryStep]] = []
+    c: type[HistoryStep]
+    for c in root.__subclasses__():
+        if "__dataclass_fields__" in c.__dict__ and c is not IterationStep:
+            out.append(c)
+        out.extend(_record_classes(c))
+    return out
+
+
+def step_from_dict(d: dict[str, Any]) -> HistoryStep:
+    """The record :func:`step_to_dict` wrote: the record class is the one with exactly its keys.
+
+    Every frozen dataclass that subclasses :class:`HistoryStep` -- the
+    project's and a user's own -- is a candidate; lists become tuples where
+    the field is a tuple.
+
+    Parameters
+    ----------
+    d : dict
+        A history record's dictionary.
+
+    Returns
+    -------
+    HistoryStep
+        An instance equal to the one that was written.
+
+    Raises
+    ------
+    O2OError
+        If no record class, or more than one, has exactly these keys.
+    """
+    from o2o_select.core.errors import O2OError
+
+    if not isinstance(d, dict):
+        raise O2OError(f"a history record is a JSON object, got {type(d).__name__}")
+    keys = set(d)
+    match = [c for c in _record_classes() if {f.name for f in fields(c)} == keys]
+    if len(match) != 1:
+        which = "no record class" if not match else f"{len(match)} record classes"
+        raise O2OError(f"{which} has exactly the keys {sorted(keys)}")
+    cls = match[0]
+    kw = {}
+    for f in fields(cls):
+        v = d[f.name]
+        is_tuple = str(f.type).startswith(("tuple", "Tuple")) or f.type is tuple
+        kw[f.name] = tuple(v) if is_tuple and isinstance(v, list) else v
+    step: HistoryStep = cls(**kw)
+    return step
+
+
 __all__ = [
     "EvaluatedStep",
     "FineTunedStep",
@@ -145,5 +197,6 @@ __all__ = [
     "IterationStep",
     "OursStep",
     "TrackedStep",
+    "step_from_dict",
     "step_to_dict",
 ]

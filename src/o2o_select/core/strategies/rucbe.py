@@ -87,7 +87,6 @@ class RUCBE(Tracked):
         self.lcb = self.config.lcb
 
     def _start(self) -> None:
-        self._check_budget()
         self._reset()
         self.arms = self.shortlist(self.config.shortlist)
         self.pulls = {i: 0 for i in self.arms}

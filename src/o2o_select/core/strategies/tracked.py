@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from o2o_select.core.arena import Evaluation
-from o2o_select.core.errors import BudgetError, O2OError
+from o2o_select.core.errors import O2OError
 from o2o_select.core.strategies.base import Action, Evaluate, FineTuned, Outcome, Strategy
 from o2o_select.core.strategies.records import TrackedStep
 
@@ -113,13 +113,6 @@ class Tracked(Strategy):
         return (
             f" (one fine-tuning iteration of {finetune_steps} plus an evaluation of {eval_steps})"
         )
-
-    def _check_budget(self) -> None:
-        msg = self.budget_shortfall(
-            self.p.budget, self.p.finetune_steps, self.p.eval_steps, self.p.n_candidates
-        )
-        if msg is not None:
-            raise BudgetError(msg)
 
     # -- ask/tell plumbing ------------------------------------------------------
     def ask(self, remaining: int) -> Action | None:
