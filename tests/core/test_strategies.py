@@ -4,7 +4,7 @@ import warnings
 import numpy as np
 import pytest
 
-from o2o_select.core.errors import BudgetExceededError, O2OError
+from o2o_select.core.errors import BudgetError, BudgetExceededError, O2OError
 from o2o_select.core.forecast import Forecaster, UCBForecast
 from o2o_select.core.strategies import (
     FT,
@@ -160,10 +160,15 @@ def test_ledger_refuses_a_rogue_strategy():
     assert a.ledger.spent == 20 and a.calls.count(("finetune", 0)) == 2
 
 
-def test_budget_below_one_iteration_falls_back_to_ope_pick():
+def test_budget_below_one_iteration_is_refused_before_spending():
+    # Strategy.start refuses a budget below minimum_budget (as the API, replay and run
+    # configs did before it); Algorithm 1 at its minimum still runs one iteration.
     a = ScriptedArena(np.zeros((2, 3)), [0, 1], budget=19)
-    r = run_strategy(Ours(), a)
-    assert (r.candidate, r.checkpoint, r.estimate, r.spent) == (1, 0, None, 0)
+    with pytest.raises(BudgetError, match=r"^strategy 'ours': budget 19 is below its minimum 20"):
+        run_strategy(Ours(), a)
+    assert a.ledger.spent == 0 and a.calls == []
+    r = run_strategy(Ours(), ScriptedArena(np.zeros((2, 3)), [0, 1], budget=20))
+    assert (r.candidate, r.checkpoint, r.spent) == (1, 1, 20)
 
 
 def test_ours_explore_uses_training_episodes_and_buys_evaluation_only_when_needed():

@@ -246,7 +246,7 @@ def check_budget(factory: StrategyFactory, max_examples: int = 40) -> None:
         spend disagrees with the ledger or exceeds the budget, or the selected
         policy does not exist.
     """
-    from hypothesis import HealthCheck, given, settings
+    from hypothesis import HealthCheck, Phase, given, settings
     from hypothesis import strategies as st
 
     cls = _class_of(factory)
@@ -257,6 +257,8 @@ def check_budget(factory: StrategyFactory, max_examples: int = 40) -> None:
         deadline=None,
         derandomize=True,
         database=None,
+        report_multiple_bugs=False,  # one ContractViolation, the first (shrunk) failure
+        phases=[Phase.explicit, Phase.generate, Phase.shrink],
         suppress_health_check=[
             HealthCheck.too_slow,
             HealthCheck.data_too_large,
