@@ -17,3 +17,14 @@ def test_core_and_replay_import_no_rl_stack():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == ""
+
+
+def test_testing_imports_no_rl_stack_and_no_test_framework_until_a_check_runs():
+    code = (
+        "import sys, o2o_select.testing\n"
+        "bad = [m for m in ('torch', 'gymnasium', 'd3rlpy', 'hypothesis', 'pytest') "
+        "if m in sys.modules]\n"
+        "print(','.join(bad))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == ""

@@ -24,9 +24,8 @@ failure, not an error) naming the check and what broke.  The checks:
     journal says, and resuming it again changes nothing.
 ``history``
     The result and its history records go through strict JSON and
-    :meth:`SelectionResult.from_dict
-    <o2o_select.core.strategies.SelectionResult.from_dict>` unchanged; each
-    record's ``spent`` is non-decreasing and at most what the run spent.
+    ``SelectionResult.from_dict`` unchanged; each record's ``spent`` is
+    non-decreasing and at most what the run spent.
 ``minimum``
     :meth:`~o2o_select.core.strategies.Strategy.minimum_budget` is a
     non-negative integer; one transition less is refused with
