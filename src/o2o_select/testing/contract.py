@@ -297,7 +297,11 @@ def check_budget(factory: StrategyFactory, max_examples: int = 40) -> None:
             try:
                 _run(factory, arena, seed, check="budget")
             except ContractViolation as err:
-                if isinstance(err.__cause__, BudgetError) and arena.ledger.spent == 0:
+                cause = err.__cause__
+                refused = isinstance(cause, BudgetError) and not isinstance(
+                    cause, BudgetExceededError
+                )
+                if refused and arena.ledger.spent == 0:
                     return
                 raise
             raise ContractViolation(
