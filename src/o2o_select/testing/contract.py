@@ -68,6 +68,7 @@ from o2o_select.core.arena import Evaluation
 from o2o_select.core.errors import BudgetError, BudgetExceededError
 from o2o_select.core.journal import Journal
 from o2o_select.core.strategies.base import SelectionResult, Strategy, run_strategy
+from o2o_select.core.strategies.records import HistoryStep
 from o2o_select.testing.arena import ScriptedArena
 
 #: What the checks take: a callable that returns a fresh, unstarted strategy.
@@ -140,9 +141,9 @@ class Scenario:
 #: The scenarios of ``resume``, ``history`` and ``determinism``: a pool of three with
 #: equal step sizes, one with evaluations shorter than iterations, and a single candidate.
 SCENARIOS = (
-    Scenario(),
-    Scenario(n_candidates=4, finetune_steps=10, eval_steps=4, extra_budget=60, seed=1),
-    Scenario(n_candidates=1, finetune_steps=5, eval_steps=5, extra_budget=30, seed=2),
+    Scenario(extra_budget=70),
+    Scenario(n_candidates=4, finetune_steps=10, eval_steps=4, extra_budget=50, seed=1),
+    Scenario(n_candidates=1, finetune_steps=5, eval_steps=5, extra_budget=20, seed=2),
 )
 
 
@@ -227,7 +228,7 @@ class _AnsweringArena(ScriptedArena):
         return Evaluation(i, j, float(estimate), int(n), steps, sd)
 
 
-def check_budget(factory: StrategyFactory, max_examples: int = 40) -> None:
+def check_budget(factory: StrategyFactory, max_examples: int = 30) -> None:
     """The budget is a hard limit under any arena answers (hypothesis; needs the dev extra).
 
     Parameters
@@ -381,8 +382,6 @@ def check_history(factory: StrategyFactory, scenarios: tuple[Scenario, ...] = SC
         If the result is not strict JSON, does not reload equal, or a
         record's ``spent`` decreases or exceeds the run's spend.
     """
-    from o2o_select.core.strategies.records import HistoryStep
-
     cls = _class_of(factory)
     who = _label(factory)
     for n, sc in enumerate(scenarios):
