@@ -373,7 +373,8 @@ class Ours(Strategy):
         Algorithm 1, lines 20-21 (ties go to the earlier entry of ``Π``).
         """
         if not self.policies:
-            # Budget below one iteration: nothing in Π; deploy the OPE pick.
+            # Nothing in Π: start() refuses a budget below one iteration, so only a run
+            # stopped before its first evaluation gets here; deploy the OPE pick.
             return self.ope_order()[0], 0, None
         best = max(range(len(self.policies)), key=lambda k: (self.policies[k][0], -k))
         est, i, j = self.policies[best]
