@@ -23,7 +23,7 @@ import numpy as np
 from o2o_select.core.bank import write_bank
 from o2o_select.core.forecast import Forecaster
 from o2o_select.core.synth import synth_bank
-from o2o_select.experiments.replay import ReplaySpec, replay
+from o2o_select.experiments.replay import ReplaySpec, replay_runs
 
 ENVS = ("SynthHopper-v0", "SynthHalfCheetah-v0", "SynthWalker2D-v0", "SynthAnt-v0")
 DATASETS = ("random", "medium-replay", "medium", "medium-expert")
@@ -67,14 +67,14 @@ def main() -> None:
                 paths.append(str(p))
         spec = ReplaySpec(budgets=(160_000, 320_000), seeds=tuple(range(args.seeds)))
         t0 = time.perf_counter()
-        recs = replay(paths, spec, workers=args.workers)
+        recs = replay_runs(paths, spec, workers=args.workers)
         wall = time.perf_counter() - t0
     runs = len(recs)
     print(
         f"replay 5 strategies x {args.seeds} seeds x {len(paths)} banks x 2 budgets = {runs} runs: "
         f"{wall:.1f} s with {args.workers} workers"
     )
-    over = [r for r in recs if r["spent"] > r["budget"]]
+    over = [r for r in recs if r.spent is None or r.spent > r.budget]
     print(f"records over budget: {len(over)}")
 
 

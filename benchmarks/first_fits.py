@@ -32,7 +32,8 @@ from typing import Any
 import numpy as np
 
 from o2o_select.core.forecast_settings import ForecastSettings
-from o2o_select.experiments.replay import ReplaySpec, replay
+from o2o_select.experiments.records import ReplayRecord, records_to_json
+from o2o_select.experiments.replay import ReplaySpec, replay_runs
 from o2o_select.experiments.sensitivity import sensitivity_summary
 from o2o_select.experiments.stats import stratified_bootstrap_ci
 from o2o_select.experiments.tables import table_rows
@@ -57,19 +58,24 @@ DIFFS = (("last − legacy", "ours/last", "ours/legacy"), ("raw − std", "ours/
 KEEP = ("bank", "env", "dataset", "strategy", "seed", "budget", "score", "ranking", "ranking_rho")
 
 
-def fallback_rates(records: list[dict[str, Any]]) -> dict[str, Any]:
+def slim(r: ReplayRecord) -> ReplayRecord:
+    """``r`` with only the fields of :data:`KEEP` (what ``records.json.gz`` keeps)."""
+    return ReplayRecord.from_dict({k: v for k, v in r.to_dict().items() if k in KEEP})
+
+
+def fallback_rates(records: list[ReplayRecord]) -> dict[str, Any]:
     """Per ``ours`` variant and budget: the share of forecasts not by the paper's model.
 
     Counts the steps that made a forecast (``model`` set); ``models`` tallies what made them.
     """
     out: dict[str, Any] = {}
     for r in records:
-        if not r["strategy"].startswith("ours/"):
+        if not r.strategy.startswith("ours/"):
             continue
-        d = out.setdefault(r["strategy"], {}).setdefault(
-            str(r["budget"]), {"n": defaultdict(int), "other": defaultdict(int), "models": {}}
+        d = out.setdefault(r.strategy, {}).setdefault(
+            str(r.budget), {"n": defaultdict(int), "other": defaultdict(int), "models": {}}
         )
-        for h in r["history"]:
+        for h in r.history or ():
             if h.get("model") is None:
                 continue
             other = h["model"] != PAPER_MODEL
@@ -92,13 +98,13 @@ def fallback_rates(records: list[dict[str, Any]]) -> dict[str, Any]:
     return out
 
 
-def overall(records: list[dict[str, Any]], budget: int) -> dict[str, dict[str, float]]:
+def overall(records: list[ReplayRecord], budget: int) -> dict[str, dict[str, float]]:
     """The paper's overall mean per strategy, with a 95 % bootstrap CI over the cells."""
     strategies, rows = table_rows(records, budget)
     cells = [r["cells"] for r in rows if r["kind"] == "cell"]
     out = {}
     for s in strategies:
-        means = np.array([[c[s][0] for c in cells if s in c]])
+        means = np.array([c[s][0] for c in cells if s in c]).reshape(-1, 1)  # (cells, 1 task)
         point, lo, hi = stratified_bootstrap_ci(means, np.mean, rng=0)
         out[s] = {"mean": rows[-1]["cells"][s][0], "lo": lo, "hi": hi, "cells": means.size}
         if abs(point - out[s]["mean"]) > 1e-9:  # pragma: no cover - the overall is the cells' mean
@@ -106,22 +112,22 @@ def overall(records: list[dict[str, Any]], budget: int) -> dict[str, dict[str, f
     return out
 
 
-def paired(records: list[dict[str, Any]], budget: int) -> dict[str, dict[str, float]]:
+def paired(records: list[ReplayRecord], budget: int) -> dict[str, dict[str, float]]:
     """Each of :data:`DIFFS`: the overall mean of the per-cell differences, 95 % CI over cells."""
     _, rows = table_rows(records, budget)
     cells = [r["cells"] for r in rows if r["kind"] == "cell"]
     out = {}
     for name, a, b in DIFFS:
-        d = np.array([[c[a][0] - c[b][0] for c in cells if a in c and b in c]])
+        d = np.array([c[a][0] - c[b][0] for c in cells if a in c and b in c]).reshape(-1, 1)
         if d.size:
             point, lo, hi = stratified_bootstrap_ci(d, np.mean, rng=0)
             out[name] = {"mean": point, "lo": lo, "hi": hi, "cells": d.size}
     return out
 
 
-def summarise(records: list[dict[str, Any]], wall: float, cpu: float) -> dict[str, Any]:
+def summarise(records: list[ReplayRecord], wall: float, cpu: float) -> dict[str, Any]:
     """One ranking's overall means per budget, achieved ρ, fallback rates and times."""
-    rhos = {r["bank"]: r["ranking_rho"] for r in records}
+    rhos = {r.bank: r.ranking_rho for r in records}
     return {
         "rho": float(np.mean([v for v in rhos.values() if v is not None])),
         "wall_s": wall,
@@ -258,9 +264,11 @@ def table(doc: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _write(out: Path, doc: dict[str, Any], records: list[dict[str, Any]]) -> None:
+def _write(out: Path, doc: dict[str, Any], records: list[ReplayRecord]) -> None:
     (out / "summary.json").write_text(json.dumps(doc, indent=1))
-    (out / "records.json.gz").write_bytes(gzip.compress(json.dumps(records).encode(), mtime=0))
+    (out / "records.json.gz").write_bytes(
+        gzip.compress(json.dumps(records_to_json(records)).encode(), mtime=0)
+    )
     (out / "README.md").write_text(table(doc))
 
 
@@ -299,7 +307,7 @@ def main(argv: list[str] | None = None) -> int:
     command = shlex.join(["python", "benchmarks/first_fits.py", *(argv or sys.argv[1:])])
     t_start, c_start = time.perf_counter(), time.process_time()
     runs: dict[str, dict[str, Any]] = {}
-    kept: list[dict[str, Any]] = []
+    kept: list[ReplayRecord] = []
     for ranking in a.rankings:
         if time.perf_counter() - t_start > a.stop_after:
             print(f"stopping before {ranking}: past --stop-after", file=log, flush=True)
@@ -313,7 +321,7 @@ def main(argv: list[str] | None = None) -> int:
             variants={m: ("ours", MODES[m].ours_config()) for m in modes},
         )
         t0, c0 = time.perf_counter(), time.process_time()
-        recs = replay(
+        recs = replay_runs(
             a.banks,
             spec,
             workers=1,
@@ -323,7 +331,7 @@ def main(argv: list[str] | None = None) -> int:
         )
         wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         runs[ranking] = summarise(recs, wall, cpu)
-        kept += [{k: r[k] for k in KEEP} for r in recs]
+        kept += [slim(r) for r in recs]
         doc = {
             "format": "o2o-first-fits/1",
             "command": command,

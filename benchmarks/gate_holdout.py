@@ -25,7 +25,8 @@ from o2o_select.core.bank import load_bank
 from o2o_select.core.fsutil import atomic_write_text
 from o2o_select.core.strategies import GateConfig, dataset_quality
 from o2o_select.experiments.compare import compare_report
-from o2o_select.experiments.replay import ReplaySpec, replay
+from o2o_select.experiments.records import ReplayRecord
+from o2o_select.experiments.replay import ReplaySpec, replay_runs
 
 #: The banks the strategy CV fitted ``recommended`` on (``cv.json`` at d6842df).
 FIT_BANKS = frozenset(
@@ -52,11 +53,11 @@ def held_out(folder: Path) -> list[Path]:
     return sorted(p for p in folder.glob("*.json.gz") if p.name not in FIT_BANKS)
 
 
-def per_bank_table(records: list[dict], banks: list[Path]) -> str:
+def per_bank_table(records: list[ReplayRecord], banks: list[Path]) -> str:
     """Per bank and budget: quality, the gate's arm, and each strategy's mean score."""
     score: dict[tuple[str, int, str], list[float]] = defaultdict(list)
     for r in records:
-        score[(Path(r["bank"]).name, int(r["budget"]), r["strategy"])].append(float(r["score"]))
+        score[(Path(r.bank).name, int(r.budget), r.strategy)].append(float(r.score))
     head = "| bank | quality | gate runs | budget | " + " | ".join(STRATEGIES) + " |"
     lines = [head, "|" + "---|" * (4 + len(STRATEGIES))]
     for p in banks:
@@ -92,7 +93,7 @@ def main() -> int:
         strategies=STRATEGIES,
         variants={LABEL: ("gate", FITTED)},
     )
-    records = replay([str(p) for p in banks], spec)
+    records = replay_runs([str(p) for p in banks], spec)
     out = Path(a.out)
     compare_report(
         records,

@@ -26,7 +26,9 @@ from pathlib import Path
 import numpy as np
 
 from o2o_select.cli import cpu_name
-from o2o_select.experiments.replay import ReplaySpec, replay
+from o2o_select.core.errors import O2OError
+from o2o_select.experiments.records import ReplayRecord
+from o2o_select.experiments.replay import ReplaySpec, replay_runs
 from o2o_select.experiments.strategy_cv import variants
 
 DEFAULT = (
@@ -63,20 +65,21 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     for i, entry in enumerate(banks.values(), 1):
         path = entry["path"]
-        old = {
-            (r["strategy"], r["seed"], r["budget"]): r
-            for r in entry["records"]
-            if r["strategy"] in rows
-        }
+        try:
+            kept = [ReplayRecord.from_dict(r, f"{args.records}: {path}") for r in entry["records"]]
+        except O2OError as e:
+            print(e, file=sys.stderr)
+            return 2
+        old = {(r.strategy, r.seed, r.budget): r for r in kept if r.strategy in rows}
         budgets = tuple(sorted({k[2] for k in old}))
         seeds = tuple(sorted({k[1] for k in old}))
         spec = ReplaySpec(
             budgets=budgets, seeds=seeds, strategies=tuple(args.strategies), variants=spec_var
         )
-        for r in replay([path], spec, workers=1):
-            o = old[(r["strategy"], r["seed"], r["budget"])]
-            moved = o["selected"] != r["selected"] or o["spent"] != r["spent"]
-            rows[r["strategy"]].append((moved, float(r["score"]) - float(o["score"])))
+        for r in replay_runs([path], spec, workers=1):
+            o = old[(r.strategy, r.seed, r.budget)]
+            moved = o.selected != r.selected or o.spent != r.spent
+            rows[r.strategy].append((moved, float(r.score) - float(o.score)))
         print(
             f"[drift] {i}/{len(banks)} {Path(path).name} ({time.perf_counter() - t0:.0f} s)",
             file=sys.stderr,

@@ -22,7 +22,7 @@ from o2o_select.core.bank import write_bank
 from o2o_select.core.forecast import forecaster_from_name
 from o2o_select.core.strategies import OursConfig
 from o2o_select.core.synth import SYNTH_DATASETS, SYNTH_ENVS, synth_bank
-from o2o_select.experiments.replay import ReplaySpec, replay
+from o2o_select.experiments.replay import ReplaySpec, replay_runs
 from o2o_select.experiments.tables import format_table, table_rows
 
 BUDGETS = (160_000, 320_000)
@@ -49,7 +49,7 @@ def main() -> None:
             seeds=seeds,
             strategies=("ope", "best", "oe", "ft", "ours", "ours-explore"),
         )
-        recs = replay(paths, spec, workers=args.workers)
+        recs = replay_runs(paths, spec, workers=args.workers)
         print(
             f"# {len(paths)} banks x {len(seeds)} replay seeds, {len(recs)} runs, "
             f"{time.perf_counter() - t0:.0f} s\n"
@@ -70,7 +70,7 @@ def main() -> None:
         ):
             model = name.split(" ")[0].rstrip(",")
             cfg = OursConfig(forecaster=forecaster_from_name(model, **kw))
-            r = replay(
+            r = replay_runs(
                 paths,
                 ReplaySpec(budgets=BUDGETS, seeds=seeds, strategies=("ours",), ours=cfg),
                 workers=args.workers,

@@ -15,6 +15,7 @@ and the code are unchanged (``--fresh`` replays all).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import time
@@ -24,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from o2o_select.core.bank import load_bank
+from o2o_select.experiments.records import ReplayRecord, records_to_json
 from o2o_select.experiments.replay import ReplaySpec, replay_cached
 from o2o_select.experiments.strategy_cv import (
     FIXED,
@@ -107,10 +109,11 @@ def main() -> int:
     runs = replay_cached(
         jobs, out / "records-all.json.gz", fresh=a.fresh, workers=a.workers, progress=progress
     )
-    records = []
+    records: list[ReplayRecord] = []
     for run, (spec, _) in zip(runs, [(s, p) for s, ps in jobs for p in ps], strict=True):
         for r in run.records:
-            records.append(dict(r, tier="low" if r["budget"] == spec.budgets[0] else "high"))
+            tier = "low" if r.budget == spec.budgets[0] else "high"
+            records.append(dataclasses.replace(r, tier=tier))
     wall = sum(r.wall_s for r in runs)
     print(
         f"[strategy-cv] {sum(not r.reused for r in runs)} banks replayed, "
@@ -118,13 +121,13 @@ def main() -> int:
         file=sys.stderr,
         flush=True,
     )
-    bank_env = {r["bank"]: r["env"] for r in records}
+    bank_env = {r.bank: r.env for r in records}
     per_tier = {}
     for tier in ("low", "high", "both"):
-        recs = [r for r in records if tier == "both" or r["tier"] == tier]
+        recs = [r for r in records if tier == "both" or r.tier == tier]
         acc: dict[str, dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
         for r in recs:
-            acc[r["strategy"]][r["bank"]].append(float(r["score"]))
+            acc[r.strategy][r.bank].append(float(r.score))
         per_tier[tier] = {s: {b: float(np.mean(v)) for b, v in by.items()} for s, by in acc.items()}
     # Settings are chosen on both budgets together (one setting per strategy), scored per tier.
     cv = leave_one_env_out(per_tier["both"], bank_env)
@@ -204,24 +207,24 @@ def main() -> int:
     # The cross-validated strategies as replay records: for each bank, the records of the setting
     # chosen on the other envs, relabelled "<family>-cv", beside the baselines; then the
     # rliable-style report (IQM with stratified-bootstrap CIs, probability of improvement).
-    cv_records = [r for r in records if r["strategy"] in FIXED]
+    cv_records = [r for r in records if r.strategy in FIXED]
     for fam in (*fams, "auto"):
         for r in records:
-            if r["strategy"] == cv[fam]["chosen"][bank_env[r["bank"]]]:
-                cv_records.append(dict(r, strategy=f"{fam}-cv", setting=r["strategy"]))
-    (out / "records-cv.json").write_text(json.dumps(cv_records) + "\n")
+            if r.strategy == cv[fam]["chosen"][bank_env[r.bank]]:
+                cv_records.append(dataclasses.replace(r, strategy=f"{fam}-cv", setting=r.strategy))
+    (out / "records-cv.json").write_text(json.dumps(records_to_json(cv_records)) + "\n")
     from o2o_select.experiments.compare import compare_report
 
     for tier in ("low", "high"):
-        recs = [r for r in cv_records if r["tier"] == tier]
+        tier_recs = [r for r in cv_records if r.tier == tier]
         note = ""
-        if (
-            len({r["budget"] for r in recs}) > 1
-        ):  # banks of other step sizes: label the tier instead
-            recs = [dict(r, budget={"low": 1, "high": 2}[tier]) for r in recs]
+        if len({r.budget for r in tier_recs}) > 1:  # banks of other step sizes: label the tier
+            tier_recs = [
+                dataclasses.replace(r, budget={"low": 1, "high": 2}[tier]) for r in tier_recs
+            ]
             note = "; the budget column is the tier (1 = J/2, 2 = J)"
         compare_report(
-            recs,
+            tier_recs,
             out / f"compare-{tier}",
             baselines=("oe", "ft", "ours"),
             seed=0,

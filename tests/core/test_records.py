@@ -132,7 +132,8 @@ def test_every_strategy_on_a_synthetic_bank_writes_plain_json_records():
         recs = replay_bank(bank, ReplaySpec(budgets=(6000,), seeds=(0,), strategies=names))
     kinds = {tuple(v) for v in KEYS.values()}
     seen = set()
-    for r in recs:
+    for rec in recs:
+        r = rec.to_dict()
         assert json.loads(json.dumps(r["history"])) == r["history"]  # lists, not tuples
         for h in r["history"]:
             assert tuple(h) in kinds, r["strategy"]

@@ -1,3 +1,4 @@
+import dataclasses
 from pathlib import Path
 
 import pytest
@@ -6,7 +7,7 @@ from o2o_select.core.bank import write_bank
 from o2o_select.core.errors import BankError, BudgetError, O2OError
 from o2o_select.core.strategies import OursConfig
 from o2o_select.core.synth import synth_bank
-from o2o_select.experiments.replay import ReplaySpec, replay
+from o2o_select.experiments.replay import ReplaySpec, replay, replay_runs
 
 KEYS = {
     "bank",
@@ -112,9 +113,7 @@ def test_replay_cached_reuses_only_unchanged_banks(banks, tmp_path, monkeypatch)
         shutil.copy(b, o)
     cache = tmp_path / "cache.json.gz"
     spec = ReplaySpec(budgets=(40_000,), seeds=(0, 1), strategies=("oe", "ft", "ours"))
-    want = replay(own, spec, workers=1)
-    for r in want:
-        r.pop("history")
+    want = [dataclasses.replace(r, history=None) for r in replay_runs(own, spec, workers=1)]
     seen = []
     first = rp.replay_cached([(spec, own)], cache, workers=2, progress=seen.append)
     assert [r.reused for r in first] == [False, False] and sorted(seen) == sorted(own)

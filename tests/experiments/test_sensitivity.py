@@ -6,7 +6,7 @@ import pytest
 from o2o_select.core.bank import BankError, load_bank, write_bank
 from o2o_select.core.errors import O2OError
 from o2o_select.core.synth import synth_bank
-from o2o_select.experiments.replay import ReplaySpec, rank_by, replay
+from o2o_select.experiments.replay import ReplaySpec, rank_by, replay, replay_runs
 from o2o_select.experiments.sensitivity import (
     RHO_TOLERANCE,
     Ranking,
@@ -109,12 +109,12 @@ def test_summary_averages_draws_per_level(bank_file):
     recs = []
     for f in ["ope", *fields]:
         spec = ReplaySpec(budgets=(20_000,), seeds=(0, 1), strategies=("ope", "oe"), ope_field=f)
-        recs += replay([str(bank_file)], spec)
+        recs += replay_runs([str(bank_file)], spec)
     summ = sensitivity_summary(recs, (20_000,))
     by = {lv["ranking"]: lv for lv in summ["levels"]}
     assert set(by) == {"ope", "v0", "v0@0.4"} and by["v0@0.4"]["draws"] == 2
     per_draw = [
-        np.mean([r["score"] for r in recs if r["ranking"] == f and r["strategy"] == "ope"])
+        np.mean([r.score for r in recs if r.ranking == f and r.strategy == "ope"])
         for f in ("v0@0.4#0", "v0@0.4#1")
     ]  # one bank: the overall mean of a draw is the mean over its seeds
     cell = by["v0@0.4"]["scores"]["20000"]["ope"]

@@ -1,17 +1,14 @@
 import pytest
 
+from o2o_select.experiments.records import ReplayRecord
 from o2o_select.experiments.tables import format_table, mean_sd, table_rows
 
 
 def rec(env, ds, strat, seed, score, budget=100):
-    return {
-        "env": env,
-        "dataset": ds,
-        "strategy": strat,
-        "seed": seed,
-        "score": score,
-        "budget": budget,
-    }
+    return ReplayRecord(
+        bank=f"{env}-{ds}", env=env, dataset=ds, strategy=strat, seed=seed, budget=budget,
+        score=score,
+    )  # fmt: skip
 
 
 RECS = [
@@ -80,17 +77,13 @@ def test_unknown_format():
 
 
 def _rec(env, ds, bank_seed, strategy, budget, score):
-    return {
-        "env": env,
-        "dataset": ds,
-        "bank_seed": bank_seed,
-        "strategy": strategy,
-        "budget": budget,
-        "score": score,
-    }
+    return ReplayRecord(
+        bank=f"{env}-{ds}-s{bank_seed}", env=env, dataset=ds, bank_seed=bank_seed,
+        strategy=strategy, seed=0, budget=budget, score=score,
+    )  # fmt: skip
 
 
-def _hopper_medium_two_seeds() -> list[dict]:
+def _hopper_medium_two_seeds() -> list[ReplayRecord]:
     """Hopper medium, two bank seeds, up to two replay seeds each."""
     return [
         _rec("HopperBulletEnv-v0", "medium", 0, "oe", 8000, 10.0),

@@ -6,7 +6,7 @@ import shlex
 import sys
 import time
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
@@ -30,6 +30,9 @@ from o2o_select.core.errors import O2OError
 from o2o_select.core.fsutil import read_input_bytes
 from o2o_select.core.jsonutil import load_json_text
 
+if TYPE_CHECKING:
+    from o2o_select.experiments.records import ReplayRecord
+
 DEFAULT_STRATEGIES = ("ope", "best", "oe", "ft", "ours")
 DEFAULT_BASELINES = ("oe", "ft", "ours")
 
@@ -43,12 +46,12 @@ def _known(names: list[str], what: str) -> list[str]:
     return list(dict.fromkeys(names))
 
 
-def _load_records(path: Path) -> list[dict[str, Any]]:
-    from o2o_select.experiments.compare import check_records
+def _load_records(path: Path) -> list[ReplayRecord]:
+    from o2o_select.experiments.records import records_from_json
 
     where = f"--from-json {path}"
     obj = load_json_text(read_input_bytes(path, "replay records"), where)
-    return check_records(check_depth(obj, where), str(path))
+    return records_from_json(check_depth(obj, where), str(path))
 
 
 _BanksArg = Annotated[
@@ -176,18 +179,18 @@ def _estimate_fields(loaded: list[Any]) -> list[str]:
 
 def _sensitivity(
     loaded: list[Any], spec: Any, fields: list[str], workers: int | None
-) -> list[dict[str, Any]]:
+) -> list[ReplayRecord]:
     """Replays of ``spec`` with each ranking of ``fields`` (progress and time on stderr)."""
     import dataclasses
 
-    from o2o_select.experiments.replay import replay
+    from o2o_select.experiments.replay import replay_runs
 
     paths = [str(b.path) for b in loaded]
-    out: list[dict[str, Any]] = []
+    out: list[ReplayRecord] = []
     t0 = time.perf_counter()
     for n, f in enumerate(fields, 1):
-        recs = replay(paths, dataclasses.replace(spec, ope_field=f), workers=workers)
-        out += [{k: v for k, v in r.items() if k != "history"} for r in recs]
+        recs = replay_runs(paths, dataclasses.replace(spec, ope_field=f), workers=workers)
+        out += [dataclasses.replace(r, history=None) for r in recs]
         print(f"[{n}/{len(fields)}] sensitivity: ranked by {f}", file=sys.stderr)
     print(f"sensitivity replays in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
     return out
@@ -195,18 +198,18 @@ def _sensitivity(
 
 def _from_records(
     from_json: Path, strats: list[str] | None, budget: list[int] | None
-) -> tuple[list[dict[str, Any]], list[str], tuple[int, ...], tuple[int, ...]]:
+) -> tuple[list[ReplayRecord], list[str], tuple[int, ...], tuple[int, ...]]:
     """``(records, strategies, seeds, budgets)`` of ``--from-json``, kept to the asked ones."""
     records = _load_records(from_json)
     if strats is not None:
-        records = [r for r in records if r["strategy"] in strats]
-        missing = [s for s in strats if s not in {r["strategy"] for r in records}]
+        records = [r for r in records if r.strategy in strats]
+        missing = [s for s in strats if s not in {r.strategy for r in records}]
         if missing:
             raise O2OError(f"--from-json {from_json}: no records of {', '.join(missing)}")
-    strats = list(dict.fromkeys(r["strategy"] for r in records))
+    strats = list(dict.fromkeys(r.strategy for r in records))
     _known(strats, str(from_json))
-    seed_list = tuple(sorted({int(r["seed"]) for r in records}))
-    present = sorted({int(r["budget"]) for r in records})
+    seed_list = tuple(sorted({int(r.seed) for r in records}))
+    present = sorted({int(r.budget) for r in records})
     for b in budget or []:
         if b not in present:
             raise O2OError(
@@ -231,7 +234,7 @@ def _check_baselines(base: list[str] | None, strats: list[str]) -> list[str]:
 
 
 def _load_banks(
-    bank_paths: list[Path], spec: Any, from_json: Path | None, records: list[dict[str, Any]]
+    bank_paths: list[Path], spec: Any, from_json: Path | None, records: list[ReplayRecord]
 ) -> list[Any]:
     """The banks, loaded and checked against ``spec`` (and the records) before any work."""
     from o2o_select.core.bank import load_bank
@@ -244,7 +247,7 @@ def _load_banks(
             for n_budget in spec.budgets:
                 check_bank_for(ranked, n_budget, spec.strategies)
     if from_json is not None and loaded:
-        have = {r["bank"] for r in records}
+        have = {r.bank for r in records}
         given = {p.name for p in bank_paths}
         if have != given:
             raise O2OError(
@@ -256,7 +259,7 @@ def _load_banks(
 
 def _replay(
     loaded: list[Any], spec: Any, workers: int | None, include_main: bool
-) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+) -> tuple[list[ReplayRecord], list[ReplayRecord]]:
     """``(records, sweep)`` replayed on the banks, with progress and timing on stderr."""
     from o2o_select.experiments.compare import replay_with_sweep
 
@@ -268,7 +271,7 @@ def _replay(
         progress=_replay_progress(len(loaded)),
         include_main=include_main,
     )
-    runs = {(r["bank"], r["budget"], r["strategy"], r["seed"]) for r in [*main_recs, *sweep]}
+    runs = {(r.bank, r.budget, r.strategy, r.seed) for r in [*main_recs, *sweep]}
     print(f"replayed {len(runs)} runs in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
     return main_recs, sweep
 
@@ -353,7 +356,7 @@ def compare_cmd(
     base = _known(_split_strategies(baselines), "--baselines") if baselines else None
     sens_fields = _sensitivity_fields(sensitivity, sensitivity_draws, bank_paths, ope_field)
 
-    records: list[dict[str, Any]] = []
+    records: list[ReplayRecord] = []
     if from_json is not None:
         records, strats, seed_list, table_budgets = _from_records(from_json, strats, budget)
     else:
@@ -385,7 +388,7 @@ def compare_cmd(
         from o2o_select.experiments.sensitivity import sensitivity_summary
 
         sens = _sensitivity(loaded, spec, sens_fields, workers)
-        main = [r for r in records if int(r["budget"]) in spec.budgets]
+        main = [r for r in records if int(r.budget) in spec.budgets]
         summary = sensitivity_summary([*main, *sens], spec.budgets)
 
     out_dir = out or Path("runs") / f"compare-{time.strftime('%Y%m%d-%H%M%S')}"
@@ -405,9 +408,10 @@ def compare_cmd(
         command=shlex.join(argv),
         sensitivity=summary,
     )
+    figures = [f for f in ("score_vs_budget.png", "performance_profile.png", "score_vs_rho.png")
+               if (out_dir / f).is_file()]  # fmt: skip
     print(
-        f"wrote {report} (+ compare.json, records.json, score_vs_budget.png, "
-        f"performance_profile.png)",
+        f"wrote {report} (+ compare.json, records.json, {', '.join(figures)})",
         file=sys.stderr,
     )
     print(report)

@@ -6,7 +6,7 @@ import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
@@ -25,6 +25,9 @@ from o2o_select.cli.options import (
     forecast_settings,
 )
 from o2o_select.core.errors import O2OError
+
+if TYPE_CHECKING:
+    from o2o_select.experiments.records import ReplayRecord
 
 #: Options that take several space-separated values (``--budget 160000 320000``;
 #: ``--baselines`` is ``o2o compare``'s).
@@ -143,7 +146,7 @@ def replay_cmd(
     ope_field: OpeFieldOpt = "ope",
 ) -> None:
     """Replay strategies on curve banks and print the paper's tables (one per budget)."""
-    from o2o_select.experiments.replay import ReplaySpec, replay
+    from o2o_select.experiments.replay import ReplaySpec, replay_runs
     from o2o_select.experiments.tables import format_table
 
     _check_options(fmt, seeds, workers, json_out)
@@ -161,7 +164,7 @@ def replay_cmd(
         if not b.exists():
             raise O2OError(f"{b}: no such curve bank")
     t0 = time.perf_counter()
-    records = replay(
+    records = replay_runs(
         [str(b) for b in banks], spec, workers=workers, progress=_replay_progress(len(banks))
     )
     print(f"replayed {len(records)} runs in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
@@ -171,8 +174,9 @@ def replay_cmd(
     if json_out is not None:
         from o2o_select.core.fsutil import atomic_write_text
         from o2o_select.core.jsonutil import dumps_strict
+        from o2o_select.experiments.records import records_to_json
 
-        atomic_write_text(json_out, dumps_strict(records, indent=1))
+        atomic_write_text(json_out, dumps_strict(records_to_json(records), indent=1))
         print(f"wrote {len(records)} records to {json_out}", file=sys.stderr)
     if plot is not None:
         _plot_timelines(banks, records, spec.budgets, spec.seeds[0], plot)
@@ -192,7 +196,7 @@ def _check_options(fmt: str, seeds: int, workers: int | None, json_out: Path | N
 
 def _plot_timelines(
     banks: list[Path],
-    records: list[dict[str, Any]],
+    records: list[ReplayRecord],
     budgets: tuple[int, ...],
     seed: int,
     plot: Path,
@@ -208,10 +212,10 @@ def _plot_timelines(
             recs = [
                 r
                 for r in records
-                if r["bank"] == path.name
-                and r["budget"] == n_budget
-                and r["strategy"] == "ours"
-                and r["seed"] == seed
+                if r.bank == path.name
+                and r.budget == n_budget
+                and r.strategy == "ours"
+                and r.seed == seed
             ]
             if recs:
                 stem = path.name.removesuffix(".gz").removesuffix(".json")

@@ -1,6 +1,7 @@
 """Replay strategies on recorded curve banks and aggregate the paper's scores.
 
-One record per (bank, budget, strategy, seed).  Strategies replayed on the
+One :class:`~o2o_select.experiments.records.ReplayRecord` per (bank, budget,
+strategy, seed).  Strategies replayed on the
 same (bank, seed) share common random numbers: each gets a generator seeded
 identically from the seed and the bank's file name, so paired comparisons
 are not blurred by evaluation-draw noise.
@@ -9,6 +10,7 @@ are not blurred by evaluation-draw noise.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import gzip
 import hashlib
 import json
@@ -50,6 +52,7 @@ from o2o_select.core.strategies import (
     run_strategy,
     step_to_dict,
 )
+from o2o_select.experiments.records import ReplayRecord, Selection, records_to_json
 
 
 @dataclass(frozen=True)
@@ -165,8 +168,8 @@ def rank_by(bank: CurveBank, field_name: str) -> CurveBank:
     return ranked
 
 
-def replay_bank(bank: CurveBank, spec: ReplaySpec) -> list[dict[str, Any]]:
-    """Replay every (budget, strategy, seed) of ``spec`` on one bank."""
+def replay_bank(bank: CurveBank, spec: ReplaySpec) -> list[ReplayRecord]:
+    """Replay every (budget, strategy, seed) of ``spec`` on one bank (with histories)."""
     name = Path(bank.path).name if bank.path else f"{bank.env}-{bank.dataset}"
     from o2o_select.experiments.sensitivity import spearman, true_v0
 
@@ -187,30 +190,30 @@ def replay_bank(bank: CurveBank, spec: ReplaySpec) -> list[dict[str, Any]]:
                     raise RuntimeError(f"{strat} spent {res.spent} > {budget}")
                 value = bank.true_value(res.candidate, res.checkpoint)
                 records.append(
-                    {
-                        "bank": name,
-                        "env": bank.env,
-                        "dataset": bank.dataset,
-                        "bank_seed": bank.seed,
-                        "strategy": strat,
-                        "seed": seed,
-                        "budget": budget,
-                        "score": bank.normalised_score(value, budget),
-                        "value": value,
-                        "oracle_value": oracle,
-                        "estimate": res.estimate,
-                        "selected": {"candidate": res.name, "checkpoint": res.checkpoint},
-                        "spent": res.spent,
-                        "ranking": spec.ope_field,
-                        "ranking_rho": None if math.isnan(rho) else rho,
-                        "deployments": deployments(res.history),
-                        "history": [step_to_dict(h) for h in res.history],
-                    }
+                    ReplayRecord(
+                        bank=name,
+                        env=bank.env,
+                        dataset=bank.dataset,
+                        bank_seed=bank.seed,
+                        strategy=strat,
+                        seed=seed,
+                        budget=budget,
+                        score=bank.normalised_score(value, budget),
+                        value=value,
+                        oracle_value=oracle,
+                        estimate=res.estimate,
+                        selected=Selection(res.name, res.checkpoint),
+                        spent=res.spent,
+                        ranking=spec.ope_field,
+                        ranking_rho=None if math.isnan(rho) else rho,
+                        deployments=deployments(res.history),
+                        history=tuple(step_to_dict(h) for h in res.history),
+                    )
                 )
     return records
 
 
-def _replay_path(path: str, spec: ReplaySpec) -> list[dict[str, Any]]:
+def _replay_path(path: str, spec: ReplaySpec) -> list[ReplayRecord]:
     return replay_bank(load_bank(path), spec)
 
 
@@ -228,16 +231,36 @@ def replay(
     workers: int | None = None,
     progress: Callable[[str], None] | None = None,
 ) -> list[dict[str, Any]]:
+    """:func:`replay_runs`' records as JSON objects (what ``o2o replay --json`` writes).
+
+    For scripts that keep or hash the records as JSON; the experiment layer
+    reads the typed records of :func:`replay_runs`.
+    """
+    return records_to_json(replay_runs(paths, spec, workers, progress))
+
+
+def replay_runs(
+    paths: Sequence[str],
+    spec: ReplaySpec,
+    workers: int | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> list[ReplayRecord]:
     """Replay ``spec`` on every bank in ``paths``; banks run in parallel processes.
 
     Banks are loaded and checked up front, so a bad file or a bank too short
     for a budget fails before any work starts.
+
+    Returns
+    -------
+    list of ReplayRecord
+        Per bank (in the order of ``paths``), per budget, strategy and seed,
+        each with its ``history``.
     """
     if not paths:
         raise O2OError("give at least one curve bank")
     _check_banks(paths, spec)
     workers = workers or min(len(paths), os.cpu_count() or 1)
-    out: list[dict[str, Any]] = []
+    out: list[ReplayRecord] = []
     if workers <= 1 or len(paths) == 1:
         for p in paths:
             out.extend(_replay_path(p, spec))
@@ -315,7 +338,7 @@ class BankReplay:
     """One bank's replay records (without their per-iteration ``history``)."""
 
     path: str
-    records: list[dict[str, Any]]
+    records: list[ReplayRecord]
     wall_s: float
     reused: bool
 
@@ -354,18 +377,18 @@ def replay_cached(
             key = hashlib.sha256(f"{sha}:{sf}:{code}".encode()).hexdigest()
             order.append(key)
             e = saved.get(key)
-            if isinstance(e, dict) and isinstance(e.get("records"), list):
+            recs = _saved_records(e, cache)
+            if recs is not None:
                 keep[key] = e
-                out[key] = BankReplay(p, e["records"], float(e["wall_s"]), True)
+                out[key] = BankReplay(p, recs, float(e["wall_s"]), True)
             else:
                 todo.append((key, p, spec))
     for _, p, spec in todo:  # every bad bank fails before any work starts
         _check_banks([p], spec)
 
-    def finish(key: str, p: str, recs: list[dict[str, Any]], wall: float) -> None:
-        for r in recs:
-            r.pop("history", None)
-        keep[key] = {"path": p, "records": recs, "wall_s": wall}
+    def finish(key: str, p: str, recs: list[ReplayRecord], wall: float) -> None:
+        recs = [dataclasses.replace(r, history=None) for r in recs]
+        keep[key] = {"path": p, "records": records_to_json(recs), "wall_s": wall}
         out[key] = BankReplay(p, recs, wall, False)
         _write_cache(cache, {**saved, **keep})
         if progress:
@@ -405,11 +428,26 @@ def _read_cache(cache: Path) -> dict[str, Any]:
     return saved if isinstance(saved, dict) else {}
 
 
+def _saved_records(entry: Any, cache: Path) -> list[ReplayRecord] | None:
+    """The records of one bank's cache entry; ``None`` (replay it) where it is malformed."""
+    if not isinstance(entry, dict) or not isinstance(entry.get("records"), list):
+        return None
+    try:
+        float(entry["wall_s"])
+        return [
+            ReplayRecord.from_dict(r, f"{cache}: record {k}")
+            for k, r in enumerate(entry["records"])
+        ]
+    except (O2OError, KeyError, TypeError, ValueError) as e:
+        warnings.warn(f"{e}; its bank is replayed again", ReplayCacheWarning, stacklevel=4)
+        return None
+
+
 def _write_cache(path: Path, banks: dict[str, Any]) -> None:
     atomic_write_bytes(path, gzip.compress(json.dumps({"banks": banks}).encode()))
     record_sha256(path)
 
 
-def _timed_replay(path: str, spec: ReplaySpec) -> tuple[list[dict[str, Any]], float]:
+def _timed_replay(path: str, spec: ReplaySpec) -> tuple[list[ReplayRecord], float]:
     t0 = time.perf_counter()
     return _replay_path(path, spec), time.perf_counter() - t0

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from o2o_select.core.bank import CurveBank, load_bank
+from o2o_select.core.errors import O2OError
 from o2o_select.core.fsutil import atomic_copy, atomic_write_text
 from o2o_select.experiments.expconfig import ExperimentConfig
 from o2o_select.experiments.measured import (
@@ -26,6 +27,7 @@ from o2o_select.experiments.measured import (
     measured_compute,
     merge_compute,
 )
+from o2o_select.experiments.records import ReplayRecord
 from o2o_select.experiments.stages import Pair
 from o2o_select.logging import get_logger
 
@@ -122,7 +124,7 @@ def stats_table(stats: dict[str, dict[str, Any]]) -> str:
 REPLAY_FILE = "replays.json.gz"
 
 
-def replay_records(cfg: ExperimentConfig, report: Path, banks: list[Path]) -> list[dict[str, Any]]:
+def replay_records(cfg: ExperimentConfig, report: Path, banks: list[Path]) -> list[ReplayRecord]:
     """Replay records of every strategy at every budget (kept in ``report/replays.json.gz``)."""
     from o2o_select.experiments.replay import ReplaySpec, replay_cached
 
@@ -143,7 +145,7 @@ def replay_records(cfg: ExperimentConfig, report: Path, banks: list[Path]) -> li
 
 
 # -- comparison with the paper ---------------------------------------------------------------------
-def _cells(records: list[dict[str, Any]], budget: int) -> dict[str, dict[str, tuple[float, float]]]:
+def _cells(records: list[ReplayRecord], budget: int) -> dict[str, dict[str, tuple[float, float]]]:
     from o2o_select.experiments.tables import table_rows
 
     _, rows = table_rows(records, budget)
@@ -181,7 +183,7 @@ def paper_budget(budget: int, budgets: tuple[int, ...]) -> str:
 
 
 def paper_comparison(
-    records: list[dict[str, Any]], budget: int, budgets: tuple[int, ...] = ()
+    records: list[ReplayRecord], budget: int, budgets: tuple[int, ...] = ()
 ) -> str:
     """Markdown: ours vs the paper's numbers, for the rows we have.
 
@@ -254,17 +256,17 @@ def dataset_build_lines(banks: list[Path]) -> list[str]:
 
 
 def _scores_by_seed(
-    records: list[dict[str, Any]],
+    records: list[ReplayRecord],
 ) -> tuple[dict[tuple[str, str], list[int]], dict[tuple[str, str, int, str, int], list[float]]]:
     """Pairs with several bank seeds, and every (env, dataset, budget, strategy, seed)'s scores."""
     seeds_of: dict[tuple[str, str], set[int]] = defaultdict(set)
     scores: dict[tuple[str, str, int, str, int], list[float]] = defaultdict(list)
     for r in records:
-        sd = int(r["bank_seed"])
-        seeds_of[(r["env"], r["dataset"])].add(sd)
-        scores[(r["env"], r["dataset"], int(r["budget"]), r["strategy"], sd)].append(
-            float(r["score"])
-        )
+        if r.bank_seed is None:
+            raise O2OError(f"{r.bank}: a replay record without bank_seed (an old record file)")
+        sd = int(r.bank_seed)
+        seeds_of[(r.env, r.dataset)].add(sd)
+        scores[(r.env, r.dataset, int(r.budget), r.strategy, sd)].append(float(r.score))
     multi = {k: sorted(v) for k, v in sorted(seeds_of.items()) if len(v) > 1}
     return multi, scores
 
@@ -280,7 +282,7 @@ def _seed_means(
     }
 
 
-def seed_table(records: list[dict[str, Any]], budgets: tuple[int, ...]) -> str:
+def seed_table(records: list[ReplayRecord], budgets: tuple[int, ...]) -> str:
     """Markdown: per (env, dataset) built with several seeds, each strategy's score per seed.
 
     A cell reads ``s0 / s1 ...``: the mean normalised score over replay seeds of each bank
@@ -292,7 +294,7 @@ def seed_table(records: list[dict[str, Any]], budgets: tuple[int, ...]) -> str:
     seeds_of, scores = _scores_by_seed(records)
     if not seeds_of:
         return ""
-    present = {r["strategy"] for r in records}
+    present = {r.strategy for r in records}
     cols = [c for c in LABELS if c in present]
     head = (
         "| pair | budget | seeds | "
@@ -322,7 +324,7 @@ def seed_table(records: list[dict[str, Any]], budgets: tuple[int, ...]) -> str:
     return "\n".join(lines)
 
 
-def seed_spread(records: list[dict[str, Any]], budgets: tuple[int, ...]) -> str:
+def seed_spread(records: list[ReplayRecord], budgets: tuple[int, ...]) -> str:
     """Markdown: how much a strategy's score moves with the dataset seed, against replay noise.
 
     Over the pairs built with several seeds, per budget and strategy: the mean score of
@@ -337,7 +339,7 @@ def seed_spread(records: list[dict[str, Any]], budgets: tuple[int, ...]) -> str:
     multi, scores = _scores_by_seed(records)
     if not multi:
         return ""
-    present = {r["strategy"] for r in records}
+    present = {r.strategy for r in records}
     n_seeds = max(len(v) for v in multi.values())
     lines = [
         "| budget | strategy | mean per seed (s0 / s1 ...) | mean between-seed range "
@@ -384,7 +386,7 @@ def seed_spread(records: list[dict[str, Any]], budgets: tuple[int, ...]) -> str:
 
 
 def env_findings(
-    records: list[dict[str, Any]], stats: dict[str, dict[str, Any]], budgets: tuple[int, ...]
+    records: list[ReplayRecord], stats: dict[str, dict[str, Any]], budgets: tuple[int, ...]
 ) -> str:
     """Per env: who wins here and in the paper, and the bank facts that explain the difference."""
     from o2o_select.experiments.tables import LABELS
@@ -395,8 +397,8 @@ def env_findings(
         by_env[s["env"]].append(s)
     deploy: dict[tuple[str, int], list[int]] = defaultdict(list)
     for r in records:
-        if r["strategy"] == "ours":
-            deploy[(r["env"], r["budget"])].append(int(r["deployments"]))
+        if r.strategy == "ours" and r.deployments is not None:
+            deploy[(r.env, r.budget)].append(int(r.deployments))
     out = []
     for env, ss in by_env.items():
         short = SHORT.get(env, env)
@@ -664,7 +666,7 @@ def _intro_lines(cfg: ExperimentConfig, n_done: int, n_pairs: int) -> list[str]:
     return lines
 
 
-def _write_tables(report: Path, recs: list[dict[str, Any]], b: int) -> str:
+def _write_tables(report: Path, recs: list[ReplayRecord], b: int) -> str:
     """Write budget ``b``'s table as ``table-<b>.md`` and ``.tex``; return the markdown."""
     from o2o_select.experiments.tables import format_table
 
@@ -676,7 +678,7 @@ def _write_tables(report: Path, recs: list[dict[str, Any]], b: int) -> str:
     return md
 
 
-def _budget_lines(cfg: ExperimentConfig, recs: list[dict[str, Any]], b: int, md: str) -> list[str]:
+def _budget_lines(cfg: ExperimentConfig, recs: list[ReplayRecord], b: int, md: str) -> list[str]:
     """Budget ``b``'s section: its table ``md`` and the comparison with the paper's numbers."""
     return [
         f"## Budget {kfmt(b)} "

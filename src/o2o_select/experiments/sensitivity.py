@@ -48,6 +48,7 @@ import numpy as np
 
 from o2o_select.core.bank import BankError, CurveBank
 from o2o_select.core.errors import O2OError
+from o2o_select.experiments.records import ReplayRecord
 
 #: Largest |achieved ρ − target ρ| a degraded ranking may have.
 RHO_TOLERANCE = 0.02
@@ -240,18 +241,21 @@ def level_fields(rhos: Sequence[float], draws: int) -> list[str]:
     return out
 
 
-def _level(rec: dict[str, Any]) -> str:
+def _ranking(rec: ReplayRecord) -> str:
+    """The record's ranking (``ope`` for records older than rankings)."""
+    return rec.ranking if rec.ranking is not None else "ope"
+
+
+def _level(rec: ReplayRecord) -> str:
     """The level a record belongs to: its ranking without the draw (``v0@0.6``, ``fqe``)."""
-    return str(rec.get("ranking", "ope")).split("#", 1)[0]
+    return _ranking(rec).split("#", 1)[0]
 
 
-def sensitivity_summary(
-    records: Sequence[dict[str, Any]], budgets: Sequence[int]
-) -> dict[str, Any]:
+def sensitivity_summary(records: Sequence[ReplayRecord], budgets: Sequence[int]) -> dict[str, Any]:
     """Each strategy's paper-style overall mean per ranking level and budget.
 
-    Records carry ``ranking`` (the text of their :class:`Ranking`) and
-    ``ranking_rho`` (its achieved Spearman ρ with ``v_0`` on their bank).  For
+    Records carry :attr:`~ReplayRecord.ranking` (the text of their :class:`Ranking`) and
+    :attr:`~ReplayRecord.ranking_rho` (its achieved Spearman ρ with ``v_0`` on their bank).  For
     every level (a ranking without its draw) and budget the overall mean of
     :func:`~o2o_select.experiments.tables.table_rows` is computed per draw;
     the level's ``mean`` averages the draws, ``sd`` is their s.d. (0 for one
@@ -266,9 +270,9 @@ def sensitivity_summary(
     """
     from o2o_select.experiments.tables import table_rows
 
-    by_rank: dict[str, list[dict[str, Any]]] = defaultdict(list)
+    by_rank: dict[str, list[ReplayRecord]] = defaultdict(list)
     for r in records:
-        by_rank[str(r.get("ranking", "ope"))].append(r)
+        by_rank[_ranking(r)].append(r)
     levels: dict[str, dict[str, Any]] = {}
     for text in sorted(by_rank):
         recs = by_rank[text]
@@ -276,7 +280,7 @@ def sensitivity_summary(
             _level(recs[0]), {"ranking": _level(recs[0]), "draws": [], "rhos": [], "per": {}}
         )
         lv["draws"].append(text)
-        per_bank = {r["bank"]: r.get("ranking_rho") for r in recs}
+        per_bank = {r.bank: r.ranking_rho for r in recs}
         lv["rhos"] += [float(x) for x in per_bank.values() if x is not None]
         for b in budgets:
             strategies, rows = table_rows(recs, b)

@@ -7,12 +7,19 @@ probability of improvement and performance profiles.  These are small
 hand-written numpy/scipy versions of those functions -- deliberately not a
 dependency on the ``rliable`` package -- following its conventions:
 
-* scores are a ``(n_tasks, n_runs)`` array; here tasks are curve banks and
-  runs are replay seeds;
+* scores are a ``(num_runs, num_tasks)`` array, as rliable's
+  ``score_dict`` values (``rliable/library.py``); here runs are replay seeds
+  and tasks are curve banks (:func:`o2o_select.experiments.compare.score_grid`
+  builds these arrays from replay records);
 * the stratified bootstrap resamples runs with replacement *within* each
   task, keeping every task's weight fixed, and reports percentile intervals;
-* aggregate statistics are taken over the flattened ``n_tasks * n_runs``
-  scores (the IQM trims the middle 50 % of all runs, not of task means).
+* aggregate statistics are taken over all ``num_runs * num_tasks`` scores
+  (the IQM trims the middle 50 % of all runs, not of task means).
+
+Internally the scores are handled task by task (the transpose); the
+bootstrap's draws and the order in which scores are aggregated are those of
+the ``(n_tasks, n_runs)`` layout this module had before it took rliable's,
+so every interval it computes is unchanged.
 
 Every random choice takes an explicit ``rng`` (a Generator or a seed).
 """
@@ -71,13 +78,16 @@ def iqm(x: Any, axis: int | None = None) -> Any:
     return _sps.trim_mean(a, 0.25, axis=axis)
 
 
-def _as_scores(scores: Any, what: str = "scores") -> np.ndarray:
+def _by_task(scores: Any, what: str = "scores") -> np.ndarray:
+    """``scores`` (``(num_runs, num_tasks)``, rliable's layout), checked, as ``(tasks, runs)``."""
     a = np.asarray(scores, dtype=float)
     if a.ndim != 2 or a.shape[0] < 1 or a.shape[1] < 1:
-        raise O2OError(f"{what} must be a non-empty (n_tasks, n_runs) array, got shape {a.shape}")
+        raise O2OError(
+            f"{what} must be a non-empty (num_runs, num_tasks) array, got shape {a.shape}"
+        )
     if not np.all(np.isfinite(a)):
         raise O2OError(f"{what} contain non-finite values")
-    return a
+    return a.T
 
 
 def _generator(rng: np.random.Generator | int) -> np.random.Generator:
@@ -91,13 +101,20 @@ def _check_alpha(alpha: float, reps: int) -> None:
         raise O2OError(f"reps must be >= 1, got {reps}")
 
 
+def _resample_by_task(by_task: np.ndarray, reps: int, rng: np.random.Generator | int) -> np.ndarray:
+    """``(reps, n_tasks, n_runs)`` replications of ``(n_tasks, n_runs)`` scores."""
+    n_tasks, n_runs = by_task.shape
+    idx = _generator(rng).integers(0, n_runs, size=(reps, n_tasks, n_runs))
+    return by_task[np.arange(n_tasks)[None, :, None], idx]
+
+
 def stratified_resample(scores: Any, reps: int, rng: np.random.Generator | int) -> np.ndarray:
     """Stratified bootstrap samples: runs drawn with replacement within each task.
 
     Parameters
     ----------
     scores
-        ``(n_tasks, n_runs)`` array.
+        ``(num_runs, num_tasks)`` array (rliable's layout).
     reps
         Number of bootstrap replications.
     rng
@@ -106,13 +123,10 @@ def stratified_resample(scores: Any, reps: int, rng: np.random.Generator | int) 
     Returns
     -------
     numpy.ndarray
-        ``(reps, n_tasks, n_runs)``: replication ``r`` holds, for each task,
-        ``n_runs`` of that task's scores drawn with replacement.
+        ``(reps, num_runs, num_tasks)``: replication ``r`` holds, for each
+        task (column), ``num_runs`` of that task's scores drawn with replacement.
     """
-    a = _as_scores(scores)
-    n_tasks, n_runs = a.shape
-    idx = _generator(rng).integers(0, n_runs, size=(reps, n_tasks, n_runs))
-    return a[np.arange(n_tasks)[None, :, None], idx]
+    return _resample_by_task(_by_task(scores), reps, rng).transpose(0, 2, 1)
 
 
 def percentile_interval(samples: Any, alpha: float = 0.05) -> tuple[Any, Any]:
@@ -167,10 +181,10 @@ def stratified_bootstrap_ci(
     Parameters
     ----------
     scores
-        ``(n_tasks, n_runs)`` array (tasks: banks, runs: replay seeds).
+        ``(num_runs, num_tasks)`` array (runs: replay seeds, tasks: banks).
     statistic
         Aggregate of a 1-D array of scores (e.g. ``np.mean``, :func:`iqm`,
-        ``np.median``), applied to the flattened ``n_tasks * n_runs`` scores.
+        ``np.median``), applied to all ``num_runs * num_tasks`` scores.
     reps
         Bootstrap replications.
     alpha
@@ -193,11 +207,11 @@ def stratified_bootstrap_ci(
         If ``scores`` is not a finite non-empty 2-D array, or ``alpha``/``reps``
         are out of range.
     """
-    a = _as_scores(scores)
+    a = _by_task(scores)
     _check_alpha(alpha, reps)
     vec = _vectorized(statistic) if vectorized is None else vectorized
     point = float(statistic(a.ravel()))
-    boot = stratified_resample(a, reps, rng).reshape(reps, -1)
+    boot = _resample_by_task(a, reps, rng).reshape(reps, -1)
     lo, hi = percentile_interval(_apply(statistic, boot, vec), alpha)
     return point, lo, hi
 
@@ -211,10 +225,11 @@ def _pairwise_gt(x: np.ndarray, y: np.ndarray) -> np.ndarray:
 
 
 def _pair(x: Any, y: Any) -> tuple[np.ndarray, np.ndarray]:
-    a, b = _as_scores(x, "x"), _as_scores(y, "y")
+    """``x`` and ``y`` (``(n, num_tasks)``, ``(m, num_tasks)``) as ``(tasks, runs)`` arrays."""
+    a, b = _by_task(x, "x"), _by_task(y, "y")
     if a.shape[0] != b.shape[0]:
         raise O2OError(
-            f"x and y must have the same tasks (rows), got {a.shape[0]} and {b.shape[0]}"
+            f"x and y must have the same tasks (columns), got {a.shape[0]} and {b.shape[0]}"
         )
     return a, b
 
@@ -229,7 +244,8 @@ def probability_of_improvement(x: Any, y: Any) -> float:
     Parameters
     ----------
     x, y
-        ``(n_tasks, n)`` and ``(n_tasks, m)`` score arrays over the same tasks.
+        ``(n, num_tasks)`` and ``(m, num_tasks)`` score arrays over the same
+        tasks (rliable's layout: runs on rows).
 
     Returns
     -------
@@ -238,10 +254,14 @@ def probability_of_improvement(x: Any, y: Any) -> float:
 
     Examples
     --------
-    >>> probability_of_improvement([[1, 2]], [[2, 0]])  # (0 + 1 + 0.5 + 1) / 4
+    >>> probability_of_improvement([[1], [2]], [[2], [0]])  # (0 + 1 + 0.5 + 1) / 4
     0.625
     """
     a, b = _pair(x, y)
+    return _poi_by_task(a, b)
+
+
+def _poi_by_task(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.mean(_pairwise_gt(a, b)))
 
 
@@ -262,7 +282,7 @@ def probability_of_improvement_ci(
     Parameters
     ----------
     x, y
-        ``(n_tasks, n)`` and ``(n_tasks, m)`` score arrays over the same tasks.
+        ``(n, num_tasks)`` and ``(m, num_tasks)`` score arrays over the same tasks.
     reps
         Bootstrap replications.
     alpha
@@ -278,11 +298,11 @@ def probability_of_improvement_ci(
     a, b = _pair(x, y)
     _check_alpha(alpha, reps)
     g = _generator(rng)
-    bx, by = stratified_resample(a, reps, g), stratified_resample(b, reps, g)
+    bx, by = _resample_by_task(a, reps, g), _resample_by_task(b, reps, g)
     # One task at a time keeps the (reps, n, m) comparison array small.
     per_task = np.stack([_pairwise_gt(bx[:, t], by[:, t]) for t in range(a.shape[0])], axis=1)
     lo, hi = percentile_interval(per_task.mean(axis=1), alpha)
-    return probability_of_improvement(a, b), lo, hi
+    return _poi_by_task(a, b), lo, hi
 
 
 def performance_profile(scores: Any, taus: Sequence[float] | np.ndarray) -> np.ndarray:
@@ -325,7 +345,7 @@ def performance_profile_ci(
     Parameters
     ----------
     scores
-        ``(n_tasks, n_runs)`` array.
+        ``(num_runs, num_tasks)`` array.
     taus
         Thresholds.
     reps
@@ -340,13 +360,13 @@ def performance_profile_ci(
     tuple of numpy.ndarray
         ``(profile, lo, hi)``, each of length ``len(taus)``.
     """
-    a = _as_scores(scores)
+    a = _by_task(scores)
     _check_alpha(alpha, reps)
     t = np.asarray(taus, dtype=float).ravel()
     if t.size == 0:
         raise O2OError("performance_profile_ci needs at least one threshold")
-    boot = stratified_resample(a, reps, rng).reshape(reps, -1)
-    # One threshold at a time keeps memory at (reps, n_tasks * n_runs).
+    boot = _resample_by_task(a, reps, rng).reshape(reps, -1)
+    # One threshold at a time keeps memory at (reps, num_tasks * num_runs).
     frac = np.stack([(boot > tau).mean(axis=1) for tau in t], axis=1)  # (reps, n_taus)
     lo, hi = percentile_interval(frac, alpha)
     return performance_profile(a, t), np.asarray(lo), np.asarray(hi)

@@ -30,6 +30,7 @@ from o2o_select.core.strategies import (
     RepairedConfig,
     RUCBEConfig,
 )
+from o2o_select.experiments.records import ReplayRecord
 
 #: Baselines replayed as they are.
 FIXED = ("ope", "oe", "ft", "ours", "ours-explore")
@@ -117,11 +118,11 @@ def variants(families: Sequence[str] | None = None) -> dict[str, tuple[str, Any]
     return out
 
 
-def score_table(records: Sequence[dict[str, Any]]) -> dict[str, dict[str, float]]:
+def score_table(records: Sequence[ReplayRecord]) -> dict[str, dict[str, float]]:
     """label -> bank -> mean normalised score over seeds and budgets."""
     acc: dict[str, dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
     for r in records:
-        acc[r["strategy"]][r["bank"]].append(float(r["score"]))
+        acc[r.strategy][r.bank].append(float(r.score))
     return {s: {b: float(np.mean(v)) for b, v in by.items()} for s, by in acc.items()}
 
 

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from o2o_select.core.strategies import PAPER_ORDER, STRATEGIES
+from o2o_select.experiments.records import ReplayRecord
 
 #: The paper's dataset order; other datasets follow alphabetically.
 DATASET_ORDER = ("random", "medium-replay", "medium", "medium-expert", "expert")
@@ -48,7 +49,7 @@ def _dataset_key(d: str) -> tuple[int, str]:
 
 
 def table_rows(
-    records: Sequence[dict[str, Any]], budget: int
+    records: Sequence[ReplayRecord], budget: int
 ) -> tuple[list[str], list[dict[str, Any]]]:
     """Aggregate records of one budget into rows.
 
@@ -56,12 +57,12 @@ def table_rows(
     for average rows), ``kind`` (``cell``/``env-average``/``overall``) and
     ``cells``: strategy -> (mean, sd).
     """
-    recs = [r for r in records if r["budget"] == budget]
-    present = {r["strategy"] for r in recs}
+    recs = [r for r in records if r.budget == budget]
+    present = {r.strategy for r in recs}
     strategies = [s for s in PAPER_ORDER if s in present] + sorted(present - set(PAPER_ORDER))
     by_cell: dict[tuple[str, str], dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
     for r in recs:
-        by_cell[(r["env"], r["dataset"])][r["strategy"]].append(float(r["score"]))
+        by_cell[(r.env, r.dataset)][r.strategy].append(float(r.score))
     envs = sorted({e for e, _ in by_cell})
     rows: list[dict[str, Any]] = []
     all_cells: list[dict[str, tuple[float, float]]] = []
@@ -113,7 +114,7 @@ def _bold_set(cells: dict[str, tuple[float, float]]) -> set[str]:
     return {s for s, m in eligible.items() if m == top}
 
 
-def format_table(records: Sequence[dict[str, Any]], budget: int, fmt: str = "markdown") -> str:
+def format_table(records: Sequence[ReplayRecord], budget: int, fmt: str = "markdown") -> str:
     """Render one budget's table as ``markdown`` or ``latex``."""
     strategies, rows = table_rows(records, budget)
     if fmt == "markdown":

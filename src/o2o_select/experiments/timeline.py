@@ -6,10 +6,15 @@ from pathlib import Path
 from typing import Any
 
 from o2o_select.core.fsutil import atomic_savefig
+from o2o_select.experiments.records import ReplayRecord
 
 
-def plot_ours_timeline(bank: Any, record: dict[str, Any], path: str | Path) -> Path:
-    """Draw the timeline of an ``ours`` replay (or live) record.
+def plot_ours_timeline(bank: Any, record: ReplayRecord | dict[str, Any], path: str | Path) -> Path:
+    """Draw the timeline of an ``ours`` replay record (with its history) or live-run summary.
+
+    A live run's summary is a dictionary of ``env``, ``dataset``, ``budget``,
+    ``history``, ``selected`` and ``behavior_value``
+    (:func:`o2o_select.experiments.run_report.write_figures`).
 
     Top: each iteration's estimate (marker coloured by candidate), the
     candidate's true value at that checkpoint when ``bank`` is given (hollow
@@ -22,6 +27,10 @@ def plot_ours_timeline(bank: Any, record: dict[str, Any], path: str | Path) -> P
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    if isinstance(record, ReplayRecord):
+        record = record.to_dict()
+    if not record.get("history"):
+        raise ValueError("the timeline needs a record with its history")
     hist = record["history"]
     names = list(dict.fromkeys(h["candidate"] for h in hist))
     cmap = plt.get_cmap("tab20")

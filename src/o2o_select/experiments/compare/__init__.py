@@ -7,7 +7,8 @@ into ``report.md`` with
 2. per budget, mean, IQM and median normalised score of every strategy with
    95 % stratified-bootstrap CIs over banks (tasks) x replay seeds (runs);
 3. the probability of improvement of each strategy over each baseline, with CIs;
-4. a score-versus-budget figure (mean and CI band per strategy);
+4. a score-versus-budget figure (mean and CI band per strategy), drawn where
+   the curve has two points or more (a sweep, or records at several budgets);
 5. performance profiles (fraction of runs with normalised score above tau);
 
 plus ``compare.json`` with every number on the page and ``records.json`` with
@@ -25,7 +26,12 @@ the score-versus-budget figure can fall while the raw value rises.
 
 from __future__ import annotations
 
-from o2o_select.experiments.compare.figures import plot_profiles, plot_score_vs_budget
+from o2o_select.experiments.compare.figures import (
+    MIN_CURVE_POINTS,
+    plot_profiles,
+    plot_score_vs_budget,
+    score_vs_budget_figure,
+)
 from o2o_select.experiments.compare.numbers import TAUS
 from o2o_select.experiments.compare.page import FORMAT, compare_report
 from o2o_select.experiments.compare.records import (
@@ -41,6 +47,7 @@ from o2o_select.experiments.compare.sweep import max_budget, replay_with_sweep, 
 
 __all__ = [
     "FORMAT",
+    "MIN_CURVE_POINTS",
     "ORACLE_MARK",
     "REQUIRED_KEYS",
     "TAUS",
@@ -53,6 +60,7 @@ __all__ = [
     "plot_score_vs_budget",
     "replay_with_sweep",
     "score_grid",
+    "score_vs_budget_figure",
     "strategy_order",
     "sweep_iterations",
 ]

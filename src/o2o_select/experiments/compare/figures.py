@@ -28,12 +28,38 @@ def _figure(width: float, height: float, ncols: int = 1) -> tuple[Any, Any]:
     return fig, fig.subplots(1, ncols, sharey=True, squeeze=False)[0]
 
 
-def plot_score_vs_budget(
-    numbers: dict[str, Any], strategies: Sequence[str], path: Path, title: str
-) -> Path:
-    """Mean normalised score and CI band per strategy against the budget (or iterations)."""
-    fig, (ax,) = _figure(8, 4.8)
+#: Fewest points of the score-versus-budget curve that make a figure: one point is a
+#: column of dots, not a curve (the page's table gives its numbers).
+MIN_CURVE_POINTS = 2
+
+
+def score_vs_budget_figure(
+    numbers: dict[str, Any], strategies: Sequence[str], title: str
+) -> Any | None:
+    """The score-versus-budget figure, or ``None`` where the curve has too few points.
+
+    Parameters
+    ----------
+    numbers
+        The curve (``compare.json``'s ``score_vs_budget``): ``x`` (``budget`` or
+        ``iterations``) and ``points``, each with its ``budgets``, ``iterations``
+        and per strategy ``point``, ``lo``, ``hi``.
+    strategies
+        The strategies to draw, each present at every point.
+    title
+        The axes' title.
+
+    Returns
+    -------
+    matplotlib.figure.Figure or None
+        One line (with markers) and CI band per strategy over the sweep's
+        budgets (in K transitions) or iterations, the x-axis spanning them;
+        ``None`` with fewer than :data:`MIN_CURVE_POINTS` points.
+    """
     pts = numbers["points"]
+    if len(pts) < MIN_CURVE_POINTS:
+        return None
+    fig, (ax,) = _figure(8, 4.8)
     by_budget = numbers["x"] == "budget"
     x = np.array([p["budgets"][0] / 1000 if by_budget else p["iterations"] for p in pts])
     for k, s in enumerate(strategies):
@@ -57,9 +83,25 @@ def plot_score_vs_budget(
         else "budget in iterations k (N = k x (fine-tune + evaluation steps) per bank)"
     )
     ax.set_ylabel("normalised score (mean, 95% CI)")
+    pad = 0.04 * float(x.max() - x.min())
+    ax.set_xlim(float(x.min()) - pad, float(x.max()) + pad)
     ax.set_title(title)
     ax.grid(alpha=0.3)
     ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False, fontsize="small")
+    return fig
+
+
+def plot_score_vs_budget(
+    numbers: dict[str, Any], strategies: Sequence[str], path: Path, title: str
+) -> Path | None:
+    """Draw :func:`score_vs_budget_figure` to ``path``; ``None`` (nothing written) without one.
+
+    A stale figure at ``path`` from an earlier report is removed when there is none.
+    """
+    fig = score_vs_budget_figure(numbers, strategies, title)
+    if fig is None:
+        path.unlink(missing_ok=True)
+        return None
     atomic_savefig(fig, path, dpi=120)
     return path
 
@@ -93,9 +135,10 @@ def plot_profiles(
 
 def _plots(
     out: Path, nums: _Numbers, curve_strats: Sequence[str], strategies: Sequence[str], shape: str
-) -> None:
-    """Draw ``score_vs_budget.png`` and ``performance_profile.png`` into ``out``."""
-    plot_score_vs_budget(
+) -> bool:
+    """Draw ``score_vs_budget.png`` (where the curve has points enough) and
+    ``performance_profile.png`` into ``out``; whether the first was drawn."""
+    curve = plot_score_vs_budget(
         nums.curve, curve_strats, out / "score_vs_budget.png", f"Score versus budget ({shape})"
     )
     plot_profiles(
@@ -104,3 +147,4 @@ def _plots(
         out / "performance_profile.png",
         f"Performance profiles ({shape})",
     )
+    return curve is not None

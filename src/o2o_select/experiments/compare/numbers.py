@@ -11,6 +11,7 @@ import numpy as np
 
 from o2o_select.experiments import stats
 from o2o_select.experiments.compare.records import is_oracle, score_grid
+from o2o_select.experiments.records import ReplayRecord
 
 #: Performance-profile thresholds (normalised score).
 TAUS = np.linspace(0.0, 100.0, 101)
@@ -37,8 +38,8 @@ def _aggregates(
     out: dict[str, dict[str, Any]] = {}
     for s, a in grid.items():
         row: dict[str, Any] = {
-            "n_banks": int(a.shape[0]),
-            "n_seeds": int(a.shape[1]),
+            "n_banks": int(a.shape[1]),
+            "n_seeds": int(a.shape[0]),
             "oracle": is_oracle(s),
         }
         for name, fn in _AGGREGATES.items():
@@ -85,15 +86,15 @@ def _profiles(
 
 
 def _sweep_numbers(
-    sweep: Sequence[dict[str, Any]], seed: int, reps: int, alpha: float
+    sweep: Sequence[ReplayRecord], seed: int, reps: int, alpha: float
 ) -> dict[str, Any]:
     """Mean score with CI at each sweep point; x is the budget when all banks share it."""
-    use_k = bool(sweep) and all("iterations" in r for r in sweep)
+    use_k = bool(sweep) and all(r.iterations is not None for r in sweep)
     key = "iterations" if use_k else "budget"
     points: list[dict[str, Any]] = []
-    for x in sorted({r[key] for r in sweep}):
+    for x in sorted({getattr(r, key) for r in sweep}):
         _, _, grid = score_grid(sweep, key, x)
-        budgets = sorted({int(r["budget"]) for r in sweep if r[key] == x})
+        budgets = sorted({int(r.budget) for r in sweep if getattr(r, key) == x})
         points.append(
             {
                 "iterations": int(x) if use_k else None,
@@ -123,8 +124,8 @@ class _Numbers:
 
 
 def _numbers(
-    recs: Sequence[dict[str, Any]],
-    sweep_recs: Sequence[dict[str, Any]],
+    recs: Sequence[ReplayRecord],
+    sweep_recs: Sequence[ReplayRecord],
     budgets: Sequence[int],
     baselines: Sequence[str],
     seed: int,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from collections.abc import Sequence
 from pathlib import Path
@@ -20,6 +21,7 @@ from o2o_select.experiments.compare.records import (
     label,
     strategy_order,
 )
+from o2o_select.experiments.records import ReplayRecord, records_to_json
 from o2o_select.experiments.tables import format_table
 
 FORMAT = "o2o-compare/1"
@@ -34,27 +36,27 @@ def _write(path: Path, text: str) -> None:
 
 
 def _select(
-    records: Sequence[dict[str, Any]],
+    records: Sequence[ReplayRecord],
     baselines: Sequence[str],
     budgets: Sequence[int] | None,
     seed: int,
     reps: int,
     alpha: float,
-) -> tuple[list[dict[str, Any]], list[int], list[str]]:
+) -> tuple[list[ReplayRecord], list[int], list[str]]:
     """``(records, budgets, strategies)`` to report, after checking the records and settings."""
     recs = check_records(list(records))
     if not is_int(seed, 0):
         raise O2OError(f"the bootstrap seed must be a non-negative integer, got {seed!r}")
     if reps < 1 or not 0 < alpha < 1:
         raise O2OError(f"need reps >= 1 and 0 < alpha < 1, got reps={reps}, alpha={alpha}")
-    present = sorted({int(r["budget"]) for r in recs})
+    present = sorted({int(r.budget) for r in recs})
     budget_list = list(dict.fromkeys(int(b) for b in budgets)) if budgets else present
     for b in budget_list:
         if b not in present:
             raise O2OError(
                 f"no records at budget {b}; the records have {', '.join(map(str, present))}"
             )
-    recs = [r for r in recs if int(r["budget"]) in budget_list]
+    recs = [r for r in recs if int(r.budget) in budget_list]
     strategies = strategy_order(recs)
     for y in baselines:
         if y not in strategies:
@@ -90,7 +92,7 @@ def _intro_lines(
 
 
 def _budget_lines(
-    recs: Sequence[dict[str, Any]],
+    recs: Sequence[ReplayRecord],
     b: int,
     strategies: Sequence[str],
     baselines: Sequence[str],
@@ -131,9 +133,12 @@ def _budget_lines(
 
 
 def _sweep_lines(
-    curve: dict[str, Any], curve_strats: Sequence[str], level: str, swept: bool
+    curve: dict[str, Any], curve_strats: Sequence[str], level: str, swept: bool, drawn: bool
 ) -> list[str]:
-    """The score-versus-budget section: the figure and its table (``swept``: a sweep was run)."""
+    """The score-versus-budget section: the figure (where ``drawn``) and its table.
+
+    ``swept``: a sweep was run.
+    """
     by_budget = curve["x"] == "budget"
     where = (
         "at every budget the banks afford, from 2 iterations (fine-tune + evaluation) "
@@ -147,9 +152,15 @@ def _sweep_lines(
         f"Mean normalised score with its {level} CI band {where}; each score is "
         "normalised by the oracle at its budget.",
         "",
-        "![score versus budget](score_vs_budget.png)",
-        "",
     ]
+    if drawn:
+        lines += ["![score versus budget](score_vs_budget.png)", ""]
+    elif curve["points"]:
+        lines += [
+            "No figure: the curve has a single point. Give the banks (`o2o compare BANK... "
+            "--from-json RECORDS`) to sweep the budgets from 2 iterations up to J.",
+            "",
+        ]
     if curve["points"]:
         lines += [
             ("| Budget | " if by_budget else "| k | ")
@@ -182,13 +193,13 @@ def _profile_lines(level: str) -> list[str]:
 
 
 def compare_report(
-    records: Sequence[dict[str, Any]],
+    records: Sequence[ReplayRecord],
     out_dir: str | os.PathLike[str],
     baselines: Sequence[str] = ("oe", "ft", "ours"),
     budgets: Sequence[int] | None = None,
     seed: int = 0,
     *,
-    sweep: Sequence[dict[str, Any]] | None = None,
+    sweep: Sequence[ReplayRecord] | None = None,
     reps: int = 2000,
     alpha: float = 0.05,
     command: str | None = None,
@@ -199,7 +210,8 @@ def compare_report(
     Parameters
     ----------
     records
-        Replay records (:func:`~o2o_select.experiments.replay.replay`).
+        Replay records (:func:`~o2o_select.experiments.replay.replay_runs`,
+        or JSON read with :func:`~o2o_select.experiments.records.records_from_json`).
     out_dir
         Output folder (created).
     baselines
@@ -240,21 +252,21 @@ def compare_report(
     out.mkdir(parents=True, exist_ok=True)
     level = f"{100 * (1 - alpha):g}%"
     nums = _numbers(recs, sweep_recs, budgets, baselines, seed, reps, alpha)
-    banks = sorted({r["bank"] for r in recs})
-    seeds = sorted({int(r["seed"]) for r in recs})
+    banks = sorted({r.bank for r in recs})
+    seeds = sorted({int(r.seed) for r in recs})
     shape = (
         f"{len(banks)} bank{'s' * (len(banks) != 1)} x {len(seeds)} seed{'s' * (len(seeds) != 1)}"
     )
     curve_strats = [
         s for s in strategies if all(s in p["strategies"] for p in nums.curve["points"])
     ]
-    _plots(out, nums, curve_strats, strategies, shape)
+    drawn = _plots(out, nums, curve_strats, strategies, shape)
 
     lines = _intro_lines(command, shape, strategies, budgets, level, reps, seed, len(seeds))
     for b in budgets:
         aggregates, poi = nums.aggregates[b], nums.poi[b]
         lines += _budget_lines(recs, b, strategies, baselines, aggregates, poi, shape, level)
-    lines += _sweep_lines(nums.curve, curve_strats, level, bool(sweep))
+    lines += _sweep_lines(nums.curve, curve_strats, level, bool(sweep), drawn)
     lines += _profile_lines(level)
     doc = _numbers_doc(command, banks, seeds, strategies, baselines, budgets, reps, alpha, seed,
                        nums)  # fmt: skip
@@ -301,11 +313,11 @@ def _numbers_doc(
 
 
 def _write_files(
-    out: Path, numbers: dict[str, Any], recs: Sequence[dict[str, Any]], lines: list[str]
+    out: Path, numbers: dict[str, Any], recs: Sequence[ReplayRecord], lines: list[str]
 ) -> Path:
     """Write ``compare.json``, ``records.json`` (records without histories) and ``report.md``."""
     _write(out / "compare.json", dumps_strict(numbers, indent=1))  # NaN -> null: strict JSON
-    slim = [{k: v for k, v in r.items() if k != "history"} for r in recs]
+    slim = records_to_json([dataclasses.replace(r, history=None) for r in recs])
     _write(out / "records.json", dumps_strict(slim, indent=1))
     report = out / "report.md"
     _write(report, "\n".join(lines))

@@ -1,23 +1,29 @@
-"""Replay records: validation, strategy order and labels, per-budget score grids."""
+"""Replay records on the page: checks, strategy order and labels, the score arrays."""
 
 from __future__ import annotations
 
-import math
 from collections import defaultdict
 from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
-from o2o_select.core.bank.validate import MAX_MAGNITUDE
 from o2o_select.core.errors import O2OError
 from o2o_select.core.strategies import PAPER_ORDER, STRATEGIES
+from o2o_select.experiments.records import REQUIRED_KEYS, TEXT_KEYS, ReplayRecord
 from o2o_select.experiments.tables import LABELS
 
-#: Keys every record must carry.
-REQUIRED_KEYS = ("bank", "env", "dataset", "strategy", "seed", "budget", "score")
-#: Keys whose values must be non-empty strings (they label table rows and columns).
-TEXT_KEYS = ("bank", "env", "dataset", "strategy")
+__all__ = [
+    "ORACLE_MARK",
+    "REQUIRED_KEYS",
+    "TEXT_KEYS",
+    "check_records",
+    "is_oracle",
+    "label",
+    "score_grid",
+    "strategy_order",
+]
+
 #: Mark of strategies that use the oracle.
 ORACLE_MARK = "†"
 
@@ -32,108 +38,80 @@ def label(strategy: str) -> str:
     return LABELS.get(strategy, strategy) + (ORACLE_MARK if is_oracle(strategy) else "")
 
 
-def _is_int(x: Any) -> bool:
-    return isinstance(x, int | np.integer) and not isinstance(x, bool)
+def check_records(records: Any, where: str = "records") -> list[ReplayRecord]:
+    """``records`` as a list, refused unless it is a non-empty sequence of :class:`ReplayRecord`.
 
-
-def check_records(records: Any, where: str = "records") -> list[dict[str, Any]]:
-    """Validate replay records (a list of dicts with :data:`REQUIRED_KEYS`).
-
-    Parameters
-    ----------
-    records
-        Candidate records, e.g. parsed from ``o2o replay --json``.
-    where
-        Name used in error messages (a file name).
-
-    Returns
-    -------
-    list of dict
-        ``records``, unchanged.
+    Parse JSON records with :func:`~o2o_select.experiments.records.records_from_json`
+    (which checks every field) first.
 
     Raises
     ------
     O2OError
-        If ``records`` is not a non-empty list of records, a key is missing,
-        ``bank``/``env``/``dataset``/``strategy`` is not a non-empty string,
-        ``budget``/``seed`` is not an integer or ``score`` not a finite number
-        within ``±MAX_MAGNITUDE``.
+        If ``records`` is empty or holds something other than a record.
     """
-    if not isinstance(records, list) or not records:
-        raise O2OError(f"{where}: expected a non-empty JSON list of replay records")
-    for k, r in enumerate(records):
-        if not isinstance(r, dict):
-            raise O2OError(f"{where}: record {k} is not an object")
-        missing = [key for key in REQUIRED_KEYS if key not in r]
-        if missing:
-            raise O2OError(f"{where}: record {k} lacks {', '.join(missing)}")
-        for key in TEXT_KEYS:
-            if not isinstance(r[key], str) or not r[key]:
-                raise O2OError(
-                    f"{where}: record {k}: {key} must be a non-empty string, got {r[key]!r}"
-                )
-        if not _is_int(r["budget"]) or not _is_int(r["seed"]):
-            raise O2OError(f"{where}: record {k}: budget and seed must be integers")
-        s = r["score"]
-        if (
-            isinstance(s, bool)
-            or not isinstance(s, int | float)
-            or not math.isfinite(s)
-            or abs(s) > MAX_MAGNITUDE
-        ):
+    out = list(records) if isinstance(records, Sequence) and not isinstance(records, str) else []
+    if not out:
+        raise O2OError(f"{where}: expected a non-empty list of replay records")
+    for k, r in enumerate(out):
+        if not isinstance(r, ReplayRecord):
             raise O2OError(
-                f"{where}: record {k}: score must be a finite number within ±{MAX_MAGNITUDE:.0e},"
-                f" got {s!r}"
+                f"{where}: record {k} is a {type(r).__name__}, not a ReplayRecord "
+                "(read JSON records with ReplayRecord.from_dict)"
             )
-    return records
+    return out
 
 
-def strategy_order(records: Sequence[dict[str, Any]]) -> list[str]:
+def strategy_order(records: Sequence[ReplayRecord]) -> list[str]:
     """Strategies present in ``records``: the paper's order, then the rest alphabetically.
 
     The order of :func:`o2o_select.experiments.tables.table_rows`.
     """
-    present = {r["strategy"] for r in records}
+    present = {r.strategy for r in records}
     return [s for s in PAPER_ORDER if s in present] + sorted(present - set(PAPER_ORDER))
 
 
 def score_grid(
-    records: Sequence[dict[str, Any]], key: str, value: Any
+    records: Sequence[ReplayRecord], key: str, value: Any
 ) -> tuple[list[str], list[int], dict[str, np.ndarray]]:
-    """Scores of the records with ``record[key] == value`` as ``(n_banks, n_seeds)`` arrays.
+    """Scores of the records with ``record[key] == value``, one array per strategy.
+
+    The one place replay records become score arrays: each is ``(n_seeds,
+    n_banks)``, rliable's ``(num_runs, num_tasks)`` (runs: replay seeds, tasks:
+    banks), the layout :mod:`o2o_select.experiments.stats` takes.
 
     Parameters
     ----------
     records
         Replay records.
     key, value
-        Selection, e.g. ``("budget", 16000)``.
+        Selection: the records whose attribute ``key`` is ``value``, e.g.
+        ``("budget", 16000)`` or ``("iterations", 4)``.
 
     Returns
     -------
     tuple
         ``(banks, seeds, {strategy: scores})``, banks and seeds sorted; row
-        ``t`` of every array is bank ``banks[t]``, column ``r`` seed ``seeds[r]``.
+        ``r`` of every array is seed ``seeds[r]``, column ``t`` bank ``banks[t]``.
 
     Raises
     ------
     O2OError
         If some strategy lacks, or repeats, a (bank, seed) pair: the bootstrap
-        needs the same banks x seeds grid for every strategy.
+        needs the same seeds x banks grid for every strategy.
     """
-    sel = [r for r in records if r[key] == value]
+    sel = [r for r in records if getattr(r, key) == value]
     if not sel:
         raise O2OError(f"no records with {key} {value}")
-    banks = sorted({r["bank"] for r in sel})
-    seeds = sorted({int(r["seed"]) for r in sel})
+    banks = sorted({r.bank for r in sel})
+    seeds = sorted({int(r.seed) for r in sel})
     cells: dict[str, dict[tuple[str, int], float]] = defaultdict(dict)
     for r in sel:
-        cell = (r["bank"], int(r["seed"]))
-        if cell in cells[r["strategy"]]:
+        cell = (r.bank, int(r.seed))
+        if cell in cells[r.strategy]:
             raise O2OError(
-                f"{key} {value}: two records for {r['strategy']} on {cell[0]}, seed {cell[1]}"
+                f"{key} {value}: two records for {r.strategy} on {cell[0]}, seed {cell[1]}"
             )
-        cells[r["strategy"]][cell] = float(r["score"])
+        cells[r.strategy][cell] = float(r.score)
     out = {}
     for s in strategy_order(sel):
         missing = [(b, sd) for b in banks for sd in seeds if (b, sd) not in cells[s]]
@@ -143,5 +121,5 @@ def score_grid(
                 f"{key} {value}: {s} has no record for {b}, seed {sd} "
                 f"({len(missing)} missing); every strategy needs every bank x seed"
             )
-        out[s] = np.array([[cells[s][(b, sd)] for sd in seeds] for b in banks])
+        out[s] = np.array([[cells[s][(b, sd)] for b in banks] for sd in seeds])
     return banks, seeds, out

@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import dataclasses
 from collections import defaultdict
 from collections.abc import Callable, Sequence
 from typing import Any
 
 from o2o_select.core.bank import CurveBank
 from o2o_select.core.errors import O2OError
-from o2o_select.experiments.replay import ReplaySpec, check_bank_for, replay
+from o2o_select.experiments.records import ReplayRecord
+from o2o_select.experiments.replay import ReplaySpec, check_bank_for, replay_runs
 
 
 def max_budget(bank: CurveBank) -> int:
@@ -58,7 +60,7 @@ def replay_with_sweep(
     workers: int | None = None,
     progress: Callable[[str], None] | None = None,
     include_main: bool = True,
-) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+) -> tuple[list[ReplayRecord], list[ReplayRecord]]:
     """Replay ``spec`` on ``banks`` and at the sweep budgets, in one pass per bank.
 
     The sweep uses the iteration counts ``k`` every bank allows
@@ -72,7 +74,7 @@ def replay_with_sweep(
     spec
         Budgets, seeds, strategies and Algorithm 1's settings of the main tables.
     workers, progress
-        As for :func:`~o2o_select.experiments.replay.replay`.
+        As for :func:`~o2o_select.experiments.replay.replay_runs`.
     include_main
         Whether to replay ``spec.budgets`` too; ``False`` replays the sweep
         only (the records come from elsewhere) and returns no records.
@@ -81,7 +83,7 @@ def replay_with_sweep(
     -------
     tuple
         ``(records, sweep)``: the records at ``spec.budgets``, and the sweep's
-        records, each with an extra ``iterations`` key (``k``).
+        records, each with its :attr:`~ReplayRecord.iterations` (``k``) set.
     """
     ks = sorted(
         set.intersection(*(set(sweep_iterations(b, spec.strategies, spec.variants)) for b in banks))
@@ -91,8 +93,8 @@ def replay_with_sweep(
         if not b.path:
             raise O2OError(f"{b.where}: the sweep replays banks from files; this one has no path")
         groups[b.finetune_steps + b.eval_steps].append(str(b.path))
-    records: list[dict[str, Any]] = []
-    sweep: list[dict[str, Any]] = []
+    records: list[ReplayRecord] = []
+    sweep: list[ReplayRecord] = []
     for step, paths in groups.items():
         k_of = {k * step: k for k in ks}
         budgets = tuple(sorted((set(spec.budgets) if include_main else set()) | set(k_of)))
@@ -106,9 +108,9 @@ def replay_with_sweep(
             ope_field=spec.ope_field,
             variants=spec.variants,
         )
-        for r in replay(paths, sub, workers=workers, progress=progress):
-            if include_main and r["budget"] in spec.budgets:
+        for r in replay_runs(paths, sub, workers=workers, progress=progress):
+            if include_main and r.budget in spec.budgets:
                 records.append(r)
-            if r["budget"] in k_of:
-                sweep.append({**r, "iterations": k_of[r["budget"]]})
+            if r.budget in k_of:
+                sweep.append(dataclasses.replace(r, iterations=k_of[r.budget]))
     return records, sweep
