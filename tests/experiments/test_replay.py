@@ -221,3 +221,24 @@ def test_replay_cached_interrupted_keeps_what_it_had_not_reached(banks, tmp_path
     monkeypatch.setattr(rp, "_replay_path", real)
     assert [r.reused for r in rp.replay_cached([(spec, banks)], cache, workers=1)] == [True, False]
     assert n_saved() == 2  # a finished call keeps only its own banks
+
+
+def test_a_malformed_saved_record_is_replayed_not_trusted(banks, tmp_path):
+    """A saved record that does not read as a ReplayRecord (hash recorded anew) is replayed."""
+    import gzip
+    import json
+
+    from o2o_select.core.fsutil import record_sha256
+    from o2o_select.experiments import replay as rp
+
+    cache = tmp_path / "replays.json.gz"
+    spec = ReplaySpec(budgets=(40_000,), seeds=(0,), strategies=("oe",))
+    want = [r.records for r in rp.replay_cached([(spec, banks[:1])], cache, workers=1)]
+    doc = json.loads(gzip.decompress(cache.read_bytes()))
+    for e in doc["banks"].values():
+        e["records"][0]["seed"] = "zero"
+    cache.write_bytes(gzip.compress(json.dumps(doc).encode()))
+    record_sha256(cache)  # a consistent file whose record is wrong
+    with pytest.warns(rp.ReplayCacheWarning, match="budget and seed must be integers"):
+        got = rp.replay_cached([(spec, banks[:1])], cache, workers=1)
+    assert [r.reused for r in got] == [False] and [r.records for r in got] == want
