@@ -157,8 +157,8 @@ def _sweep_lines(
         lines += ["![score versus budget](score_vs_budget.png)", ""]
     elif curve["points"]:
         lines += [
-            "No figure: the curve has a single point. Give the banks (`o2o compare BANK... "
-            "--from-json RECORDS`) to sweep the budgets from 2 iterations up to J.",
+            "No figure: the curve has a single point (one budget). `o2o compare` given the "
+            "banks sweeps the budgets they afford, from 2 iterations up to J.",
             "",
         ]
     if curve["points"]:
