@@ -377,10 +377,10 @@ def replay_cached(
             key = hashlib.sha256(f"{sha}:{sf}:{code}".encode()).hexdigest()
             order.append(key)
             e = saved.get(key)
-            recs = _saved_records(e, cache)
-            if recs is not None:
+            got = _saved_records(e, cache)
+            if got is not None:
                 keep[key] = e
-                out[key] = BankReplay(p, recs, float(e["wall_s"]), True)
+                out[key] = BankReplay(p, got[0], got[1], True)
             else:
                 todo.append((key, p, spec))
     for _, p, spec in todo:  # every bad bank fails before any work starts
@@ -428,19 +428,20 @@ def _read_cache(cache: Path) -> dict[str, Any]:
     return saved if isinstance(saved, dict) else {}
 
 
-def _saved_records(entry: Any, cache: Path) -> list[ReplayRecord] | None:
-    """The records of one bank's cache entry; ``None`` (replay it) where it is malformed."""
+def _saved_records(entry: Any, cache: Path) -> tuple[list[ReplayRecord], float] | None:
+    """The records and wall time of one bank's cache entry; ``None`` (replay it) if malformed."""
     if not isinstance(entry, dict) or not isinstance(entry.get("records"), list):
         return None
     try:
-        float(entry["wall_s"])
-        return [
+        wall = float(entry["wall_s"])
+        recs = [
             ReplayRecord.from_dict(r, f"{cache}: record {k}")
             for k, r in enumerate(entry["records"])
         ]
     except (O2OError, KeyError, TypeError, ValueError) as e:
         warnings.warn(f"{e}; its bank is replayed again", ReplayCacheWarning, stacklevel=4)
         return None
+    return recs, wall
 
 
 def _write_cache(path: Path, banks: dict[str, Any]) -> None:
