@@ -17,6 +17,7 @@ from typing import Annotated, Any
 
 import typer
 
+from o2o_select.core import escape
 from o2o_select.core.errors import O2OError
 
 app = typer.Typer(
@@ -223,17 +224,17 @@ def main(argv: list[str] | None = None) -> int:
     multi = _multi_options_of(raw)
     second = _second_budget(raw, multi)
     if second is not None:
-        print(f"error: {second}", file=sys.stderr)
+        print(f"error: {escape.terminal(second)}", file=sys.stderr)
         return 2
     args = expand_multi_options(raw, multi)
     try:
         # standalone_mode=False makes click *return* typer.Exit codes.
         rc = app(args=args, standalone_mode=False, prog_name="o2o")
-    except O2OError as e:
-        print(f"error: {e}", file=sys.stderr)
+    except O2OError as e:  # names and paths in it are free text: no raw control characters
+        print(f"error: {escape.terminal(e)}", file=sys.stderr)
         return 2
     except (OSError, ValueError) as e:  # e.g. unwritable --out, unparsable file
-        print(f"error: {e}", file=sys.stderr)
+        print(f"error: {escape.terminal(e)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)

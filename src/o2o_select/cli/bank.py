@@ -10,6 +10,7 @@ import typer
 
 from o2o_select.cli import app
 from o2o_select.cli.options import QuietOpt, parse_sizes
+from o2o_select.core import escape
 from o2o_select.core.bank import BankError, load_bank, read_bank_json, validate_bank, write_bank
 from o2o_select.core.errors import O2OError
 from o2o_select.core.synth import SYNTH_DATASETS, SYNTH_ENVS, synth_bank
@@ -88,11 +89,11 @@ def validate(
         except BankError as e:
             problems = [str(e)]
         for msg in problems:
-            typer.echo(msg, err=True)
+            typer.echo(escape.terminal(msg), err=True)
         if problems:
             bad += 1
         else:
-            typer.echo(f"{path}: ok")
+            typer.echo(f"{escape.terminal(path)}: ok")
     if bad:
         # SystemExit, not typer.Exit: the o2o entry point runs click with
         # standalone_mode=False, where typer.Exit's code is returned, not raised.
@@ -109,10 +110,11 @@ def info(
     """Summarise a curve bank: sizes, v_B, random value and every candidate."""
     bank = load_bank(bank_path)
     v = bank.values()
+    names = [escape.terminal(c.name) for c in bank.candidates]  # free text: no raw controls
     lines = [
-        f"file            {bank_path}",
-        f"env             {bank.env}",
-        f"dataset         {bank.dataset}",
+        f"file            {escape.terminal(bank_path)}",
+        f"env             {escape.terminal(bank.env)}",
+        f"dataset         {escape.terminal(bank.dataset)}",
         f"seed            {bank.seed}",
         f"candidates K    {bank.n_candidates}",
         f"checkpoints J   {bank.n_checkpoints} (j = 0 .. {bank.n_checkpoints - 1})",
@@ -123,19 +125,17 @@ def info(
     ]
     if budget is not None:
         i, j, vs = bank.oracle(budget)
-        lines.append(
-            f"oracle v*       {vs:.1f} ({bank.candidates[i].name}, j={j}) at budget {budget}"
-        )
-    width = max(len(c.name) for c in bank.candidates)
+        lines.append(f"oracle v*       {vs:.1f} ({names[i]}, j={j}) at budget {budget}")
+    width = max(len(n) for n in names)
     lines.append("")
     lines.append(
         f"{'i':>3}  {'name':<{width}}  {'ope':>10}  {'v_0':>8}  {'v_max':>8}  {'j_max':>5}  shape"
     )
     for i, c in enumerate(bank.candidates):
         jm = int(np.argmax(v[i]))
-        shape = c.extra.get("shape", "-")
+        shape = escape.terminal(c.extra.get("shape", "-"))
         lines.append(
-            f"{i:>3}  {c.name:<{width}}  {c.ope:>10.2f}  "
+            f"{i:>3}  {names[i]:<{width}}  {c.ope:>10.2f}  "
             f"{v[i, 0]:>8.1f}  {v[i, jm]:>8.1f}  {jm:>5}  {shape}"
         )
     typer.echo("\n".join(lines))

@@ -15,6 +15,7 @@ import typer
 
 from o2o_select.cli import app
 from o2o_select.cli.options import ConfigOptions, parse_sizes
+from o2o_select.core import escape
 from o2o_select.core.configio import defaults_of
 from o2o_select.core.errors import O2OError
 from o2o_select.rl.datasets.config import DatasetConfig  # imports nothing heavy
@@ -232,4 +233,4 @@ def info(
     lines.append("provenance" + ("" if prov else "         (none)"))
     for key in sorted(prov):
         lines.append(f"  {key:<19} {_fmt_value(prov[key])}")
-    typer.echo("\n".join(lines))
+    typer.echo("\n".join(escape.terminal(line) for line in lines))  # provenance is free text

@@ -24,6 +24,7 @@ from o2o_select.cli.options import (
     WorkersOpt,
     forecast_settings,
 )
+from o2o_select.core import escape
 from o2o_select.core.errors import O2OError
 
 #: Options that take several space-separated values (``--budget 160000 320000``;
@@ -83,7 +84,7 @@ def _replay_progress(n: int) -> Callable[[str], None] | None:
     def progress(path: str) -> None:
         """Count one more replayed bank and print ``[k/n] replayed PATH`` on stderr."""
         done[0] += 1
-        print(f"[{done[0]}/{n}] replayed {path}", file=sys.stderr)
+        print(f"[{done[0]}/{n}] replayed {escape.terminal(path)}", file=sys.stderr)
 
     return progress if n > 1 else None
 

@@ -6,6 +6,7 @@ import os
 from pathlib import Path
 from typing import Any
 
+from o2o_select.core import escape
 from o2o_select.core.bank import BankCandidate, CurveBank
 from o2o_select.core.fsutil import atomic_savefig
 
@@ -94,7 +95,7 @@ def _draw_curves(ax: Any, bank: CurveBank, x: list[float], last: int) -> None:
             color=colours[_family(c)],
             linestyle=styles[_setting(c)],
             linewidth=1.4,
-            label=c.name,
+            label=escape.plot_text(c.name),
         )
     ax.axhline(
         bank.behavior_value,
@@ -116,7 +117,7 @@ def _mark_oracle(ax: Any, bank: CurveBank, x: list[float], budget: int) -> None:
         color="gold",
         markeredgecolor="black",
         linestyle="none",
-        label=f"oracle $v^*$ ({bank.candidates[i].name}, j={j})",
+        label=f"oracle $v^*$ ({escape.plot_text(bank.candidates[i].name)}, j={j})",
     )
 
 
@@ -127,4 +128,4 @@ def _bank_title(bank: CurveBank, budget: int | None) -> str:
         title += f" (seed {bank.seed})"
     if budget is not None:
         title += f", budget {budget // 1000} K"
-    return title
+    return escape.plot_text(title)

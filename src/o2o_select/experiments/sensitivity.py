@@ -311,7 +311,8 @@ def sensitivity_lines(
     summary: dict[str, Any], budgets: Sequence[int], strategies: Sequence[str]
 ) -> list[str]:
     """The page's OPE-sensitivity section: a table per budget and the figure."""
-    from o2o_select.experiments.compare.records import label
+    from o2o_select.core import escape
+    from o2o_select.experiments.compare.records import md_label as label
 
     lines = [
         "## OPE sensitivity",
@@ -339,7 +340,11 @@ def sensitivity_lines(
                 c = lv["scores"][str(b)].get(s)
                 cells.append("–" if c is None else f"{c['mean']:.1f} ± {c['sd']:.1f}")
             rho = "–" if lv["rho"] is None else f"{lv['rho']:+.2f}"
-            lines.append(f"| {lv['ranking']} | {rho} | {lv['draws']} | " + " | ".join(cells) + " |")
+            lines.append(
+                f"| {escape.markdown(lv['ranking'])} | {rho} | {lv['draws']} | "
+                + " | ".join(cells)
+                + " |"
+            )
         lines.append("")
     return lines
 
@@ -350,7 +355,8 @@ def plot_sensitivity(
     """Score versus achieved ρ per strategy (one panel per budget), draws' s.d. as error bars."""
     from o2o_select.core.fsutil import atomic_savefig
     from o2o_select.experiments.compare.figures import _figure, _style
-    from o2o_select.experiments.compare.records import is_oracle, label
+    from o2o_select.experiments.compare.records import is_oracle
+    from o2o_select.experiments.compare.records import plot_label as label
 
     levels = [lv for lv in summary["levels"] if lv["rho"] is not None]
     fig, axes = _figure(4.2 * len(budgets) + 1.8, 4.2, ncols=len(budgets))

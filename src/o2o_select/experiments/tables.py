@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from o2o_select.core import escape
 from o2o_select.core.strategies import PAPER_ORDER, STRATEGIES
 
 #: The paper's dataset order; other datasets follow alphabetically.
@@ -128,7 +129,7 @@ def _cell(m: float, sd: float) -> str:
 
 
 def _markdown(strategies: list[str], rows: list[dict[str, Any]], budget: int) -> str:
-    head = ["Environment", "Dataset"] + [LABELS.get(s, s) for s in strategies]
+    head = ["Environment", "Dataset"] + [escape.markdown(LABELS.get(s, s)) for s in strategies]
     lines = [
         f"Normalised scores (mean ± s.d. over seeds), budget {budget:,} transitions",
         "",
@@ -137,8 +138,9 @@ def _markdown(strategies: list[str], rows: list[dict[str, Any]], budget: int) ->
     ]
     for r in rows:
         bold = _bold_set(r["cells"])
-        env = r["env"] or ""
-        ds = r["dataset"] or ("*Average*" if r["kind"] == "env-average" else "*Overall Average*")
+        env = escape.markdown(r["env"] or "")
+        ds = escape.markdown(r["dataset"]) if r["dataset"] else ""
+        ds = ds or ("*Average*" if r["kind"] == "env-average" else "*Overall Average*")
         cells = []
         for s in strategies:
             if s not in r["cells"]:
@@ -171,7 +173,7 @@ def _latex(strategies: list[str], rows: list[dict[str, Any]], budget: int) -> st
     out.append(" & ".join(grp) + r" \\")
     out.append(
         " & & "
-        + " & ".join(rf"\texttt{{{LABELS.get(s, s)}}}" for s in offline + online)
+        + " & ".join(rf"\texttt{{{_tex(LABELS.get(s, s))}}}" for s in offline + online)
         + r" \\ \hline\hline"
     )
     order = offline + online
@@ -202,4 +204,4 @@ def _latex(strategies: list[str], rows: list[dict[str, Any]], budget: int) -> st
 
 
 def _tex(s: str) -> str:
-    return s.replace("_", r"\_").replace("&", r"\&").replace("%", r"\%")
+    return escape.latex(s)

@@ -10,7 +10,7 @@ import numpy as np
 
 from o2o_select.core.fsutil import atomic_savefig
 from o2o_select.experiments.compare.numbers import TAUS, _Numbers
-from o2o_select.experiments.compare.records import is_oracle, label
+from o2o_select.experiments.compare.records import is_oracle, plot_label
 
 
 def _style(k: int, strategy: str) -> dict[str, Any]:
@@ -47,7 +47,7 @@ def plot_score_vs_budget(
             marker="o",
             markersize=3.5,
             linewidth=1.6,
-            label=label(s) + (" (oracle)" if is_oracle(s) else ""),
+            label=plot_label(s) + (" (oracle)" if is_oracle(s) else ""),
             **st,
         )
         ax.fill_between(x, lo, hi, color=st["color"], alpha=0.18, linewidth=0)
@@ -77,7 +77,7 @@ def plot_profiles(
         for k, s in enumerate(strategies):
             p = profiles[b][s]
             st = _style(k, s)
-            ax.plot(TAUS, p["point"], linewidth=1.6, label=label(s), **st)
+            ax.plot(TAUS, p["point"], linewidth=1.6, label=plot_label(s), **st)
             ax.fill_between(TAUS, p["lo"], p["hi"], color=st["color"], alpha=0.18, linewidth=0)
         ax.set_title(f"budget {int(b):,}")
         ax.set_xlabel(r"normalised score $\tau$")

@@ -7,6 +7,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from o2o_select.core import escape
 from o2o_select.core.checks import is_int
 from o2o_select.core.errors import O2OError
 from o2o_select.core.fsutil import atomic_write_text
@@ -17,7 +18,7 @@ from o2o_select.experiments.compare.records import (
     ORACLE_MARK,
     check_records,
     is_oracle,
-    label,
+    md_label,
     strategy_order,
 )
 from o2o_select.experiments.tables import format_table
@@ -75,9 +76,9 @@ def _intro_lines(
     """The page's title, command line, what was compared and how the intervals were drawn."""
     lines = ["# Strategy comparison", ""]
     if command:
-        lines += [f"Made by `{command}`.", ""]
+        lines += [f"Made by {escape.markdown_code(command)}.", ""]
     lines += [
-        f"{shape}; strategies {', '.join(label(s) for s in strategies)}; "
+        f"{shape}; strategies {', '.join(md_label(s) for s in strategies)}; "
         f"budgets {', '.join(f'{b:,}' for b in budgets)}.",
         f"Intervals: {level} percentile CIs of a stratified bootstrap ({reps} replications, "
         f"seed {seed}) that resamples replay seeds within each bank (rliable's protocol).",
@@ -113,19 +114,19 @@ def _budget_lines(
     for s in strategies:
         a = aggregates[s]
         lines.append(
-            f"| {label(s)} | {a['n_banks'] * a['n_seeds']} | {_fmt(a['mean'])} | "
+            f"| {md_label(s)} | {a['n_banks'] * a['n_seeds']} | {_fmt(a['mean'])} | "
             f"{_fmt(a['iqm'])} | {_fmt(a['median'])} |"
         )
     lines += ["", f"Probability of improvement P(X > Y) ({level} CIs; 0.5: no difference)", ""]
     if not baselines:
         return lines + ["No baselines to compare with.", ""]
     lines += [
-        "| X | " + " | ".join(f"P(X > {label(y)})" for y in baselines) + " |",
+        "| X | " + " | ".join(f"P(X > {md_label(y)})" for y in baselines) + " |",
         "|---|" + "---|" * len(baselines),
     ]
     for s in strategies:
         cells = [_fmt(poi[s][y], 2) if y in poi[s] else "–" for y in baselines]
-        lines.append(f"| {label(s)} | " + " | ".join(cells) + " |")
+        lines.append(f"| {md_label(s)} | " + " | ".join(cells) + " |")
     lines.append("")
     return lines
 
@@ -153,7 +154,7 @@ def _sweep_lines(
     if curve["points"]:
         lines += [
             ("| Budget | " if by_budget else "| k | ")
-            + " | ".join(label(s) for s in curve_strats)
+            + " | ".join(md_label(s) for s in curve_strats)
             + " |",
             "|---|" + "---|" * len(curve_strats),
         ]

@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 
+from o2o_select.core import escape
 from o2o_select.core.bank.validate import MAX_MAGNITUDE
 from o2o_select.core.errors import O2OError
 from o2o_select.core.strategies import PAPER_ORDER, STRATEGIES
@@ -30,6 +31,16 @@ def is_oracle(strategy: str) -> bool:
 def label(strategy: str) -> str:
     """Display name of ``strategy``, with :data:`ORACLE_MARK` for oracle strategies."""
     return LABELS.get(strategy, strategy) + (ORACLE_MARK if is_oracle(strategy) else "")
+
+
+def md_label(strategy: str) -> str:
+    """:func:`label` escaped for a markdown page (a strategy name is free text)."""
+    return escape.markdown(label(strategy))
+
+
+def plot_label(strategy: str) -> str:
+    """:func:`label` escaped for a matplotlib legend (``$`` never starts mathtext)."""
+    return escape.plot_text(label(strategy))
 
 
 def _is_int(x: Any) -> bool:
