@@ -81,3 +81,37 @@ def test_an_error_line_shows_control_characters_escaped(tmp_path, capsys):
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "\x1b" not in err and "no\\x1b[2Jsuch\\x0abank" in err
 
+
+def test_compare_keys_banks_by_path_not_file_name(tmp_path, capsys):
+    """22.16: two ``*/bank.json`` were refused with a misleading message."""
+    import json
+
+    for k, sub in enumerate(("a", "b")):
+        (tmp_path / sub).mkdir()
+        _synth(tmp_path / sub / "bank.json", "--seed", str(k))
+    banks = [str(tmp_path / "a" / "bank.json"), str(tmp_path / "b" / "bank.json")]
+    capsys.readouterr()
+    opts = ["-b", "30000", "-s", "2", "--strategies", "ope", "oe", "ft", "--reps", "20"]
+    assert main(["compare", *banks, *opts, "--out", str(tmp_path / "c")]) == 0, _err(capsys)
+    doc = json.loads((tmp_path / "c" / "compare.json").read_text())
+    assert doc["banks"] == ["a/bank.json", "b/bank.json"]
+    records = tmp_path / "c" / "records.json"
+    assert {r["bank"] for r in json.loads(records.read_text())} == set(doc["banks"])
+    # the records read back with the same banks
+    assert main(["compare", *banks, "--from-json", str(records), "--reps", "20",
+                 "--out", str(tmp_path / "d")]) == 0, _err(capsys)  # fmt: skip
+    # one file twice (under two spellings) is refused in one line
+    twice = [banks[0], str(tmp_path / "a" / ".." / "a" / "bank.json")]
+    capsys.readouterr()
+    assert main(["compare", *twice, *opts, "--out", str(tmp_path / "e")]) == 2
+    err = _err(capsys)
+    assert len(err) == 1 and "given twice" in err[0], err
+
+
+def test_bank_labels_are_shortest_unique_suffixes(tmp_path):
+    from o2o_select.experiments.compare import bank_labels
+
+    paths = [tmp_path / "x" / "p" / "bank.json", tmp_path / "y" / "p" / "bank.json",
+             tmp_path / "other.json"]  # fmt: skip
+    assert list(bank_labels(paths).values()) == ["x/p/bank.json", "y/p/bank.json", "other.json"]
+

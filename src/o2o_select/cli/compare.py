@@ -180,13 +180,16 @@ def _sensitivity(
     """Replays of ``spec`` with each ranking of ``fields`` (progress and time on stderr)."""
     import dataclasses
 
-    from o2o_select.experiments.replay import replay
+    from o2o_select.experiments.compare import bank_labels, replay_labelled
 
     paths = [str(b.path) for b in loaded]
+    labels = bank_labels(paths)
     out: list[dict[str, Any]] = []
     t0 = time.perf_counter()
     for n, f in enumerate(fields, 1):
-        recs = replay(paths, dataclasses.replace(spec, ope_field=f), workers=workers)
+        recs = replay_labelled(
+            paths, dataclasses.replace(spec, ope_field=f), labels, workers=workers
+        )
         out += [{k: v for k, v in r.items() if k != "history"} for r in recs]
         print(f"[{n}/{len(fields)}] sensitivity: ranked by {f}", file=sys.stderr)
     print(f"sensitivity replays in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
@@ -235,8 +238,10 @@ def _load_banks(
 ) -> list[Any]:
     """The banks, loaded and checked against ``spec`` (and the records) before any work."""
     from o2o_select.core.bank import load_bank
+    from o2o_select.experiments.compare import bank_labels
     from o2o_select.experiments.replay import check_bank_for, rank_by
 
+    bank_labels(bank_paths)  # one file given twice: refused before any work
     loaded = [load_bank(str(p)) for p in bank_paths]
     for bank in loaded:  # fail before any work
         ranked = rank_by(bank, spec.ope_field)
@@ -245,7 +250,7 @@ def _load_banks(
                 check_bank_for(ranked, n_budget, spec.strategies)
     if from_json is not None and loaded:
         have = {r["bank"] for r in records}
-        given = {p.name for p in bank_paths}
+        given = set(bank_labels(bank_paths).values())
         if have != given:
             raise O2OError(
                 f"--from-json {from_json}: its records are of {', '.join(sorted(have))}, "
@@ -258,7 +263,7 @@ def _replay(
     loaded: list[Any], spec: Any, workers: int | None, include_main: bool
 ) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
     """``(records, sweep)`` replayed on the banks, with progress and timing on stderr."""
-    from o2o_select.experiments.compare import replay_with_sweep
+    from o2o_select.experiments.compare import bank_labels, replay_with_sweep
 
     t0 = time.perf_counter()
     main_recs, sweep = replay_with_sweep(
@@ -267,6 +272,7 @@ def _replay(
         workers=workers,
         progress=_replay_progress(len(loaded)),
         include_main=include_main,
+        labels=bank_labels([str(b.path) for b in loaded]),
     )
     runs = {(r["bank"], r["budget"], r["strategy"], r["seed"]) for r in [*main_recs, *sweep]}
     print(f"replayed {len(runs)} runs in {time.perf_counter() - t0:.1f} s", file=sys.stderr)

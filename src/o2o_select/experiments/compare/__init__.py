@@ -37,13 +37,20 @@ from o2o_select.experiments.compare.records import (
     score_grid,
     strategy_order,
 )
-from o2o_select.experiments.compare.sweep import max_budget, replay_with_sweep, sweep_iterations
+from o2o_select.experiments.compare.sweep import (
+    bank_labels,
+    max_budget,
+    replay_labelled,
+    replay_with_sweep,
+    sweep_iterations,
+)
 
 __all__ = [
     "FORMAT",
     "ORACLE_MARK",
     "REQUIRED_KEYS",
     "TAUS",
+    "bank_labels",
     "check_records",
     "compare_report",
     "is_oracle",
@@ -51,6 +58,7 @@ __all__ = [
     "max_budget",
     "plot_profiles",
     "plot_score_vs_budget",
+    "replay_labelled",
     "replay_with_sweep",
     "score_grid",
     "strategy_order",

@@ -2,13 +2,83 @@
 
 from __future__ import annotations
 
+import os
 from collections import defaultdict
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Any
 
 from o2o_select.core.bank import CurveBank
 from o2o_select.core.errors import O2OError
 from o2o_select.experiments.replay import ReplaySpec, check_bank_for, replay
+
+
+def bank_labels(paths: Sequence[str | os.PathLike[str]]) -> dict[str, str]:
+    """A unique label per bank file: its name, or its shortest path suffix telling it apart.
+
+    Replay records name their bank by file name; banks sharing one (an experiment's
+    ``pairs/*/bank.json.gz``) are told apart by as many parent folders as it takes.
+
+    Parameters
+    ----------
+    paths
+        Bank files, as given.
+
+    Returns
+    -------
+    dict of str to str
+        ``str(path)`` -> label: ``bank.json.gz`` where that name is unique, else e.g.
+        ``hopper-medium/bank.json.gz``.
+
+    Raises
+    ------
+    O2OError
+        If one file is given twice (under any spelling of its path).
+    """
+    resolved = {str(p): Path(p).resolve().parts for p in paths}
+    seen: dict[tuple[str, ...], str] = {}
+    for p, parts in resolved.items():
+        if parts in seen:
+            raise O2OError(f"{p}: the same bank as {seen[parts]}, given twice")
+        seen[parts] = p
+    labels = {}
+    for p, parts in resolved.items():
+        others = [q for o, q in resolved.items() if o != p]
+        k = 1
+        while any(q[-k:] == parts[-k:] for q in others):
+            k += 1
+        labels[p] = "/".join(parts[-k:])
+    return labels
+
+
+def replay_labelled(
+    paths: Sequence[str],
+    spec: ReplaySpec,
+    labels: dict[str, str] | None = None,
+    workers: int | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> list[dict[str, Any]]:
+    """:func:`~o2o_select.experiments.replay.replay`, each record's ``bank`` set to its label.
+
+    ``labels`` maps a path to its label (:func:`bank_labels`); paths it does not name keep
+    their file name.  Replay seeds still come from the file name, so a bank replays the
+    same whatever its label.
+    """
+    recs = replay(paths, spec, workers=workers, progress=progress)
+    if not labels:
+        return recs
+    # replay returns each bank's records together, in the order of ``paths``, and as many
+    # per bank as the spec has (budget, strategy, seed) triples.
+    n = len(spec.budgets) * len(spec.strategies) * len(spec.seeds)
+    if len(recs) != n * len(paths):  # pragma: no cover - replay's contract
+        raise RuntimeError(f"replay returned {len(recs)} records for {len(paths)} banks x {n}")
+    out = []
+    for k, p in enumerate(paths):
+        for r in recs[k * n : (k + 1) * n]:
+            if r["bank"] != Path(p).name:  # pragma: no cover - replay's contract
+                raise RuntimeError(f"record of {r['bank']} where {p} was expected")
+            out.append({**r, "bank": labels.get(p, r["bank"])})
+    return out
 
 
 def max_budget(bank: CurveBank) -> int:
@@ -58,6 +128,7 @@ def replay_with_sweep(
     workers: int | None = None,
     progress: Callable[[str], None] | None = None,
     include_main: bool = True,
+    labels: dict[str, str] | None = None,
 ) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
     """Replay ``spec`` on ``banks`` and at the sweep budgets, in one pass per bank.
 
@@ -76,6 +147,9 @@ def replay_with_sweep(
     include_main
         Whether to replay ``spec.budgets`` too; ``False`` replays the sweep
         only (the records come from elsewhere) and returns no records.
+    labels
+        Each bank path's label in the records' ``bank`` (:func:`bank_labels`);
+        default: the file name.
 
     Returns
     -------
@@ -106,7 +180,7 @@ def replay_with_sweep(
             ope_field=spec.ope_field,
             variants=spec.variants,
         )
-        for r in replay(paths, sub, workers=workers, progress=progress):
+        for r in replay_labelled(paths, sub, labels, workers=workers, progress=progress):
             if include_main and r["budget"] in spec.budgets:
                 records.append(r)
             if r["budget"] in k_of:
