@@ -120,6 +120,20 @@ def test_provenance_with_a_bad_partial_episodes_is_refused(tmp_path, capsys):
         ({"name": "a", "algo": "IQL", "actor_learning_rate": -1}, "actor_learning_rate"),
         ({"name": "a", "algo": "IQL", "gamma": 5}, "gamma"),
         ({"name": "a", "algo": "IQL", "hidden_units": [10**8]}, "hidden_units"),
+        # 22.20: networks that could only end in an allocation failure
+        ({"name": "a", "algo": "IQL", "hidden_units": [16384] * 64}, "at most 16 hidden layers"),
+        ({"name": "a", "algo": "IQL", "hidden_units": [4096] * 3}, "weights between the hidden"),
+        (
+            {
+                "name": "a",
+                "algo": "IQL",
+                "critic_encoder_factory": {
+                    "type": "vector",
+                    "params": {"hidden_units": [8192, 8]},
+                },
+            },
+            "at most 4096 units",
+        ),
         ({"name": "a\n", "algo": "IQL"}, "candidate name"),
         ({"name": "a", "algo": "IQL", "gamma": 1e400}, "gamma"),
     ],

@@ -115,3 +115,60 @@ def test_bank_labels_are_shortest_unique_suffixes(tmp_path):
              tmp_path / "other.json"]  # fmt: skip
     assert list(bank_labels(paths).values()) == ["x/p/bank.json", "y/p/bank.json", "other.json"]
 
+
+def test_huge_synth_banks_are_refused_before_any_allocation(tmp_path, capsys):
+    """22.20: ``bank synth`` with huge sizes ended in an allocation traceback."""
+    from o2o_select.core.errors import ConfigError
+    from o2o_select.core.synth import MAX_SYNTH_EPISODES, synth_bank, synth_episodes
+
+    out = tmp_path / "b.json"
+    for opt, value in (("--candidates", "100000000"), ("--episodes", "10000000")):
+        assert main(["bank", "synth", "-o", str(out), opt, value]) == 2
+        err = _err(capsys)
+        assert len(err) == 1 and opt in err[0] and "at most 2,000,000" in err[0], err
+    assert not out.exists()
+    with pytest.raises(ConfigError, match="n_candidates 10000 x n_checkpoints 33"):
+        synth_bank(n_candidates=10_000)
+    # the paper-sized default is far inside the bound
+    assert synth_episodes(16, 33, 100) < MAX_SYNTH_EPISODES // 10
+
+
+@pytest.mark.parametrize(
+    "sizes, needle",
+    [
+        ((16384,) * 64, "at most 16 hidden layers, got 64"),
+        ((16384,), "a layer has at most 4096 units, got 16384"),
+        ((4096, 4096, 4096), "33,554,432 weights"),
+        ((0, 8), "positive integers"),
+        ((), "non-empty"),
+    ],
+)
+def test_network_sizes_are_bounded_in_the_configs(sizes, needle):
+    """22.20: pool networks 64 x 16384 and unbounded ``[pool] hidden_units``."""
+    from o2o_select.core.checks import check_hidden_sizes
+    from o2o_select.core.errors import ConfigError
+    from o2o_select.experiments.expconfig import PoolConfig
+    from o2o_select.rl.datasets import DatasetConfig
+
+    with pytest.raises(ConfigError, match=needle):
+        check_hidden_sizes(sizes, "x")
+    with pytest.raises(ConfigError, match=r"^\[pool\] hidden_units: "):
+        PoolConfig(hidden_units=sizes)
+    with pytest.raises(ConfigError, match=r"^\[pool\] fqe_hidden: "):
+        PoolConfig(fqe_hidden=sizes)
+    with pytest.raises(ConfigError, match=r"^sac_hidden: "):
+        DatasetConfig(sac_hidden=sizes)
+    assert check_hidden_sizes((4096, 4096), "x") == (4096, 4096)  # two wide layers: allowed
+    assert PoolConfig(hidden_units=(256, 256)).hidden_units == (256, 256)
+
+
+def test_an_experiment_toml_with_huge_pool_networks_is_one_line(tmp_path, capsys):
+    """22.20 at the CLI: ``experiment --plan`` names the field."""
+    toml = tmp_path / "e.toml"
+    toml.write_text(
+        'name = "x"\n[suite]\nenvs = ["Pendulum-v1"]\nkinds = ["random"]\n'
+        "[pool]\nhidden_units = [" + ", ".join(["16384"] * 64) + "]\n"
+    )
+    assert main(["experiment", str(toml), "--plan"]) == 2
+    err = _err(capsys)
+    assert len(err) == 1 and "[pool] hidden_units: at most 16 hidden layers" in err[0], err

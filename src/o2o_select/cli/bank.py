@@ -13,7 +13,13 @@ from o2o_select.cli.options import QuietOpt, parse_sizes
 from o2o_select.core import escape
 from o2o_select.core.bank import BankError, load_bank, read_bank_json, validate_bank, write_bank
 from o2o_select.core.errors import O2OError
-from o2o_select.core.synth import SYNTH_DATASETS, SYNTH_ENVS, synth_bank
+from o2o_select.core.synth import (
+    MAX_SYNTH_EPISODES,
+    SYNTH_DATASETS,
+    SYNTH_ENVS,
+    synth_bank,
+    synth_episodes,
+)
 
 bank_app = typer.Typer(help="Curve banks: make, check, inspect.", no_args_is_help=True)
 app.add_typer(bank_app, name="bank")
@@ -52,6 +58,16 @@ def synth(
     """Write a synthetic curve bank (or, with --grid, 16 of them per seed)."""
     if bank_seeds < 1:
         raise O2OError(f"--bank-seeds must be >= 1, got {bank_seeds}")
+    for opt, size in (("--candidates", candidates), ("--checkpoints", checkpoints),
+                      ("--episodes", episodes)):  # fmt: skip
+        if size < 1:
+            raise O2OError(f"{opt} must be >= 1, got {size}")
+    total = synth_episodes(candidates, checkpoints, episodes)
+    if total > MAX_SYNTH_EPISODES:  # refused before any folder is made
+        raise O2OError(
+            f"--candidates {candidates} x --checkpoints {checkpoints} x --episodes {episodes}: "
+            f"{total:,} episodes to draw, at most {MAX_SYNTH_EPISODES:,}"
+        )
     if grid:
         out.mkdir(parents=True, exist_ok=True)
         jobs = [

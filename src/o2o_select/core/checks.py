@@ -6,7 +6,7 @@ from typing import Any
 
 import numpy as np
 
-from o2o_select.core.errors import O2OError
+from o2o_select.core.errors import ConfigError, O2OError
 
 
 def is_int(value: Any, minimum: int | None = None, *, numpy_ints: bool = False) -> bool:
@@ -102,3 +102,52 @@ def check_depth(doc: Any, where: str, limit: int = MAX_DEPTH) -> Any:
             items = node.values() if isinstance(node, dict) else node
             stack.extend((v, depth + 1) for v in items if isinstance(v, dict | list))
     return doc
+
+
+#: Bounds of a network's hidden layers (``hidden_units``, ``sac_hidden``, ``fqe_hidden``):
+#: at most this many layers, each at most this wide, and at most this many weights
+#: between consecutive hidden layers (two layers of 4096 units).  The paper's networks
+#: are two layers of 256; past these bounds a run only ever ends in an allocation failure.
+MAX_HIDDEN_LAYERS = 16
+MAX_HIDDEN_UNITS = 4096
+MAX_HIDDEN_WEIGHTS = 4096 * 4096
+
+
+def check_hidden_sizes(value: Any, what: str, *, error: type[O2OError] = ConfigError) -> Any:
+    """Return ``value`` if it is a usable list of hidden-layer sizes, else refuse it.
+
+    Parameters
+    ----------
+    value
+        A non-empty list or tuple of positive integers.
+    what
+        The field's name in the message (``"[pool] hidden_units"``).
+    error
+        The exception class to raise.
+
+    Raises
+    ------
+    O2OError
+        (or ``error``) One line naming ``what``: not a list of positive integers, more
+        than :data:`MAX_HIDDEN_LAYERS` layers, a layer wider than
+        :data:`MAX_HIDDEN_UNITS`, or more than :data:`MAX_HIDDEN_WEIGHTS` weights
+        between the hidden layers.
+    """
+    shown = repr(value)[:60]  # one line whatever the value holds
+    if (
+        not isinstance(value, list | tuple)
+        or not value
+        or not all(is_positive_int(h) for h in value)
+    ):
+        raise error(f"{what}: expected a non-empty list of positive integers, got {shown}")
+    if len(value) > MAX_HIDDEN_LAYERS:
+        raise error(f"{what}: at most {MAX_HIDDEN_LAYERS} hidden layers, got {len(value)}")
+    if max(value) > MAX_HIDDEN_UNITS:
+        raise error(f"{what}: a layer has at most {MAX_HIDDEN_UNITS} units, got {max(value)}")
+    weights = sum(a * b for a, b in zip(value[:-1], value[1:], strict=True))
+    if weights > MAX_HIDDEN_WEIGHTS:
+        raise error(
+            f"{what}: {weights:,} weights between the hidden layers, at most "
+            f"{MAX_HIDDEN_WEIGHTS:,} (e.g. two layers of {MAX_HIDDEN_UNITS})"
+        )
+    return value

@@ -20,7 +20,7 @@ import numpy as np
 from o2o_select.core.arena import PAPER_EVAL_STEPS, PAPER_FINETUNE_STEPS
 from o2o_select.core.bank import BankCandidate, BankCheckpoint, CurveBank, Episodes
 from o2o_select.core.checks import check_positive_int
-from o2o_select.core.errors import O2OError
+from o2o_select.core.errors import ConfigError, O2OError
 
 SHAPES = ("improve", "rise-then-fall", "stagnate", "collapse", "high-variance")
 
@@ -156,6 +156,29 @@ def _episodes(
     return np.round(returns, 2), lengths
 
 
+#: Most episodes one synthetic bank may draw (evaluation and exploration episodes of
+#: every checkpoint): far above the paper's banks (16 x 33 x 100 evaluations), and
+#: small enough that the bank is written in well under the 64 MiB a bank file may hold.
+MAX_SYNTH_EPISODES = 2_000_000
+
+
+def synth_episodes(
+    n_candidates: int,
+    n_checkpoints: int,
+    episodes_per_checkpoint: int,
+    finetune_steps: int = PAPER_FINETUNE_STEPS,
+    episode_length: int = 1000,
+    train_episodes: bool = True,
+) -> int:
+    """How many episodes :func:`synth_bank` draws for these sizes (positive integers).
+
+    Each checkpoint draws ``episodes_per_checkpoint`` evaluations and, from ``j = 1``
+    with ``train_episodes``, enough exploration episodes to fill one iteration.
+    """
+    explore = finetune_steps // max(1, episode_length // 20) + 1 if train_episodes else 0
+    return n_candidates * (n_checkpoints * episodes_per_checkpoint + (n_checkpoints - 1) * explore)
+
+
 def synth_bank(
     env: str = "SynthHopper-v0",
     dataset: str = "medium",
@@ -190,7 +213,8 @@ def synth_bank(
     Raises
     ------
     O2OError
-        If a size is not a positive integer.
+        If a size is not a positive integer, or the bank would draw more than
+        :data:`MAX_SYNTH_EPISODES` episodes (:func:`synth_episodes`).
     """
     sizes = {
         "n_candidates": n_candidates,
@@ -202,6 +226,14 @@ def synth_bank(
     }
     for key, size in sizes.items():
         check_positive_int(size, f"synth_bank: {key}")
+    total = synth_episodes(n_candidates, n_checkpoints, episodes_per_checkpoint,
+                           finetune_steps, episode_length, train_episodes)  # fmt: skip
+    if total > MAX_SYNTH_EPISODES:
+        raise ConfigError(
+            f"synth_bank: n_candidates {n_candidates} x n_checkpoints {n_checkpoints} x "
+            f"episodes_per_checkpoint {episodes_per_checkpoint} draw {total:,} episodes, "
+            f"at most {MAX_SYNTH_EPISODES:,}"
+        )
     espec = _env_spec(env)
     plan = _Plan(espec, _DATASETS.get(dataset, _DATASETS["medium"]),
                  np.arange(n_checkpoints) * finetune_steps / _HORIZON, finetune_steps,

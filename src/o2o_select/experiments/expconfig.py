@@ -25,7 +25,7 @@ from dataclasses import MISSING, asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
-from o2o_select.core.checks import check_seed, is_int
+from o2o_select.core.checks import check_hidden_sizes, check_seed, is_int
 from o2o_select.core.configio import convert, from_table, load_toml, where
 from o2o_select.core.errors import O2OError
 from o2o_select.experiments.bankbuild import BankBuildConfig
@@ -120,6 +120,9 @@ class PoolConfig:
         from o2o_select.rl.ope import check_ranking_key
 
         check_ranking_key(self.ope_key, "[pool] ope_key")
+        for name in ("hidden_units", "fqe_hidden"):
+            if getattr(self, name) is not None:
+                check_hidden_sizes(getattr(self, name), f"[pool] {name}")
 
 
 @dataclass(frozen=True)

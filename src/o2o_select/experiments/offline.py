@@ -17,7 +17,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from o2o_select.core.checks import check_positive_int, check_seed
+from o2o_select.core.checks import check_hidden_sizes, check_positive_int, check_seed
 from o2o_select.core.errors import O2OError
 from o2o_select.core.fsutil import atomic_output, atomic_write_text
 from o2o_select.logging import get_logger, progress_enabled
@@ -69,6 +69,9 @@ class OfflineConfig:
         for name in ("dataset_size", "sac_steps", "pretrain_steps", "ope_steps"):
             check_positive_int(getattr(self, name), name)
         check_seed(self.seed, "seed")
+        for name in ("sac_hidden", "hidden_units", "fqe_hidden"):
+            if getattr(self, name) is not None:
+                check_hidden_sizes(getattr(self, name), name)
 
 
 @dataclass

@@ -12,6 +12,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+from o2o_select.core.checks import check_hidden_sizes
+
 
 @dataclass(frozen=True)
 class DatasetConfig:
@@ -48,6 +50,9 @@ class DatasetConfig:
     random_episodes: int = 10
     random_steps: int | None = None
     max_episode_steps: int | None = None
+
+    def __post_init__(self) -> None:
+        check_hidden_sizes(self.sac_hidden, "sac_hidden")  # bounded: no allocation failure later
 
     def make_kwargs(self) -> dict[str, Any]:
         """The keyword arguments of ``make_datasets`` beside ``env_id`` and ``kinds``."""

@@ -8,10 +8,11 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from typing import Any
 
-from o2o_select.core.checks import is_positive_int
+from o2o_select.core.checks import MAX_HIDDEN_UNITS, check_hidden_sizes
+from o2o_select.core.errors import O2OError
 from o2o_select.rl.pool.registry import resolve_algo
 
 #: Override keys that are not config fields: shorthands expanded by us.
@@ -46,8 +47,8 @@ def _check_scalar(default: Any, value: Any) -> None:
         raise ValueError(f"expected {type(default).__name__}, got {value!r}")
 
 
-#: Largest hidden layer a candidate network may ask for.
-MAX_HIDDEN = 16_384
+#: Largest hidden layer a candidate network may ask for (``core.checks``'s bound).
+MAX_HIDDEN = MAX_HIDDEN_UNITS
 #: Largest value of any integer setting (batch size, counts, intervals).
 MAX_INT_SETTING = 10**9
 
@@ -75,18 +76,10 @@ def _expand(algo: str, overrides: Mapping[str, Any]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     hidden = overrides.get("hidden_units")
     if hidden is not None:
-        if not (
-            isinstance(hidden, Sequence)
-            and not isinstance(hidden, str)
-            and hidden
-            and len(hidden) <= 64
-            and all(is_positive_int(h) and h <= MAX_HIDDEN for h in hidden)
-        ):
-            raise FieldError(
-                "hidden_units",
-                f"expected a list of at most 64 integers in [1, {MAX_HIDDEN}], "
-                f"got {repr(hidden)[:60]}",  # repr: one line whatever the value holds
-            )
+        try:
+            check_hidden_sizes(hidden, "hidden_units", error=O2OError)
+        except O2OError as e:
+            raise FieldError("hidden_units", str(e).removeprefix("hidden_units: ")) from None
         for k in ser:
             if k.endswith("encoder_factory"):
                 out[k] = {"type": "vector", "params": {"hidden_units": list(hidden)}}
@@ -98,11 +91,15 @@ def _expand(algo: str, overrides: Mapping[str, Any]) -> dict[str, Any]:
         try:
             if isinstance(ser[k], dict) and "type" in ser[k]:
                 out[k] = _factory_value(v)
+                if "hidden_units" in out[k]["params"]:  # an encoder's layers: bounded as well
+                    check_hidden_sizes(
+                        out[k]["params"]["hidden_units"], "hidden_units", error=O2OError
+                    )
             else:
                 _check_scalar(getattr(cfg_cls(), k), v)
                 _check_range(k, v)
                 out[k] = v
-        except ValueError as e:
+        except (ValueError, O2OError) as e:
             raise FieldError(k, str(e)) from None
     return out
 
