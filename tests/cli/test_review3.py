@@ -172,3 +172,42 @@ def test_an_experiment_toml_with_huge_pool_networks_is_one_line(tmp_path, capsys
     assert main(["experiment", str(toml), "--plan"]) == 2
     err = _err(capsys)
     assert len(err) == 1 and "[pool] hidden_units: at most 16 hidden layers" in err[0], err
+
+
+def test_plot_into_a_missing_folder_is_refused_as_other_file_outputs_are(tmp_path, capsys):
+    """22.23: ``plot -o /nonexistent/dir/x.png`` made the folders silently."""
+    bank = tmp_path / "b.json"
+    _synth(bank)
+    capsys.readouterr()
+    for argv in (
+        ["plot", str(bank), "-o", str(tmp_path / "no" / "dir" / "x.png")],
+        ["bank", "synth", "-o", str(tmp_path / "no" / "dir" / "b.json")],
+    ):
+        assert main(argv) == 2
+        err = _err(capsys)
+        assert err == [f"error: --out {argv[-1]}: folder {tmp_path / 'no' / 'dir'} does not exist"]
+    assert not (tmp_path / "no").exists()
+    assert main(["plot", str(bank), "-o", str(tmp_path / "x.png")]) == 0
+    assert (tmp_path / "x.png").is_file()
+
+
+def test_complex_valued_observations_are_refused_in_one_line(tmp_path, capsys):
+    """22.23: complex observations were cast to float with only a ComplexWarning."""
+    import warnings
+
+    import h5py
+    import numpy as np
+
+    p = tmp_path / "c.hdf5"
+    n = 20
+    with h5py.File(p, "w") as f:
+        f["observations"] = np.ones((n, 3), dtype=np.complex64) * (1 + 2j)
+        f["actions"] = np.zeros((n, 1), np.float32)
+        f["rewards"] = np.zeros(n, np.float32)
+        f["terminals"] = np.zeros(n, bool)
+        f["timeouts"] = np.r_[np.zeros(n - 1, bool), True]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no ComplexWarning either
+        assert main(["dataset", "info", str(p)]) == 2
+    err = _err(capsys)
+    assert len(err) == 1 and "'observations' holds complex64 values" in err[0], err

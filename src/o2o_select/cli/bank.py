@@ -9,7 +9,7 @@ import numpy as np
 import typer
 
 from o2o_select.cli import app
-from o2o_select.cli.options import QuietOpt, parse_sizes
+from o2o_select.cli.options import QuietOpt, check_out_file, parse_sizes
 from o2o_select.core import escape
 from o2o_select.core.bank import BankError, load_bank, read_bank_json, validate_bank, write_bank
 from o2o_select.core.errors import O2OError
@@ -77,7 +77,7 @@ def synth(
             for s in range(seed, seed + bank_seeds)
         ]
     else:
-        jobs = [(env, dataset, seed, out)]
+        jobs = [(env, dataset, seed, check_out_file(out))]
     for e, d, sd, path in jobs:
         bank = synth_bank(
             e,
@@ -202,6 +202,8 @@ def plot(
     """Plot a curve bank's value curves (the paper's Figure 2)."""
     from o2o_select.experiments.plots import plot_bank
 
+    if out is not None:
+        check_out_file(out)  # before the bank is read and drawn
     bank = load_bank(bank_path)
     if out is None:
         name = bank_path.name.removesuffix(".gz").removesuffix(".json")

@@ -89,6 +89,24 @@ def forecast_settings(
         raise
 
 
+def check_out_file(path: Path, opt: str = "--out") -> Path:
+    """Refuse an output *file* whose folder does not exist (it is never made silently).
+
+    As ``o2o dataset make`` and ``o2o bank build --output`` do; output *folders*
+    (``o2o run --out``, ``o2o compare --out``) are made with their parents.
+
+    Raises
+    ------
+    O2OError
+        ``"<opt> <path>: folder <parent> does not exist"`` (or ``is a folder``).
+    """
+    if path.is_dir():
+        raise O2OError(f"{opt} {path}: is a folder; give a file name")
+    if not path.parent.is_dir():
+        raise O2OError(f"{opt} {path}: folder {path.parent} does not exist")
+    return path
+
+
 def parse_sizes(text: str, what: str = "--hidden") -> tuple[int, ...]:
     """Comma-separated positive integers (network sizes such as ``64,64``) as a tuple.
 

@@ -10,6 +10,7 @@ from typing import Annotated, Any
 import typer
 
 from o2o_select.cli import app
+from o2o_select.cli.options import check_out_file
 from o2o_select.cli.run import _quiet
 from o2o_select.core.errors import O2OError
 from o2o_select.core.fsutil import copy_checked
@@ -119,6 +120,7 @@ def export_cmd(
             f"{run_dir}: {candidate!r} has no complete checkpoint {checkpoint} under {files.folder}"
         )
     src = files.policy(checkpoint)
+    check_out_file(out)
     if out.exists():
         raise O2OError(f"{out} exists; not overwriting it")
     if out.suffix == ".pt":  # the safe format: weights + JSON config

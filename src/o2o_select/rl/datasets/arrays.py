@@ -25,8 +25,26 @@ def check_finite(src: str, key: str, arr: np.ndarray) -> None:
         raise O2OError(f"{src}: key {key!r} holds {bad} NaN/inf value(s)")
 
 
+def check_real(src: str, key: str, arr: Any) -> np.ndarray:
+    """``arr`` as an array of real numbers (or flags), else refused.
+
+    Casting complex values to float would drop their imaginary parts with only a
+    ``ComplexWarning``; strings and objects cannot be cast at all.
+
+    Raises
+    ------
+    O2OError
+        Naming ``src``, ``key`` and the dtype.
+    """
+    a = np.asarray(arr)
+    if a.dtype.kind not in "biuf":
+        raise O2OError(f"{src}: key {key!r} holds {a.dtype} values; expected real numbers")
+    return a
+
+
 def as_2d(src: str, key: str, arr: np.ndarray) -> np.ndarray:
     """Rows of observations/actions as float32 (at least 2-D)."""
+    arr = check_real(src, key, arr)
     if arr.ndim < 2:
         raise O2OError(f"{src}: key {key!r} has shape {arr.shape}; expected (rows, dim)")
     return np.asarray(arr, dtype=np.float32)
@@ -40,7 +58,7 @@ def as_flags(src: str, key: str, arr: np.ndarray) -> np.ndarray:
     O2OError
         If the array is not one flag per row.
     """
-    a = np.asarray(arr)
+    a = check_real(src, key, arr)
     if a.ndim == 2 and a.shape[1] == 1:
         a = a[:, 0]
     if a.ndim != 1:
@@ -56,7 +74,7 @@ def as_rewards(src: str, key: str, arr: np.ndarray) -> np.ndarray:
     O2OError
         If the array is not one reward per row.
     """
-    a = np.asarray(arr, dtype=np.float32)
+    a = np.asarray(check_real(src, key, arr), dtype=np.float32)
     if a.ndim == 2 and a.shape[1] == 1:
         a = a[:, 0]
     if a.ndim != 1:
