@@ -252,7 +252,6 @@ def test_an_unreachable_ray_address_is_one_line_not_endless_retries() -> None:
     s.bind(("127.0.0.1", 0))
     port = s.getsockname()[1]
     s.listen()
-    _check_reachable(f"127.0.0.1:{port}")  # a listening port passes
     _check_reachable("auto")  # left to Ray
     s.close()  # now nothing listens there: refused at once
     for addr, needle in (
@@ -273,3 +272,67 @@ def test_an_unreachable_ray_address_is_one_line_not_endless_retries() -> None:
     )
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert r.stdout.startswith("refused: --ray-address 127.0.0.1:"), (r.stdout, r.stderr[-2000:])
+
+
+def test_a_ray_address_that_accepts_but_is_not_ray_is_one_line_within_the_timeout(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Issue 22.12: a port that accepts connections but says nothing left Ray retrying."""
+    import socket
+    import threading
+    import time
+    from concurrent import futures
+
+    import grpc
+
+    from o2o_select.rl.scale import _check_reachable
+
+    silent = socket.socket()
+    silent.bind(("127.0.0.1", 0))
+    silent.listen()
+    port = silent.getsockname()[1]
+    held: list[socket.socket] = []
+    stop = threading.Event()
+
+    def accept_and_say_nothing() -> None:
+        silent.settimeout(0.2)
+        while not stop.is_set():
+            try:
+                held.append(silent.accept()[0])
+            except OSError:
+                continue
+
+    th = threading.Thread(target=accept_and_say_nothing, daemon=True)
+    th.start()
+    try:
+        for addr in (f"127.0.0.1:{port}", f"ray://127.0.0.1:{port}"):
+            t0 = time.monotonic()
+            with pytest.raises(O2OError, match="accepts connections but is not a Ray head") as e:
+                _check_reachable(addr, timeout=0.5)
+            assert time.monotonic() - t0 < 5 and "\n" not in str(e.value)
+        # the default timeout comes from the environment where set
+        monkeypatch.setenv("O2O_RAY_CONNECT_TIMEOUT_S", "0.3")
+        t0 = time.monotonic()
+        with pytest.raises(O2OError, match="waited up to 0.3 s"):
+            _check_reachable(f"127.0.0.1:{port}")
+        assert time.monotonic() - t0 < 5
+        monkeypatch.setenv("O2O_RAY_CONNECT_TIMEOUT_S", "soon")
+        with pytest.raises(O2OError, match="O2O_RAY_CONNECT_TIMEOUT_S"):
+            _check_reachable(f"127.0.0.1:{port}")
+        monkeypatch.delenv("O2O_RAY_CONNECT_TIMEOUT_S")
+    finally:
+        stop.set()
+        th.join()
+        for c in held:
+            c.close()
+        silent.close()
+
+    # a gRPC server (what a Ray head is) answers the probe and passes
+    server = grpc.server(futures.ThreadPoolExecutor(max_workers=1))
+    gport = server.add_insecure_port("127.0.0.1:0")
+    server.start()
+    try:
+        _check_reachable(f"127.0.0.1:{gport}", timeout=5)
+        _check_reachable(f"ray://127.0.0.1:{gport}", timeout=5)
+    finally:
+        server.stop(None)

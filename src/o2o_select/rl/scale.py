@@ -319,16 +319,50 @@ def _ray_capacity(scale: ScaleConfig) -> int:
     return max(1, cap)
 
 
-#: Seconds to wait for a ``--ray-address``'s port to accept a connection (Ray itself
-#: retries an unreachable head for minutes).
+#: Seconds to wait for a ``--ray-address``'s port to accept a connection and answer as a
+#: Ray head does (Ray itself retries an unreachable or silent head for minutes); the
+#: environment variable ``O2O_RAY_CONNECT_TIMEOUT_S`` overrides it.
 RAY_CONNECT_TIMEOUT_S = 15.0
+
+#: An HTTP/2 client's connection preface and an empty SETTINGS frame.  Ray's head (its
+#: GCS, and the Ray Client server of ``ray://``) is a gRPC server, so it answers with a
+#: SETTINGS frame of its own, as every HTTP/2 server must.
+_H2_PREFACE = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n" + b"\x00\x00\x00\x04\x00\x00\x00\x00\x00"
+
+
+def _connect_timeout() -> float:
+    """:data:`RAY_CONNECT_TIMEOUT_S`, or ``O2O_RAY_CONNECT_TIMEOUT_S`` where set (> 0)."""
+    raw = os.environ.get("O2O_RAY_CONNECT_TIMEOUT_S")
+    if raw is None:
+        return RAY_CONNECT_TIMEOUT_S
+    try:
+        value = float(raw)
+    except ValueError:
+        value = float("nan")
+    if not value > 0 or value == float("inf"):
+        raise O2OError(f"O2O_RAY_CONNECT_TIMEOUT_S: expected seconds > 0, got {raw!r}")
+    return value
 
 
 def _check_reachable(address: str, timeout: float | None = None) -> None:
-    """Refuse, in one line, a ``host:port`` Ray address whose port does not accept a connection.
+    """Refuse, in one line, a ``host:port`` Ray address that is not a reachable Ray head.
 
+    The port must accept a connection and answer an HTTP/2 preface with an
+    HTTP/2 frame (the gRPC server of a Ray head does) within ``timeout``
+    seconds: a closed port, an unroutable host, and a port that accepts but
+    stays silent (another service, a proxy that accepts every connection) are
+    all refused, where Ray itself would retry for minutes.  With
+    ``RAY_USE_TLS=1`` (a TLS cluster) only the connection is checked.
     ``auto`` (and an address without a port) is left to Ray, which looks the
     cluster up locally.
+
+    Parameters
+    ----------
+    address
+        ``host:port`` or ``ray://host:port``.
+    timeout
+        Seconds for the connection and, again, for the answer; default
+        :func:`_connect_timeout`.
 
     Raises
     ------
@@ -343,15 +377,36 @@ def _check_reachable(address: str, timeout: float | None = None) -> None:
         return
     if not port.isdigit() or not 0 < int(port) < 65536:
         raise O2OError(f"--ray-address {address!r}: the port must be a number in 1-65535")
-    wait = RAY_CONNECT_TIMEOUT_S if timeout is None else timeout
+    wait = _connect_timeout() if timeout is None else timeout
     try:
-        socket.create_connection((host.strip("[]"), int(port)), timeout=wait).close()
+        conn = socket.create_connection((host.strip("[]"), int(port)), timeout=wait)
     except OSError as e:
         why = "no answer" if isinstance(e, TimeoutError) else (e.strerror or str(e))
         raise O2OError(
             f"--ray-address {address}: cannot reach {host}:{port} ({why}, waited up to "
             f"{wait:g} s); is the Ray head running and its port open?"
         ) from None
+    with conn:
+        if os.environ.get("RAY_USE_TLS", "0").lower() in ("1", "true"):
+            return
+        try:
+            conn.sendall(_H2_PREFACE)
+            head = b""
+            while len(head) < 9:  # one frame header: length (3), type, flags, stream id
+                chunk = conn.recv(9 - len(head))
+                if not chunk:
+                    break
+                head += chunk
+        except OSError as e:
+            head, why = b"", "no answer" if isinstance(e, TimeoutError) else (e.strerror or str(e))
+        else:
+            why = "it closed the connection" if len(head) < 9 else "it does not speak HTTP/2"
+        if len(head) == 9 and head[3] == 0x4:  # a SETTINGS frame: an HTTP/2 (gRPC) server
+            return
+        raise O2OError(
+            f"--ray-address {address}: {host}:{port} accepts connections but is not a Ray "
+            f"head ({why}, waited up to {wait:g} s)"
+        )
 
 
 def _ray_init(scale: ScaleConfig) -> None:
