@@ -505,6 +505,34 @@ def test_tampered_run_folder_refuses_resume_with_one_line(
     assert len(err) == 1 and err[0].startswith("error:") and needle in err[0], err
 
 
+def test_resume_needs_only_the_run_folder_not_the_dataset_file(
+    finished, dataset, pool, tmp_path, capsys
+):
+    """22.24: a resume read the original --dataset (and --pool) file, though the folder holds D."""
+    out = _tampered(finished, tmp_path)
+    before = json.loads((out / "report.json").read_text())
+    away = dataset.with_name(dataset.name + ".away")
+    pool_away = pool.with_name(pool.name + ".away")
+    dataset.rename(away)
+    pool.rename(pool_away)
+    try:
+        capsys.readouterr()
+        assert main(["run", "--resume", str(out)]) == 0, capsys.readouterr().err[-800:]
+        after = json.loads((out / "report.json").read_text())
+        for key in ("selected", "spent", "behavior_value", "random_value", "dataset", "ope"):
+            assert after[key] == before[key], key
+        # the held dataset is checked against its recorded sha256
+        with open(out / "offline.d3buf", "ab") as f:
+            f.write(b"\0")
+        capsys.readouterr()
+        assert main(["run", "--resume", str(out)]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "offline.d3buf: sha256" in err[0], err
+    finally:
+        away.rename(dataset)
+        pool_away.rename(pool)
+
+
 def test_the_run_reads_its_own_copy_of_the_pool(finished):
     rep = json.loads((finished / "report.json").read_text())
     copy = json.loads((finished / "pool.json").read_text())

@@ -551,8 +551,10 @@ def run(
     run_dir = Path(run_dir)
     preloaded = None
     if cfg is not None:  # refuse bad input before anything is written
-        cfg.online.check_budget(len(candidate_specs(cfg.offline)))
-        preloaded = _check_env_and_dataset(cfg.offline)
+        # a resume reads the run folder's own pool and dataset: the originals may be gone
+        pool = _run_specs(cfg, run_dir) if resume else candidate_specs(cfg.offline)
+        cfg.online.check_budget(len(pool))
+        preloaded = _check_env_and_dataset(cfg.offline, run_dir if resume else None)
     cfg = prepare_run_dir(run_dir, cfg, resume)
     specs = _run_specs(cfg, run_dir)
     if resume:
@@ -640,12 +642,20 @@ def _ope_confidence(cfg: RunConfig, off: OfflineResult, run_dir: Path) -> dict[s
     return d
 
 
-def _check_env_and_dataset(cfg: OfflineConfig) -> Any:
-    """Refuse an unknown env or a bad dataset file; return the loaded file (or None for a kind)."""
+def _check_env_and_dataset(cfg: OfflineConfig, resume_dir: Path | None = None) -> Any:
+    """Refuse an unknown env or a bad dataset file; return the loaded file (or None for a kind).
+
+    At a resume (``resume_dir``) the dataset is the one the run folder holds
+    (:func:`~o2o_select.experiments.offline.held_dataset`), so the original file may be gone.
+    """
+    from o2o_select.experiments.offline import held_dataset
     from o2o_select.rl.datasets import KINDS, load_dataset
     from o2o_select.rl.envs import make_env
 
     make_env(cfg.env).close()
+    held = None if resume_dir is None else held_dataset(cfg, resume_dir)
+    if held is not None:
+        return held
     if cfg.dataset in KINDS and not Path(cfg.dataset).exists():
         return None
     return load_dataset(cfg.dataset, cfg.env)  # missing, unreadable, NaN, wrong shapes

@@ -19,7 +19,13 @@ from typing import Any
 
 from o2o_select.core.checks import check_hidden_sizes, check_positive_int, check_seed
 from o2o_select.core.errors import O2OError
-from o2o_select.core.fsutil import atomic_output, atomic_write_text
+from o2o_select.core.fsutil import (
+    atomic_output,
+    atomic_write_text,
+    check_sha256,
+    read_input_bytes,
+    record_sha256,
+)
 from o2o_select.logging import get_logger, progress_enabled
 from o2o_select.rl.datasets.config import DatasetConfig
 from o2o_select.rl.pool.layout import CheckpointLayout
@@ -30,6 +36,7 @@ CANDIDATES = "candidates"
 DATASET_FILE = "dataset.h5"  # D4RL-format copy of a dataset the run made itself
 BUFFER_FILE = "offline.d3buf"  # d3rlpy dump of D, for tasks on other processes
 IDENTITY_FILE = "dataset-identity.json"  # what D was built from, checked on reuse
+HELD_FILE = "offline.d3buf.json"  # D's provenance, format and source: resume needs no file
 
 
 @dataclass(frozen=True)
@@ -125,6 +132,51 @@ def resolve_dataset(cfg: OfflineConfig, run_dir: Path) -> Any:
     if not p.exists():
         raise O2OError(f"dataset {cfg.dataset!r} is neither a file nor a kind ({', '.join(KINDS)})")
     return load_dataset(p, cfg.env)
+
+
+def held_dataset(cfg: OfflineConfig, run_dir: Path) -> Any:
+    """``D`` as the run folder holds it (``offline.d3buf``), or ``None`` where it holds none.
+
+    A resume reads this, so the dataset file given to the first run may be gone:
+    the dump is verified against its recorded sha256 and loaded with the
+    provenance, format and source recorded beside it (``offline.d3buf.json``),
+    so it is the dataset the run started from (:func:`_dump_buffer` then
+    checks its fingerprint too).  ``None`` for a dataset the run made itself
+    (``dataset.h5`` is read instead) and for run folders of older versions
+    (no ``offline.d3buf.json``).
+
+    Raises
+    ------
+    O2OError
+        One line: the dump differs from its recorded sha256, or the record is
+        malformed, or the dump is not a readable dataset.
+    """
+    from o2o_select.core.jsonutil import load_json_text
+    from o2o_select.rl.datasets import KINDS, LoadedDataset, load_dataset
+    from o2o_select.rl.datasets.load import _read_provenance
+    from o2o_select.rl.datasets.model import PROVENANCE_ATTR
+
+    buf, held = run_dir / BUFFER_FILE, run_dir / HELD_FILE
+    if (cfg.dataset in KINDS and (run_dir / DATASET_FILE).is_file()) or not (
+        buf.is_file() and held.is_file() and (run_dir / IDENTITY_FILE).is_file()
+    ):
+        return None
+    check_sha256(buf, required=False)  # recorded since this file exists; refused if changed
+    doc = load_json_text(read_input_bytes(held, "held-dataset record"), str(held))
+    if (
+        not isinstance(doc, dict)
+        or not isinstance(doc.get("format"), str)
+        or not isinstance(doc.get("path"), str | None)
+    ):
+        raise O2OError(f"{held}: not a held-dataset record (format, path, provenance)")
+    prov = _read_provenance(str(held), {PROVENANCE_ATTR: json.dumps(doc.get("provenance", {}))})
+    ds = load_dataset(buf, cfg.env)
+    return LoadedDataset(
+        ds.buffer,
+        provenance=prov,
+        path=None if doc["path"] is None else Path(doc["path"]),
+        format=doc["format"],
+    )
 
 
 def _dataset_identity(cfg: OfflineConfig, ds: Any) -> dict[str, Any]:
@@ -276,9 +328,18 @@ def _dump_buffer(cfg: OfflineConfig, ds: Any, run_dir: Path) -> Path:
             )
             raise O2OError(f"{run_dir}: was built from another dataset ({diff}); use a new folder")
     else:
+        from o2o_select.core.jsonutil import numpy_default
+
         with atomic_output(buf, "w+b") as f:  # h5py needs a readable handle
             ds.buffer.dump(f)
-        atomic_write_text(ident_path, json.dumps(ident, indent=1))
+        record_sha256(buf)
+        held = {
+            "format": ds.format,
+            "path": None if ds.path is None else str(ds.path),
+            "provenance": ds.provenance,
+        }
+        atomic_write_text(run_dir / HELD_FILE, json.dumps(held, indent=1, default=numpy_default))
+        atomic_write_text(ident_path, json.dumps(ident, indent=1))  # last: the dump is complete
     return buf
 
 
@@ -380,6 +441,8 @@ def run_offline(
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     bounds = _action_bounds(cfg.env)
+    if dataset is None:  # a resume: the dataset the run folder holds, else the source again
+        dataset = held_dataset(cfg, run_dir)
     ds = dataset if dataset is not None else resolve_dataset(cfg, run_dir)
     buf = _dump_buffer(cfg, ds, run_dir)
     specs = candidate_specs(cfg, pool_file)
