@@ -158,6 +158,11 @@ def test_network_sizes_are_bounded_in_the_configs(sizes, needle):
         PoolConfig(fqe_hidden=sizes)
     with pytest.raises(ConfigError, match=r"^sac_hidden: "):
         DatasetConfig(sac_hidden=sizes)
+    from o2o_select.experiments.offline import OfflineConfig
+
+    for key in ("hidden_units", "fqe_hidden", "sac_hidden"):  # --hidden, --fqe-hidden, ...
+        with pytest.raises(ConfigError, match=rf"^{key}: "):
+            OfflineConfig(env="Pendulum-v1", dataset="random", **{key: sizes})
     assert check_hidden_sizes((4096, 4096), "x") == (4096, 4096)  # two wide layers: allowed
     assert PoolConfig(hidden_units=(256, 256)).hidden_units == (256, 256)
 
