@@ -9,10 +9,17 @@ import numpy as np
 import typer
 
 from o2o_select.cli import app
-from o2o_select.cli.options import QuietOpt, parse_sizes
+from o2o_select.cli.options import QuietOpt, check_out_file, parse_sizes
+from o2o_select.core import escape
 from o2o_select.core.bank import BankError, load_bank, read_bank_json, validate_bank, write_bank
 from o2o_select.core.errors import O2OError
-from o2o_select.core.synth import SYNTH_DATASETS, SYNTH_ENVS, synth_bank
+from o2o_select.core.synth import (
+    MAX_SYNTH_EPISODES,
+    SYNTH_DATASETS,
+    SYNTH_ENVS,
+    synth_bank,
+    synth_episodes,
+)
 
 bank_app = typer.Typer(help="Curve banks: make, check, inspect.", no_args_is_help=True)
 app.add_typer(bank_app, name="bank")
@@ -51,6 +58,16 @@ def synth(
     """Write a synthetic curve bank (or, with --grid, 16 of them per seed)."""
     if bank_seeds < 1:
         raise O2OError(f"--bank-seeds must be >= 1, got {bank_seeds}")
+    for opt, size in (("--candidates", candidates), ("--checkpoints", checkpoints),
+                      ("--episodes", episodes)):  # fmt: skip
+        if size < 1:
+            raise O2OError(f"{opt} must be >= 1, got {size}")
+    total = synth_episodes(candidates, checkpoints, episodes)
+    if total > MAX_SYNTH_EPISODES:  # refused before any folder is made
+        raise O2OError(
+            f"--candidates {candidates} x --checkpoints {checkpoints} x --episodes {episodes}: "
+            f"{total:,} episodes to draw, at most {MAX_SYNTH_EPISODES:,}"
+        )
     if grid:
         out.mkdir(parents=True, exist_ok=True)
         jobs = [
@@ -60,7 +77,7 @@ def synth(
             for s in range(seed, seed + bank_seeds)
         ]
     else:
-        jobs = [(env, dataset, seed, out)]
+        jobs = [(env, dataset, seed, check_out_file(out))]
     for e, d, sd, path in jobs:
         bank = synth_bank(
             e,
@@ -88,11 +105,11 @@ def validate(
         except BankError as e:
             problems = [str(e)]
         for msg in problems:
-            typer.echo(msg, err=True)
+            typer.echo(escape.terminal(msg), err=True)
         if problems:
             bad += 1
         else:
-            typer.echo(f"{path}: ok")
+            typer.echo(f"{escape.terminal(path)}: ok")
     if bad:
         # SystemExit, not typer.Exit: the o2o entry point runs click with
         # standalone_mode=False, where typer.Exit's code is returned, not raised.
@@ -109,10 +126,11 @@ def info(
     """Summarise a curve bank: sizes, v_B, random value and every candidate."""
     bank = load_bank(bank_path)
     v = bank.values()
+    names = [escape.terminal(c.name) for c in bank.candidates]  # free text: no raw controls
     lines = [
-        f"file            {bank_path}",
-        f"env             {bank.env}",
-        f"dataset         {bank.dataset}",
+        f"file            {escape.terminal(bank_path)}",
+        f"env             {escape.terminal(bank.env)}",
+        f"dataset         {escape.terminal(bank.dataset)}",
         f"seed            {bank.seed}",
         f"candidates K    {bank.n_candidates}",
         f"checkpoints J   {bank.n_checkpoints} (j = 0 .. {bank.n_checkpoints - 1})",
@@ -123,19 +141,17 @@ def info(
     ]
     if budget is not None:
         i, j, vs = bank.oracle(budget)
-        lines.append(
-            f"oracle v*       {vs:.1f} ({bank.candidates[i].name}, j={j}) at budget {budget}"
-        )
-    width = max(len(c.name) for c in bank.candidates)
+        lines.append(f"oracle v*       {vs:.1f} ({names[i]}, j={j}) at budget {budget}")
+    width = max(len(n) for n in names)
     lines.append("")
     lines.append(
         f"{'i':>3}  {'name':<{width}}  {'ope':>10}  {'v_0':>8}  {'v_max':>8}  {'j_max':>5}  shape"
     )
     for i, c in enumerate(bank.candidates):
         jm = int(np.argmax(v[i]))
-        shape = c.extra.get("shape", "-")
+        shape = escape.terminal(c.extra.get("shape", "-"))
         lines.append(
-            f"{i:>3}  {c.name:<{width}}  {c.ope:>10.2f}  "
+            f"{i:>3}  {names[i]:<{width}}  {c.ope:>10.2f}  "
             f"{v[i, 0]:>8.1f}  {v[i, jm]:>8.1f}  {jm:>5}  {shape}"
         )
     typer.echo("\n".join(lines))
@@ -186,6 +202,8 @@ def plot(
     """Plot a curve bank's value curves (the paper's Figure 2)."""
     from o2o_select.experiments.plots import plot_bank
 
+    if out is not None:
+        check_out_file(out)  # before the bank is read and drawn
     bank = load_bank(bank_path)
     if out is None:
         name = bank_path.name.removesuffix(".gz").removesuffix(".json")

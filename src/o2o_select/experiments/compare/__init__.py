@@ -43,7 +43,13 @@ from o2o_select.experiments.compare.records import (
     score_grid,
     strategy_order,
 )
-from o2o_select.experiments.compare.sweep import max_budget, replay_with_sweep, sweep_iterations
+from o2o_select.experiments.compare.sweep import (
+    bank_labels,
+    max_budget,
+    replay_labelled,
+    replay_with_sweep,
+    sweep_iterations,
+)
 
 __all__ = [
     "FORMAT",
@@ -51,6 +57,7 @@ __all__ = [
     "ORACLE_MARK",
     "REQUIRED_KEYS",
     "TAUS",
+    "bank_labels",
     "check_records",
     "compare_report",
     "is_oracle",
@@ -58,6 +65,7 @@ __all__ = [
     "max_budget",
     "plot_profiles",
     "plot_score_vs_budget",
+    "replay_labelled",
     "replay_with_sweep",
     "score_grid",
     "score_vs_budget_figure",

@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from o2o_select.core import escape
 from o2o_select.core.errors import O2OError
 from o2o_select.core.strategies import PAPER_ORDER, STRATEGIES
 from o2o_select.experiments.records import REQUIRED_KEYS, TEXT_KEYS, ReplayRecord
@@ -20,6 +21,8 @@ __all__ = [
     "check_records",
     "is_oracle",
     "label",
+    "md_label",
+    "plot_label",
     "score_grid",
     "strategy_order",
 ]
@@ -36,6 +39,16 @@ def is_oracle(strategy: str) -> bool:
 def label(strategy: str) -> str:
     """Display name of ``strategy``, with :data:`ORACLE_MARK` for oracle strategies."""
     return LABELS.get(strategy, strategy) + (ORACLE_MARK if is_oracle(strategy) else "")
+
+
+def md_label(strategy: str) -> str:
+    """:func:`label` escaped for a markdown page (a strategy name is free text)."""
+    return escape.markdown(label(strategy))
+
+
+def plot_label(strategy: str) -> str:
+    """:func:`label` escaped for a matplotlib legend (``$`` never starts mathtext)."""
+    return escape.plot_text(label(strategy))
 
 
 def check_records(records: Any, where: str = "records") -> list[ReplayRecord]:

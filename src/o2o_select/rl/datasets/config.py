@@ -12,6 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+from o2o_select.core.checks import check_hidden_sizes
 from o2o_select.core.errors import ConfigError
 
 
@@ -60,6 +61,7 @@ class DatasetConfig:
     medium_range: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
+        check_hidden_sizes(self.sac_hidden, "sac_hidden")  # bounded: no allocation failure later
         r = self.medium_range
         if r is not None and not (
             len(r) == 2 and all(0.0 <= float(x) <= 1.0 for x in r) and float(r[0]) < float(r[1])
