@@ -66,6 +66,7 @@ import numpy as np
 
 from o2o_select.core.arena import Evaluation
 from o2o_select.core.errors import BudgetError, BudgetExceededError
+from o2o_select.core.fsutil import atomic_write_text
 from o2o_select.core.journal import Journal
 from o2o_select.core.strategies.base import SelectionResult, Strategy, run_strategy
 from o2o_select.core.strategies.records import HistoryStep
@@ -338,7 +339,7 @@ def check_resume(factory: StrategyFactory, scenarios: tuple[Scenario, ...] = SCE
             lines = full.read_text(encoding="utf-8").splitlines(keepends=True)
             for cut in range(len(lines) + 1):
                 path = Path(tmp) / f"cut-{n}-{cut}.jsonl"
-                path.write_text("".join(lines[:cut]), encoding="utf-8")
+                atomic_write_text(path, "".join(lines[:cut]))
                 mid_action = cut > 0 and json.loads(lines[cut - 1])["event"] == "charge"
                 where = f"scenario {n}, journal cut after line {cut} of {len(lines)}"
                 arena = sc.arena(budget)
