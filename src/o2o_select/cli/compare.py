@@ -29,11 +29,12 @@ from o2o_select.core.checks import check_depth
 from o2o_select.core.errors import O2OError
 from o2o_select.core.fsutil import read_input_bytes
 from o2o_select.core.jsonutil import load_json_text
+from o2o_select.core.strategies import PAPER_ORDER
 
 if TYPE_CHECKING:
     from o2o_select.experiments.records import ReplayRecord
 
-DEFAULT_STRATEGIES = ("ope", "best", "oe", "ft", "ours")
+DEFAULT_STRATEGIES = PAPER_ORDER
 DEFAULT_BASELINES = ("oe", "ft", "ours")
 
 

@@ -26,6 +26,7 @@ from o2o_select.cli.options import (
 )
 from o2o_select.core import escape
 from o2o_select.core.errors import O2OError
+from o2o_select.core.strategies import PAPER_ORDER
 
 if TYPE_CHECKING:
     from o2o_select.experiments.records import ReplayRecord
@@ -151,7 +152,7 @@ def replay_cmd(
     from o2o_select.experiments.tables import format_table
 
     _check_options(fmt, seeds, workers, json_out)
-    strats = _split_strategies(strategies) if strategies else ["ope", "best", "oe", "ft", "ours"]
+    strats = _split_strategies(strategies) if strategies else list(PAPER_ORDER)
     spec = ReplaySpec(
         budgets=tuple(budget),
         seeds=tuple(range(seeds)),

@@ -28,6 +28,7 @@ from typing import Any
 from o2o_select.core.checks import check_hidden_sizes, check_seed, is_int
 from o2o_select.core.configio import convert, from_table, load_toml, where
 from o2o_select.core.errors import O2OError
+from o2o_select.core.strategies import PAPER_ORDER
 from o2o_select.experiments.bankbuild import BankBuildConfig
 from o2o_select.experiments.offline import OfflineConfig
 from o2o_select.rl.datasets.config import DatasetConfig
@@ -171,7 +172,7 @@ class ReplayConfig:
 
     budgets: tuple[int, ...] = (160_000, 320_000)
     seeds: int = 4
-    strategies: tuple[str, ...] = ("ope", "best", "oe", "ft", "ours", "ours-explore")
+    strategies: tuple[str, ...] = (*PAPER_ORDER, "ours-explore")
 
     def __post_init__(self) -> None:
         from o2o_select.core.strategies import STRATEGIES

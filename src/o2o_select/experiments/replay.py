@@ -44,6 +44,7 @@ from o2o_select.core.fsutil import (
 from o2o_select.core.jsonutil import load_json_text
 from o2o_select.core.ledger import BudgetLedger
 from o2o_select.core.strategies import (
+    PAPER_ORDER,
     STRATEGIES,
     OursConfig,
     Strategy,
@@ -61,7 +62,7 @@ class ReplaySpec:
 
     budgets: tuple[int, ...]
     seeds: tuple[int, ...]
-    strategies: tuple[str, ...] = ("ope", "best", "oe", "ft", "ours")
+    strategies: tuple[str, ...] = PAPER_ORDER
     ours: OursConfig = field(default_factory=OursConfig)
     #: What ranks the pool: ``ope`` (the format's field), an extra numeric field
     #: such as ``fqe`` or ``critic`` (banks built by ``o2o bank build`` store

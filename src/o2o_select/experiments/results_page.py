@@ -19,6 +19,7 @@ import numpy as np
 from o2o_select.core.bank import CurveBank, load_bank
 from o2o_select.core.errors import O2OError
 from o2o_select.core.fsutil import atomic_copy, atomic_write_text
+from o2o_select.core.strategies import PAPER_ORDER
 from o2o_select.experiments.expconfig import ExperimentConfig
 from o2o_select.experiments.measured import (
     COMPUTE_FILE,
@@ -233,7 +234,7 @@ def paper_comparison(
 
     ours = _cells(records, budget)
     paper = paper_tables().get(paper_budget(budget, budgets or (budget,)), {})
-    cols = ("ope", "best", "oe", "ft", "ours")
+    cols = PAPER_ORDER  # the paper's Tables 1-2 columns
     head = (
         "| row | "
         + " | ".join(f"{LABELS[c]} (here / paper)" for c in cols)
