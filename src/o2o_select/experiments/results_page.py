@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from o2o_select.core.bank import CurveBank, load_bank
+from o2o_select.core.bank import CurveBank, load_bank, normalised_score
 from o2o_select.core.errors import O2OError
 from o2o_select.core.fsutil import atomic_copy, atomic_write_text
 from o2o_select.core.strategies import PAPER_ORDER
@@ -80,8 +80,9 @@ def dataset_position(behavior_value: float, random_value: float, oracle: float) 
 
     ``nan`` when no checkpoint of the bank beats the random policy.
     """
-    scale = float(oracle) - float(random_value)
-    return (float(behavior_value) - float(random_value)) / scale if scale > 0 else float("nan")
+    if not float(oracle) > float(random_value):
+        return float("nan")
+    return normalised_score(behavior_value, random_value, oracle) / 100.0
 
 
 def _pct(x: float) -> str:

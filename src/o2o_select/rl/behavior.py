@@ -44,6 +44,7 @@ from typing import Any
 
 import numpy as np
 
+from o2o_select.core.bank import normalised_score
 from o2o_select.core.errors import (
     BehaviorPolicyWarning,
     DatasetQualityError,
@@ -287,10 +288,9 @@ def medium_position(random_value: float, medium_value: float, expert_value: floa
     with the behaviour SAC's best snapshot as the expert); ``nan`` when the
     best did not beat the random policy (the scale has no length).
     """
-    gain = float(expert_value) - float(random_value)
-    if not gain > 0.0:
+    if not float(expert_value) > float(random_value):
         return float("nan")
-    return (float(medium_value) - float(random_value)) / gain
+    return normalised_score(medium_value, random_value, expert_value) / 100.0
 
 
 def check_levels(
