@@ -313,6 +313,9 @@ def test_tiny_experiment_end_to_end(tiny_run: Path) -> None:
     )
     page = (rep / "results.md").read_text()
     assert "## Budget 100" in page and "| Pendulum-v1 | medium |" in page and "## The banks" in page
+    # How well each estimate the banks carry ranks, with the one they rank by marked.
+    assert "### How well each off-policy estimate ranks" in page
+    assert "| `fqe-bounded` | 2 | 2 |" in page and "`critic`" in page
     for f in ("table-100.md", "table-150.tex", "figures/Pendulum-v1-medium-s0.png"):
         assert (rep / f).is_file()
     # Every stage task recorded what it cost, and the page sums it with none untimed.

@@ -63,11 +63,9 @@ def paper_tables() -> dict[str, Any]:
 
 # -- bank statistics ----------------------------------------------------------------------------
 def _spearman(a: np.ndarray, b: np.ndarray) -> float:
-    from scipy.stats import spearmanr
+    from o2o_select.experiments.ope_quality import spearman
 
-    if np.ptp(a) == 0 or np.ptp(b) == 0:
-        return float("nan")
-    return float(spearmanr(a, b).statistic)
+    return spearman(a, b)
 
 
 #: A ``medium`` dataset whose v_B lies below this fraction of the way from random to the
@@ -542,6 +540,7 @@ def write_report(cfg: ExperimentConfig, root: Path, pairs: list[Pair], report: P
             ]
     lines += _bank_lines({p.label: stats[p.label] for p in order})
     lines += ope_status_lines(cfg, {p: done.get(p) or kept[p] for p in order})
+    lines += estimate_quality_lines(order, banks)
     mixed = dataset_build_lines(banks)
     if mixed:
         lines += ["### Datasets rebuilt", "", *mixed, ""]
@@ -646,6 +645,16 @@ def ope_status_lines(cfg: ExperimentConfig, banks: dict[Pair, Path]) -> list[str
         *rows,
         "",
     ]
+
+
+def estimate_quality_lines(order: list[Pair], banks: list[Path]) -> list[str]:
+    """The section on how well each estimate the banks carry ranks (ρ with v_0 and v_J)."""
+    from o2o_select.experiments.ope_quality import bank_quality, quality_lines
+
+    rows = [
+        q for p, f in zip(order, banks, strict=True) for q in bank_quality(load_bank(f), p.label)
+    ]
+    return quality_lines(rows)
 
 
 def _copy_banks(

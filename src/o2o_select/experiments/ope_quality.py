@@ -1,0 +1,187 @@
+"""How well each off-policy estimate a bank carries ranks its candidates (issue 20's target).
+
+A bank records, per candidate, the estimate it ranks by (``ope``) and, since suite v2,
+every estimate its OPE stage made (``estimates``: ``fqe``, ``fqe-bounded``, ``critic``,
+``fqe-bounded-3k``, ...).  Banks of v1 carry ``fqe`` and ``critic`` as candidate fields
+instead.  This module measures each estimate's Spearman rank correlation with the true
+pretrained value ``v_0`` (checkpoint 0) and with the value after the last fine-tuning
+iteration ``v_J`` (the paper's third open direction: OPE for fine-tuning potential), per
+bank and as a mean over banks with a bootstrap interval over banks.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from o2o_select.core.bank import CurveBank
+from o2o_select.core.escape import markdown
+
+#: Candidate fields that v1 banks carried before ``estimates`` existed.
+LEGACY_FIELDS = ("fqe", "critic")
+
+
+@dataclass(frozen=True)
+class EstimateQuality:
+    """One estimate on one bank: its rank correlations with the true values."""
+
+    bank: str
+    estimate: str
+    rho_v0: float
+    rho_final: float
+    ranks_bank: bool  # the estimate is the bank's ``ope`` (the one replays rank by)
+
+
+def spearman(a: Sequence[float] | np.ndarray, b: Sequence[float] | np.ndarray) -> float:
+    """Spearman's ρ of ``a`` and ``b``; ``nan`` when either is constant (no ranking)."""
+    from scipy.stats import spearmanr
+
+    x, y = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if x.size < 2 or np.ptp(x) == 0 or np.ptp(y) == 0:
+        return float("nan")
+    return float(spearmanr(x, y).statistic)
+
+
+def bank_estimates(bank: CurveBank) -> dict[str, list[float]]:
+    """Every estimate that all of ``bank``'s candidates carry, by name, in pool order.
+
+    ``estimates`` entries first; the v1 fields ``fqe`` / ``critic`` where no
+    ``estimates`` entry of that name exists.  Non-numeric or non-finite values leave the
+    estimate out (it cannot be ranked).
+    """
+    names: dict[str, list[float]] = {}
+    per = []
+    for c in bank.candidates:
+        est = c.extra.get("estimates")
+        row = dict(est) if isinstance(est, Mapping) else {}
+        for f in LEGACY_FIELDS:
+            if f not in row and f in c.extra:
+                row[f] = c.extra[f]
+        per.append(row)
+    common = set(per[0]) if per else set()
+    for row in per[1:]:
+        common &= set(row)
+    for name in sorted(common):
+        vals = [row[name] for row in per]
+        ok = all(
+            isinstance(v, int | float) and not isinstance(v, bool) and np.isfinite(v) for v in vals
+        )
+        if ok:
+            names[name] = [float(v) for v in vals]
+    return names
+
+
+def bank_quality(bank: CurveBank, label: str) -> list[EstimateQuality]:
+    """ρ(estimate, v_0) and ρ(estimate, v_J) of every estimate ``bank`` carries."""
+    v = bank.values()
+    ope = [float(c.ope) for c in bank.candidates]
+    out = []
+    for name, vals in bank_estimates(bank).items():
+        out.append(
+            EstimateQuality(
+                bank=label,
+                estimate=name,
+                rho_v0=spearman(vals, v[:, 0]),
+                rho_final=spearman(vals, v[:, -1]),
+                ranks_bank=bool(np.allclose(vals, ope, rtol=0, atol=0)),
+            )
+        )
+    return out
+
+
+def mean_interval(
+    values: Sequence[float], seed: int = 0, reps: int = 2000
+) -> tuple[float, float, float]:
+    """Mean of ``values`` (banks) and its 95 % percentile-bootstrap interval over banks.
+
+    ``nan`` entries are left out; with fewer than two values the interval is ``nan``.
+    The bootstrap is scipy's (``scipy.stats.bootstrap``), seeded.
+    """
+    from scipy.stats import bootstrap
+
+    x = np.asarray([v for v in values if v == v], dtype=float)
+    if x.size == 0:
+        return float("nan"), float("nan"), float("nan")
+    if x.size < 2 or np.ptp(x) == 0:
+        return float(x.mean()), float("nan"), float("nan")
+    res = bootstrap(
+        (x,),
+        np.mean,
+        n_resamples=reps,
+        confidence_level=0.95,
+        method="percentile",
+        rng=np.random.default_rng(seed),
+    )
+    ci = res.confidence_interval
+    return float(x.mean()), float(ci.low), float(ci.high)
+
+
+def _fmt(x: float) -> str:
+    return "–" if x != x else f"{x:+.2f}"
+
+
+def _ci(m: tuple[float, float, float]) -> str:
+    point, lo, hi = m
+    if point != point:
+        return "–"
+    if lo != lo:
+        return _fmt(point)
+    return f"{point:+.2f} [{lo:+.2f}, {hi:+.2f}]"
+
+
+def quality_lines(rows: Sequence[EstimateQuality], seed: int = 0) -> list[str]:
+    """The results page's section: ρ per estimate, mean over banks with its interval.
+
+    One summary row per estimate (over the banks that carry it) and one table of ρ(·, v_0)
+    per bank and estimate.  Empty when no bank carries an estimate.
+    """
+    if not rows:
+        return []
+    names = sorted({r.estimate for r in rows})
+    banks = list(dict.fromkeys(r.bank for r in rows))
+    by = {(r.bank, r.estimate): r for r in rows}
+    lines = [
+        "### How well each off-policy estimate ranks",
+        "",
+        "Spearman ρ between each estimate a bank carries and its candidates' true values: "
+        "v_0 (pretrained, checkpoint 0; what the OPE is asked to rank) and v_J (after the "
+        "last fine-tuning iteration: fine-tuning potential). Means over the banks that carry "
+        "the estimate, with a 95 % percentile-bootstrap interval over banks; *ranks* counts "
+        "the banks whose replays rank by it (their `ope`).",
+        "",
+        "| estimate | banks | ranks | mean ρ(·, v_0) | mean ρ(·, v_J) |",
+        "|---|---|---|---|---|",
+    ]
+    for n in names:
+        rs = [r for r in rows if r.estimate == n]
+        lines.append(
+            f"| `{markdown(n)}` | {len(rs)} | {sum(r.ranks_bank for r in rs)} "
+            f"| {_ci(mean_interval([r.rho_v0 for r in rs], seed))} "
+            f"| {_ci(mean_interval([r.rho_final for r in rs], seed))} |"
+        )
+    lines += [
+        "",
+        "ρ(·, v_0) per bank (`*`: the estimate the bank ranks by):",
+        "",
+        "| bank | " + " | ".join(f"`{markdown(n)}`" for n in names) + " |",
+        "|---|" + "---|" * len(names),
+    ]
+    for b in banks:
+        cells = []
+        for n in names:
+            r = by.get((b, n))
+            cells.append("" if r is None else _fmt(r.rho_v0) + ("*" if r.ranks_bank else ""))
+        lines.append(f"| {markdown(b)} | " + " | ".join(cells) + " |")
+    return [*lines, ""]
+
+
+__all__ = [
+    "EstimateQuality",
+    "bank_estimates",
+    "bank_quality",
+    "mean_interval",
+    "quality_lines",
+    "spearman",
+]

@@ -1,0 +1,94 @@
+"""How well each estimate a bank carries ranks: hand-computed Spearman ρ and the page section."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pytest
+
+from o2o_select.core.bank.jsonio import bank_from_dict
+from o2o_select.experiments.ope_quality import (
+    bank_estimates,
+    bank_quality,
+    mean_interval,
+    quality_lines,
+    spearman,
+)
+
+
+def _bank(v0: list[float], vj: list[float], cands: list[dict[str, Any]]) -> Any:
+    doc = {
+        "format": "o2o-curve-bank/1",
+        "env": "E",
+        "dataset": "medium",
+        "seed": 0,
+        "finetune_steps": 10,
+        "eval_steps": 10,
+        "behavior_value": 1.0,
+        "random_value": 0.0,
+        "candidates": [
+            {
+                "name": f"c{i}",
+                "checkpoints": [
+                    {"returns": [a], "lengths": [5]},
+                    {"returns": [b], "lengths": [5]},
+                ],
+                **c,
+            }
+            for i, (a, b, c) in enumerate(zip(v0, vj, cands, strict=True))
+        ],
+    }
+    return bank_from_dict(doc)
+
+
+def test_spearman_by_hand() -> None:
+    # ranks (1, 2, 3, 4) against (1, 3, 2, 4): d^2 = 0 + 1 + 1 + 0 = 2; 1 - 6*2/(4*15) = 0.8
+    assert spearman([1, 2, 3, 4], [10, 30, 20, 40]) == pytest.approx(0.8)
+    assert spearman([1, 2, 3], [3, 2, 1]) == pytest.approx(-1.0)
+    assert spearman([1, 1, 1], [1, 2, 3]) != spearman([1, 1, 1], [1, 2, 3])  # nan: no ranking
+
+
+def test_bank_estimates_common_names_and_v1_fields() -> None:
+    bank = _bank(
+        [1, 2, 3],
+        [3, 2, 1],
+        [
+            {"ope": 1, "estimates": {"a": 1.0, "b": 5.0}, "fqe": 9.0, "critic": 1.0},
+            {"ope": 2, "estimates": {"a": 2.0}, "fqe": 8.0, "critic": 2.0},
+            {"ope": 3, "estimates": {"a": 3.0, "b": 1.0}, "fqe": 7.0, "critic": 3.0},
+        ],
+    )
+    est = bank_estimates(bank)
+    assert sorted(est) == ["a", "critic", "fqe"]  # "b" is missing on one candidate
+    assert est["fqe"] == [9.0, 8.0, 7.0]
+
+
+def test_bank_quality_rhos_and_ranking_flag() -> None:
+    bank = _bank(
+        [1, 2, 3, 4],
+        [4, 3, 2, 1],
+        [{"ope": g, "estimates": {"good": g, "bad": -g}} for g in (1, 2, 3, 4)],
+    )
+    q = {r.estimate: r for r in bank_quality(bank, "B")}
+    assert q["good"].rho_v0 == pytest.approx(1.0) and q["good"].rho_final == pytest.approx(-1.0)
+    assert q["bad"].rho_v0 == pytest.approx(-1.0)
+    assert q["good"].ranks_bank and not q["bad"].ranks_bank
+
+
+def test_mean_interval_covers_mean_and_skips_nan() -> None:
+    m, lo, hi = mean_interval([0.2, 0.4, float("nan"), 0.9, 0.5], seed=1)
+    assert m == pytest.approx(0.5)
+    assert 0.2 <= lo < m < hi <= 0.9
+    assert mean_interval([0.3], seed=1)[0] == pytest.approx(0.3)
+    assert np.isnan(mean_interval([0.3], seed=1)[1])
+    assert mean_interval([0.1, 0.2, 0.3], seed=3) == mean_interval([0.1, 0.2, 0.3], seed=3)
+
+
+def test_quality_lines_table() -> None:
+    cands = [{"ope": o, "estimates": {"x|y": o}} for o in (1, 2, 3)]
+    rows = bank_quality(_bank([1, 2, 3], [1, 3, 2], cands), "bank|1")
+    text = "\n".join(quality_lines(rows))
+    assert "| `x\\|y` | 1 | 1 | +1.00 | +0.50 |" in text  # ρ(v_J): ranks (1,3,2) -> 0.5
+    assert "| bank\\|1 | +1.00* |" in text
+    assert quality_lines([]) == []
