@@ -13,7 +13,7 @@ from o2o_select.experiments.ope_quality import (
     bank_quality,
     mean_interval,
     quality_lines,
-    spearman,
+    rank_correlation,
 )
 
 
@@ -44,9 +44,9 @@ def _bank(v0: list[float], vj: list[float], cands: list[dict[str, Any]]) -> Any:
 
 def test_spearman_by_hand() -> None:
     # ranks (1, 2, 3, 4) against (1, 3, 2, 4): d^2 = 0 + 1 + 1 + 0 = 2; 1 - 6*2/(4*15) = 0.8
-    assert spearman([1, 2, 3, 4], [10, 30, 20, 40]) == pytest.approx(0.8)
-    assert spearman([1, 2, 3], [3, 2, 1]) == pytest.approx(-1.0)
-    assert spearman([1, 1, 1], [1, 2, 3]) != spearman([1, 1, 1], [1, 2, 3])  # nan: no ranking
+    assert rank_correlation([1, 2, 3, 4], [10, 30, 20, 40]) == pytest.approx(0.8)
+    assert rank_correlation([1, 2, 3], [3, 2, 1]) == pytest.approx(-1.0)
+    assert np.isnan(rank_correlation([1, 1, 1], [1, 2, 3]))  # a constant estimate ranks nothing
 
 
 def test_bank_estimates_common_names_and_v1_fields() -> None:

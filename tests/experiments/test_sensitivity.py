@@ -123,3 +123,62 @@ def test_summary_averages_draws_per_level(bank_file):
     assert by["v0"]["rho"] == pytest.approx(1.0) and by["v0"]["target_rho"] == 1.0
     text = "\n".join(sensitivity_lines(summ, (20_000,), ["ope", "oe"]))
     assert "## OPE sensitivity" in text and "| v0@0.4 |" in text
+
+
+def test_results_page_section_from_replay_config(tmp_path):
+    """``[replay] sensitivity`` adds the section, its figure and its kept replays to a page."""
+    import dataclasses
+    from pathlib import Path
+
+    from o2o_select.experiments.expconfig import ReplayConfig, load_config
+    from o2o_select.experiments.results_page import (
+        SENSITIVITY_FIGURE,
+        replay_records,
+        sensitivity_section,
+    )
+
+    bank = synth_bank(
+        n_candidates=8, n_checkpoints=5, episodes_per_checkpoint=5, seed=3,
+        finetune_steps=50, eval_steps=50,
+    )  # fmt: skip
+    for k, c in enumerate(bank.candidates):
+        c.extra["estimates"] = {"fqe-30k": float(k), "critic": float(-k)}
+    bank_file = write_bank(bank, tmp_path / "SynthHopper-v0-medium-s0.json.gz")
+    tiny = Path(__file__).parents[2] / "configs" / "tiny.toml"
+    rc = ReplayConfig(budgets=(150,), seeds=2, strategies=("ope", "oe"), sensitivity=(1.0, 0.0))
+    cfg = dataclasses.replace(load_config(tiny), replay=rc)
+    assert (
+        sensitivity_section(
+            dataclasses.replace(cfg, replay=dataclasses.replace(rc, sensitivity=())),
+            tmp_path,
+            [bank_file],
+            [],
+        )
+        == []
+    )
+    main = replay_records(cfg, tmp_path, [bank_file])
+    lines = sensitivity_section(cfg, tmp_path, [bank_file], main)
+    text = "\n".join(lines)
+    assert "## OPE sensitivity" in text and (tmp_path / SENSITIVITY_FIGURE).is_file()
+    rows = [ln.split(" | ")[0] for ln in lines if ln.startswith("| ") and "ranking" not in ln]
+    # v0 (1 draw), v0@0 (2 draws), the bank's ope and its two estimates
+    assert sorted(r.lstrip("| ") for r in rows) == sorted(
+        ["v0", "v0@0", "ope", "estimates.critic", "estimates.fqe-30k"]
+    )
+    assert "| v0@0 | " in text and " | 2 | " in text
+    again = sensitivity_section(cfg, tmp_path, [bank_file], main)  # kept replays reused
+    assert again == lines
+
+
+@pytest.mark.parametrize(
+    ("kw", "needle"),
+    [
+        ({"sensitivity": (1.5,)}, "[replay] sensitivity: rank correlations must be in [-1, 1]"),
+        ({"sensitivity": (0.5,), "sensitivity_draws": 0}, "[replay] sensitivity_draws must be"),
+    ],
+)
+def test_replay_config_refuses_bad_sensitivity(kw, needle):
+    from o2o_select.experiments.expconfig import ReplayConfig
+
+    with pytest.raises(O2OError, match=needle.replace("[", r"\[").replace("]", r"\]")):
+        ReplayConfig(**kw)

@@ -167,17 +167,6 @@ def _sensitivity_fields(
     return [f for f in level_fields(rhos, draws) if f != ope_field]
 
 
-def _estimate_fields(loaded: list[Any]) -> list[str]:
-    """``estimates.NAME`` for each estimate every candidate of every bank records."""
-    names: set[str] | None = None
-    for bank in loaded:
-        for c in bank.candidates:
-            est = c.extra.get("estimates")
-            have = set(est) if isinstance(est, dict) else set()
-            names = have if names is None else names & have
-    return [f"estimates.{n}" for n in sorted(names or ())]
-
-
 def _sensitivity(
     loaded: list[Any], spec: Any, fields: list[str], workers: int | None
 ) -> list[ReplayRecord]:
@@ -383,7 +372,9 @@ def compare_cmd(
     )
     loaded = _load_banks(bank_paths, spec, from_json, records)
     if sensitivity is not None:
-        sens_fields += [f for f in _estimate_fields(loaded) if f != ope_field]
+        from o2o_select.experiments.sensitivity import estimate_fields
+
+        sens_fields += [f for f in estimate_fields(loaded) if f != ope_field]
 
     sweep = None
     if loaded:

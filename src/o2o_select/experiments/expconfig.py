@@ -168,14 +168,29 @@ class BankConfig:
 
 @dataclass(frozen=True)
 class ReplayConfig:
-    """Tables 1 and 2: budgets, replay seeds per bank, strategies."""
+    """Tables 1 and 2: budgets, replay seeds per bank, strategies; the OPE-sensitivity section.
+
+    ``sensitivity`` lists target rank correlations ρ (e.g. ``[1.0, 0.6, 0.2, -0.2]``): the
+    results page then replays every strategy with the pool ranked by the banks' true v_0
+    degraded to each ρ (``sensitivity_draws`` seeded draws per level below 1) and by every
+    estimate the banks carry (:mod:`o2o_select.experiments.sensitivity`).  Empty: no section.
+    """
 
     budgets: tuple[int, ...] = (160_000, 320_000)
     seeds: int = 4
     strategies: tuple[str, ...] = (*PAPER_ORDER, "ours-explore")
+    sensitivity: tuple[float, ...] = ()
+    sensitivity_draws: int = 2
 
     def __post_init__(self) -> None:
         from o2o_select.core.strategies import STRATEGIES
+        from o2o_select.experiments.sensitivity import level_fields
+
+        level_fields(
+            self.sensitivity,
+            self.sensitivity_draws,
+            ("[replay] sensitivity", "[replay] sensitivity_draws"),
+        )
 
         for s in self.strategies:
             if s not in STRATEGIES:

@@ -34,14 +34,14 @@ class EstimateQuality:
     ranks_bank: bool  # the estimate is the bank's ``ope`` (the one replays rank by)
 
 
-def spearman(a: Sequence[float] | np.ndarray, b: Sequence[float] | np.ndarray) -> float:
+def rank_correlation(a: Sequence[float] | np.ndarray, b: Sequence[float] | np.ndarray) -> float:
     """Spearman's ρ of ``a`` and ``b``; ``nan`` when either is constant (no ranking)."""
-    from scipy.stats import spearmanr
+    from o2o_select.experiments.sensitivity import spearman
 
     x, y = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
     if x.size < 2 or np.ptp(x) == 0 or np.ptp(y) == 0:
         return float("nan")
-    return float(spearmanr(x, y).statistic)
+    return spearman(x, y)
 
 
 def bank_estimates(bank: CurveBank) -> dict[str, list[float]]:
@@ -83,8 +83,8 @@ def bank_quality(bank: CurveBank, label: str) -> list[EstimateQuality]:
             EstimateQuality(
                 bank=label,
                 estimate=name,
-                rho_v0=spearman(vals, v[:, 0]),
-                rho_final=spearman(vals, v[:, -1]),
+                rho_v0=rank_correlation(vals, v[:, 0]),
+                rho_final=rank_correlation(vals, v[:, -1]),
                 ranks_bank=bool(np.allclose(vals, ope, rtol=0, atol=0)),
             )
         )
@@ -183,5 +183,5 @@ __all__ = [
     "bank_quality",
     "mean_interval",
     "quality_lines",
-    "spearman",
+    "rank_correlation",
 ]

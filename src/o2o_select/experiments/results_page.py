@@ -63,9 +63,9 @@ def paper_tables() -> dict[str, Any]:
 
 # -- bank statistics ----------------------------------------------------------------------------
 def _spearman(a: np.ndarray, b: np.ndarray) -> float:
-    from o2o_select.experiments.ope_quality import spearman
+    from o2o_select.experiments.ope_quality import rank_correlation
 
-    return spearman(a, b)
+    return rank_correlation(a, b)
 
 
 #: A ``medium`` dataset whose v_B lies below this fraction of the way from random to the
@@ -182,6 +182,53 @@ def replay_records(cfg: ExperimentConfig, report: Path, banks: list[Path]) -> li
         progress=lambda p: _log(f"[replay] {Path(p).name}"),
     )
     return [rec for g in got for rec in g.records]
+
+
+#: The OPE-sensitivity replays, kept like :data:`REPLAY_FILE` (per bank, spec and code).
+SENSITIVITY_FILE = "sensitivity.json.gz"
+SENSITIVITY_FIGURE = "score_vs_rho.png"
+
+
+def sensitivity_section(
+    cfg: ExperimentConfig, report: Path, banks: list[Path], main: list[ReplayRecord]
+) -> list[str]:
+    """The OPE-sensitivity section (``[replay] sensitivity``) and its figure; none when unset.
+
+    Every strategy is replayed with the pool ranked by each level of
+    :func:`~o2o_select.experiments.sensitivity.level_fields` and by each estimate all the
+    banks carry (``estimates.NAME``), beside ``main`` (the page's own replays).
+    """
+    import dataclasses
+
+    from o2o_select.experiments.replay import ReplaySpec, replay_cached
+    from o2o_select.experiments.sensitivity import (
+        estimate_fields,
+        level_fields,
+        plot_sensitivity,
+        sensitivity_lines,
+        sensitivity_summary,
+    )
+
+    r = cfg.replay
+    if not r.sensitivity or not banks:
+        return []
+    fields = level_fields(r.sensitivity, r.sensitivity_draws)
+    fields += estimate_fields([load_bank(b) for b in banks])
+    base = ReplaySpec(
+        budgets=tuple(r.budgets), seeds=tuple(range(r.seeds)), strategies=tuple(r.strategies)
+    )
+    specs = [dataclasses.replace(base, ope_field=f) for f in fields if f != base.ope_field]
+    _log(f"[sensitivity] {len(specs)} rankings x {len(banks)} banks (kept replays reused)")
+    got = replay_cached(
+        [(sp, [str(b) for b in banks]) for sp in specs],
+        report / SENSITIVITY_FILE,
+        progress=lambda p: _log(f"[sensitivity] {Path(p).name}"),
+    )
+    recs = [dataclasses.replace(x, history=None) for g in got for x in g.records]
+    summary = sensitivity_summary([*main, *recs], r.budgets)
+    plot_sensitivity(summary, r.budgets, r.strategies, report / SENSITIVITY_FIGURE)
+    atomic_write_text(report / "sensitivity.json", json.dumps(summary, indent=1) + "\n")
+    return sensitivity_lines(summary, r.budgets, r.strategies)
 
 
 # -- comparison with the paper ---------------------------------------------------------------------
@@ -523,6 +570,7 @@ def write_report(cfg: ExperimentConfig, root: Path, pairs: list[Pair], report: P
             md = _write_tables(report, recs, b)
             lines += _budget_lines(cfg, recs, b, md)
         lines += ["## Per environment", "", env_findings(recs, stats, cfg.replay.budgets), ""]
+        lines += sensitivity_section(cfg, report, banks, recs)
         seeds = seed_table(recs, tuple(cfg.replay.budgets))
         if seeds:
             lines += [

@@ -229,16 +229,35 @@ def ranking_scores(bank: CurveBank, ranking: Ranking, bank_name: str) -> list[fl
     return out
 
 
-def level_fields(rhos: Sequence[float], draws: int) -> list[str]:
-    """Rankings of a sensitivity sweep: ``v0`` for ρ = 1, ``v0@RHO#k`` for ``k < draws`` else."""
+def level_fields(
+    rhos: Sequence[float],
+    draws: int,
+    names: tuple[str, str] = ("--sensitivity", "--sensitivity-draws"),
+) -> list[str]:
+    """Rankings of a sensitivity sweep: ``v0`` for ρ = 1, ``v0@RHO#k`` for ``k < draws`` else.
+
+    ``names`` are what the two settings are called where the user gave them (the options of
+    ``o2o compare``, or ``[replay]``'s keys), for the one-line errors.
+    """
     if draws < 1:
-        raise O2OError(f"--sensitivity-draws must be >= 1, got {draws}")
+        raise O2OError(f"{names[1]} must be >= 1, got {draws}")
     out: list[str] = []
     for rho in dict.fromkeys(float(r) for r in rhos):
         if not -1.0 <= rho <= 1.0:
-            raise O2OError(f"--sensitivity: rank correlations must be in [-1, 1], got {rho:g}")
+            raise O2OError(f"{names[0]}: rank correlations must be in [-1, 1], got {rho:g}")
         out += ["v0"] if rho == 1.0 else [f"v0@{rho:g}#{k}" for k in range(draws)]
     return out
+
+
+def estimate_fields(banks: Sequence[CurveBank]) -> list[str]:
+    """``estimates.NAME`` for each estimate every candidate of every bank records."""
+    names: set[str] | None = None
+    for bank in banks:
+        for c in bank.candidates:
+            est = c.extra.get("estimates")
+            have = set(est) if isinstance(est, dict) else set()
+            names = have if names is None else names & have
+    return [f"estimates.{n}" for n in sorted(names or ())]
 
 
 def _ranking(rec: ReplayRecord) -> str:
@@ -400,6 +419,7 @@ __all__ = [
     "Ranking",
     "degrade",
     "degrade_seed",
+    "estimate_fields",
     "level_fields",
     "parse_ranking",
     "plot_sensitivity",
