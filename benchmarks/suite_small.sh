@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Build the small benchmark suite (configs/small.toml) pair by pair, so banks land one at a
+# Build suite v1, the small benchmark suite as it was (configs/small-v1.toml; history: suite v2
+# is benchmarks/suite_v2.sh) pair by pair, so banks land one at a
 # time, and refresh the report folder (banks, tables, figures, results.md) after each.
 # Resumable: rerun after an interruption; finished stages are reused (content-keyed).
 #   bash benchmarks/suite_small.sh [RUN_DIR] [REPORT_DIR]     (~8 h on 2 cores)
@@ -12,7 +13,7 @@ cd "$(dirname "$0")/.."
 RUN=${1:-runs/suite-small}
 REPORT=${2:-benchmarks/suite-small}
 O2O=${O2O:-.venv/bin/o2o}
-CFG=configs/small.toml
+CFG=configs/small-v1.toml
 ENVS="HopperBulletEnv-v0 HalfCheetahBulletEnv-v0 Walker2DBulletEnv-v0"
 OMP_NUM_THREADS=1 "$O2O" experiment "$CFG" --out "$RUN" --workers 1 --until dataset \
   --only AntBulletEnv-v0:medium:0 --report "$RUN/report-ant-dataset" > "$RUN.ant-dataset.log" 2>&1 &

@@ -53,12 +53,14 @@ def _bad(tmp_path: Path, text: str) -> str:
 
 # -- configs ---------------------------------------------------------------------------------
 def test_shipped_configs_load() -> None:
-    for name in ("tiny", "small", "paper"):
+    for name in ("tiny", "small", "small-v1", "paper"):
         cfg = load_config(ROOT / "configs" / f"{name}.toml")
         assert cfg.name == name
     small = load_config(ROOT / "configs" / "small.toml")
     assert len(small.suite.envs) * len(small.suite.kinds) == 16
-    assert len(small.triples()) == 20  # + a second seed for four pairs
+    assert len(small.triples()) == 32  # suite v2: two seeds of every pair
+    v1 = load_config(ROOT / "configs" / "small-v1.toml")
+    assert len(v1.triples()) == 20 and (v1.pool.ope_key, v1.pool.ope_steps) == ("fqe", 3000)
     assert small.bank.iterations == 32
     # two budgets worth 8 and 16 iterations of fine-tune + evaluate (the paper's ratio)
     one = small.bank.finetune_steps + small.bank.nominal_eval_steps

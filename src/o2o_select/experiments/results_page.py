@@ -162,6 +162,8 @@ def stats_table(stats: dict[str, dict[str, Any]]) -> str:
 #: differ between machines in a few near-ties (benchmarks/results/replay-drift.md); the
 #: kept records are the ones the page was made from.
 REPLAY_FILE = "replays.json.gz"
+#: The script that builds a committed suite, by its config's name (for the page's remake line).
+SUITE_SCRIPTS = {"small": "benchmarks/suite_v2.sh", "small-v1": "benchmarks/suite_small.sh"}
 
 
 def replay_records(cfg: ExperimentConfig, report: Path, banks: list[Path]) -> list[ReplayRecord]:
@@ -744,7 +746,11 @@ def _intro_lines(cfg: ExperimentConfig, n_done: int, n_pairs: int) -> list[str]:
         f"{_n_specs(cfg)} candidates).",
         "Remake: `o2o experiment " + (cfg.source or "CONFIG") + " --out RUN_DIR --report DIR` "
         "(builds what is missing, then this page; `--report-only` reports on what exists)"
-        + (". For this suite: `bash benchmarks/suite_small.sh`." if cfg.name == "small" else "."),
+        + (
+            f". For this suite: `bash {SUITE_SCRIPTS[cfg.name]}`."
+            if cfg.name in SUITE_SCRIPTS
+            else "."
+        ),
         "",
     ]
     if "recommended" in cfg.replay.strategies:
