@@ -548,13 +548,13 @@ def test_per_env_dataset_overrides_change_only_that_env(tmp_path: Path) -> None:
     assert base.dataset_for("AntBulletEnv-v0").max_episode_steps == 250  # shared
     plain = tmp_path / "plain.toml"
     plain.write_text(
-        raw.replace('\n[dataset.env."AntBulletEnv-v0"]\nsac_steps = 200000\nsnapshots = 20\n', "\n")
+        raw.replace('\n[dataset.env."AntBulletEnv-v0"]\nsac_steps = 200000\nsnapshots = 100\n', "\n")
     )
     other = load_config(plain)
     assert dataset_key(other, "HopperBulletEnv-v0", 0) == dataset_key(base, "HopperBulletEnv-v0", 0)
     assert dataset_key(other, "AntBulletEnv-v0", 0) != dataset_key(base, "AntBulletEnv-v0", 0)
     assert '[dataset.env."AntBulletEnv-v0"] max_episode_steps: the time limit is shared' in _bad(
-        tmp_path, raw.replace("snapshots = 20\n", "snapshots = 20\nmax_episode_steps = 100\n", 1)
+        tmp_path, raw.replace("snapshots = 100\n", "snapshots = 100\nmax_episode_steps = 100\n", 1)
     )
     assert "is not one of [suite] envs" in _bad(
         tmp_path,
@@ -616,7 +616,8 @@ def test_a_recorded_config_with_per_env_datasets_reads_back() -> None:
     pair = ("AntBulletEnv-v0", "medium", 0)
     doc = {"provenance": {"config": rec, "stage_keys": {"bank": legacy_bank_key(cfg, *pair)}}}
     assert curves_key(doc, *pair) == sweep_key(cfg, *pair)
-    # every committed v1 bank of the suite proves its curves against its recorded config
+    # every committed v1 bank of the suite proves its curves against v1's config
+    cfg = load_config(ROOT / "configs" / "small-v1.toml")
     banks = sorted((ROOT / "benchmarks" / "suite-small" / "banks").glob("*.json.gz"))
     assert len(banks) == 20
     for bank in banks:
