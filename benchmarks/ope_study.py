@@ -17,14 +17,15 @@ Settings are *chosen* on the ``--select`` pairs only, by a rule fixed in advance
 (:func:`choose`): the estimate with the highest mean rho(., v_0) over them, fewer FQE
 steps on ties; the other pairs report the chosen estimate's rho.
 
-Usage (the committed study, ``benchmarks/results/ope-study/``; the pools are kept in
-``benchmarks/suite-small/kept/``, so the second command alone reruns it)::
+Usage (the committed study, ``benchmarks/results/ope-study/``, made from pools built with
+suite v1's dataset settings; the pools are kept in ``benchmarks/suite-small/kept/``, so the
+second command alone reruns it)::
 
-    o2o experiment configs/small.toml --out runs/small --until pretrain \\
+    o2o experiment configs/small-v1.toml --out runs/small --until pretrain \\
         --only HopperBulletEnv-v0:medium:0 --only HopperBulletEnv-v0:random:0 \\
         --keep benchmarks/suite-small/kept
     OMP_NUM_THREADS=1 python benchmarks/ope_study.py --kept benchmarks/suite-small/kept \\
-        --config configs/small.toml \\
+        --config configs/small-v1.toml \\
         --pairs HopperBulletEnv-v0:medium:0 HopperBulletEnv-v0:random:0 \\
         --select HopperBulletEnv-v0:medium:0 --steps 10000 --snapshots 1000,3000 \\
         --out benchmarks/results/ope-study

@@ -548,7 +548,9 @@ def test_per_env_dataset_overrides_change_only_that_env(tmp_path: Path) -> None:
     assert base.dataset_for("AntBulletEnv-v0").max_episode_steps == 250  # shared
     plain = tmp_path / "plain.toml"
     plain.write_text(
-        raw.replace('\n[dataset.env."AntBulletEnv-v0"]\nsac_steps = 200000\nsnapshots = 100\n', "\n")
+        raw.replace(
+            '\n[dataset.env."AntBulletEnv-v0"]\nsac_steps = 200000\nsnapshots = 100\n', "\n"
+        )
     )
     other = load_config(plain)
     assert dataset_key(other, "HopperBulletEnv-v0", 0) == dataset_key(base, "HopperBulletEnv-v0", 0)

@@ -71,7 +71,7 @@ def bounded_score(estimate: float, lo: float, hi: float) -> float:
     return float(lo - d)
 
 
-def spearman(x: Sequence[float], y: Sequence[float]) -> float:
+def spearman(x: Sequence[float] | np.ndarray, y: Sequence[float] | np.ndarray) -> float:
     """Spearman's rank correlation (average ranks for ties); ``nan`` if either is constant."""
     from scipy.stats import spearmanr
 

@@ -35,13 +35,13 @@ class EstimateQuality:
 
 
 def rank_correlation(a: Sequence[float] | np.ndarray, b: Sequence[float] | np.ndarray) -> float:
-    """Spearman's ρ of ``a`` and ``b``; ``nan`` when either is constant (no ranking)."""
-    from o2o_select.experiments.sensitivity import spearman
+    """Spearman's ρ of ``a`` and ``b`` (:func:`o2o_select.core.ope.spearman`); ``nan`` when
+    either is constant or has fewer than two entries (nothing to rank)."""
+    from o2o_select.core.ope import spearman
 
-    x, y = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
-    if x.size < 2 or np.ptp(x) == 0 or np.ptp(y) == 0:
+    if len(a) < 2:
         return float("nan")
-    return spearman(x, y)
+    return spearman(np.asarray(a, dtype=float), np.asarray(b, dtype=float))
 
 
 def bank_estimates(bank: CurveBank) -> dict[str, list[float]]:

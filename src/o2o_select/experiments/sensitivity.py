@@ -48,6 +48,7 @@ import numpy as np
 
 from o2o_select.core.bank import BankError, CurveBank
 from o2o_select.core.errors import O2OError
+from o2o_select.core.ope import spearman
 from o2o_select.experiments.records import ReplayRecord
 
 #: Largest |achieved ρ − target ρ| a degraded ranking may have.
@@ -119,15 +120,6 @@ def parse_ranking(text: str, what: str = "--ope-field") -> Ranking:
             "estimates.NAME, v0 or v0@RHO#DRAW"
         )
     return Ranking("field", t)
-
-
-def spearman(a: Sequence[float] | np.ndarray, b: Sequence[float] | np.ndarray) -> float:
-    """Spearman rank correlation of ``a`` and ``b`` (ties get average ranks; nan if constant)."""
-    from scipy.stats import spearmanr
-
-    with np.errstate(invalid="ignore", divide="ignore"):
-        r = spearmanr(np.asarray(a, float), np.asarray(b, float)).statistic
-    return float(r)
 
 
 def degrade(
