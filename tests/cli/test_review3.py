@@ -152,10 +152,11 @@ def test_network_sizes_are_bounded_in_the_configs(sizes, needle):
 
     with pytest.raises(ConfigError, match=needle):
         check_hidden_sizes(sizes, "x")
-    with pytest.raises(ConfigError, match=r"^\[pool\] hidden_units: "):
-        PoolConfig(hidden_units=sizes)
-    with pytest.raises(ConfigError, match=r"^\[pool\] fqe_hidden: "):
-        PoolConfig(fqe_hidden=sizes)
+    from o2o_select.core.configio import from_table
+
+    for key in ("hidden_units", "fqe_hidden"):  # [pool] keys: PoolSettings' check, named
+        with pytest.raises(ConfigError, match=rf"^\[pool\] {key}: "):
+            from_table(PoolConfig, {key: list(sizes)}, "pool")
     with pytest.raises(ConfigError, match=r"^sac_hidden: "):
         DatasetConfig(sac_hidden=sizes)
     from o2o_select.experiments.offline import OfflineConfig

@@ -25,12 +25,12 @@ from dataclasses import MISSING, asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
-from o2o_select.core.checks import check_hidden_sizes, check_seed, is_int
+from o2o_select.core.checks import check_seed, is_int
 from o2o_select.core.configio import convert, from_table, load_toml, where
 from o2o_select.core.errors import O2OError
 from o2o_select.core.strategies import PAPER_ORDER
 from o2o_select.experiments.bankbuild import BankBuildConfig
-from o2o_select.experiments.offline import OfflineConfig
+from o2o_select.experiments.offline import PoolSettings
 from o2o_select.rl.datasets.config import DatasetConfig
 from o2o_select.rl.pool import PAPER_ALGOS
 
@@ -94,36 +94,25 @@ class SuiteConfig:
 
 
 @dataclass(frozen=True)
-class PoolConfig:
-    """The paper's 16-candidate grid and its offline stage.
+class PoolConfig(PoolSettings):
+    """``[pool]``: the paper's 16-candidate grid and its offline stage.
 
     ``algos`` x {default, half} batch x {default, half} learning rates is the
-    grid (the paper's four algorithms by default).  ``hidden_units`` /
-    ``batch_size`` replace d3rlpy's defaults for every candidate (the grid's
-    "half" batch halves ``batch_size``); ``None`` keeps d3rlpy's defaults, as
-    the paper does.
+    grid (the paper's four algorithms by default; the grid's "half" batch halves
+    ``batch_size``).  Pretraining and OPE are the keys of
+    :class:`~o2o_select.experiments.offline.PoolSettings`, the same keys and
+    defaults as ``o2o run``'s ``[offline]`` table, declared there once.
     """
 
     algos: tuple[str, ...] = PAPER_ALGOS
-    hidden_units: tuple[int, ...] | None = None
-    batch_size: int | None = None
-    pretrain_steps: int = OfflineConfig.pretrain_steps
-    ope_steps: int = OfflineConfig.ope_steps
-    fqe_hidden: tuple[int, ...] = OfflineConfig.fqe_hidden
-    ope_key: str = OfflineConfig.ope_key
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         for a in self.algos:
             if a not in PAPER_ALGOS:
                 raise O2OError(
                     f"[pool] algos: unknown algorithm {a!r}; choose from {', '.join(PAPER_ALGOS)}"
                 )
-        from o2o_select.rl.ope import check_ranking_key
-
-        check_ranking_key(self.ope_key, "[pool] ope_key")
-        for name in ("hidden_units", "fqe_hidden"):
-            if getattr(self, name) is not None:
-                check_hidden_sizes(getattr(self, name), f"[pool] {name}")
 
 
 @dataclass(frozen=True)

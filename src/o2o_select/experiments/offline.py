@@ -39,17 +39,52 @@ IDENTITY_FILE = "dataset-identity.json"  # what D was built from, checked on reu
 HELD_FILE = "offline.d3buf.json"  # D's provenance, format and source: resume needs no file
 
 
+@dataclass(frozen=True, kw_only=True)
+class PoolSettings:
+    """How every candidate is pretrained and scored offline: the one home of these keys.
+
+    ``hidden_units`` / ``batch_size`` replace d3rlpy's defaults for every candidate
+    (``None`` keeps them, as the paper does; tiny demos shrink them);
+    ``pretrain_steps`` is the paper's 200K; ``ope_steps`` and ``fqe_hidden`` are
+    FQE's; ``ope_key`` is the estimate that ranks the pool (``fqe-bounded``, chosen
+    by ``benchmarks/ope_study.py``).  ``o2o run`` / ``o2o bank build``'s
+    ``[offline]`` (:class:`OfflineConfig`) and ``o2o experiment``'s ``[pool]``
+    (:class:`~o2o_select.experiments.expconfig.PoolConfig`) both extend this class,
+    so their keys are the same flat keys with the same defaults, declared here once.
+    Keyword-only, so a subclass's own fields keep their positions.
+    """
+
+    hidden_units: tuple[int, ...] | None = None
+    batch_size: int | None = None
+    pretrain_steps: int = 200_000
+    ope_steps: int = 100_000
+    fqe_hidden: tuple[int, ...] = (256, 256)
+    ope_key: str = "fqe-bounded"
+
+    def __post_init__(self) -> None:
+        from o2o_select.rl.ope import check_ranking_key
+
+        check_ranking_key(self.ope_key)
+        for name in ("pretrain_steps", "ope_steps"):
+            check_positive_int(getattr(self, name), name)
+        if self.batch_size is not None:
+            check_positive_int(self.batch_size, "batch_size")
+        for name in ("hidden_units", "fqe_hidden"):
+            if getattr(self, name) is not None:
+                check_hidden_sizes(getattr(self, name), name)
+
+
 @dataclass(frozen=True)
-class OfflineConfig:
+class OfflineConfig(PoolSettings):
     """Settings of the offline stage (``o2o run`` records them in ``config.json``).
 
     ``dataset`` is a file (D4RL/Minari HDF5 or a d3rlpy dump) or a kind
     (``random``, ``medium``, ``medium-replay``, ``medium-expert``, ``expert``)
     made with a behaviour SAC of ``sac_steps`` steps and ``dataset_size``
     transitions.  ``pool`` is a pool file (JSON/TOML) or ``None`` for the
-    paper's 16-candidate grid; ``hidden_units`` / ``batch_size`` override the
-    grid's networks and batch (tiny demos); ``pretrain_steps`` is the paper's
-    200K by default.
+    paper's 16-candidate grid; pretraining and OPE are :class:`PoolSettings`'
+    keys (``hidden_units``, ``batch_size``, ``pretrain_steps``, ``ope_steps``,
+    ``fqe_hidden``, ``ope_key``), flat in the ``[offline]`` table as before.
     """
 
     env: str
@@ -59,26 +94,16 @@ class OfflineConfig:
     sac_steps: int = DatasetConfig.sac_steps
     sac_hidden: tuple[int, ...] = DatasetConfig.sac_hidden
     pool: str | None = None
-    hidden_units: tuple[int, ...] | None = None
-    batch_size: int | None = None
-    pretrain_steps: int = 200_000
-    ope_steps: int = 100_000
-    fqe_hidden: tuple[int, ...] = (256, 256)
-    ope_key: str = "fqe-bounded"
 
     def __post_init__(self) -> None:
         from o2o_select.rl.envs import check_env_id
 
         check_env_id(self.env)
-        from o2o_select.rl.ope import check_ranking_key
-
-        check_ranking_key(self.ope_key)
-        for name in ("dataset_size", "sac_steps", "pretrain_steps", "ope_steps"):
+        super().__post_init__()
+        for name in ("dataset_size", "sac_steps"):
             check_positive_int(getattr(self, name), name)
         check_seed(self.seed, "seed")
-        for name in ("sac_hidden", "hidden_units", "fqe_hidden"):
-            if getattr(self, name) is not None:
-                check_hidden_sizes(getattr(self, name), name)
+        check_hidden_sizes(self.sac_hidden, "sac_hidden")
 
 
 @dataclass
