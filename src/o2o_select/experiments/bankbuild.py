@@ -545,6 +545,30 @@ def bank_candidate(
     )
 
 
+def record_probes(
+    candidates: list[BankCandidate],
+    candidates_dir: str | Path,
+    buffer_path: str | Path,
+    n: int,
+    seed: int,
+) -> list[list[float]]:
+    """Sample ``n`` dataset states (seeded by ``seed``) and record every candidate's
+    greedy actions on them as its ``extra["probe_actions"]``.
+
+    Returns
+    -------
+    list of list of float
+        The states: the bank's ``probe_states`` (``[bank] probe_states`` of them).
+    """
+    from o2o_select.rl.pool import PRETRAINED
+    from o2o_select.rl.probes import probe_actions, probe_sample
+
+    states = probe_sample(buffer_path, n, seed)
+    for c in candidates:
+        c.extra["probe_actions"] = probe_actions(Path(candidates_dir) / c.name / PRETRAINED, states)
+    return states
+
+
 def _sweep_records(
     cfg: BankBuildConfig,
     off: OfflineResult,

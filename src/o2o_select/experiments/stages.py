@@ -337,9 +337,8 @@ def assemble_task(
 ) -> dict[str, Any]:
     """Write the pair's curve bank (``bank.json.gz``) from the sweep records, with probes."""
     from o2o_select.core.bank import CurveBank, write_bank
-    from o2o_select.experiments.bankbuild import bank_candidate, read_record
-    from o2o_select.rl.pool import PRETRAINED, CandidateSpec
-    from o2o_select.rl.probes import probe_actions, probe_sample
+    from o2o_select.experiments.bankbuild import bank_candidate, read_record, record_probes
+    from o2o_select.rl.pool import CandidateSpec
 
     folder = Path(bank_folder)
     done = read_marker(folder, key)
@@ -347,11 +346,6 @@ def assemble_task(
         return done
     clock = _Clock()
     dinfo = dataset_info(dataset_folder, pair["kind"])
-    states = (
-        probe_sample(buffer_path, bank["probe_states"], pair["seed"])
-        if bank["probe_states"]
-        else None
-    )
     cands = []
     opes = []
     for s in specs:
@@ -359,22 +353,17 @@ def assemble_task(
         rec = read_record(folder / "records" / f"{spec.name}.json")
         ope = json.loads((Path(candidates) / spec.name / "ope.json").read_text())
         opes.append(ope)
-        c = bank_candidate(spec, rec, ope, ope_key, bank["iterations"] + 1)
-        if states is not None:
-            c.extra["probe_actions"] = probe_actions(
-                Path(candidates) / spec.name / PRETRAINED, states
-            )
-        cands.append(c)
+        cands.append(bank_candidate(spec, rec, ope, ope_key, bank["iterations"] + 1))
+    states = record_probes(cands, candidates, buffer_path, bank["probe_states"], pair["seed"])
     from o2o_select.rl.ope import confidence_report
 
     conf = confidence_report([c.name for c in cands], opes, ope_key, seed=int(pair["seed"]))
     extra: dict[str, Any] = {
         "provenance": dict(
             provenance, dataset=dinfo, ope_confidence=None if conf is None else conf.to_dict()
-        )
+        ),
+        "probe_states": states,
     }
-    if states is not None:
-        extra["probe_states"] = states
     cb = CurveBank(
         env=pair["env"],
         dataset=pair["kind"],
