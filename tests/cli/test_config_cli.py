@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import tomllib
+import typing
 from dataclasses import fields
 from pathlib import Path
 
@@ -219,7 +220,7 @@ def _capture_build(monkeypatch: pytest.MonkeyPatch) -> list:
 
 
 def test_bank_build_config_file_and_options_give_the_same_config(tmp_path, monkeypatch):
-    from o2o_select.experiments.bankbuild import BankBuildConfig
+    from o2o_select.experiments.bankbuild import BankBuildConfig, BankConfig
 
     seen = _capture_build(monkeypatch)
     f = tmp_path / "build.toml"
@@ -251,10 +252,46 @@ def test_bank_build_config_file_and_options_give_the_same_config(tmp_path, monke
         == 0
     )
     from_file, from_options = seen
-    assert from_file.eval_episodes == 4 and from_file.explore_std == 0.2  # -M over the file
+    assert from_file.bank.eval_episodes == 4 and from_file.bank.explore_std == 0.2  # -M over it
     assert from_file.offline == from_options.offline
-    assert from_options.finetune_steps == BankBuildConfig.finetune_steps  # the one default
+    assert from_options.bank.finetune_steps == BankConfig.finetune_steps  # the one default
     assert BankBuildConfig.from_dict(from_file.to_tables()) == from_file
+
+
+def test_bank_build_without_j_and_m_uses_the_shared_defaults(tmp_path, monkeypatch):
+    """``-J`` / ``-M`` were required; now ``[bank]``'s defaults (those of ``o2o experiment``)."""
+    from o2o_select.experiments.bankbuild import BankConfig
+    from o2o_select.experiments.expconfig import ExperimentConfig, SuiteConfig
+
+    seen = _capture_build(monkeypatch)
+    args = ["bank", "build", "--env", "Pendulum-v1", "--dataset", "random"]
+    assert main([*args, "-o", str(tmp_path / "b.json.gz")]) == 0
+    experiment = ExperimentConfig(name="x", suite=SuiteConfig(envs=("Pendulum-v1",)))
+    assert seen[0].bank == BankConfig() == experiment.bank
+    assert (BankConfig.iterations, BankConfig.eval_episodes) == (32, 10)  # the paper's J, M
+
+
+def test_one_bank_table_serves_bank_build_and_experiment(tmp_path, monkeypatch):
+    """The same ``[bank]`` table means the same :class:`BankConfig` in both commands."""
+    from o2o_select.experiments.bankbuild import BankConfig
+    from o2o_select.experiments.expconfig import ExperimentConfig, load_config
+
+    bank = (
+        "[bank]\niterations = 4\neval_episodes = 3\nfinetune_steps = 250\neval_steps = 300\n"
+        "explore_std = 0.2\nprobe_states = 8\n"
+    )
+    exp = tmp_path / "e.toml"
+    exp.write_text(
+        'name = "e"\n[suite]\nenvs = ["Pendulum-v1"]\n[replay]\nbudgets = [1000]\n' + bank
+    )
+    build = tmp_path / "b.toml"
+    build.write_text('[offline]\nenv = "Pendulum-v1"\ndataset = "random"\n' + bank)
+    seen = _capture_build(monkeypatch)
+    assert main(["bank", "build", "--config", str(build), "-o", str(tmp_path / "b.json")]) == 0
+    from_experiment = load_config(exp).bank
+    assert typing.get_type_hints(ExperimentConfig)["bank"] is BankConfig
+    assert type(from_experiment) is BankConfig and seen[0].bank == from_experiment
+    assert from_experiment == BankConfig(4, 3, 250, 300, 0.2, 8)
 
 
 @pytest.mark.parametrize(
@@ -267,9 +304,14 @@ def test_bank_build_config_file_and_options_give_the_same_config(tmp_path, monke
             "[bank] j: unknown key",
         ),
         (
-            '[offline]\nenv = "Pendulum-v1"\ndataset = "random"\n[bank]\niterations = 2\n',
+            '[offline]\nenv = "Pendulum-v1"\ndataset = "random"\n[bank]\nprobe_states = 2000\n',
             [],
-            "[bank] eval_episodes: missing (required)",
+            "[bank] probe_states: at most 1024",
+        ),
+        (
+            '[offline]\nenv = "Pendulum-v1"\ndataset = "random"\n[bank]\nexplore_std = -1\n',
+            [],
+            "[bank] explore_std: must be a finite number >= 0, got -1.0",
         ),
         (
             '[offline]\nenv = "Pendulum-v1"\ndataset = "random"\n[bank]\niterations = 2\n'

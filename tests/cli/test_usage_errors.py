@@ -166,6 +166,8 @@ def test_usage_error_is_a_usage_message(argv, fragment, tmp_path):
     ("argv", "message"),
     [
         (["run"], "error: missing --env, --dataset, --budget"),  # --resume DIR may replace them
+        # -J / -M are not required: [bank]'s defaults are o2o experiment's (BankConfig)
+        (["bank", "build", "-o", "b.json.gz"], "error: missing --env, --dataset (or give"),
         (["compare"], "error: give at least one curve bank"),  # --from-json may replace BANKS
     ],
 )

@@ -138,6 +138,9 @@ def test_build_resume_and_complete(
         for p in c["checkpoints"][1:]:
             assert p["train"]["lengths"] == [200]  # one exploration episode per iteration
     assert bank["provenance"]["iterations"] == J and "d3rlpy" in bank["provenance"]["versions"]
+    # [bank] probe_states (BankConfig's default, as in o2o experiment): 256 of the 600 states
+    assert len(bank["probe_states"]) == 256 and len(bank["probe_states"][0]) == 3
+    assert all(len(c["probe_actions"]) == 256 for c in bank["candidates"])
     first = out.read_bytes()
 
     # 3. a record cut short is completed by re-evaluating, reproducibly

@@ -29,7 +29,7 @@ def default_run_dir(bank: Path) -> Path:
 
 #: ``o2o bank build``'s config options: parameter -> (table, key) of
 #: :class:`~o2o_select.experiments.bankbuild.BankBuildConfig`'s tables, whose dataclasses
-#: hold every default (``explore_std`` is set in a ``--config`` file).
+#: hold every default (``explore_std`` and ``probe_states`` are set in a ``--config`` file).
 BUILD_OPTIONS: dict[str, tuple[str, str]] = {
     **OFFLINE_OPTIONS,
     "iterations": ("bank", "iterations"),
@@ -40,13 +40,10 @@ BUILD_OPTIONS: dict[str, tuple[str, str]] = {
 
 
 def _defaults() -> dict[str, dict[str, Any]]:
-    from o2o_select.experiments.bankbuild import BankBuildConfig
+    from o2o_select.experiments.bankbuild import BankConfig
     from o2o_select.experiments.offline import OfflineConfig
 
-    return {
-        "offline": defaults_of(OfflineConfig),
-        "bank": defaults_of(BankBuildConfig, skip=("offline",)),
-    }
+    return {"offline": defaults_of(OfflineConfig), "bank": defaults_of(BankConfig)}
 
 
 OPTIONS = ConfigOptions(
@@ -54,7 +51,7 @@ OPTIONS = ConfigOptions(
     _defaults(),
     {**UNSET_NOTES, "bank.eval_steps": "unset: --finetune-steps"},
     parsers=OFFLINE_PARSERS,
-    required=("env", "dataset", "iterations", "eval_episodes"),
+    required=("env", "dataset"),
 )
 _h = OPTIONS.help
 
@@ -65,7 +62,7 @@ _ConfigOpt = Annotated[
     typer.Option(
         "--config",
         help="Bank-build config: a TOML file with tables offline (as in a run config) and "
-        "bank (iterations, eval_episodes, finetune_steps, eval_steps, explore_std). "
+        f"bank (as in an experiment config: {', '.join(OPTIONS.defaults['bank'])}). "
         "Options given beside it override its keys.",
     ),
 ]

@@ -25,12 +25,13 @@ import math
 import platform
 import shutil
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 from o2o_select.core.arena import PAPER_FINETUNE_STEPS
 from o2o_select.core.bank import BankCandidate, BankCheckpoint, CurveBank, Episodes, write_bank
+from o2o_select.core.bank.validate import MAX_PROBE_STATES
 from o2o_select.core.checks import check_positive_int
 from o2o_select.core.errors import O2OError
 from o2o_select.core.fsutil import (
@@ -55,40 +56,68 @@ RECORD_FORMAT = "o2o-bank-candidate/1"
 _NO_LIMIT_CAP = 100_000
 
 
-def _positive_int(name: str, v: Any) -> None:
-    check_positive_int(v, name)
-
-
 @dataclass(frozen=True)
-class BankBuildConfig:
-    """Settings of a bank build (the offline stage's plus the online sweep's).
+class BankConfig:
+    """``[bank]``: the online sweep that makes a curve bank, in ``o2o bank build`` and
+    ``o2o experiment`` alike.
 
-    ``iterations`` is ``J`` (checkpoints ``0 .. J``), ``eval_episodes`` is
-    ``M`` (full episodes per checkpoint).  ``eval_steps`` is only written to
-    the bank, as the nominal cost a replay charges per evaluation; ``None``
-    means ``finetune_steps`` (the paper's 10K for both).
+    Every candidate is fine-tuned ``iterations`` (J) times for ``finetune_steps``
+    transitions; each checkpoint ``j = 0..J`` is evaluated for ``eval_episodes``
+    (M) full greedy episodes.  ``eval_steps`` is only written to the bank, as the
+    nominal cost a replay charges per evaluation (``None``: ``finetune_steps``).
+    ``explore_std`` is the Gaussian exploration noise of candidates whose
+    ``sample_action`` is deterministic.  ``probe_states`` dataset states are
+    sampled once per bank and every candidate's greedy actions on them recorded
+    (``probe_states`` / ``probe_actions``, for A-OPS kernels).
+
+    The defaults are decided here, once, for both commands: ``J = 32`` is the
+    paper's 320K budget over 10K-transition fine-tuning iterations
+    (:data:`~o2o_select.core.arena.PAPER_FINETUNE_STEPS`), so a bank covers its
+    largest budget; ``M = 10`` is what one of the paper's evaluations spends (10K
+    transitions of 1000-step episodes), the replayed evaluation's own size; the
+    paper's reported values average 100 rollouts, which ``configs/paper.toml``
+    sets.  ``o2o bank build`` required ``iterations`` and ``eval_episodes``
+    before these defaults were shared; the experiment's stage keys hash only
+    settings that differ from these defaults, so changing one means bumping
+    the sweep's key tag (``experiments/expconfig.py``).
     """
 
-    offline: OfflineConfig
-    iterations: int
-    eval_episodes: int
+    iterations: int = 32
+    eval_episodes: int = 10
     finetune_steps: int = PAPER_FINETUNE_STEPS
     eval_steps: int | None = None
     explore_std: float = EXPLORE_STD
+    probe_states: int = 256
 
     def __post_init__(self) -> None:
-        _positive_int("iterations", self.iterations)
-        _positive_int("eval_episodes", self.eval_episodes)
-        _positive_int("finetune_steps", self.finetune_steps)
+        for name in ("iterations", "eval_episodes", "finetune_steps", "probe_states"):
+            check_positive_int(getattr(self, name), name)
         if self.eval_steps is not None:
-            _positive_int("eval_steps", self.eval_steps)
-        if not (math.isfinite(self.explore_std) and self.explore_std >= 0):
-            raise O2OError(f"explore_std must be a finite number >= 0, got {self.explore_std!r}")
+            check_positive_int(self.eval_steps, "eval_steps")
+        v = self.explore_std
+        if not (
+            isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) and v >= 0
+        ):
+            raise O2OError(f"explore_std: must be a finite number >= 0, got {v!r}")
+        if self.probe_states > MAX_PROBE_STATES:
+            raise O2OError(
+                f"probe_states: at most {MAX_PROBE_STATES} (curve-bank format), "
+                f"got {self.probe_states}"
+            )
 
     @property
     def nominal_eval_steps(self) -> int:
         """``eval_steps`` with its default applied."""
         return self.finetune_steps if self.eval_steps is None else self.eval_steps
+
+
+@dataclass(frozen=True)
+class BankBuildConfig:
+    """Settings of ``o2o bank build``: the offline stage's (``[offline]``) and the
+    online sweep's (``[bank]``, the same :class:`BankConfig` as ``o2o experiment``'s)."""
+
+    offline: OfflineConfig
+    bank: BankConfig = field(default_factory=BankConfig)
 
     @staticmethod
     def from_dict(raw: Any, where: str = "config") -> BankBuildConfig:
@@ -108,17 +137,14 @@ class BankBuildConfig:
             raise ConfigError(f"{where}: unknown table {unknown[0]!r}; known: offline, bank")
         try:
             off = from_table(OfflineConfig, raw.get("offline", {}), "offline")
-            bank = raw.get("bank", {})
-            return from_table(  # type: ignore[no-any-return]
-                BankBuildConfig, bank, "bank", skip=("offline",), extra={"offline": off}
-            )
+            bank = from_table(BankConfig, raw.get("bank", {}), "bank")
         except O2OError as e:
             raise type(e)(f"{where}: {e}") from None
+        return BankBuildConfig(off, bank)
 
     def to_tables(self) -> dict[str, Any]:
         """The ``[offline]`` and ``[bank]`` tables :meth:`from_dict` reads."""
-        d = asdict(self)
-        return {"offline": d.pop("offline"), "bank": d}
+        return {"offline": asdict(self.offline), "bank": asdict(self.bank)}
 
 
 #: Progress lines: INFO records of this module's logger (o2o_select.logging); what a
@@ -589,10 +615,10 @@ def _sweep_records(
                 buffer_path=str(off.buffer_path),
                 env_id=oc.env,
                 seed=oc.seed,
-                iterations=cfg.iterations,
-                eval_episodes=cfg.eval_episodes,
-                finetune_steps=cfg.finetune_steps,
-                explore_std=cfg.explore_std,
+                iterations=cfg.bank.iterations,
+                eval_episodes=cfg.bank.eval_episodes,
+                finetune_steps=cfg.bank.finetune_steps,
+                explore_std=cfg.bank.explore_std,
                 ope=float(named_estimates(o)[oc.ope_key]),
                 behavior_value=off.behavior_value,
             )
@@ -611,9 +637,9 @@ def _random_value(cfg: BankBuildConfig, off: OfflineResult) -> tuple[float, str]
 
     oc = cfg.offline
     random_value = random_policy_value(
-        oc.env, cfg.eval_episodes, derive_seed(oc.seed, "bank-random")
+        oc.env, cfg.bank.eval_episodes, derive_seed(oc.seed, "bank-random")
     )
-    return random_value, f"measured ({cfg.eval_episodes} episodes)"
+    return random_value, f"measured ({cfg.bank.eval_episodes} episodes)"
 
 
 def _provenance(cfg: BankBuildConfig, ds: Any, rv_source: str) -> dict[str, Any]:
@@ -622,9 +648,9 @@ def _provenance(cfg: BankBuildConfig, ds: Any, rv_source: str) -> dict[str, Any]
     return {
         "tool": "o2o bank build",
         "pool": oc.pool if oc.pool is not None else "default-grid",
-        "iterations": cfg.iterations,
-        "eval_episodes": cfg.eval_episodes,
-        "explore_std": cfg.explore_std,
+        "iterations": cfg.bank.iterations,
+        "eval_episodes": cfg.bank.eval_episodes,
+        "explore_std": cfg.bank.explore_std,
         "random_value_source": rv_source,
         "dataset_source": oc.dataset,
         "dataset_transitions": ds.n_transitions,
@@ -668,27 +694,32 @@ def build_bank(
     bdir = run_dir / BANK_DIR
     bdir.mkdir(parents=True, exist_ok=True)
     oc = cfg.offline
+    b = cfg.bank
     _log(
-        f"[bank] {len(off.specs)} candidates x {cfg.iterations} iterations of "
-        f"{cfg.finetune_steps} steps, {cfg.eval_episodes} evaluation episodes per checkpoint"
+        f"[bank] {len(off.specs)} candidates x {b.iterations} iterations of "
+        f"{b.finetune_steps} steps, {b.eval_episodes} evaluation episodes per checkpoint"
     )
     records = _sweep_records(cfg, off, bdir, scale)
     random_value, rv_source = _random_value(cfg, off)
     ds = off.dataset
     provenance = _provenance(cfg, ds, rv_source)
+    cands = [
+        bank_candidate(s, r, o, oc.ope_key)
+        for s, r, o in zip(off.specs, records, off.ope, strict=True)
+    ]
+    states = record_probes(
+        cands, off.candidates_dir, off.buffer_path, cfg.bank.probe_states, oc.seed
+    )
     bank = CurveBank(
         env=oc.env,
         dataset=dataset_name(oc, ds.provenance),
         seed=oc.seed,
-        finetune_steps=cfg.finetune_steps,
-        eval_steps=cfg.nominal_eval_steps,
+        finetune_steps=cfg.bank.finetune_steps,
+        eval_steps=cfg.bank.nominal_eval_steps,
         behavior_value=float(off.behavior_value),
         random_value=float(random_value),
-        candidates=[
-            bank_candidate(s, r, o, oc.ope_key)
-            for s, r, o in zip(off.specs, records, off.ope, strict=True)
-        ],
-        extra={"provenance": provenance},
+        candidates=cands,
+        extra={"provenance": provenance, "probe_states": states},
     )
     write_bank(bank, out)
     _log_bank(bank, out)

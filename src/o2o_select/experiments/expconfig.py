@@ -6,6 +6,7 @@ A config is a TOML file with one table per stage::
     [dataset]  how each env's datasets are made (one behaviour SAC per env and seed)
     [pool]     the candidate grid and its offline pretraining and OPE
     [bank]     the online sweep: J iterations, M evaluation episodes per checkpoint
+               (:class:`~o2o_select.experiments.bankbuild.BankConfig`, ``o2o bank build``'s too)
     [replay]   budgets, replay seeds and strategies of Tables 1 and 2
 
 Every table is a frozen dataclass; unknown keys and bad values are refused
@@ -19,7 +20,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import math
 import re
 from dataclasses import MISSING, asdict, dataclass, field, fields, replace
 from pathlib import Path
@@ -29,7 +29,7 @@ from o2o_select.core.checks import check_seed, is_int
 from o2o_select.core.configio import convert, from_table, load_toml, where
 from o2o_select.core.errors import O2OError
 from o2o_select.core.strategies import PAPER_ORDER
-from o2o_select.experiments.bankbuild import BankBuildConfig
+from o2o_select.experiments.bankbuild import BankConfig
 from o2o_select.experiments.offline import PoolSettings
 from o2o_select.rl.datasets.config import DatasetConfig
 from o2o_select.rl.pool import PAPER_ALGOS
@@ -113,46 +113,6 @@ class PoolConfig(PoolSettings):
                 raise O2OError(
                     f"[pool] algos: unknown algorithm {a!r}; choose from {', '.join(PAPER_ALGOS)}"
                 )
-
-
-@dataclass(frozen=True)
-class BankConfig:
-    """The online sweep that makes each curve bank.
-
-    Every candidate is fine-tuned ``iterations`` (J) times for
-    ``finetune_steps`` transitions; each checkpoint ``j = 0..J`` is evaluated
-    for ``eval_episodes`` (M) full greedy episodes.  ``eval_steps`` is the
-    nominal cost of one replayed evaluation (default ``finetune_steps``, the
-    paper's 10K + 10K).  ``probe_states`` dataset states are sampled once per
-    pair and every candidate's greedy actions on them recorded (A-OPS kernels).
-    """
-
-    iterations: int = 32
-    eval_episodes: int = 10
-    finetune_steps: int = BankBuildConfig.finetune_steps
-    eval_steps: int | None = None
-    explore_std: float = BankBuildConfig.explore_std
-    probe_states: int = 256
-
-    def __post_init__(self) -> None:
-        if not (
-            isinstance(self.explore_std, int | float)
-            and not isinstance(self.explore_std, bool)
-            and math.isfinite(self.explore_std)
-            and self.explore_std >= 0
-        ):
-            raise O2OError(
-                f"[bank] explore_std: must be a finite number >= 0, got {self.explore_std!r}"
-            )
-        if self.probe_states > 1024:
-            raise O2OError(
-                f"[bank] probe_states: at most 1024 (curve-bank format), got {self.probe_states}"
-            )
-
-    @property
-    def nominal_eval_steps(self) -> int:
-        """``eval_steps`` with its default applied."""
-        return self.finetune_steps if self.eval_steps is None else self.eval_steps
 
 
 @dataclass(frozen=True)

@@ -18,6 +18,8 @@ MAX_COUNT = 10**12
 #: real envs are below 10^6; beyond 10^15 the squares and sums of replay
 #: statistics overflow or lose every digit (1.7e308 gave ``nan ± nan`` tables).
 MAX_MAGNITUDE = 1e15
+#: Most dataset states a bank's ``probe_states`` may hold (``[bank] probe_states``' bound).
+MAX_PROBE_STATES = 1024
 
 
 def _is_number(x: Any) -> bool:
@@ -174,8 +176,8 @@ def _probe_problems(path: str, obj: dict[str, Any], cands: list[Any]) -> list[st
     if bad:
         return [f"{path}: {bad}"]
     out = []
-    if len(ps) > 1024:
-        out.append(f"{path}: probe_states has {len(ps)} states, at most 1024")
+    if len(ps) > MAX_PROBE_STATES:
+        out.append(f"{path}: probe_states has {len(ps)} states, at most {MAX_PROBE_STATES}")
     width = None
     for i in has_actions:
         a = cands[i]["probe_actions"]
