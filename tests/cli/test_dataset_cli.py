@@ -97,3 +97,14 @@ def test_info_env_mismatch(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -
     _one_line_error(
         capsys, "observation shape (5,) does not match Pendulum-v1's observation shape (3,)"
     )
+
+
+def test_random_steps_default_has_one_home() -> None:
+    """``--random-steps``' help and the behaviour SAC read the warm-up cap from one constant."""
+    from o2o_select.cli.dataset import OPTIONS
+    from o2o_select.rl.datasets.config import RANDOM_STEPS_CAP, warmup_steps
+
+    assert f"min({RANDOM_STEPS_CAP}, " in OPTIONS.help("random_steps", "x")
+    assert warmup_steps(50_000, None) == 5_000
+    assert warmup_steps(10**6, None) == RANDOM_STEPS_CAP
+    assert warmup_steps(10**6, 7) == 7

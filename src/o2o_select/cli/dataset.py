@@ -18,7 +18,7 @@ from o2o_select.cli.options import ConfigOptions, parse_sizes
 from o2o_select.core import escape
 from o2o_select.core.configio import defaults_of
 from o2o_select.core.errors import O2OError
-from o2o_select.rl.datasets.config import DatasetConfig  # imports nothing heavy
+from o2o_select.rl.datasets.config import RANDOM_STEPS_CAP, DatasetConfig  # nothing heavy
 from o2o_select.rl.kinds import KINDS  # imports nothing: `o2o --help` stays light
 
 dataset_app = typer.Typer(
@@ -53,7 +53,7 @@ OPTIONS = ConfigOptions(
     MAKE_OPTIONS,
     {"dataset": defaults_of(DatasetConfig)},
     {
-        "dataset.random_steps": "unset: min(10000, sac_steps/10)",
+        "dataset.random_steps": f"unset: min({RANDOM_STEPS_CAP}, sac_steps/10)",
         "dataset.max_episode_steps": "unset: the env's time limit",
     },
     parsers={"hidden": lambda v: parse_sizes(v, "--hidden")},

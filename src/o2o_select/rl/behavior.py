@@ -59,7 +59,7 @@ from o2o_select.rl.datasets import (
     dataset_from_arrays,
     import_d3rlpy,
 )
-from o2o_select.rl.datasets.config import DatasetConfig
+from o2o_select.rl.datasets.config import DatasetConfig, warmup_steps
 from o2o_select.rl.envs import make_env, quiet_c_stdout
 
 #: Progress lines: INFO records of this module's logger (o2o_select.logging).
@@ -376,7 +376,8 @@ def make_datasets(
     eval_episodes, random_episodes
         Episodes per snapshot evaluation / for ``random_value``.
     random_steps
-        Uniform-random warm-up steps of SAC; default ``min(10_000, sac_steps // 10)``.
+        Uniform-random warm-up steps of SAC; by default a tenth of ``sac_steps``, capped
+        (:func:`~o2o_select.rl.datasets.config.warmup_steps`).
     max_episode_steps
         Override the env's time limit (``gym.make`` argument).
     medium_range
@@ -644,7 +645,7 @@ def _train_sac(
 
     env = new_env(seed)
     eval_env = new_env(seed + 1)
-    rs = min(10_000, sac_steps // 10) if random_steps is None else int(random_steps)
+    rs = warmup_steps(sac_steps, random_steps)
     enc = VectorEncoderFactory([int(h) for h in hidden])
     config = d3rlpy.algos.SACConfig(
         batch_size=batch_size,

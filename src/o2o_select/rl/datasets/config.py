@@ -15,6 +15,16 @@ from typing import Any
 from o2o_select.core.checks import check_hidden_sizes
 from o2o_select.core.errors import ConfigError
 
+#: The behaviour SAC's uniform warm-up when ``random_steps`` is unset: a tenth of
+#: ``sac_steps``, at most this many (:func:`warmup_steps`).
+RANDOM_STEPS_CAP = 10_000
+
+
+def warmup_steps(sac_steps: int, random_steps: int | None) -> int:
+    """The behaviour SAC's uniform-random warm-up steps: ``random_steps``, or when unset
+    ``min(RANDOM_STEPS_CAP, sac_steps // 10)``."""
+    return min(RANDOM_STEPS_CAP, sac_steps // 10) if random_steps is None else int(random_steps)
+
 
 @dataclass(frozen=True)
 class DatasetConfig:
@@ -36,7 +46,7 @@ class DatasetConfig:
     random_episodes
         Episodes for the random policy's value.
     random_steps
-        SAC's uniform warm-up steps; ``None``: ``min(10000, sac_steps / 10)``.
+        SAC's uniform warm-up steps; ``None``: :func:`warmup_steps`'s default.
     max_episode_steps
         Overrides the env's time limit everywhere (dataset, fine-tuning,
         evaluation); ``None`` keeps the env's (1000 for the bullet envs).
