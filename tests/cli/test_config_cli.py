@@ -188,6 +188,11 @@ def test_a_run_without_strategy_settings_keeps_its_config_json_layout():
     cfg = RunConfig(OfflineConfig(env="Pendulum-v1", dataset="random"), OnlineConfig(budget=100))
     assert set(cfg.to_dict()) == {"offline", "online", "format"}
     assert "settings" not in cfg.to_dict()["online"]
+    # [offline] stays flat and in its order although PoolSettings declares the pool keys
+    assert list(cfg.to_dict()["offline"]) == [
+        *("env", "dataset", "seed", "dataset_size", "sac_steps", "sac_hidden", "pool"),
+        *("hidden_units", "batch_size", "pretrain_steps", "ope_steps", "fqe_hidden", "ope_key"),
+    ]
 
 
 def test_every_config_key_has_an_option_whose_default_is_the_dataclass_one():

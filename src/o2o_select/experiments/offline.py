@@ -51,7 +51,7 @@ class PoolSettings:
     ``[offline]`` (:class:`OfflineConfig`) and ``o2o experiment``'s ``[pool]``
     (:class:`~o2o_select.experiments.expconfig.PoolConfig`) both extend this class,
     so their keys are the same flat keys with the same defaults, declared here once.
-    Keyword-only, so a subclass's own fields keep their positions.
+    Keyword-only, so a subclass's own positional fields may come first.
     """
 
     hidden_units: tuple[int, ...] | None = None
@@ -75,7 +75,25 @@ class PoolSettings:
 
 
 @dataclass(frozen=True)
-class OfflineConfig(PoolSettings):
+class _OfflineSource:
+    """:class:`OfflineConfig`'s own keys: where ``D`` and the candidates come from.
+
+    A base of its own only so that these keys come first in ``[offline]`` (the
+    order of ``o2o config show`` and ``config.json``), before
+    :class:`PoolSettings`' keys.
+    """
+
+    env: str
+    dataset: str
+    seed: int = 0
+    dataset_size: int = DatasetConfig.n_transitions
+    sac_steps: int = DatasetConfig.sac_steps
+    sac_hidden: tuple[int, ...] = DatasetConfig.sac_hidden
+    pool: str | None = None
+
+
+@dataclass(frozen=True)
+class OfflineConfig(PoolSettings, _OfflineSource):
     """Settings of the offline stage (``o2o run`` records them in ``config.json``).
 
     ``dataset`` is a file (D4RL/Minari HDF5 or a d3rlpy dump) or a kind
@@ -86,14 +104,6 @@ class OfflineConfig(PoolSettings):
     keys (``hidden_units``, ``batch_size``, ``pretrain_steps``, ``ope_steps``,
     ``fqe_hidden``, ``ope_key``), flat in the ``[offline]`` table as before.
     """
-
-    env: str
-    dataset: str
-    seed: int = 0
-    dataset_size: int = DatasetConfig.n_transitions
-    sac_steps: int = DatasetConfig.sac_steps
-    sac_hidden: tuple[int, ...] = DatasetConfig.sac_hidden
-    pool: str | None = None
 
     def __post_init__(self) -> None:
         from o2o_select.rl.envs import check_env_id
