@@ -19,6 +19,7 @@ from o2o_select.core.configio import defaults_of
 from o2o_select.core.errors import O2OError
 from o2o_select.experiments.runconfig import UNSET_NOTES
 from o2o_select.rl.kinds import KINDS  # imports nothing: `o2o --help` stays light
+from o2o_select.rl.ope import RANKING_KEYS  # numpy only, as _defaults' OfflineConfig
 
 
 def default_run_dir(bank: Path) -> Path:
@@ -75,8 +76,7 @@ _DatasetOpt = Annotated[
         help=_h(
             "dataset",
             "Dataset file (D4RL/Minari HDF5, d3rlpy dump) or a kind "
-            "(random, medium, medium-replay, medium-expert, expert) "
-            "to make in the run folder.",
+            f"({', '.join(KINDS)}) to make in the run folder.",
         )
     ),
 ]
@@ -130,7 +130,8 @@ _SacHiddenOpt = Annotated[
 ]
 _FqeHiddenOpt = Annotated[str | None, typer.Option(help=_h("fqe_hidden", "FQE hidden sizes."))]
 _OpeKeyOpt = Annotated[
-    str | None, typer.Option(help=_h("ope_key", "Ranking estimate: fqe, fqe-bounded or critic."))
+    str | None,
+    typer.Option(help=_h("ope_key", f"Ranking estimate: {', '.join(RANKING_KEYS)}.")),
 ]
 _WorkersOpt = Annotated[
     int | None,

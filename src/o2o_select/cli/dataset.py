@@ -65,8 +65,7 @@ _EnvArg = Annotated[str, typer.Argument(help="gymnasium env id, e.g. HopperBulle
 _KindArg = Annotated[
     str,
     typer.Argument(
-        help="random, medium, medium-replay, medium-expert or expert; "
-        "several comma-separated share one SAC run."
+        help=f"{', '.join(KINDS[:-1])} or {KINDS[-1]}; several comma-separated share one SAC run."
     ),
 ]
 _OutOpt = Annotated[
