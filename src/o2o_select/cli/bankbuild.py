@@ -19,6 +19,7 @@ from o2o_select.core.configio import defaults_of
 from o2o_select.core.errors import O2OError
 from o2o_select.experiments.runconfig import UNSET_NOTES
 from o2o_select.rl.kinds import KINDS  # imports nothing: `o2o --help` stays light
+from o2o_select.rl.ope import RANKING_KEYS  # numpy only, as _defaults' OfflineConfig
 
 
 def default_run_dir(bank: Path) -> Path:
@@ -29,7 +30,7 @@ def default_run_dir(bank: Path) -> Path:
 
 #: ``o2o bank build``'s config options: parameter -> (table, key) of
 #: :class:`~o2o_select.experiments.bankbuild.BankBuildConfig`'s tables, whose dataclasses
-#: hold every default (``explore_std`` is set in a ``--config`` file).
+#: hold every default (``explore_std`` and ``probe_states`` are set in a ``--config`` file).
 BUILD_OPTIONS: dict[str, tuple[str, str]] = {
     **OFFLINE_OPTIONS,
     "iterations": ("bank", "iterations"),
@@ -40,13 +41,10 @@ BUILD_OPTIONS: dict[str, tuple[str, str]] = {
 
 
 def _defaults() -> dict[str, dict[str, Any]]:
-    from o2o_select.experiments.bankbuild import BankBuildConfig
+    from o2o_select.experiments.bankbuild import BankConfig
     from o2o_select.experiments.offline import OfflineConfig
 
-    return {
-        "offline": defaults_of(OfflineConfig),
-        "bank": defaults_of(BankBuildConfig, skip=("offline",)),
-    }
+    return {"offline": defaults_of(OfflineConfig), "bank": defaults_of(BankConfig)}
 
 
 OPTIONS = ConfigOptions(
@@ -54,7 +52,7 @@ OPTIONS = ConfigOptions(
     _defaults(),
     {**UNSET_NOTES, "bank.eval_steps": "unset: --finetune-steps"},
     parsers=OFFLINE_PARSERS,
-    required=("env", "dataset", "iterations", "eval_episodes"),
+    required=("env", "dataset"),
 )
 _h = OPTIONS.help
 
@@ -65,7 +63,7 @@ _ConfigOpt = Annotated[
     typer.Option(
         "--config",
         help="Bank-build config: a TOML file with tables offline (as in a run config) and "
-        "bank (iterations, eval_episodes, finetune_steps, eval_steps, explore_std). "
+        f"bank (as in an experiment config: {', '.join(OPTIONS.defaults['bank'])}). "
         "Options given beside it override its keys.",
     ),
 ]
@@ -78,8 +76,7 @@ _DatasetOpt = Annotated[
         help=_h(
             "dataset",
             "Dataset file (D4RL/Minari HDF5, d3rlpy dump) or a kind "
-            "(random, medium, medium-replay, medium-expert, expert) "
-            "to make in the run folder.",
+            f"({', '.join(KINDS)}) to make in the run folder.",
         )
     ),
 ]
@@ -133,7 +130,8 @@ _SacHiddenOpt = Annotated[
 ]
 _FqeHiddenOpt = Annotated[str | None, typer.Option(help=_h("fqe_hidden", "FQE hidden sizes."))]
 _OpeKeyOpt = Annotated[
-    str | None, typer.Option(help=_h("ope_key", "Ranking estimate: fqe, fqe-bounded or critic."))
+    str | None,
+    typer.Option(help=_h("ope_key", f"Ranking estimate: {', '.join(RANKING_KEYS)}.")),
 ]
 _WorkersOpt = Annotated[
     int | None,

@@ -6,6 +6,7 @@ A config is a TOML file with one table per stage::
     [dataset]  how each env's datasets are made (one behaviour SAC per env and seed)
     [pool]     the candidate grid and its offline pretraining and OPE
     [bank]     the online sweep: J iterations, M evaluation episodes per checkpoint
+               (:class:`~o2o_select.experiments.bankbuild.BankConfig`, ``o2o bank build``'s too)
     [replay]   budgets, replay seeds and strategies of Tables 1 and 2
 
 Every table is a frozen dataclass; unknown keys and bad values are refused
@@ -19,18 +20,17 @@ from __future__ import annotations
 
 import hashlib
 import json
-import math
 import re
 from dataclasses import MISSING, asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
-from o2o_select.core.checks import check_hidden_sizes, check_seed, is_int
+from o2o_select.core.checks import check_seed, is_int
 from o2o_select.core.configio import convert, from_table, load_toml, where
 from o2o_select.core.errors import O2OError
 from o2o_select.core.strategies import PAPER_ORDER
-from o2o_select.experiments.bankbuild import BankBuildConfig
-from o2o_select.experiments.offline import OfflineConfig
+from o2o_select.experiments.bankbuild import BankConfig
+from o2o_select.experiments.offline import PoolSettings
 from o2o_select.rl.datasets.config import DatasetConfig
 from o2o_select.rl.pool import PAPER_ALGOS
 
@@ -94,76 +94,25 @@ class SuiteConfig:
 
 
 @dataclass(frozen=True)
-class PoolConfig:
-    """The paper's 16-candidate grid and its offline stage.
+class PoolConfig(PoolSettings):
+    """``[pool]``: the paper's 16-candidate grid and its offline stage.
 
     ``algos`` x {default, half} batch x {default, half} learning rates is the
-    grid (the paper's four algorithms by default).  ``hidden_units`` /
-    ``batch_size`` replace d3rlpy's defaults for every candidate (the grid's
-    "half" batch halves ``batch_size``); ``None`` keeps d3rlpy's defaults, as
-    the paper does.
+    grid (the paper's four algorithms by default; the grid's "half" batch halves
+    ``batch_size``).  Pretraining and OPE are the keys of
+    :class:`~o2o_select.experiments.offline.PoolSettings`, the same keys and
+    defaults as ``o2o run``'s ``[offline]`` table, declared there once.
     """
 
     algos: tuple[str, ...] = PAPER_ALGOS
-    hidden_units: tuple[int, ...] | None = None
-    batch_size: int | None = None
-    pretrain_steps: int = OfflineConfig.pretrain_steps
-    ope_steps: int = OfflineConfig.ope_steps
-    fqe_hidden: tuple[int, ...] = OfflineConfig.fqe_hidden
-    ope_key: str = OfflineConfig.ope_key
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         for a in self.algos:
             if a not in PAPER_ALGOS:
                 raise O2OError(
                     f"[pool] algos: unknown algorithm {a!r}; choose from {', '.join(PAPER_ALGOS)}"
                 )
-        from o2o_select.rl.ope import check_ranking_key
-
-        check_ranking_key(self.ope_key, "[pool] ope_key")
-        for name in ("hidden_units", "fqe_hidden"):
-            if getattr(self, name) is not None:
-                check_hidden_sizes(getattr(self, name), f"[pool] {name}")
-
-
-@dataclass(frozen=True)
-class BankConfig:
-    """The online sweep that makes each curve bank.
-
-    Every candidate is fine-tuned ``iterations`` (J) times for
-    ``finetune_steps`` transitions; each checkpoint ``j = 0..J`` is evaluated
-    for ``eval_episodes`` (M) full greedy episodes.  ``eval_steps`` is the
-    nominal cost of one replayed evaluation (default ``finetune_steps``, the
-    paper's 10K + 10K).  ``probe_states`` dataset states are sampled once per
-    pair and every candidate's greedy actions on them recorded (A-OPS kernels).
-    """
-
-    iterations: int = 32
-    eval_episodes: int = 10
-    finetune_steps: int = BankBuildConfig.finetune_steps
-    eval_steps: int | None = None
-    explore_std: float = BankBuildConfig.explore_std
-    probe_states: int = 256
-
-    def __post_init__(self) -> None:
-        if not (
-            isinstance(self.explore_std, int | float)
-            and not isinstance(self.explore_std, bool)
-            and math.isfinite(self.explore_std)
-            and self.explore_std >= 0
-        ):
-            raise O2OError(
-                f"[bank] explore_std: must be a finite number >= 0, got {self.explore_std!r}"
-            )
-        if self.probe_states > 1024:
-            raise O2OError(
-                f"[bank] probe_states: at most 1024 (curve-bank format), got {self.probe_states}"
-            )
-
-    @property
-    def nominal_eval_steps(self) -> int:
-        """``eval_steps`` with its default applied."""
-        return self.finetune_steps if self.eval_steps is None else self.eval_steps
 
 
 @dataclass(frozen=True)
