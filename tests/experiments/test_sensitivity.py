@@ -149,7 +149,7 @@ def test_results_page_section_from_replay_config(tmp_path):
     cfg = dataclasses.replace(load_config(tiny), replay=rc)
     assert (
         sensitivity_section(
-            dataclasses.replace(cfg, replay=dataclasses.replace(rc, sensitivity=())),
+            dataclasses.replace(cfg, replay=dataclasses.replace(rc, sensitivity=None)),
             tmp_path,
             [bank_file],
             [],
@@ -182,3 +182,19 @@ def test_replay_config_refuses_bad_sensitivity(kw, needle):
 
     with pytest.raises(O2OError, match=needle.replace("[", r"\[").replace("]", r"\]")):
         ReplayConfig(**kw)
+
+
+def test_recorded_configs_with_and_without_sensitivity_read_back():
+    """A bank's provenance records the config; its [replay] sensitivity must read back
+    (set, unset, and the empty list that records of 2506e8e wrote for unset)."""
+    import json
+    from pathlib import Path
+
+    from o2o_select.experiments.expconfig import config_from_record, load_config
+
+    cfg = load_config(Path(__file__).parents[2] / "configs" / "small.toml")
+    assert cfg.replay.sensitivity == (1.0, 0.6, 0.2, -0.2)
+    rec = json.loads(json.dumps(cfg.to_dict()))
+    assert config_from_record(rec).to_dict() == rec
+    old = dict(rec, replay=dict(rec["replay"], sensitivity=[]))
+    assert config_from_record(old).replay.sensitivity is None

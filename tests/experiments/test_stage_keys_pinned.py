@@ -20,16 +20,30 @@ from o2o_select.experiments import expconfig as ec
 
 ROOT = Path(__file__).resolve().parents[2]
 
-#: config -> (pair, {stage: key}), computed at main's tip before the refactor (fe1594d).
+#: config -> (pair, {stage: key}), computed with the code before the refactor (fe1594d, and
+#: 2506e8e for configs changed since).
 PINNED = {
+    # Suite v2 (snapshots every 1K steps since 8df6b07: new dataset keys, so new pool,
+    # OPE, sweep and bank keys), computed with the code before the refactor (2506e8e).
     "small": (
+        ("HopperBulletEnv-v0", "random", 0),
+        {
+            "dataset": "d6d5a14dc9f1f692a89ad218715f49d47dce9bc377cfb92bea5877f9144438ac",
+            "pool": "a7f4ff031415f7bef625e9858739806f910250ad43fad7329b4c2411df965a3f",
+            "ope": "7d6e900a13f9959948a2817598c85c4a03ea2c296fb40032f4b94cdadb2c887d",
+            "sweep": "765a6e5db5fb19acf4cb24895d64e58b2abef6feecf9efd1d1fad32e5ec0861f",
+            "bank": "a6d0ff876f9f3bc3c90bfe729ab5d8314c320a6eee8067520b5f7f0e5a359d8a",
+        },
+    ),
+    # Suite v1: the config the committed suite-small banks and kept pools were built with.
+    "small-v1": (
         ("HopperBulletEnv-v0", "random", 0),
         {
             "dataset": "a95cef9f535540d628164f49958a0c962f07481ad6656206a6865e8088731406",
             "pool": "448c6abc1371a4e10bf25f479e52cdcfe44b5e0fc8d47c89765993d33d16ce50",
-            "ope": "39ec31ec2bb02e5ef02c6250b920f85ec29bd1f2ac47f305cc7f9080bc6f202b",
+            "ope": "3b7fa0e95a2346c86fd2f3763578705989e978cefb0ec42e6ffc4468cfdc437f",
             "sweep": "9eeaefc9a502bdf44451b1288415fc038e63365171bae34cfb95f96a629286d8",
-            "bank": "c15647cef7a15f80b795a62c1d673eda4eab44caa262813a91958186d538c50c",
+            "bank": "e66d6ccb33fbd076afed3e95f97287489b168e79314d6fac572b36aca926cb66",
         },
     ),
     "tiny": (
@@ -97,10 +111,10 @@ def test_small_toml_records_the_flat_pool_and_bank_tables_it_always_did() -> Non
     }
 
 
-def test_committed_kept_pools_and_banks_still_match_small_toml() -> None:
-    """``kept.json``'s dataset / pool keys and every committed bank's sweep key (v1
-    provenance, checked through its recorded config) are those of ``configs/small.toml``."""
-    cfg = ec.load_config(ROOT / "configs" / "small.toml")
+def test_committed_kept_pools_and_banks_still_match_small_v1_toml() -> None:
+    """``kept.json``'s dataset / pool keys and every committed v1 bank's sweep key (its
+    provenance, checked through its recorded config) are those of ``configs/small-v1.toml``."""
+    cfg = ec.load_config(ROOT / "configs" / "small-v1.toml")
     kept = sorted((ROOT / "benchmarks" / "suite-small" / "kept").glob("*/kept.json"))
     banks = sorted((ROOT / "benchmarks" / "suite-small" / "banks").glob("*.json.gz"))
     assert kept and banks

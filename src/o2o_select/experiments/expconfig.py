@@ -122,13 +122,13 @@ class ReplayConfig:
     ``sensitivity`` lists target rank correlations ρ (e.g. ``[1.0, 0.6, 0.2, -0.2]``): the
     results page then replays every strategy with the pool ranked by the banks' true v_0
     degraded to each ρ (``sensitivity_draws`` seeded draws per level below 1) and by every
-    estimate the banks carry (:mod:`o2o_select.experiments.sensitivity`).  Empty: no section.
+    estimate the banks carry (:mod:`o2o_select.experiments.sensitivity`).  ``None``: no section.
     """
 
     budgets: tuple[int, ...] = (160_000, 320_000)
     seeds: int = 4
     strategies: tuple[str, ...] = (*PAPER_ORDER, "ours-explore")
-    sensitivity: tuple[float, ...] = ()
+    sensitivity: tuple[float, ...] | None = None
     sensitivity_draws: int = 2
 
     def __post_init__(self) -> None:
@@ -136,7 +136,7 @@ class ReplayConfig:
         from o2o_select.experiments.sensitivity import level_fields
 
         level_fields(
-            self.sensitivity,
+            self.sensitivity or (),
             self.sensitivity_draws,
             ("[replay] sensitivity", "[replay] sensitivity_draws"),
         )
@@ -258,6 +258,10 @@ def config_from_record(rec: dict[str, Any], source: str = "<record>") -> Experim
     ``[dataset]``); they go back as the ``[dataset.env."ENV"]`` overrides they came from.
     """
     rec = dict(rec)
+    replay = rec.get("replay")
+    if isinstance(replay, dict) and replay.get("sensitivity") == []:
+        # Records of 2506e8e wrote "no sensitivity section" as [] (a config file cannot).
+        rec["replay"] = {k: v for k, v in replay.items() if k != "sensitivity"}
     per_env = rec.pop("dataset_env", None)
     if isinstance(per_env, dict) and per_env:
         base = dict(rec.get("dataset", {}))

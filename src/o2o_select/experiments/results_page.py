@@ -214,7 +214,7 @@ def sensitivity_section(
     r = cfg.replay
     if not r.sensitivity or not banks:
         return []
-    fields = level_fields(r.sensitivity, r.sensitivity_draws)
+    fields = level_fields(r.sensitivity, r.sensitivity_draws)  # not None: checked above
     fields += estimate_fields([load_bank(b) for b in banks])
     base = ReplaySpec(
         budgets=tuple(r.budgets), seeds=tuple(range(r.seeds)), strategies=tuple(r.strategies)
