@@ -10,8 +10,10 @@ import pytest
 from o2o_select.core.configio import (
     ConfigError,
     convert,
+    defaults_of,
     from_table,
     load_toml,
+    merge,
     table_of,
     to_toml,
 )
@@ -97,3 +99,52 @@ def test_load_toml_names_the_file(tmp_path) -> None:
         load_toml(bad)
     with pytest.raises(ConfigError, match=r"cannot read"):
         load_toml(tmp_path / "missing.toml")
+
+
+# -- nested tables: a field whose type is a config dataclass ------------------------------
+@dataclass(frozen=True)
+class _Inner:
+    rate: float = 0.5
+    name: str = "x"
+
+    def __post_init__(self) -> None:
+        if self.rate < 0:
+            raise O2OError(f"rate must be >= 0, got {self.rate}")
+
+
+@dataclass(frozen=True)
+class _Outer:
+    steps: int = 10
+    inner: _Inner = _Inner()
+
+
+def test_a_dataclass_field_is_a_nested_table_read_with_the_same_rules() -> None:
+    assert from_table(_Outer, {"inner": {"rate": 1}}, "t") == _Outer(inner=_Inner(rate=1.0))
+    assert from_table(_Outer, {}, "t") == _Outer()
+    with pytest.raises(ConfigError, match=r"^\[t\.inner\] nope: unknown key; known: rate, name$"):
+        from_table(_Outer, {"inner": {"nope": 1}}, "t")
+    with pytest.raises(ConfigError, match=r"^\[t\.inner\] name: must be a string, got 3$"):
+        from_table(_Outer, {"inner": {"name": 3}}, "t")
+    with pytest.raises(ConfigError, match=r"^\[t\.inner\]: must be a table, got int$"):
+        from_table(_Outer, {"inner": 3}, "t")
+    with pytest.raises(O2OError, match=r"^\[t\.inner\] rate must be >= 0, got -1.0$"):
+        from_table(_Outer, {"inner": {"rate": -1}}, "t")
+
+
+def test_defaults_of_writes_a_nested_default_as_its_table() -> None:
+    assert defaults_of(_Outer) == {"steps": 10, "inner": {"rate": 0.5, "name": "x"}}
+
+
+def test_a_nested_table_round_trips_through_toml() -> None:
+    text = to_toml({"t": defaults_of(_Outer)})
+    assert '[t]\nsteps = 10\n\n[t.inner]\nrate = 0.5\nname = "x"\n' in text
+    assert from_table(_Outer, tomllib.loads(text)["t"], "t") == _Outer()
+
+
+def test_merge_sets_nested_keys_one_by_one() -> None:
+    raw = {"t": {"steps": 3, "inner": {"rate": 1.0, "name": "file"}}, "u": {"a": 1}}
+    out = merge(raw, {"t": {"inner": {"rate": 2.0}}, "u": {}})
+    assert out == {"t": {"steps": 3, "inner": {"rate": 2.0, "name": "file"}}, "u": {"a": 1}}
+    assert raw["t"]["inner"]["rate"] == 1.0  # not changed in place
+    assert merge({}, {"t": {"inner": {"rate": 2.0}}}) == {"t": {"inner": {"rate": 2.0}}}
+    assert merge({"t": {"steps": 3}}, {"t": {"inner": {}}}) == {"t": {"steps": 3}}

@@ -5,7 +5,9 @@ only place a default lives.  A TOML table (or a JSON object, or the options
 given on a command line) becomes that dataclass through :func:`from_table`,
 which refuses an unknown key or a value of the wrong type in one line naming
 the table and the key (``[online] budget: ...``); range checks stay in each
-dataclass's ``__post_init__``.  :func:`to_toml` writes tables back, so
+dataclass's ``__post_init__``.  A field whose type is itself a config dataclass
+is a nested table (``[online.forecast]``: ``OnlineConfig.forecast``), read,
+defaulted, merged and written the same way.  :func:`to_toml` writes tables back, so
 ``o2o config show`` prints what a run would use and the file it prints loads
 unchanged.
 
@@ -38,6 +40,7 @@ __all__ = [
     "defaults_of",
     "load_toml",
     "merge",
+    "nested_class",
     "table_of",
     "to_toml",
     "where",
@@ -56,6 +59,18 @@ def _optional(tp: Any) -> tuple[Any, bool]:
         rest = [a for a in args if a is not type(None)]
         return (rest[0] if len(rest) == 1 else typing.Union[tuple(rest)]), True  # noqa: UP007
     return tp, False
+
+
+def nested_class(tp: Any) -> type | None:
+    """The config dataclass a field of type ``tp`` holds as a nested table (else ``None``)."""
+    return tp if isinstance(tp, type) and is_dataclass(tp) else None
+
+
+def _plain(v: Any) -> Any:
+    """A default as a table value: tuples as lists, a nested config dataclass as its table."""
+    if is_dataclass(v) and not isinstance(v, type):
+        return {f.name: _plain(getattr(v, f.name)) for f in fields(v)}
+    return list(v) if isinstance(v, tuple) else v
 
 
 def _scalar(tp: Any, v: Any, at: str, positive_ints: bool) -> Any:
@@ -150,6 +165,9 @@ def from_table(
     extra
         Keyword arguments for ``cls`` beside the table's (e.g. a skipped field).
 
+    A field whose type is a dataclass is read from a nested table with the
+    same rules, and named ``[table.key] ...`` in messages.
+
     Raises
     ------
     ConfigError
@@ -166,7 +184,11 @@ def from_table(
     for key, v in raw.items():
         if key not in flds:
             raise ConfigError(f"{where(table, key)}: unknown key; known: {', '.join(flds)}")
-        kw[key] = convert(hints[key], v, where(table, key), positive_ints=positive_ints)
+        sub = nested_class(hints[key])
+        if sub is not None:
+            kw[key] = from_table(sub, v, f"{table}.{key}", positive_ints=positive_ints)
+        else:
+            kw[key] = convert(hints[key], v, where(table, key), positive_ints=positive_ints)
     for name, f in flds.items():
         if name not in kw and field_default(f) is MISSING:
             raise ConfigError(f"{where(table, name)}: missing (required)")
@@ -180,23 +202,40 @@ def from_table(
 
 
 def defaults_of(cls: type, skip: tuple[str, ...] = ()) -> dict[str, Any]:
-    """A config dataclass's keys and defaults as a table (required keys as ``None``)."""
+    """A config dataclass's keys and defaults as a table (required keys as ``None``).
+
+    A nested config dataclass's default is written as its own table.
+    """
     out: dict[str, Any] = {}
     for f in fields(cls):
         if f.name in skip:
             continue
         v = field_default(f)
-        out[f.name] = None if v is MISSING else (list(v) if isinstance(v, tuple) else v)
+        out[f.name] = None if v is MISSING else _plain(v)
     return out
 
 
 def merge(raw: dict[str, Any], overrides: dict[str, dict[str, Any]]) -> dict[str, Any]:
-    """``raw`` with each ``overrides[table][key]`` put in place (tables made when missing)."""
+    """``raw`` with each ``overrides[table][key]`` put in place (tables made when missing).
+
+    Nested tables merge key by key too: ``{"online": {"forecast": {"quantile": 90}}}``
+    sets one key of ``[online.forecast]`` and keeps the file's others.
+    """
     out = dict(raw)
     for table, keys in overrides.items():
         if keys:
             base = out.get(table, {})
-            out[table] = {**(base if isinstance(base, dict) else {}), **keys}
+            out[table] = _merge_table(base if isinstance(base, dict) else {}, keys)
+    return out
+
+
+def _merge_table(base: dict[str, Any], keys: dict[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for k, v in keys.items():
+        if isinstance(v, dict) and isinstance(out.get(k), dict):
+            out[k] = _merge_table(out[k], v)
+        elif not (isinstance(v, dict) and not v):  # an empty nested override sets nothing
+            out[k] = v
     return out
 
 
