@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 
 from o2o_select.cli import main
+from o2o_select.core.forecast_settings import ForecastSettings
 from o2o_select.core.strategies import CoverConfig
 from o2o_select.experiments.offline import OfflineConfig
 from o2o_select.experiments.runconfig import (
@@ -62,18 +63,18 @@ def test_show_strategy_writes_its_settings_table_with_the_class_defaults(capsys,
 def test_show_strategy_without_settings_says_so(capsys):
     assert main(["config", "show", "--strategy", "ours"]) == 0
     out = capsys.readouterr().out
-    assert "# strategy ours has no settings of its own; its settings are [online]'s" in out
+    assert "# strategy ours has no settings of its own; its settings are [online.forecast]'s" in out
 
 
 def test_show_of_a_toml_file_round_trips_its_settings(tmp_path, capsys):
     f = tmp_path / "run.toml"
     f.write_text(
         '[offline]\nenv = "Pendulum-v1"\ndataset = "random"\nhidden_units = [64, 64]\n'
-        '[online]\nbudget = 4000\nstrategies = ["cover", "oe"]\nquantile = 90\n'
-        "[strategy.cover]\nshortlist = 4\n"
+        '[online]\nbudget = 4000\nstrategies = ["cover", "oe"]\n'
+        "[online.forecast]\nquantile = 90\n[strategy.cover]\nshortlist = 4\n"
     )
     cfg = load_run_toml(f)
-    assert cfg.online.quantile == 90.0 and cfg.offline.hidden_units == (64, 64)
+    assert cfg.online.forecast.quantile == 90.0 and cfg.offline.hidden_units == (64, 64)
     assert cfg.online.strategy_config("cover") == CoverConfig(shortlist=4)
     assert cfg.online.strategy_config("oe") is None
     assert main(["config", "show", str(f)]) == 0
@@ -196,11 +197,16 @@ def test_every_config_key_has_an_option_whose_default_is_the_dataclass_one():
     from o2o_select.cli.run import RUN_OPTIONS
 
     _register()
+    tables = (
+        ("offline", OfflineConfig),
+        ("online", OnlineConfig),
+        ("online.forecast", ForecastSettings),
+    )
     keys = {
         (t, f.name)
-        for t, cls in (("offline", OfflineConfig), ("online", OnlineConfig))
+        for t, cls in tables
         for f in fields(cls)
-        if f.name != "settings"
+        if f.name not in ("settings", "forecast")
     }
     assert set(RUN_OPTIONS.values()) == keys
     cmd = typer.main.get_command(app).commands["run"]  # type: ignore[attr-defined]
@@ -391,3 +397,122 @@ def test_show_recommended_prints_the_settings_it_runs_with(capsys):
         assert "strategy" not in raw
     else:
         assert raw["strategy"]["recommended"] == asdict(RECOMMENDED_CONFIG)
+
+
+# -- [online.forecast]: the forecast keys as a nested table (format o2o-run/2) -------------
+def _forecast_run() -> RunConfig:
+    return RunConfig(
+        OfflineConfig(env="Pendulum-v1", dataset="random"),
+        OnlineConfig(
+            budget=1000,
+            strategies=("ours", "cover"),
+            forecast=ForecastSettings(quantile=90.0, model="ar1-const", standardize=False),
+            settings={"cover": {"shortlist": 2}},
+        ),
+    )
+
+
+def test_the_forecast_table_round_trips_toml_to_config_to_toml(tmp_path, capsys):
+    cfg = _forecast_run()
+    text = cfg.to_toml()
+    assert '[online.forecast]\npseudo_observations = 5\nmodel = "ar1-const"\n' in text
+    assert "quantile = 90.0" in text and "quantile" not in text.split("[online.forecast]")[0]
+    f = tmp_path / "run.toml"
+    f.write_text(text)
+    again = load_run_toml(f)
+    assert again == cfg and again.online.forecast.quantile == 90.0
+    assert again.to_toml() == text
+    assert cfg.to_dict()["online"]["forecast"]["model"] == "ar1-const"  # config.json's layout
+    assert main(["config", "show", str(f)]) == 0
+    shown = capsys.readouterr().out
+    assert shown.split("\n", 1)[1] == text  # after the "# effective run config" line
+
+
+def test_a_bad_forecast_value_names_the_nested_table(tmp_path):
+    from o2o_select.core.errors import O2OError
+
+    f = tmp_path / "run.toml"
+    base = '[offline]\nenv = "Pendulum-v1"\ndataset = "random"\n[online]\nbudget = 100\n'
+    for body, needle in [
+        ("[online.forecast]\nquantile = 100\n", r"\[online\.forecast\] quantile must be in"),
+        ("[online.forecast]\nsimulations = 'x'\n", r"\[online\.forecast\] simulations: must be"),
+        ("[online.forecast]\nquantil = 9\n", r"\[online\.forecast\] quantil: unknown key"),
+    ]:
+        f.write_text(base + body)
+        with pytest.raises(O2OError, match=rf"^{f}: {needle}"):
+            load_run_toml(f)
+
+
+def _old_format_run(tmp_path: Path) -> Path:
+    """A run folder whose config.json is format o2o-run/1 (forecast keys flat in online)."""
+    d = tmp_path / "old"
+    d.mkdir()
+    old = _forecast_run().to_dict()
+    old["format"] = "o2o-run/1"
+    old["online"].update(old["online"].pop("forecast"))
+    (d / "config.json").write_text(json.dumps(old))
+    return d
+
+
+def test_a_run_folder_of_format_1_is_refused_at_resume_in_one_line(tmp_path, capsys):
+    d = _old_format_run(tmp_path)
+    assert main(["run", "--resume", str(d)]) == 2
+    line = _err(capsys)
+    assert line.startswith(f"error: {d / 'config.json'}: format 'o2o-run/1' is an older")
+    assert "this one reads 'o2o-run/2'" in line and "to [online.forecast]" in line
+    assert "start the run again" in line
+    assert main(["config", "show", str(d)]) == 2
+    assert "format 'o2o-run/1'" in _err(capsys)
+
+
+def test_a_config_file_of_format_1_is_refused_saying_what_to_move(tmp_path, capsys):
+    f = tmp_path / "old.toml"
+    f.write_text(
+        'format = "o2o-run/1"\n[offline]\nenv = "Pendulum-v1"\ndataset = "random"\n'
+        "[online]\nbudget = 100\nquantile = 90.0\n"
+    )
+    out = tmp_path / "out"
+    assert main(["run", "--config", str(f), "--out", str(out)]) == 2
+    line = _err(capsys)
+    assert line == (
+        f"error: {f}: format 'o2o-run/1' is an older o2o-select's, this one reads 'o2o-run/2': "
+        "its forecast keys (pseudo_observations, model, simulations, quantile, max_root, "
+        "unfittable, standardize) moved from [online] to [online.forecast]; move them there "
+        'and set format = "o2o-run/2"'
+    )
+    f.write_text(f.read_text().replace('format = "o2o-run/1"\n', ""))  # no format line
+    assert main(["run", "--config", str(f), "--out", str(out)]) == 2
+    assert "[online] quantile: a forecast key, [online.forecast]'s since" in _err(capsys)
+    assert not out.exists()
+
+
+def test_a_forecast_option_overrides_its_nested_key_and_keeps_the_files_others(
+    tmp_path, monkeypatch
+):
+    import o2o_select.cli.run as run_cli
+    import o2o_select.experiments.live_run as live
+
+    seen: list[RunConfig] = []
+    monkeypatch.setattr(run_cli, "_quiet", lambda: None)
+    monkeypatch.setattr(run_cli, "_finish", lambda report, run_dir: None)
+    monkeypatch.setattr(live, "run", lambda cfg, *a, **k: seen.append(cfg) or {})
+    f = tmp_path / "run.toml"
+    f.write_text(
+        '[offline]\nenv = "Pendulum-v1"\ndataset = "random"\n[online]\nbudget = 4000\n'
+        "[online.forecast]\nsimulations = 50\nquantile = 80\n"
+    )
+    args = ["run", "--config", str(f), "--out", str(tmp_path / "o"), "--quantile", "90"]
+    assert main([*args, "--raw-series"]) == 0
+    (cfg,) = seen
+    assert cfg.online.forecast == ForecastSettings(simulations=50, quantile=90.0, standardize=False)
+    assert cfg.online.ours_config().forecaster.quantile == 90.0
+
+
+def test_resume_refuses_a_forecast_option_that_differs_naming_the_nested_key(tmp_path, capsys):
+    d, _ = _stored_run(tmp_path)
+    assert main(["run", "--resume", str(d), "--quantile", "90"]) == 2
+    assert "online.forecast.quantile: stored 95.0, given 90.0" in _err(capsys)
+    from o2o_select.experiments.live_run import load_run_config
+
+    stored = load_run_config(d)
+    assert differences(stored, {"online": {"forecast": {"quantile": 95.0}}}) == []

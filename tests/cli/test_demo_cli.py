@@ -18,7 +18,7 @@ def test_demo_config_is_the_paper_grid_at_small_scale():
     # recommended beside ours and FT; run once, under its alias, when it is one of them
     assert cfg.online.strategies[0] == "recommended"
     assert set(cfg.online.strategies[1:]) == {"ours", "ft"} - {RECOMMENDED}
-    assert cfg.online.pseudo_observations == 5 and cfg.online.simulations == 100
+    assert cfg.online.forecast.pseudo_observations == 5 and cfg.online.forecast.simulations == 100
     assert cfg.online.budget // (cfg.online.finetune_steps + cfg.online.eval_steps) >= 8
 
 

@@ -1,4 +1,11 @@
-"""Options shared by several ``o2o`` commands (Algorithm 1's forecast settings)."""
+"""Options shared by several ``o2o`` commands (Algorithm 1's forecast settings).
+
+The forecast options are declared once, in :data:`FORECAST_OPTIONS`: ``o2o
+replay`` and ``o2o compare`` give them :class:`ForecastSettings`' defaults,
+``o2o run`` gives them none (an option left out keeps the config's
+``[online.forecast]`` value).  Every help string's ``(paper: ...)`` is read
+from the constant it names (:func:`with_paper`), never typed.
+"""
 
 from __future__ import annotations
 
@@ -10,45 +17,88 @@ from typing import Annotated, Any
 import typer
 
 from o2o_select.core.errors import O2OError
-from o2o_select.core.forecast_settings import ForecastSettings
+from o2o_select.core.forecast_settings import PAPER_KEYS, ForecastSettings
 
 #: The paper's forecast settings: every command's defaults for the options below.
 FORECAST = ForecastSettings()
 
-ModelOpt = Annotated[
-    str,
-    typer.Option(
-        "--model",
-        help="Forecast model: ar<p>-const, ar<p>-arch<q>, ar<p>-garch<p><q> (paper: ar2-arch1).",
+
+def with_paper(text: str, value: Any) -> str:
+    """``text`` with ``(paper: V)`` before its closing full stop (``V`` of 95.0: ``95``)."""
+    shown = f"{value:g}" if isinstance(value, float) else str(value)
+    body = text.removesuffix(".")
+    return f"{body} (paper: {shown})" + ("." if body != text else "")
+
+
+@dataclass(frozen=True)
+class ForecastOption:
+    """One forecast option: its flags, the :class:`ForecastSettings` field it sets, its help."""
+
+    flags: tuple[str, ...]
+    key: str
+    text: str
+
+    def help(self) -> str:
+        """The help text, with the paper's value where the default is the paper's."""
+        if self.key in PAPER_KEYS:
+            return with_paper(self.text, getattr(FORECAST, self.key))
+        return self.text
+
+
+#: The forecast options: parameter name -> option (one declaration for every command).
+FORECAST_OPTIONS: dict[str, ForecastOption] = {
+    "model": ForecastOption(
+        ("--model",), "model", "Forecast model: ar<p>-const, ar<p>-arch<q>, ar<p>-garch<p><q>."
     ),
-]
-SimulationsOpt = Annotated[
-    int, typer.Option("--simulations", help="R, simulated paths per forecast (paper: 100).")
-]
-QuantileOpt = Annotated[float, typer.Option("--quantile", help="UCB percentile (paper: 95).")]
-PseudoOpt = Annotated[
-    int, typer.Option("--pseudo-obs", help="Pseudo-observations of v_B (paper: 5).")
-]
-MaxRootOpt = Annotated[
-    float,
-    typer.Option(
-        "--max-root", help="AR spectral radius above which the fallback bound is used (inf: never)."
+    "simulations": ForecastOption(
+        ("--simulations",), "simulations", "R, simulated paths per forecast."
     ),
-]
-UnfittableOpt = Annotated[
-    str,
-    typer.Option(
-        "--unfittable",
-        help="UCB while a series is too short for the model: last, random-walk, ladder "
+    "quantile": ForecastOption(("--quantile",), "quantile", "UCB percentile."),
+    "pseudo": ForecastOption(
+        ("--pseudo-obs",), "pseudo_observations", "Pseudo-observations of v_B."
+    ),
+    "max_root": ForecastOption(
+        ("--max-root",),
+        "max_root",
+        "AR spectral radius above which the fallback bound is used (inf: never).",
+    ),
+    "unfittable": ForecastOption(
+        ("--unfittable",),
+        "unfittable",
+        "UCB while a series is too short for the model: last, random-walk, ladder "
         "or legacy (the paper leaves it open).",
     ),
-]
-StandardizeOpt = Annotated[
-    bool,
-    typer.Option(
-        "--standardize/--raw-series", help="Fit the standardised value series or the raw one."
+    "standardize": ForecastOption(
+        ("--standardize/--raw-series",),
+        "standardize",
+        "Fit the standardised value series or the raw one.",
     ),
-]
+}
+#: The table the forecast options set in a run config.
+FORECAST_TABLE = "online.forecast"
+#: The forecast options as run-config keys: parameter -> (table, key).
+FORECAST_CONFIG_KEYS: dict[str, tuple[str, str]] = {
+    p: (FORECAST_TABLE, o.key) for p, o in FORECAST_OPTIONS.items()
+}
+
+
+def forecast_option(param: str, config: ConfigOptions | None = None) -> Any:
+    """The ``typer.Option`` of forecast parameter ``param``.
+
+    With ``config`` (``o2o run``), its help names the config's default too.
+    """
+    o = FORECAST_OPTIONS[param]
+    text = o.help() if config is None else config.help(param, o.help())
+    return typer.Option(*o.flags, help=text)
+
+
+ModelOpt = Annotated[str, forecast_option("model")]
+SimulationsOpt = Annotated[int, forecast_option("simulations")]
+QuantileOpt = Annotated[float, forecast_option("quantile")]
+PseudoOpt = Annotated[int, forecast_option("pseudo")]
+MaxRootOpt = Annotated[float, forecast_option("max_root")]
+UnfittableOpt = Annotated[str, forecast_option("unfittable")]
+StandardizeOpt = Annotated[bool, forecast_option("standardize")]
 WorkersOpt = Annotated[
     int | None, typer.Option("--workers", help="Processes (default: all cores).")
 ]
@@ -174,7 +224,8 @@ class ConfigOptions:
     Parameters
     ----------
     keys
-        Parameter name -> ``(table, key)``.
+        Parameter name -> ``(table, key)``; a dotted table (``online.forecast``)
+        is a nested one.
     defaults
         Table -> key -> default (``None``: unset or required).
     notes
@@ -197,7 +248,7 @@ class ConfigOptions:
     def help(self, param: str, text: str) -> str:
         """``text`` with the option's default, read from the config dataclass."""
         table, key = self.keys[param]
-        v = self.defaults[table][key]
+        v = _table_at(self.defaults, table)[key]
         if v is None:
             note = self.notes.get(f"{table}.{key}")
             if note is None:
@@ -208,12 +259,20 @@ class ConfigOptions:
         return f"{text} (default: {shown})"  # not [...]: rich would read it as markup
 
     def overrides(self, params: dict[str, Any]) -> dict[str, dict[str, Any]]:
-        """The keys the command line sets: ``{"online": {"budget": 8000}, ...}``."""
-        out: dict[str, dict[str, Any]] = {t: {} for t, _ in self.keys.values()}
+        """The keys the command line sets: ``{"online": {"budget": 8000}, ...}``.
+
+        A dotted table (``online.forecast``) is a nested one:
+        ``{"online": {"forecast": {"quantile": 90.0}}}``.
+        """
+        out: dict[str, dict[str, Any]] = {t.split(".")[0]: {} for t, _ in self.keys.values()}
         for param, (table, key) in self.keys.items():
             v = params.get(param)
             if given(v):
-                out[table][key] = self.parsers[param](v) if param in self.parsers else v
+                head, *rest = table.split(".")
+                dest = out[head]
+                for part in rest:
+                    dest = dest.setdefault(part, {})
+                dest[key] = self.parsers[param](v) if param in self.parsers else v
         return out
 
     def tables(
@@ -255,6 +314,14 @@ class ConfigOptions:
                 tail = msg.split(at, 1)[1].lstrip(":")
                 return type(error)(f"{flag(ctx, param)}:{tail}")
         return error
+
+
+def _table_at(tables: dict[str, Any], table: str) -> dict[str, Any]:
+    """Table ``table`` of ``tables``; a dotted name (``online.forecast``) is a nested one."""
+    out = tables
+    for part in table.split("."):
+        out = out[part]
+    return out
 
 
 def flag(ctx: typer.Context, param: str) -> str:

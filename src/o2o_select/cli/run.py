@@ -12,7 +12,15 @@ from typing import Annotated, Any
 import typer
 
 from o2o_select.cli import app
-from o2o_select.cli.options import OFFLINE_OPTIONS, OFFLINE_PARSERS, ConfigOptions
+from o2o_select.cli.options import (
+    FORECAST_CONFIG_KEYS,
+    OFFLINE_OPTIONS,
+    OFFLINE_PARSERS,
+    ConfigOptions,
+    forecast_option,
+    with_paper,
+)
+from o2o_select.core.arena import PAPER_EVAL_STEPS, PAPER_FINETUNE_STEPS
 from o2o_select.core.errors import O2OError
 from o2o_select.experiments.runconfig import UNSET_NOTES, default_tables
 
@@ -72,13 +80,7 @@ RUN_OPTIONS: dict[str, tuple[str, str]] = {
     "strategy": ("online", "strategies"),
     "finetune_steps": ("online", "finetune_steps"),
     "eval_steps": ("online", "eval_steps"),
-    "pseudo": ("online", "pseudo_observations"),
-    "model": ("online", "model"),
-    "simulations": ("online", "simulations"),
-    "quantile": ("online", "quantile"),
-    "max_root": ("online", "max_root"),
-    "unfittable": ("online", "unfittable"),
-    "standardize": ("online", "standardize"),
+    **FORECAST_CONFIG_KEYS,  # [online.forecast]: the options replay and compare share
 }
 OPTIONS = ConfigOptions(
     RUN_OPTIONS,
@@ -89,6 +91,13 @@ OPTIONS = ConfigOptions(
     instead="--config FILE or --resume DIR",
 )
 _h = OPTIONS.help
+#: The paper's values of the options that are not forecast settings (Section 4): the
+#: pretraining steps are ``OfflineConfig``'s default, the online costs ``core.arena``'s.
+PAPER = {
+    "pretrain_steps": OPTIONS.defaults["offline"]["pretrain_steps"],
+    "finetune_steps": PAPER_FINETUNE_STEPS,
+    "eval_steps": PAPER_EVAL_STEPS,
+}
 
 
 _ConfigOpt = Annotated[
@@ -165,7 +174,10 @@ _PretrainStepsOpt = Annotated[
     int | None,
     typer.Option(
         "--pretrain-steps",
-        help=_h("pretrain_steps", "Offline gradient steps per candidate (paper: 200000)."),
+        help=_h(
+            "pretrain_steps",
+            with_paper("Offline gradient steps per candidate.", PAPER["pretrain_steps"]),
+        ),
     ),
 ]
 _OpeStepsOpt = Annotated[
@@ -180,13 +192,17 @@ _FinetuneStepsOpt = Annotated[
     int | None,
     typer.Option(
         "--finetune-steps",
-        help=_h("finetune_steps", "Transitions per fine-tuning iteration (paper: 10000)."),
+        help=_h(
+            "finetune_steps",
+            with_paper("Transitions per fine-tuning iteration.", PAPER["finetune_steps"]),
+        ),
     ),
 ]
 _EvalStepsOpt = Annotated[
     int | None,
     typer.Option(
-        "--eval-steps", help=_h("eval_steps", "Transitions per evaluation (paper: 10000).")
+        "--eval-steps",
+        help=_h("eval_steps", with_paper("Transitions per evaluation.", PAPER["eval_steps"])),
     ),
 ]
 _DatasetSizeOpt = Annotated[
@@ -220,48 +236,14 @@ _BatchSizeOpt = Annotated[
 _FqeHiddenOpt = Annotated[
     str | None, typer.Option("--fqe-hidden", help=_h("fqe_hidden", "FQE hidden sizes."))
 ]
-_ModelOpt = Annotated[
-    str | None,
-    typer.Option(
-        "--model",
-        help=_h("model", "Forecast model: ar<p>-const, ar<p>-arch<q>, ar<p>-garch<p><q>."),
-    ),
-]
-_SimulationsOpt = Annotated[
-    int | None,
-    typer.Option("--simulations", help=_h("simulations", "R, simulated paths per forecast.")),
-]
-_QuantileOpt = Annotated[
-    float | None, typer.Option("--quantile", help=_h("quantile", "UCB percentile."))
-]
-_PseudoOpt = Annotated[
-    int | None,
-    typer.Option("--pseudo-obs", help=_h("pseudo", "Pseudo-observations of v_B.")),
-]
-_MaxRootOpt = Annotated[
-    float | None,
-    typer.Option(
-        "--max-root",
-        help=_h("max_root", "AR spectral radius above which the fallback bound is used."),
-    ),
-]
-_UnfittableOpt = Annotated[
-    str | None,
-    typer.Option(
-        "--unfittable",
-        help=_h(
-            "unfittable",
-            "UCB while a series is too short for the model: last, random-walk, ladder or legacy.",
-        ),
-    ),
-]
-_StandardizeOpt = Annotated[
-    bool | None,
-    typer.Option(
-        "--standardize/--raw-series",
-        help=_h("standardize", "Fit the standardised value series or the raw one."),
-    ),
-]
+# The forecast options: declared once (cli/options.py), here without defaults of their own.
+_ModelOpt = Annotated[str | None, forecast_option("model", OPTIONS)]
+_SimulationsOpt = Annotated[int | None, forecast_option("simulations", OPTIONS)]
+_QuantileOpt = Annotated[float | None, forecast_option("quantile", OPTIONS)]
+_PseudoOpt = Annotated[int | None, forecast_option("pseudo", OPTIONS)]
+_MaxRootOpt = Annotated[float | None, forecast_option("max_root", OPTIONS)]
+_UnfittableOpt = Annotated[str | None, forecast_option("unfittable", OPTIONS)]
+_StandardizeOpt = Annotated[bool | None, forecast_option("standardize", OPTIONS)]
 _WorkersOpt = Annotated[
     int | None,
     typer.Option("--workers", help="Parallel per-candidate tasks (1 = no Ray; default all cores)."),

@@ -1,8 +1,10 @@
-"""Algorithm 1's forecast constants as one flat, named config table.
+"""Algorithm 1's forecast constants as one named config table.
 
 The paper's values live here once: :class:`~o2o_select.core.forecast.Forecaster`,
-:class:`~o2o_select.core.strategies.OursConfig`, the run config and every
-command's options take their defaults from :class:`ForecastSettings`.  Kept
+:class:`~o2o_select.core.strategies.OursConfig`, the run config (its nested
+``[online.forecast]`` table is a :class:`ForecastSettings`) and every command's
+options take their defaults from :class:`ForecastSettings`; :data:`PAPER_KEYS`
+says which of those defaults are the paper's own values.  Kept
 free of imports (no ``arch``, no numpy) so the command line can read the
 defaults without paying for the models.
 """
@@ -15,6 +17,11 @@ from typing import Any
 #: Most pseudo-observations of ``v_B`` a series may start with (paper: 5); more
 #: would only allocate (``--pseudo-obs 1e11`` exhausted memory).
 MAX_PSEUDO_OBSERVATIONS = 10_000
+
+#: The :class:`ForecastSettings` fields whose defaults are the paper's values
+#: (Section 4: ``t̲ = 5``, AR(2)-ARCH(1), ``R = 100``, the 95th percentile); the
+#: others are this implementation's choices where the paper leaves it open.
+PAPER_KEYS: tuple[str, ...] = ("pseudo_observations", "model", "simulations", "quantile")
 
 
 @dataclass(frozen=True)

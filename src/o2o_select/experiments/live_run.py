@@ -274,7 +274,7 @@ def load_run_config(run_dir: Path) -> RunConfig:
     if not cpath.is_file():
         raise O2OError(f"{run_dir}: not a run folder (no {CONFIG_FILE})")
     raw = check_depth(load_json_text(read_input_bytes(cpath, "run config"), str(cpath)), str(cpath))
-    return RunConfig.from_dict(raw, str(cpath))  # its refusals name cpath and the key
+    return RunConfig.from_dict(raw, str(cpath), run_folder=True)  # refusals name cpath, key
 
 
 def _refuse_existing(run_dir: Path) -> None:

@@ -3,7 +3,8 @@
 A run config has three tables::
 
     [offline]          OfflineConfig: env, dataset, the candidate pool, pretraining, OPE
-    [online]           OnlineConfig: budget, strategies, costs, Algorithm 1's forecasts
+    [online]           OnlineConfig: budget, strategies, costs
+    [online.forecast]  ForecastSettings: Algorithm 1's forecast constants
     [strategy.NAME]    settings of a listed strategy that has its own config class
                        (cover, etc, halving, rucbe, aops, ours-repaired)
 
@@ -11,11 +12,15 @@ The same layout is ``config.json`` in a run folder, the file ``o2o run --config`
 reads and what ``o2o config show`` prints.  Command-line options override a
 table's keys (:func:`merge`); ``--resume`` refuses any that differ from the
 stored run (:func:`differences`).
+
+Format ``o2o-run/2`` nests the forecast keys in ``[online.forecast]``;
+``o2o-run/1`` had them flat in ``[online]``, and is refused in one line saying
+what to move (:data:`OLD_FORMATS`).
 """
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -26,8 +31,14 @@ from o2o_select.core.forecast_settings import ForecastSettings
 from o2o_select.core.strategies import STRATEGIES
 from o2o_select.experiments.offline import OfflineConfig
 
-FORMAT = "o2o-run/1"
-_FS = ForecastSettings()
+FORMAT = "o2o-run/2"
+#: The forecast keys, ``[online.forecast]``'s since ``o2o-run/2`` (``[online]``'s before).
+FORECAST_KEYS: tuple[str, ...] = tuple(f.name for f in fields(ForecastSettings))
+#: Formats this version no longer reads, and what changed since each.
+OLD_FORMATS = {
+    "o2o-run/1": f"its forecast keys ({', '.join(FORECAST_KEYS)}) moved from [online] "
+    "to [online.forecast]",
+}
 #: What "unset" means for the optional keys (``o2o config show`` writes them as comments).
 UNSET_NOTES = {
     "offline.pool": "unset: the paper's 16-candidate grid",
@@ -40,23 +51,19 @@ UNSET_NOTES = {
 class OnlineConfig:
     """The online stage: budget, costs and Algorithm 1's constants (paper defaults).
 
-    ``settings`` maps a listed strategy to its own config (``[strategy.cover]``:
-    a :class:`~o2o_select.core.strategies.CoverConfig`, ...); a strategy left
-    out runs with its defaults.  The forecast keys are
-    :class:`~o2o_select.core.forecast_settings.ForecastSettings`'.
+    ``forecast`` is Algorithm 1's forecast constants, the nested table
+    ``[online.forecast]`` (a
+    :class:`~o2o_select.core.forecast_settings.ForecastSettings`, whose defaults
+    are the only ones).  ``settings`` maps a listed strategy to its own config
+    (``[strategy.cover]``: a :class:`~o2o_select.core.strategies.CoverConfig`,
+    ...); a strategy left out runs with its defaults.
     """
 
     budget: int
     strategies: tuple[str, ...] = ("recommended",)
     finetune_steps: int = PAPER_FINETUNE_STEPS
     eval_steps: int = PAPER_EVAL_STEPS
-    pseudo_observations: int = _FS.pseudo_observations
-    model: str = _FS.model
-    simulations: int = _FS.simulations
-    quantile: float = _FS.quantile
-    max_root: float = _FS.max_root
-    unfittable: str = _FS.unfittable
-    standardize: bool = _FS.standardize
+    forecast: ForecastSettings = field(default_factory=ForecastSettings)
     settings: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -71,7 +78,12 @@ class OnlineConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v <= 0:
                 raise BudgetError(f"{name} must be a positive integer, got {v!r}")
-        self.ours_config()  # the model's name and every forecast constant, checked now
+        if not isinstance(self.forecast, ForecastSettings):
+            raise ConfigError(f"forecast must be a ForecastSettings, got {self.forecast!r}")
+        try:  # the model's name and every forecast constant, checked now
+            self.ours_config()
+        except O2OError as e:
+            raise type(e)(f"[online.forecast] {e}") from None
         typed = {name: self._typed_settings(name, v) for name, v in self.settings.items()}
         object.__setattr__(self, "settings", typed)
 
@@ -86,21 +98,9 @@ class OnlineConfig:
             return value
         return from_table(cls, value, f"strategy.{name}")
 
-    def forecast(self) -> ForecastSettings:
-        """The forecast keys as one :class:`ForecastSettings`."""
-        return ForecastSettings(
-            pseudo_observations=self.pseudo_observations,
-            model=self.model,
-            simulations=self.simulations,
-            quantile=self.quantile,
-            max_root=self.max_root,
-            unfittable=self.unfittable,
-            standardize=self.standardize,
-        )
-
     def ours_config(self) -> Any:
         """Algorithm 1's :class:`~o2o_select.core.strategies.OursConfig` of this run."""
-        return self.forecast().ours_config()
+        return self.forecast.ours_config()
 
     def strategy_config(self, name: str) -> Any | None:
         """The config strategy ``name`` is built with (``None``: its defaults)."""
@@ -121,7 +121,7 @@ class OnlineConfig:
 def no_settings_reason(name: str) -> str:
     """Why strategy ``name`` (one without a ``config_class``) has no ``[strategy.NAME]`` table."""
     if STRATEGIES[name].takes_forecast_config:
-        return "has no settings of its own; its settings are [online]'s forecast keys"
+        return "has no settings of its own; its settings are [online.forecast]'s"
     return "has no settings of its own"
 
 
@@ -159,13 +159,24 @@ class RunConfig:
         return head + to_toml(tables, notes=UNSET_NOTES)
 
     @staticmethod
-    def from_dict(d: Any, where: str = "config") -> RunConfig:
+    def from_dict(d: Any, where: str = "config", *, run_folder: bool = False) -> RunConfig:
         """Validate a parsed ``config.json`` or TOML document.
+
+        Parameters
+        ----------
+        d
+            The parsed document.
+        where
+            The file's name in messages.
+        run_folder
+            ``d`` is a run folder's ``config.json`` (an old format's refusal then
+            says to start the run again: its journals hash the old layout).
 
         Raises
         ------
         ConfigError
-            One line naming ``where`` and the table and key at fault.
+            One line naming ``where`` and the table and key at fault; for a
+            format of :data:`OLD_FORMATS`, what changed and what to do.
         """
         if not isinstance(d, dict) or not isinstance(d.get("offline"), dict):
             raise ConfigError(f"{where}: not an o2o run configuration (no [offline] table)")
@@ -178,8 +189,16 @@ class RunConfig:
                 "known: format, offline, online, strategy"
             )
         fmt = d.get("format", FORMAT)
+        if fmt in OLD_FORMATS:
+            raise ConfigError(old_format_message(where, fmt, run_folder))
         if fmt != FORMAT:
             raise ConfigError(f"{where}: format {fmt!r} is not {FORMAT!r}")
+        flat = [k for k in d["online"] if k in FORECAST_KEYS]
+        if flat:
+            raise ConfigError(
+                f"{where}: [online] {flat[0]}: a forecast key, [online.forecast]'s since "
+                f"format {FORMAT!r}; move it there"
+            )
         strategy = d.get("strategy", {})
         if not isinstance(strategy, dict):
             raise ConfigError(f"{where}: [strategy] must hold tables like [strategy.cover]")
@@ -190,6 +209,17 @@ class RunConfig:
         except O2OError as e:
             raise type(e)(f"{where}: {e}") from None
         return RunConfig(off, on, fmt)
+
+
+def old_format_message(where: str, fmt: str, run_folder: bool) -> str:
+    """The one-line refusal of a config of an older format ``fmt`` (:data:`OLD_FORMATS`)."""
+    head = f"{where}: format {fmt!r} is an older o2o-select's, this one reads {FORMAT!r}"
+    if run_folder:  # config.json is hashed into the journals: an edited one is refused there
+        return (
+            f"{head} ({OLD_FORMATS[fmt]}); start the run again, or finish it with the "
+            "o2o-select that began it"
+        )
+    return f'{head}: {OLD_FORMATS[fmt]}; move them there and set format = "{FORMAT}"'
 
 
 def load_run_toml(
