@@ -263,3 +263,22 @@ def test_sensitivity_section(banks, tmp_path):
     assert by["ope"]["scores"]["40000"]["oe"]["mean"] == pytest.approx(
         main_ope["oe"]["mean"]["point"]
     )
+
+
+def test_the_reproduce_line_gives_the_forecast_options_that_differ_from_the_defaults():
+    from o2o_select.cli.compare import _forecast_argv
+    from o2o_select.core.forecast_settings import ForecastSettings
+
+    assert _forecast_argv(ForecastSettings().ours_config(), "ope") == []
+    s = ForecastSettings(model="ar1-const", quantile=90.0, pseudo_observations=2, standardize=False)
+    assert _forecast_argv(s.ours_config(), "fqe") == [
+        "--model",
+        "ar1-const",
+        "--quantile",
+        "90.0",
+        "--pseudo-obs",
+        "2",
+        "--raw-series",
+        "--ope-field",
+        "fqe",
+    ]

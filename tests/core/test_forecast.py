@@ -367,3 +367,26 @@ def test_pseudo_observations_are_bounded(pseudo, ok):
     else:
         with pytest.raises(O2OError, match=r"pseudo_observations must be an integer in \[1, 1"):
             s.ours_config()
+
+
+@pytest.mark.parametrize(
+    "kw",
+    [
+        {},
+        {"model": "ar1-garch11", "quantile": 90.0, "pseudo_observations": 2, "standardize": False},
+    ],
+)
+def test_forecast_settings_of_an_ours_config_is_the_inverse_of_ours_config(kw):
+    from o2o_select.core.forecast_settings import ForecastSettings
+
+    s = ForecastSettings(**kw)
+    assert ForecastSettings.of(s.ours_config()) == s
+
+
+def test_the_default_forecaster_is_forecast_settings_model_and_constants():
+    from o2o_select.core.forecast import forecaster_from_name
+    from o2o_select.core.forecast_settings import ForecastSettings
+
+    s = ForecastSettings()
+    assert Forecaster() == forecaster_from_name(s.model) == s.ours_config().forecaster
+    assert Forecaster().name == s.model == "ar2-arch1"

@@ -13,6 +13,7 @@ import typer
 from o2o_select.cli import app
 from o2o_select.cli.options import (
     FORECAST,
+    FORECAST_OPTIONS,
     MaxRootOpt,
     ModelOpt,
     OpeFieldOpt,
@@ -27,6 +28,7 @@ from o2o_select.cli.options import (
 from o2o_select.cli.replay import _replay_progress, _split_strategies
 from o2o_select.core.checks import check_depth
 from o2o_select.core.errors import O2OError
+from o2o_select.core.forecast_settings import ForecastSettings
 from o2o_select.core.fsutil import read_input_bytes
 from o2o_select.core.jsonutil import load_json_text
 from o2o_select.core.strategies import PAPER_ORDER
@@ -311,22 +313,19 @@ def _replay_argv(
 def _forecast_argv(ours: Any, ope_field: str) -> list[str]:
     """The forecast options (of ``ours``, an ``OursConfig``) and ``--ope-field`` that differ
     from their defaults, as argv."""
-    f = ours.forecaster
-    defaults = {
-        "--model": (f.name, FORECAST.model),
-        "--simulations": (f.simulations, FORECAST.simulations),
-        "--quantile": (f.quantile, FORECAST.quantile),
-        "--pseudo-obs": (ours.pseudo_observations, FORECAST.pseudo_observations),
-        "--max-root": (f.max_root, FORECAST.max_root),
-        "--unfittable": (f.unfittable, FORECAST.unfittable),
-        "--ope-field": (ope_field, "ope"),
-    }
+    settings = ForecastSettings.of(ours)
     argv: list[str] = []
-    for opt, (v, d) in defaults.items():
-        if v != d:
-            argv += [opt, str(v)]
-    if f.standardize != FORECAST.standardize:
-        argv.append("--standardize" if f.standardize else "--raw-series")
+    for o in FORECAST_OPTIONS.values():
+        v = getattr(settings, o.key)
+        if v == getattr(FORECAST, o.key):
+            continue
+        if isinstance(v, bool):  # --standardize/--raw-series
+            on, off = o.flags[0].split("/")
+            argv.append(on if v else off)
+        else:
+            argv += [o.flags[0], str(v)]
+    if ope_field != "ope":
+        argv += ["--ope-field", ope_field]
     return argv
 
 

@@ -347,7 +347,8 @@ class Forecaster:
     Parameters
     ----------
     mean, volatility
-        Model components (default: the paper's AR(2)-ARCH(1)).
+        Model components (default: the paper's AR(2)-ARCH(1), read from
+        ``ForecastSettings.model``).
     simulations
         ``R``, the number of simulated paths (paper: 100).
     quantile
@@ -364,8 +365,8 @@ class Forecaster:
         scale), or fit the raw series.
     """
 
-    mean: AR = field(default_factory=AR)
-    volatility: Volatility = field(default_factory=ARCH)
+    mean: AR = field(default_factory=lambda: model_parts(ForecastSettings.model)[0])
+    volatility: Volatility = field(default_factory=lambda: model_parts(ForecastSettings.model)[1])
     simulations: int = ForecastSettings.simulations
     quantile: float = ForecastSettings.quantile
     max_root: float = ForecastSettings.max_root
@@ -564,6 +565,18 @@ def forecaster_from_name(name: str, **kwargs: Any) -> Forecaster:
     Keyword arguments (``simulations``, ``quantile``, ``max_root``, ``unfittable``,
     ``standardize``) are passed on.
     """
+    mean, vol = model_parts(name)
+    return Forecaster(mean=mean, volatility=vol, **kwargs)
+
+
+def model_parts(name: str) -> tuple[AR, Volatility]:
+    """The mean and volatility models a name like ``ar2-arch1`` names.
+
+    Raises
+    ------
+    O2OError
+        A name outside the grammar of :func:`forecaster_from_name`, or an order below 1.
+    """
     m = _NAME.match(name.strip().lower())
     if m is None:
         raise O2OError(
@@ -580,4 +593,4 @@ def forecaster_from_name(name: str, **kwargs: Any) -> Forecaster:
         vol = GARCH(p=int(m["gp"]), q=int(m["gq"]))
         if vol.p < 1:
             raise O2OError(f"forecast model {name!r}: GARCH p must be >= 1")
-    return Forecaster(mean=AR(lags=int(m["lags"])), volatility=vol, **kwargs)
+    return AR(lags=int(m["lags"])), vol

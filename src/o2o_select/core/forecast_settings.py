@@ -64,6 +64,23 @@ class ForecastSettings:
     unfittable: str = "last"
     standardize: bool = True
 
+    @classmethod
+    def of(cls, ours: Any) -> ForecastSettings:
+        """The settings an :class:`~o2o_select.core.strategies.OursConfig` holds.
+
+        The inverse of :meth:`ours_config`: ``ForecastSettings.of(s.ours_config()) == s``.
+        """
+        f = ours.forecaster
+        return cls(
+            pseudo_observations=ours.pseudo_observations,
+            model=f.name,
+            simulations=f.simulations,
+            quantile=f.quantile,
+            max_root=f.max_root,
+            unfittable=f.unfittable,
+            standardize=f.standardize,
+        )
+
     def ours_config(self) -> Any:
         """The :class:`~o2o_select.core.strategies.OursConfig` these settings describe.
 

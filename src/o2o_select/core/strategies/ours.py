@@ -26,7 +26,7 @@ say:
    a series of ``t̲ + 1 = 6`` points (AR(2) leaves 4 usable observations), so
    on each candidate's first iteration the paper's model does not exist.
    This is the declared setting ``unfittable``
-   (:class:`~o2o_select.core.forecast_settings.ForecastSettings`; ``[online]
+   (:class:`~o2o_select.core.forecast_settings.ForecastSettings`; ``[online.forecast]
    unfittable``, ``--unfittable``; the modes are defined in
    :mod:`o2o_select.core.forecast`).  Chosen on principle, before any bank
    was replayed with it: ``"last"``, the UCB is the first estimate itself.
