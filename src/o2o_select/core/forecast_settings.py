@@ -22,6 +22,14 @@ MAX_PSEUDO_OBSERVATIONS = 10_000
 #: (Section 4: ``t̲ = 5``, AR(2)-ARCH(1), ``R = 100``, the 95th percentile); the
 #: others are this implementation's choices where the paper leaves it open.
 PAPER_KEYS: tuple[str, ...] = ("pseudo_observations", "model", "simulations", "quantile")
+#: The fields a :class:`~o2o_select.core.forecast.Forecaster` holds under the same names.
+FORECASTER_KEYS: tuple[str, ...] = (
+    "simulations",
+    "quantile",
+    "max_root",
+    "unfittable",
+    "standardize",
+)
 
 
 @dataclass(frozen=True)
@@ -71,15 +79,8 @@ class ForecastSettings:
         The inverse of :meth:`ours_config`: ``ForecastSettings.of(s.ours_config()) == s``.
         """
         f = ours.forecaster
-        return cls(
-            pseudo_observations=ours.pseudo_observations,
-            model=f.name,
-            simulations=f.simulations,
-            quantile=f.quantile,
-            max_root=f.max_root,
-            unfittable=f.unfittable,
-            standardize=f.standardize,
-        )
+        same = {k: getattr(f, k) for k in FORECASTER_KEYS}
+        return cls(pseudo_observations=ours.pseudo_observations, model=f.name, **same)
 
     def ours_config(self) -> Any:
         """The :class:`~o2o_select.core.strategies.OursConfig` these settings describe.
@@ -103,12 +104,5 @@ class ForecastSettings:
         if not isinstance(self.model, str):
             raise O2OError(f"model must be a name like 'ar2-arch1', got {self.model!r}")
 
-        f = forecaster_from_name(
-            self.model,
-            simulations=self.simulations,
-            quantile=self.quantile,
-            max_root=self.max_root,
-            unfittable=self.unfittable,
-            standardize=self.standardize,
-        )
+        f = forecaster_from_name(self.model, **{k: getattr(self, k) for k in FORECASTER_KEYS})
         return OursConfig(pseudo_observations=self.pseudo_observations, forecaster=f)
