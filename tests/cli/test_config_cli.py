@@ -516,3 +516,13 @@ def test_resume_refuses_a_forecast_option_that_differs_naming_the_nested_key(tmp
 
     stored = load_run_config(d)
     assert differences(stored, {"online": {"forecast": {"quantile": 95.0}}}) == []
+
+
+def test_resume_with_a_format_1_config_file_names_the_format_not_a_key_diff(tmp_path, capsys):
+    d, _ = _stored_run(tmp_path)
+    f = tmp_path / "old.toml"
+    f.write_text('format = "o2o-run/1"\n[online]\nbudget = 1000\nquantile = 95.0\n')
+    assert main(["run", "--resume", str(d), "--config", str(f)]) == 2
+    line = _err(capsys)
+    assert line.startswith(f"error: {f}: format 'o2o-run/1' is an older o2o-select's")
+    assert "move them there" in line and "cannot change" not in line

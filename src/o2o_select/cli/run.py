@@ -355,9 +355,10 @@ def _run_config(ctx: typer.Context, config: Path | None) -> Any:
 
 def _check_resume(ctx: typer.Context, stored: Any, config: Path | None) -> None:
     """``--config`` and options given with ``--resume`` must agree with the stored run."""
-    from o2o_select.experiments.runconfig import differences
+    from o2o_select.experiments.runconfig import differences, refuse_old_layout
 
-    tables, _ = OPTIONS.tables(ctx, config, require=False)
+    tables, where = OPTIONS.tables(ctx, config, require=False)
+    refuse_old_layout(tables, where)  # an o2o-run/1 file is named as such, not diffed key by key
     diffs = differences(stored, tables)
     if diffs:
         raise O2OError(f"--resume: the run's configuration cannot change ({'; '.join(diffs)})")

@@ -188,17 +188,10 @@ class RunConfig:
                 f"{where}: unknown table or key {sorted(unknown)[0]!r}; "
                 "known: format, offline, online, strategy"
             )
+        refuse_old_layout(d, where, run_folder)
         fmt = d.get("format", FORMAT)
-        if fmt in OLD_FORMATS:
-            raise ConfigError(old_format_message(where, fmt, run_folder))
         if fmt != FORMAT:
             raise ConfigError(f"{where}: format {fmt!r} is not {FORMAT!r}")
-        flat = [k for k in d["online"] if k in FORECAST_KEYS]
-        if flat:
-            raise ConfigError(
-                f"{where}: [online] {flat[0]}: a forecast key, [online.forecast]'s since "
-                f"format {FORMAT!r}; move it there"
-            )
         strategy = d.get("strategy", {})
         if not isinstance(strategy, dict):
             raise ConfigError(f"{where}: [strategy] must hold tables like [strategy.cover]")
@@ -211,15 +204,41 @@ class RunConfig:
         return RunConfig(off, on, fmt)
 
 
-def old_format_message(where: str, fmt: str, run_folder: bool) -> str:
-    """The one-line refusal of a config of an older format ``fmt`` (:data:`OLD_FORMATS`)."""
-    head = f"{where}: format {fmt!r} is an older o2o-select's, this one reads {FORMAT!r}"
-    if run_folder:  # config.json is hashed into the journals: an edited one is refused there
-        return (
-            f"{head} ({OLD_FORMATS[fmt]}); start the run again, or finish it with the "
-            "o2o-select that began it"
+def refuse_old_layout(d: dict[str, Any], where: str, run_folder: bool = False) -> None:
+    """Refuse a config of a format of :data:`OLD_FORMATS`, or one with a flat forecast key.
+
+    Parameters
+    ----------
+    d
+        The parsed document (or the tables a ``--config`` file gives ``--resume``).
+    where
+        The file's name in the message.
+    run_folder
+        ``d`` is a run folder's ``config.json``.
+
+    Raises
+    ------
+    ConfigError
+        One line naming ``where``, the old and the new format and what to do.
+    """
+    fmt = d.get("format", FORMAT)
+    if isinstance(fmt, str) and fmt in OLD_FORMATS:
+        head = f"{where}: format {fmt!r} is an older o2o-select's, this one reads {FORMAT!r}"
+        if run_folder:  # config.json is hashed into the journals: an edited one is refused
+            raise ConfigError(
+                f"{head} ({OLD_FORMATS[fmt]}); start the run again, or finish it with the "
+                "o2o-select that began it"
+            )
+        raise ConfigError(
+            f'{head}: {OLD_FORMATS[fmt]}; move them there and set format = "{FORMAT}"'
         )
-    return f'{head}: {OLD_FORMATS[fmt]}; move them there and set format = "{FORMAT}"'
+    online = d.get("online")
+    flat = [k for k in online if k in FORECAST_KEYS] if isinstance(online, dict) else []
+    if flat:
+        raise ConfigError(
+            f"{where}: [online] {flat[0]}: a forecast key, [online.forecast]'s since "
+            f"format {FORMAT!r}; move it there"
+        )
 
 
 def load_run_toml(
