@@ -1,6 +1,6 @@
 """The configuration of ``o2o run``: typed tables, loadable from TOML, the one home of defaults.
 
-A run config has three tables::
+A run config has these tables::
 
     [offline]          OfflineConfig: env, dataset, the candidate pool, pretraining, OPE
     [online]           OnlineConfig: budget, strategies, costs
