@@ -1,8 +1,10 @@
-"""Algorithm 1's forecast constants as one flat, named config table.
+"""Algorithm 1's forecast constants as one named config table.
 
 The paper's values live here once: :class:`~o2o_select.core.forecast.Forecaster`,
-:class:`~o2o_select.core.strategies.OursConfig`, the run config and every
-command's options take their defaults from :class:`ForecastSettings`.  Kept
+:class:`~o2o_select.core.strategies.OursConfig`, the run config (its nested
+``[online.forecast]`` table is a :class:`ForecastSettings`) and every command's
+options take their defaults from :class:`ForecastSettings`; :data:`PAPER_KEYS`
+says which of those defaults are the paper's own values.  Kept
 free of imports (no ``arch``, no numpy) so the command line can read the
 defaults without paying for the models.
 """
@@ -15,6 +17,19 @@ from typing import Any
 #: Most pseudo-observations of ``v_B`` a series may start with (paper: 5); more
 #: would only allocate (``--pseudo-obs 1e11`` exhausted memory).
 MAX_PSEUDO_OBSERVATIONS = 10_000
+
+#: The :class:`ForecastSettings` fields whose defaults are the paper's values
+#: (Section 4: ``t̲ = 5``, AR(2)-ARCH(1), ``R = 100``, the 95th percentile); the
+#: others are this implementation's choices where the paper leaves it open.
+PAPER_KEYS: tuple[str, ...] = ("pseudo_observations", "model", "simulations", "quantile")
+#: The fields a :class:`~o2o_select.core.forecast.Forecaster` holds under the same names.
+FORECASTER_KEYS: tuple[str, ...] = (
+    "simulations",
+    "quantile",
+    "max_root",
+    "unfittable",
+    "standardize",
+)
 
 
 @dataclass(frozen=True)
@@ -57,6 +72,16 @@ class ForecastSettings:
     unfittable: str = "last"
     standardize: bool = True
 
+    @classmethod
+    def of(cls, ours: Any) -> ForecastSettings:
+        """The settings an :class:`~o2o_select.core.strategies.OursConfig` holds.
+
+        The inverse of :meth:`ours_config`: ``ForecastSettings.of(s.ours_config()) == s``.
+        """
+        f = ours.forecaster
+        same = {k: getattr(f, k) for k in FORECASTER_KEYS}
+        return cls(pseudo_observations=ours.pseudo_observations, model=f.name, **same)
+
     def ours_config(self) -> Any:
         """The :class:`~o2o_select.core.strategies.OursConfig` these settings describe.
 
@@ -79,12 +104,5 @@ class ForecastSettings:
         if not isinstance(self.model, str):
             raise O2OError(f"model must be a name like 'ar2-arch1', got {self.model!r}")
 
-        f = forecaster_from_name(
-            self.model,
-            simulations=self.simulations,
-            quantile=self.quantile,
-            max_root=self.max_root,
-            unfittable=self.unfittable,
-            standardize=self.standardize,
-        )
+        f = forecaster_from_name(self.model, **{k: getattr(self, k) for k in FORECASTER_KEYS})
         return OursConfig(pseudo_observations=self.pseudo_observations, forecaster=f)
