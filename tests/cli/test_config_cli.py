@@ -61,6 +61,23 @@ def test_show_strategy_writes_its_settings_table_with_the_class_defaults(capsys,
     assert cfg.online.strategy_config("cover") == CoverConfig()
 
 
+def test_show_strategy_leaves_out_code_only_fields_and_refuses_them(capsys, tmp_path):
+    """ours-repaired's ``forecaster`` is a Python object: not written, and refused in a file."""
+    from o2o_select.core.strategies import RepairedConfig
+
+    f = tmp_path / "run.toml"
+    f.write_text(_filled_template(capsys, "--strategy", "ours-repaired"))
+    raw = tomllib.loads(f.read_text())
+    assert "forecaster" not in raw["strategy"]["ours-repaired"]
+    cfg = load_run_toml(f)
+    assert cfg.online.strategy_config("ours-repaired") == RepairedConfig()
+    assert "forecaster" not in cfg.to_dict()["strategy"]["ours-repaired"]
+    f.write_text(f.read_text() + "forecaster = 3\n")
+    assert main(["config", "show", str(f)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "[strategy.ours-repaired] forecaster: not a config-file key" in err
+
+
 def test_show_strategy_without_settings_says_so(capsys):
     assert main(["config", "show", "--strategy", "ours"]) == 0
     out = capsys.readouterr().out

@@ -66,10 +66,20 @@ def nested_class(tp: Any) -> type | None:
     return tp if isinstance(tp, type) and is_dataclass(tp) else None
 
 
+#: Field metadata that keeps a field out of config files (``field(metadata=CODE_ONLY)``):
+#: an object only Python can build (``RepairedConfig.forecaster``, a ``Forecaster``).
+CODE_ONLY = {"config": False}
+
+
+def configurable(f: Field[Any]) -> bool:
+    """Whether a dataclass field is a config-file key (not marked :data:`CODE_ONLY`)."""
+    return bool(f.metadata.get("config", True))
+
+
 def _plain(v: Any) -> Any:
     """A default as a table value: tuples as lists, a nested config dataclass as its table."""
     if is_dataclass(v) and not isinstance(v, type):
-        return {f.name: _plain(getattr(v, f.name)) for f in fields(v)}
+        return {f.name: _plain(getattr(v, f.name)) for f in fields(v) if configurable(f)}
     return list(v) if isinstance(v, tuple) else v
 
 
@@ -179,9 +189,14 @@ def from_table(
     if not isinstance(raw, dict):
         raise ConfigError(f"[{table}]: must be a table, got {type(raw).__name__}")
     hints = typing.get_type_hints(cls)
-    flds = {f.name: f for f in fields(cls) if f.name not in skip}
+    flds = {f.name: f for f in fields(cls) if f.name not in skip and configurable(f)}
     kw: dict[str, Any] = {}
     for key, v in raw.items():
+        if key not in flds and key in {f.name for f in fields(cls) if not configurable(f)}:
+            raise ConfigError(
+                f"{where(table, key)}: not a config-file key (set in Python only); "
+                f"known: {', '.join(flds)}"
+            )
         if key not in flds:
             raise ConfigError(f"{where(table, key)}: unknown key; known: {', '.join(flds)}")
         sub = nested_class(hints[key])
@@ -208,7 +223,7 @@ def defaults_of(cls: type, skip: tuple[str, ...] = ()) -> dict[str, Any]:
     """
     out: dict[str, Any] = {}
     for f in fields(cls):
-        if f.name in skip:
+        if f.name in skip or not configurable(f):
             continue
         v = field_default(f)
         out[f.name] = None if v is MISSING else _plain(v)
@@ -243,11 +258,7 @@ def table_of(obj: Any) -> dict[str, Any]:
     """A config dataclass's fields as a plain table (tuples as lists, nested tables kept)."""
     if not is_dataclass(obj) or isinstance(obj, type):
         raise TypeError(f"not a dataclass instance: {obj!r}")
-    out: dict[str, Any] = {}
-    for f in fields(obj):
-        v = getattr(obj, f.name)
-        out[f.name] = list(v) if isinstance(v, tuple) else v
-    return out
+    return {f.name: _plain(getattr(obj, f.name)) for f in fields(obj) if configurable(f)}
 
 
 def to_toml(tables: dict[str, Any], notes: dict[str, str] | None = None) -> str:

@@ -25,7 +25,15 @@ from pathlib import Path
 from typing import Any
 
 from o2o_select.core.arena import PAPER_EVAL_STEPS, PAPER_FINETUNE_STEPS
-from o2o_select.core.configio import ConfigError, defaults_of, from_table, load_toml, merge, to_toml
+from o2o_select.core.configio import (
+    ConfigError,
+    defaults_of,
+    from_table,
+    load_toml,
+    merge,
+    table_of,
+    to_toml,
+)
 from o2o_select.core.errors import BudgetError, O2OError
 from o2o_select.core.forecast_settings import ForecastSettings
 from o2o_select.core.strategies import STRATEGIES
@@ -144,9 +152,11 @@ class RunConfig:
         the hash journals keep of it) of a run without any stays what it was.
         """
         d = asdict(self)
-        settings = d["online"].pop("settings")
-        if settings:
-            d["strategy"] = settings
+        d["online"].pop("settings")
+        if self.online.settings:
+            # table_of: only config-file keys (a code-only field such as ours-repaired's
+            # Forecaster is not written, so the file reads back).
+            d["strategy"] = {k: table_of(v) for k, v in self.online.settings.items()}
         return d
 
     def to_toml(self) -> str:

@@ -92,6 +92,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from o2o_select.core.arena import Evaluation
+from o2o_select.core.configio import CODE_ONLY
 from o2o_select.core.errors import ForecastFallbackWarning, O2OError
 from o2o_select.core.forecast import Forecaster
 from o2o_select.core.forecast_settings import ForecastSettings
@@ -425,8 +426,11 @@ class RepairedConfig:
     monitor: str = "eval"
     #: The forecast as this variant was cross-validated with: the ``legacy`` bound
     #: where the model is unfittable (with one pseudo-observation, the first six
-    #: iterations), which its cap exists to tame.
-    forecaster: Forecaster = field(default_factory=lambda: Forecaster(unfittable="legacy"))
+    #: iterations), which its cap exists to tame.  Set in Python only (an object, not a
+    #: ``[strategy.ours-repaired]`` key).
+    forecaster: Forecaster = field(
+        default_factory=lambda: Forecaster(unfittable="legacy"), metadata=CODE_ONLY
+    )
 
     def __post_init__(self) -> None:
         OursConfig(self.pseudo_observations, self.forecaster, self.monitor)  # same checks
