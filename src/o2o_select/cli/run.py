@@ -23,6 +23,8 @@ from o2o_select.cli.options import (
 from o2o_select.core.arena import PAPER_EVAL_STEPS, PAPER_FINETUNE_STEPS
 from o2o_select.core.errors import O2OError
 from o2o_select.experiments.runconfig import UNSET_NOTES, default_tables
+from o2o_select.rl.kinds import KINDS  # imports nothing: `o2o --help` stays light
+from o2o_select.rl.ope import RANKING_KEYS  # numpy only
 
 
 def _live_strategy_names() -> str:
@@ -125,8 +127,7 @@ _DatasetOpt = Annotated[
         "--dataset",
         help=_h(
             "dataset",
-            "Dataset file, or a kind to make: "
-            "random, medium, medium-replay, medium-expert, expert.",
+            f"Dataset file, or a kind to make: {', '.join(KINDS)}.",
         ),
     ),
 ]
@@ -186,7 +187,7 @@ _OpeStepsOpt = Annotated[
 ]
 _OpeKeyOpt = Annotated[
     str | None,
-    typer.Option("--ope-key", help=_h("ope_key", "Ranking estimate: fqe, fqe-bounded or critic.")),
+    typer.Option("--ope-key", help=_h("ope_key", f"Ranking estimate: {', '.join(RANKING_KEYS)}.")),
 ]
 _FinetuneStepsOpt = Annotated[
     int | None,
