@@ -31,7 +31,15 @@ trivial task on 2 workers against in-process, cold and warm), and with
 ``--vector-eval`` greedy evaluation of M episodes sequentially against a
 ``gymnasium.vector.SyncVectorEnv`` of M copies and against a list of M envs stepping
 only the unfinished ones, with ``algo.predict`` batched over the envs (same seeds:
-their returns must equal the sequential ones).
+their returns must equal the sequential ones up to float32 rounding, which a batched
+forward pass does not share with a one-row pass; the report gives the gap).  A sweep seeds
+only the first of a checkpoint's episodes (``evaluate_episodes``); these seed every
+episode, as a vector env's ``reset(seed=[...])`` does, so adopting one changes which start
+states a bank's episodes get.
+
+``benchmarks/bench_rl.py`` measures throughput (updates/s, env steps/s) per algorithm
+on a synthetic dataset; this script measures where one bank sweep's seconds go, on a
+kept pool.
 
 Timings only mean something on a quiet machine (nothing else running); the output
 records the CPU count, torch threads and load average at the start.  Usage (the
@@ -622,7 +630,8 @@ def markdown(doc: dict[str, Any]) -> str:
             "forward pass rounds differently from a one-row pass (greedy actions of the first "
             f"observations differ by up to {v['batched_action_max_abs_diff']:.3g} here), so "
             "batched returns match sequential ones closely, not bit for bit, and the gap "
-            "can grow with the episode length.",
+            "can grow with the episode length.  Every episode here has its own seed; a "
+            "sweep seeds only a checkpoint's first episode.",
             "",
         ]
     if doc.get("cprofile"):
