@@ -14,6 +14,7 @@ from o2o_select.experiments.ope_quality import (
     mean_interval,
     quality_lines,
     rank_correlation,
+    ranking_estimate,
 )
 
 
@@ -68,12 +69,19 @@ def test_bank_quality_rhos_and_ranking_flag() -> None:
     bank = _bank(
         [1, 2, 3, 4],
         [4, 3, 2, 1],
-        [{"ope": g, "estimates": {"good": g, "bad": -g}} for g in (1, 2, 3, 4)],
+        [{"ope": g, "estimates": {"good": g, "same": g, "bad": -g}} for g in (1, 2, 3, 4)],
     )
     q = {r.estimate: r for r in bank_quality(bank, "B")}
     assert q["good"].rho_v0 == pytest.approx(1.0) and q["good"].rho_final == pytest.approx(-1.0)
     assert q["bad"].rho_v0 == pytest.approx(-1.0)
-    assert q["good"].ranks_bank and not q["bad"].ranks_bank
+    assert not any(r.ranks_bank for r in q.values())  # no provenance: unknown, not guessed
+    bank.extra["provenance"] = {"config": {"pool": {"ope_key": "good"}}}
+    q = {r.estimate: r for r in bank_quality(bank, "B")}
+    assert q["good"].ranks_bank and not q["same"].ranks_bank and not q["bad"].ranks_bank
+    bank.extra["provenance"]["ope_attached"] = {"ope_key": "bad"}  # o2o bank attach-ope
+    assert ranking_estimate(bank) == "bad"
+    bank.extra["provenance"] = {"config": {"pool": {}}}  # v1: built before ope_key existed
+    assert ranking_estimate(bank) == "fqe"
 
 
 def test_mean_interval_covers_mean_and_skips_nan() -> None:
@@ -87,7 +95,9 @@ def test_mean_interval_covers_mean_and_skips_nan() -> None:
 
 def test_quality_lines_table() -> None:
     cands = [{"ope": o, "estimates": {"x|y": o}} for o in (1, 2, 3)]
-    rows = bank_quality(_bank([1, 2, 3], [1, 3, 2], cands), "bank|1")
+    bank = _bank([1, 2, 3], [1, 3, 2], cands)
+    bank.extra["provenance"] = {"config": {"pool": {"ope_key": "x|y"}}}
+    rows = bank_quality(bank, "bank|1")
     text = "\n".join(quality_lines(rows))
     assert "| `x\\|y` | 1 | 1 | +1.00 | +0.50 |" in text  # ρ(v_J): ranks (1,3,2) -> 0.5
     assert "| bank\\|1 | +1.00* |" in text

@@ -73,10 +73,32 @@ def bank_estimates(bank: CurveBank) -> dict[str, list[float]]:
     return names
 
 
+def ranking_estimate(bank: CurveBank) -> str | None:
+    """The name of the estimate ``bank``'s ``ope`` is, from its provenance.
+
+    An attached OPE's ``ope_key`` (``o2o bank attach-ope``), else the config's
+    ``[pool] ope_key``; a bank of v1 without one ranks by ``fqe``; ``None`` when the
+    bank records no provenance (a bank from another tool).
+    """
+    prov = bank.extra.get("provenance")
+    if not isinstance(prov, Mapping):
+        return None
+    attached = prov.get("ope_attached")
+    if isinstance(attached, Mapping) and isinstance(attached.get("ope_key"), str):
+        return str(attached["ope_key"])
+    pool = prov.get("config", {}).get("pool", {}) if isinstance(prov.get("config"), Mapping) else {}
+    key = pool.get("ope_key", "fqe") if isinstance(pool, Mapping) else "fqe"
+    return str(key)
+
+
 def bank_quality(bank: CurveBank, label: str) -> list[EstimateQuality]:
-    """ρ(estimate, v_0) and ρ(estimate, v_J) of every estimate ``bank`` carries."""
+    """ρ(estimate, v_0) and ρ(estimate, v_J) of every estimate ``bank`` carries.
+
+    ``ranks_bank`` marks the estimate the bank's provenance says its ``ope`` is
+    (:func:`ranking_estimate`), not every estimate that happens to equal it.
+    """
     v = bank.values()
-    ope = [float(c.ope) for c in bank.candidates]
+    ranks_by = ranking_estimate(bank)
     out = []
     for name, vals in bank_estimates(bank).items():
         out.append(
@@ -85,7 +107,7 @@ def bank_quality(bank: CurveBank, label: str) -> list[EstimateQuality]:
                 estimate=name,
                 rho_v0=rank_correlation(vals, v[:, 0]),
                 rho_final=rank_correlation(vals, v[:, -1]),
-                ranks_bank=bool(np.allclose(vals, ope, rtol=0, atol=0)),
+                ranks_bank=name == ranks_by,
             )
         )
     return out
@@ -184,4 +206,5 @@ __all__ = [
     "mean_interval",
     "quality_lines",
     "rank_correlation",
+    "ranking_estimate",
 ]
