@@ -28,6 +28,7 @@ from o2o_select.experiments.measured import (
     measured_compute,
     merge_compute,
 )
+from o2o_select.experiments.ope_quality import rank_correlation
 from o2o_select.experiments.records import ReplayRecord
 from o2o_select.experiments.stages import Pair
 from o2o_select.logging import get_logger
@@ -62,10 +63,6 @@ def paper_tables() -> dict[str, Any]:
 
 
 # -- bank statistics ----------------------------------------------------------------------------
-def _spearman(a: np.ndarray, b: np.ndarray) -> float:
-    from o2o_select.experiments.ope_quality import rank_correlation
-
-    return rank_correlation(a, b)
 
 
 #: A ``medium`` dataset whose v_B lies below this fraction of the way from random to the
@@ -107,8 +104,8 @@ def bank_stats(bank: CurveBank) -> dict[str, Any]:
         "improve": int((delta > TREND_BAND).sum()),
         "stagnate": int((np.abs(delta) <= TREND_BAND).sum()),
         "collapse": int((delta < -TREND_BAND).sum()),
-        "rank_corr_v0": _spearman(ope, v[:, 0]),
-        "rank_corr_final": _spearman(ope, v[:, -1]),
+        "rank_corr_v0": rank_correlation(ope, v[:, 0]),
+        "rank_corr_final": rank_correlation(ope, v[:, -1]),
         "candidates": bank.n_candidates,
         "checkpoints": bank.n_checkpoints,
     }
