@@ -174,3 +174,19 @@ def test_the_projection_of_four_seeds_by_hand() -> None:
         project(none, pairs) is None
         and "no bank is fully timed" in projection_lines(none, pairs)[0]
     )
+
+
+def test_the_page_projects_every_planned_pair_not_only_the_built_ones() -> None:
+    from o2o_select.experiments.measured import compute_lines
+    from o2o_select.experiments.stages import Pair
+
+    built = Pair("A", "k1", 0)
+    planned = [Pair(e, k, s) for e in ("A", "B") for k in ("k1", "k2") for s in (0, 1)]
+    record = {"pairs": {built.label: _pair_rec(1.0)}, "datasets": {"A s0": _stage(0.5)}}
+    only_built = "\n".join(compute_lines(record, {built: "k"}))
+    every = "\n".join(compute_lines(record, {built: "k"}, planned=planned))
+    # Built only: 1 kind x 4 seeds x 1.0 + 4 datasets x 0.5 = 6 over 4 banks.
+    assert "(the paper's count; 4 banks and their datasets): **6 CPU hours**" in only_built
+    # Planned: 2 envs x 2 kinds x 4 seeds x 1.0 + 2 envs x 4 datasets x 0.5 = 20 over 16.
+    assert "(the paper's count; 16 banks and their datasets): **20 CPU hours**" in every
+    assert "B has no fully timed bank" in every

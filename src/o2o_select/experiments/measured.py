@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Collection
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -181,11 +182,15 @@ def merge_compute(
     }
 
 
-def compute_lines(record: dict[str, Any], pairs: dict[Pair, str]) -> list[str]:
+def compute_lines(
+    record: dict[str, Any], pairs: dict[Pair, str], planned: Collection[Pair] | None = None
+) -> list[str]:
     """The results page's section on compute: CPU hours per bank and stage, and the total.
 
     ``record`` is a compute record (:func:`merge_compute`); ``pairs`` maps each reported pair
     to its bank's key, and a recorded entry counts only for the bank it was recorded with.
+    ``planned`` is every pair of the suite's config (default: the reported ones): the
+    projection covers all of them, not only those built so far.
     """
     rows = [
         "| bank | pretraining | OPE | sweep | assembly | bank total | wall (sum of tasks) |",
@@ -232,7 +237,7 @@ def compute_lines(record: dict[str, Any], pairs: dict[Pair, str]) -> list[str]:
         f"In all: {everything.cpu_s / 3600:.2f} CPU hours over {everything.timed} timed tasks "
         f"of {everything.tasks}.",
         "",
-        *projection_lines(record, pairs),
+        *projection_lines(record, pairs if planned is None else planned),
     ]
 
 
@@ -262,7 +267,7 @@ def _fully_timed(rec: dict[str, Any]) -> float | None:
     return s.cpu_s / 3600 if s.tasks and s.timed == s.tasks else None
 
 
-def project(record: dict[str, Any], pairs: dict[Pair, str], seeds: int = 4) -> Projection | None:
+def project(record: dict[str, Any], pairs: Collection[Pair], seeds: int = 4) -> Projection | None:
     """What ``seeds`` seeds of every (env, kind) in ``pairs`` cost, from the fully timed banks.
 
     Each env's bank cost is the mean of its fully timed banks (any kind, any seed: the kinds
@@ -309,7 +314,7 @@ def project(record: dict[str, Any], pairs: dict[Pair, str], seeds: int = 4) -> P
     )
 
 
-def projection_lines(record: dict[str, Any], pairs: dict[Pair, str], seeds: int = 4) -> list[str]:
+def projection_lines(record: dict[str, Any], pairs: Collection[Pair], seeds: int = 4) -> list[str]:
     """The Compute section's closing paragraph: what the paper's seed count would cost here."""
     pr = project(record, pairs, seeds)
     if pr is None:
@@ -320,9 +325,9 @@ def projection_lines(record: dict[str, Any], pairs: dict[Pair, str], seeds: int 
         else ""
     )
     return [
-        f"Projection for {pr.seeds} seeds of every pair (the paper's count; {pr.banks} banks "
-        f"and their datasets): **{pr.cpu_h:.0f} CPU hours** (range {pr.low:.0f}–{pr.high:.0f}: "
-        "every env's cheapest to dearest measured bank), about "
+        f"Projection for {pr.seeds} seeds of every pair of the suite (the paper's count; "
+        f"{pr.banks} banks and their datasets): **{pr.cpu_h:.0f} CPU hours** "
+        f"(range {pr.low:.0f}–{pr.high:.0f}: every env's cheapest to dearest measured bank), about "
         f"{pr.cpu_h / 2 / 24:.1f} days on a 2-core machine with both cores busy; the fully "
         f"timed banks and datasets above account for {pr.done_h:.1f} of them.{borrowed}",
         "",

@@ -591,7 +591,7 @@ def write_report(cfg: ExperimentConfig, root: Path, pairs: list[Pair], report: P
     mixed = dataset_build_lines(banks)
     if mixed:
         lines += ["### Datasets rebuilt", "", *mixed, ""]
-    lines += compute_lines(record, keys)
+    lines += compute_lines(record, keys, planned=pairs)
     page = report / "results.md"
     atomic_write_text(page, "\n".join(lines))
     _log(f"[report] {page}")
