@@ -42,9 +42,9 @@ on a synthetic dataset; this script measures where one bank sweep's seconds go, 
 kept pool.
 
 Timings only mean something on a quiet machine (nothing else running); the output
-records the CPU count, torch threads and load average at the start.  Usage (the
-measurement issue 23 asks for; writes ``OUT/profile.json`` and ``OUT/profile.md`` as
-it goes)::
+records the CPU count, torch threads and load average at the start.  The committed
+profiles and what was concluded from them: ``benchmarks/results/profile/README.md``.
+Usage (writes ``OUT/profile.json`` and ``OUT/profile.md`` as it goes)::
 
     OMP_NUM_THREADS=1 python benchmarks/profile_sweep.py \\
         --kept benchmarks/suite-small/kept/HopperBulletEnv-v0-random-s0 \\
