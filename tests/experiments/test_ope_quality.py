@@ -102,3 +102,38 @@ def test_quality_lines_table() -> None:
     assert "| `x\\|y` | 1 | 1 | +1.00 | +0.50 |" in text  # ρ(v_J): ranks (1,3,2) -> 0.5
     assert "| bank\\|1 | +1.00* |" in text
     assert quality_lines([]) == []
+
+
+def test_quality_lines_hold_out_the_banks_the_estimate_was_chosen_on() -> None:
+    # Bank "sel": the estimate ranks v_0 exactly (+1); bank "a": reversed (-1); bank "b": v_0
+    # ranks (1,2,3) against the estimate's (1,3,2): +0.5.  Held out of "sel": mean of -1, +0.5.
+    rows = []
+    for label, est in (("sel", [1, 2, 3]), ("a", [3, 2, 1]), ("b", [1, 3, 2])):
+        cands = [{"ope": o, "estimates": {"e": o}} for o in est]
+        rows += bank_quality(_bank([1, 2, 3], [1, 2, 3], cands), label)
+    text = "\n".join(quality_lines(rows, chosen_on={"sel", "not-on-this-page"}))
+    chosen = "chosen on `not-on-this-page`, `sel` (`[replay] ope_chosen_on`; 1 of these banks)"
+    assert chosen in text
+    row = next(ln for ln in text.splitlines() if ln.startswith("| `e` |"))
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert cells[0:3] == ["`e`", "3", "0"]
+    assert cells[3].startswith("+0.17 [")  # (1 - 1 + 0.5) / 3
+    assert cells[5] == "2" and cells[6].startswith("-0.25 [")  # (-1 + 0.5) / 2
+    assert "| sel (chosen on) | +1.00 |" in text and "| a | -1.00 |" in text
+    assert "held out" not in "\n".join(quality_lines(rows))
+
+
+def test_ope_chosen_on_must_name_a_pair_of_the_suite() -> None:
+    from pathlib import Path
+
+    from o2o_select.core.errors import O2OError
+    from o2o_select.experiments.expconfig import load_config
+
+    cfg = load_config(Path(__file__).parents[2] / "configs" / "small.toml")
+    assert cfg.replay.ope_chosen_on == ("HopperBulletEnv-v0:medium:0",)
+    d = cfg.to_dict()
+    d["replay"]["ope_chosen_on"] = ["HopperBulletEnv-v0:medium:9"]
+    from o2o_select.experiments.expconfig import config_from_record
+
+    with pytest.raises(O2OError, match=r"\[replay\] ope_chosen_on: 'HopperBulletEnv-v0:medium:9'"):
+        config_from_record(d)

@@ -123,6 +123,11 @@ class ReplayConfig:
     results page then replays every strategy with the pool ranked by the banks' true v_0
     degraded to each ρ (``sensitivity_draws`` seeded draws per level below 1) and by every
     estimate the banks carry (:mod:`o2o_select.experiments.sensitivity`).  ``None``: no section.
+
+    ``ope_chosen_on`` names the pairs (``ENV:KIND:SEED``) the ranking estimate (``[pool]
+    ope_key`` and its settings) was chosen on: the page reports each estimate's ρ with and
+    without their banks, so the figure that judges the estimator is not measured on the data
+    that chose it.
     """
 
     budgets: tuple[int, ...] = (160_000, 320_000)
@@ -130,6 +135,7 @@ class ReplayConfig:
     strategies: tuple[str, ...] = (*PAPER_ORDER, "ours-explore")
     sensitivity: tuple[float, ...] | None = None
     sensitivity_draws: int = 2
+    ope_chosen_on: tuple[str, ...] | None = None
 
     def __post_init__(self) -> None:
         from o2o_select.core.strategies import STRATEGIES
@@ -165,6 +171,14 @@ class ExperimentConfig:
     source: str = ""
 
     def __post_init__(self) -> None:
+        triples = {f"{e}:{k}:{sd}" for e, k, sd in self.triples()}
+        for sel in self.replay.ope_chosen_on or ():
+            if sel not in triples:
+                example = min(triples) if triples else "ENV:KIND:SEED"
+                raise O2OError(
+                    f"[replay] ope_chosen_on: {sel!r} is not a pair of this suite "
+                    f"(ENV:KIND:SEED, e.g. {example!r})"
+                )
         b = self.bank
         need = max(self.replay.budgets) // b.finetune_steps
         if need > b.iterations:

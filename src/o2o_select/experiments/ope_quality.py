@@ -11,7 +11,7 @@ bank and as a mean over banks with a bootstrap interval over banks.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -153,17 +153,23 @@ def _ci(m: tuple[float, float, float]) -> str:
     return f"{point:+.2f} [{lo:+.2f}, {hi:+.2f}]"
 
 
-def quality_lines(rows: Sequence[EstimateQuality], seed: int = 0) -> list[str]:
+def quality_lines(
+    rows: Sequence[EstimateQuality], seed: int = 0, chosen_on: Collection[str] = ()
+) -> list[str]:
     """The results page's section: ρ per estimate, mean over banks with its interval.
 
     One summary row per estimate (over the banks that carry it) and one table of ρ(·, v_0)
-    per bank and estimate.  Empty when no bank carries an estimate.
+    per bank and estimate.  ``chosen_on`` names the banks the ranking estimate was chosen
+    on (``[replay] ope_chosen_on``): the summary then adds the means over the other banks,
+    the held-out figure.  Empty when no bank carries an estimate.
     """
     if not rows:
         return []
     names = sorted({r.estimate for r in rows})
     banks = list(dict.fromkeys(r.bank for r in rows))
     by = {(r.bank, r.estimate): r for r in rows}
+    chosen = [b for b in banks if b in chosen_on]
+    held = bool(chosen_on)
     lines = [
         "### How well each off-policy estimate ranks",
         "",
@@ -173,16 +179,35 @@ def quality_lines(rows: Sequence[EstimateQuality], seed: int = 0) -> list[str]:
         "the estimate, with a 95 % percentile-bootstrap interval over banks; *ranks* counts "
         "the banks whose replays rank by it (their `ope`).",
         "",
-        "| estimate | banks | ranks | mean ρ(·, v_0) | mean ρ(·, v_J) |",
-        "|---|---|---|---|---|",
     ]
+    if held:
+        lines += [
+            "The ranking estimate was chosen on "
+            + ", ".join(f"`{markdown(c)}`" for c in sorted(chosen_on))
+            + f" (`[replay] ope_chosen_on`; {len(chosen)} of these banks). *Held out*: the "
+            "means over the other banks, which played no part in the choice.",
+            "",
+        ]
+    head = "| estimate | banks | ranks | mean ρ(·, v_0) | mean ρ(·, v_J) |"
+    rule = "|---|---|---|---|---|"
+    if held:
+        head += " held-out banks | held out ρ(·, v_0) | held out ρ(·, v_J) |"
+        rule += "---|---|---|"
+    lines += [head, rule]
     for n in names:
         rs = [r for r in rows if r.estimate == n]
-        lines.append(
+        row = (
             f"| `{markdown(n)}` | {len(rs)} | {sum(r.ranks_bank for r in rs)} "
             f"| {_ci(mean_interval([r.rho_v0 for r in rs], seed))} "
             f"| {_ci(mean_interval([r.rho_final for r in rs], seed))} |"
         )
+        if held:
+            out = [r for r in rs if r.bank not in chosen_on]
+            row += (
+                f" {len(out)} | {_ci(mean_interval([r.rho_v0 for r in out], seed))} "
+                f"| {_ci(mean_interval([r.rho_final for r in out], seed))} |"
+            )
+        lines.append(row)
     lines += [
         "",
         "ρ(·, v_0) per bank (`*`: the estimate the bank ranks by):",
@@ -195,7 +220,8 @@ def quality_lines(rows: Sequence[EstimateQuality], seed: int = 0) -> list[str]:
         for n in names:
             r = by.get((b, n))
             cells.append("" if r is None else _fmt(r.rho_v0) + ("*" if r.ranks_bank else ""))
-        lines.append(f"| {markdown(b)} | " + " | ".join(cells) + " |")
+        mark = " (chosen on)" if b in chosen_on else ""
+        lines.append(f"| {markdown(b)}{mark} | " + " | ".join(cells) + " |")
     return [*lines, ""]
 
 

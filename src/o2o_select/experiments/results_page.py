@@ -587,7 +587,7 @@ def write_report(cfg: ExperimentConfig, root: Path, pairs: list[Pair], report: P
             ]
     lines += _bank_lines({p.label: stats[p.label] for p in order})
     lines += ope_status_lines(cfg, {p: done.get(p) or kept[p] for p in order})
-    lines += estimate_quality_lines(order, banks)
+    lines += estimate_quality_lines(cfg, order, banks)
     mixed = dataset_build_lines(banks)
     if mixed:
         lines += ["### Datasets rebuilt", "", *mixed, ""]
@@ -694,14 +694,24 @@ def ope_status_lines(cfg: ExperimentConfig, banks: dict[Pair, Path]) -> list[str
     ]
 
 
-def estimate_quality_lines(order: list[Pair], banks: list[Path]) -> list[str]:
-    """The section on how well each estimate the banks carry ranks (ρ with v_0 and v_J)."""
+def estimate_quality_lines(
+    cfg: ExperimentConfig, order: list[Pair], banks: list[Path]
+) -> list[str]:
+    """The section on how well each estimate the banks carry ranks (ρ with v_0 and v_J),
+    held out from the pairs ``[replay] ope_chosen_on`` names."""
     from o2o_select.experiments.ope_quality import bank_quality, quality_lines
 
     rows = [
         q for p, f in zip(order, banks, strict=True) for q in bank_quality(load_bank(f), p.label)
     ]
-    return quality_lines(rows)
+    chosen = {Pair(*_split_pair(s)).label for s in cfg.replay.ope_chosen_on or ()}
+    return quality_lines(rows, chosen_on=chosen)
+
+
+def _split_pair(sel: str) -> tuple[str, str, int]:
+    """``ENV:KIND:SEED`` (validated by :class:`ExperimentConfig`) as its parts."""
+    env, kind, seed = sel.rsplit(":", 2)
+    return env, kind, int(seed)
 
 
 def _copy_banks(
