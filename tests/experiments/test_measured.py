@@ -190,3 +190,5 @@ def test_the_page_projects_every_planned_pair_not_only_the_built_ones() -> None:
     # Planned: 2 envs x 2 kinds x 4 seeds x 1.0 + 2 envs x 4 datasets x 0.5 = 20 over 16.
     assert "(the paper's count; 16 banks and their datasets): **20 CPU hours**" in every
     assert "B has no fully timed bank" in every
+    more = "\n".join(compute_lines(record, {built: "k"}, planned=[*planned, Pair("C", "k1", 0)]))
+    assert "B, C have no fully timed bank and borrow the measured envs' mean." in more

@@ -320,7 +320,13 @@ def projection_lines(record: dict[str, Any], pairs: Collection[Pair], seeds: int
     if pr is None:
         return ["Projection: no bank is fully timed yet, so none is made.", ""]
     borrowed = (
-        f" {', '.join(pr.borrowed_envs)} has no fully timed bank and borrows the others' mean."
+        f" {', '.join(pr.borrowed_envs)} "
+        + (
+            "has no fully timed bank and borrows"
+            if len(pr.borrowed_envs) == 1
+            else "have no fully timed bank and borrow"
+        )
+        + " the measured envs' mean."
         if pr.borrowed_envs
         else ""
     )
