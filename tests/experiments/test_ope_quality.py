@@ -100,7 +100,7 @@ def test_quality_lines_table() -> None:
     rows = bank_quality(bank, "bank|1")
     text = "\n".join(quality_lines(rows))
     assert "| `x\\|y` | 1 | 1 | +1.00 | +0.50 |" in text  # ρ(v_J): ranks (1,3,2) -> 0.5
-    assert "| bank\\|1 | +1.00* |" in text
+    assert "| bank\\|1 | +1.00 / 0.00* |" in text
     assert quality_lines([]) == []
 
 
@@ -118,9 +118,23 @@ def test_quality_lines_hold_out_the_banks_the_estimate_was_chosen_on() -> None:
     cells = [c.strip() for c in row.strip("|").split("|")]
     assert cells[0:3] == ["`e`", "3", "0"]
     assert cells[3].startswith("+0.17 [")  # (1 - 1 + 0.5) / 3
-    assert cells[5] == "2" and cells[6].startswith("-0.25 [")  # (-1 + 0.5) / 2
-    assert "| sel (chosen on) | +1.00 |" in text and "| a | -1.00 |" in text
+    # Regret@1 on v_0 (range 2): sel picks the best (0), a the worst (1), b the middle (0.5).
+    assert cells[5].startswith("0.50 [")  # (0 + 1 + 0.5) / 3
+    assert cells[6] == "2" and cells[7].startswith("-0.25 [")  # (-1 + 0.5) / 2
+    assert cells[9].startswith("0.75 [")  # (1 + 0.5) / 2
+    assert "| sel (chosen on) | +1.00 / 0.00 |" in text and "| a | -1.00 / 1.00 |" in text
     assert "held out" not in "\n".join(quality_lines(rows))
+
+
+def test_regret_at_k_by_hand() -> None:
+    from o2o_select.experiments.ope_quality import regret_at_k
+
+    v = [10.0, 30.0, 20.0, 0.0]  # best 30, worst 0: range 30
+    assert regret_at_k([4, 3, 2, 1], v) == pytest.approx(20 / 30)  # picks v=10
+    assert regret_at_k([4, 3, 2, 1], v, k=2) == 0.0  # top 2 hold the best
+    assert regret_at_k([0, 0, 0, 1], v) == 1.0  # picks the worst
+    assert regret_at_k([1, 1, 0, 0], v) == pytest.approx(20 / 30)  # a tie goes to the first
+    assert np.isnan(regret_at_k([1, 2], [5.0, 5.0]))
 
 
 def test_ope_chosen_on_must_name_a_pair_of_the_suite() -> None:

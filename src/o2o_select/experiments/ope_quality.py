@@ -32,6 +32,7 @@ class EstimateQuality:
     rho_v0: float
     rho_final: float
     ranks_bank: bool  # the estimate is the bank's ``ope`` (the one replays rank by)
+    regret_v0: float = float("nan")  # normalised regret@1 of its top pick on v_0
 
 
 def rank_correlation(a: Sequence[float] | np.ndarray, b: Sequence[float] | np.ndarray) -> float:
@@ -42,6 +43,24 @@ def rank_correlation(a: Sequence[float] | np.ndarray, b: Sequence[float] | np.nd
     if len(a) < 2:
         return float("nan")
     return spearman(np.asarray(a, dtype=float), np.asarray(b, dtype=float))
+
+
+def regret_at_k(
+    estimate: Sequence[float] | np.ndarray, value: Sequence[float] | np.ndarray, k: int = 1
+) -> float:
+    """Normalised regret@k of ranking by ``estimate`` (DOPE, Fu et al., ICLR 2021).
+
+    ``(max v − max_{i ∈ top-k(estimate)} v_i) / (max v − min v)``: 0 when the best of the
+    ``k`` top-ranked candidates is the best candidate, 1 when it is the worst.  Ties in
+    ``estimate`` go to the earlier candidate.  ``nan`` when ``value`` is constant.
+    """
+    e = np.asarray(estimate, dtype=float)
+    v = np.asarray(value, dtype=float)
+    span = float(v.max() - v.min()) if v.size else 0.0
+    if span == 0.0:
+        return float("nan")
+    top = np.argsort(-e, kind="stable")[:k]
+    return float((v.max() - v[top].max()) / span)
 
 
 def bank_estimates(bank: CurveBank) -> dict[str, list[float]]:
@@ -108,6 +127,7 @@ def bank_quality(bank: CurveBank, label: str) -> list[EstimateQuality]:
                 rho_v0=rank_correlation(vals, v[:, 0]),
                 rho_final=rank_correlation(vals, v[:, -1]),
                 ranks_bank=name == ranks_by,
+                regret_v0=regret_at_k(vals, v[:, 0]),
             )
         )
     return out
@@ -140,17 +160,17 @@ def mean_interval(
     return float(x.mean()), float(ci.low), float(ci.high)
 
 
-def _fmt(x: float) -> str:
-    return "–" if x != x else f"{x:+.2f}"
+def _fmt(x: float, signed: bool = True) -> str:
+    return "–" if x != x else f"{x:+.2f}" if signed else f"{x:.2f}"
 
 
-def _ci(m: tuple[float, float, float]) -> str:
+def _ci(m: tuple[float, float, float], signed: bool = True) -> str:
     point, lo, hi = m
     if point != point:
         return "–"
     if lo != lo:
-        return _fmt(point)
-    return f"{point:+.2f} [{lo:+.2f}, {hi:+.2f}]"
+        return _fmt(point, signed)
+    return f"{_fmt(point, signed)} [{_fmt(lo, signed)}, {_fmt(hi, signed)}]"
 
 
 def quality_lines(
@@ -177,7 +197,11 @@ def quality_lines(
         "v_0 (pretrained, checkpoint 0; what the OPE is asked to rank) and v_J (after the "
         "last fine-tuning iteration: fine-tuning potential). Means over the banks that carry "
         "the estimate, with a 95 % percentile-bootstrap interval over banks; *ranks* counts "
-        "the banks whose replays rank by it (their `ope`).",
+        "the banks whose replays rank by it (their `ope`). *Regret@1*: how far the "
+        "estimate's top pick falls short of the best pretrained candidate, (max v_0 − v_0 of "
+        "the pick) / (max v_0 − min v_0), 0 best and 1 worst (DOPE's normalised regret): "
+        "a ranking can correlate well overall and still put a poor candidate on top, and the "
+        "top is what OPE and FT spend their budget on.",
         "",
     ]
     if held:
@@ -188,29 +212,31 @@ def quality_lines(
             "means over the other banks, which played no part in the choice.",
             "",
         ]
-    head = "| estimate | banks | ranks | mean ρ(·, v_0) | mean ρ(·, v_J) |"
-    rule = "|---|---|---|---|---|"
+    head = "| estimate | banks | ranks | mean ρ(·, v_0) | mean ρ(·, v_J) | mean regret@1 |"
+    rule = "|---|---|---|---|---|---|"
     if held:
-        head += " held-out banks | held out ρ(·, v_0) | held out ρ(·, v_J) |"
-        rule += "---|---|---|"
+        head += " held-out banks | held out ρ(·, v_0) | held out ρ(·, v_J) | held out regret@1 |"
+        rule += "---|---|---|---|"
     lines += [head, rule]
     for n in names:
         rs = [r for r in rows if r.estimate == n]
         row = (
             f"| `{markdown(n)}` | {len(rs)} | {sum(r.ranks_bank for r in rs)} "
             f"| {_ci(mean_interval([r.rho_v0 for r in rs], seed))} "
-            f"| {_ci(mean_interval([r.rho_final for r in rs], seed))} |"
+            f"| {_ci(mean_interval([r.rho_final for r in rs], seed))} "
+            f"| {_ci(mean_interval([r.regret_v0 for r in rs], seed), signed=False)} |"
         )
         if held:
             out = [r for r in rs if r.bank not in chosen_on]
             row += (
                 f" {len(out)} | {_ci(mean_interval([r.rho_v0 for r in out], seed))} "
-                f"| {_ci(mean_interval([r.rho_final for r in out], seed))} |"
+                f"| {_ci(mean_interval([r.rho_final for r in out], seed))} "
+                f"| {_ci(mean_interval([r.regret_v0 for r in out], seed), signed=False)} |"
             )
         lines.append(row)
     lines += [
         "",
-        "ρ(·, v_0) per bank (`*`: the estimate the bank ranks by):",
+        "ρ(·, v_0) / regret@1 per bank (`*`: the estimate the bank ranks by):",
         "",
         "| bank | " + " | ".join(f"`{markdown(n)}`" for n in names) + " |",
         "|---|" + "---|" * len(names),
@@ -219,7 +245,10 @@ def quality_lines(
         cells = []
         for n in names:
             r = by.get((b, n))
-            cells.append("" if r is None else _fmt(r.rho_v0) + ("*" if r.ranks_bank else ""))
+            star = "*" if r is not None and r.ranks_bank else ""
+            cells.append(
+                "" if r is None else f"{_fmt(r.rho_v0)} / {_fmt(r.regret_v0, False)}{star}"
+            )
         mark = " (chosen on)" if b in chosen_on else ""
         lines.append(f"| {markdown(b)}{mark} | " + " | ".join(cells) + " |")
     return [*lines, ""]
@@ -233,4 +262,5 @@ __all__ = [
     "quality_lines",
     "rank_correlation",
     "ranking_estimate",
+    "regret_at_k",
 ]
