@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from o2o_select.core.bank import load_bank
+from o2o_select.core.errors import O2OError
 from o2o_select.experiments.records import ReplayRecord, records_to_json
 from o2o_select.experiments.replay import ReplaySpec, replay_cached
 from o2o_select.experiments.strategy_cv import (
@@ -58,7 +59,7 @@ def budgets_of(path: str) -> tuple[int, int]:
     return (j // 2) * b.finetune_steps, j * b.finetune_steps
 
 
-def main() -> int:
+def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("banks", nargs="+")
     ap.add_argument("--seeds", type=int, default=10)
@@ -69,7 +70,11 @@ def main() -> int:
         action="store_true",
         help="Replay every bank, even those whose replays OUT/records-all.json.gz holds.",
     )
-    a = ap.parse_args()
+    a = ap.parse_args(argv)
+    # Checked before any replay: leave-one-env-out has nothing to hold out with one env.
+    envs_given = sorted({load_bank(p).env for p in a.banks})
+    if len(envs_given) < 2:
+        raise O2OError(f"banks: leave-one-env-out needs banks of at least 2 envs, got {envs_given}")
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     groups: dict[tuple[int, int], list[str]] = defaultdict(list)
@@ -260,4 +265,8 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    try:
+        sys.exit(main())
+    except O2OError as e:  # bad input (a bank, an env count): one line, no traceback
+        print(f"strategy_cv: {e}", file=sys.stderr)
+        sys.exit(2)
