@@ -523,7 +523,13 @@ def env_findings(
             if rho
             else ""
         )
-        out.append(f"- **{short}** ({len(ss)} banks). " + "; ".join(wins) + ". " + facts + ".")
+        out.append(
+            f"- **{short}** ({len(ss)} bank{'s' if len(ss) != 1 else ''}). "
+            + "; ".join(wins)
+            + ". "
+            + facts
+            + "."
+        )
     return "\n".join(out)
 
 
