@@ -32,8 +32,6 @@ from o2o_select.core.bank import (
 from o2o_select.core.errors import BankError, BudgetError, BudgetExceededError
 from o2o_select.core.ledger import BudgetLedger
 
-CHECKER = Path("/work/shared/tools/validate_bank.py")
-
 
 def make_dict() -> dict[str, Any]:
     """A small valid bank: 2 candidates x 3 checkpoints, finetune_steps 100."""
@@ -83,8 +81,8 @@ def make_dict() -> dict[str, Any]:
     }
 
 
-def load_checker() -> Any:
-    spec = importlib.util.spec_from_file_location("validate_bank_checker", CHECKER)
+def load_checker(path: Path) -> Any:
+    spec = importlib.util.spec_from_file_location("validate_bank_checker", path)
     assert spec is not None and spec.loader is not None
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
@@ -314,8 +312,8 @@ CASES: list[tuple[str, Any, str, str | None, str | None]] = [
 
 
 @pytest.fixture(scope="module")
-def checker() -> Any:
-    return load_checker()
+def checker(shared_checker: Path) -> Any:
+    return load_checker(shared_checker)
 
 
 def test_valid_bank_has_no_problems(tmp_path: Path, checker: Any) -> None:
@@ -435,20 +433,20 @@ def test_odd_optional_fields_survive(tmp_path: Path) -> None:
     assert back["candidates"][0]["hparams"] == ["not", "a", "dict"]
 
 
-def test_written_files_pass_the_checker(tmp_path: Path) -> None:
+def test_written_files_pass_the_checker(tmp_path: Path, shared_checker: Path) -> None:
     b = bank_from_dict(make_dict())
     b.candidates[0].hparams["lr"] = np.float32(0.5)  # numpy scalars are written as numbers
     b.extra["seed_seq"] = np.arange(3)
     paths = [write_bank(b, tmp_path / "a.json"), write_bank(b, tmp_path / "a.json.gz")]
     r = subprocess.run(
-        [sys.executable, str(CHECKER), *map(str, paths), "--budget", "200"],
+        [sys.executable, str(shared_checker), *map(str, paths), "--budget", "200"],
         capture_output=True,
         text=True,
         timeout=60,
     )
     assert r.returncode == 0, r.stderr
     r = subprocess.run(
-        [sys.executable, str(CHECKER), str(paths[0]), "--budget", "300"],
+        [sys.executable, str(shared_checker), str(paths[0]), "--budget", "300"],
         capture_output=True,
         text=True,
         timeout=60,

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -12,8 +10,6 @@ import pytest
 from o2o_select.core.bank import bank_to_dict, load_bank, validate_bank, write_bank
 from o2o_select.core.errors import O2OError
 from o2o_select.core.synth import SHAPES, SYNTH_DATASETS, SYNTH_ENVS, synth_bank
-
-CHECKER = Path("/work/shared/tools/validate_bank.py")
 
 
 def test_deterministic_for_a_seed() -> None:
@@ -28,7 +24,7 @@ def test_deterministic_for_a_seed() -> None:
         assert bank_to_dict(other)["candidates"] != a["candidates"]
 
 
-def test_default_bank_is_valid_and_complete(tmp_path: Path) -> None:
+def test_default_bank_is_valid_and_complete(tmp_path: Path, check_banks) -> None:
     b = synth_bank()
     assert (b.env, b.dataset, b.seed) == ("SynthHopper-v0", "medium", 0)
     assert (b.n_candidates, b.n_checkpoints) == (16, 33)
@@ -45,13 +41,7 @@ def test_default_bank_is_valid_and_complete(tmp_path: Path) -> None:
     for p in ckpt[1:]:
         assert p.train is not None and p.train.lengths.sum() <= b.finetune_steps
     path = write_bank(b, tmp_path / "s.json.gz")
-    r = subprocess.run(
-        [sys.executable, str(CHECKER), str(path), "--budget", "320000"],
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
-    assert r.returncode == 0, r.stderr
+    check_banks([path], budget=320000)
     assert bank_to_dict(load_bank(path)) == bank_to_dict(b)
 
 

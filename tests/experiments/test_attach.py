@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import gzip
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -15,8 +13,6 @@ from o2o_select.core.errors import O2OError
 from o2o_select.core.ope import bounded_score
 from o2o_select.core.synth import synth_bank
 from o2o_select.experiments.attach import attach_estimates
-
-CHECKER = Path(__file__).resolve().parents[3] / "shared" / "tools" / "validate_bank.py"
 
 
 def _result(fqe: float, critic: float) -> dict:
@@ -30,7 +26,7 @@ def _result(fqe: float, critic: float) -> dict:
     }
 
 
-def test_attach_replaces_ope_and_keeps_the_old_estimates(tmp_path: Path) -> None:
+def test_attach_replaces_ope_and_keeps_the_old_estimates(tmp_path: Path, check_banks) -> None:
     bank = synth_bank(n_candidates=3, n_checkpoints=5, episodes_per_checkpoint=4, seed=0)
     src = write_bank(bank, tmp_path / "b.json.gz")
     old = json.loads(gzip.decompress(src.read_bytes()))
@@ -52,9 +48,7 @@ def test_attach_replaces_ope_and_keeps_the_old_estimates(tmp_path: Path) -> None
     assert d["provenance"]["stage_keys"]["ope"] == "k" * 64
     assert set(d["estimates_meta"]) >= {"fqe", "fqe-bounded", "critic"}
     assert [c.ope for c in load_bank(out).candidates] == [c["ope"] for c in d["candidates"]]
-    r = subprocess.run([sys.executable, str(CHECKER), str(out), "--budget", str(2 * 20000)],
-                       capture_output=True, text=True)  # fmt: skip
-    assert r.returncode == 0, r.stdout + r.stderr
+    check_banks([out], budget=2 * 20000)
 
 
 def test_attach_refuses_mismatched_results(tmp_path: Path) -> None:

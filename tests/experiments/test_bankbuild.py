@@ -8,17 +8,11 @@ pytest.importorskip("d3rlpy")
 
 import gzip
 import json
-import subprocess
-import sys
 from pathlib import Path
 from typing import Any
 
 import o2o_select.cli.bankbuild  # noqa: F401  (registers `bank build` until cli._register does)
 from o2o_select.cli import main
-
-VALIDATOR = Path("/work/shared/tools/validate_bank.py")
-if not VALIDATOR.is_file():  # the checker beside the repository, when not in /work/shared
-    VALIDATOR = Path(__file__).resolve().parents[3] / "shared" / "tools" / "validate_bank.py"
 
 J, M, K = 2, 2, 200  # Pendulum-v1 episodes are 200 steps: one training episode per iteration
 POOL = [
@@ -97,7 +91,10 @@ def _bank(path: Path) -> dict[str, Any]:
 
 @pytest.mark.slow
 def test_build_resume_and_complete(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+    check_banks,
 ) -> None:
     (tmp_path / "pool.json").write_text(json.dumps(POOL))
     out, run = tmp_path / "bank.json.gz", tmp_path / "run"
@@ -120,8 +117,7 @@ def test_build_resume_and_complete(
     assert main(_args(tmp_path)) == 0
     assert (n.evals, n.finetunes) == (1 + (J + 1), J)
     assert all(p.stat().st_mtime_ns == t for p, t in stamps.items())  # nothing redone
-    r = subprocess.run([sys.executable, str(VALIDATOR), str(out)], capture_output=True, text=True)
-    assert r.returncode == 0, r.stderr
+    check_banks([out])
     bank = _bank(out)
     assert (bank["env"], bank["dataset"], bank["seed"]) == ("Pendulum-v1", "random", 0)
     assert bank["finetune_steps"] == bank["eval_steps"] == K

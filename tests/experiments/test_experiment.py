@@ -31,7 +31,6 @@ from o2o_select.experiments.expconfig import (
 
 ROOT = Path(__file__).resolve().parents[2]
 TINY = ROOT / "configs" / "tiny.toml"
-CHECKER = Path("/work/shared/tools/validate_bank.py")
 O2O = [sys.executable, "-m", "o2o_select.cli"]
 
 
@@ -287,7 +286,7 @@ def tiny_run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
 
 
 @pytest.mark.slow
-def test_tiny_experiment_end_to_end(tiny_run: Path) -> None:
+def test_tiny_experiment_end_to_end(tiny_run: Path, check_banks) -> None:
     rep = tiny_run / "report"
     banks = sorted((rep / "banks").glob("*.json.gz"))
     assert [b.name for b in banks] == [
@@ -295,12 +294,7 @@ def test_tiny_experiment_end_to_end(tiny_run: Path) -> None:
         "Pendulum-v1-random-s0.json.gz",
     ]
     for budget in ("100", "150"):
-        r = subprocess.run(
-            [sys.executable, str(CHECKER), *map(str, banks), "--budget", budget],
-            capture_output=True,
-            text=True,
-        )
-        assert r.returncode == 0, r.stdout + r.stderr
+        check_banks(banks, budget=budget)
     d = json.loads(gzip.decompress(banks[0].read_bytes()))
     assert len(d["candidates"]) == 8 and len(d["probe_states"]) == 16
     assert all(
@@ -565,7 +559,9 @@ def test_per_env_dataset_overrides_change_only_that_env(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
-def test_keep_copies_the_pools_the_banks_were_made_from(tiny_run: Path, tmp_path: Path) -> None:
+def test_keep_copies_the_pools_the_banks_were_made_from(
+    tiny_run: Path, tmp_path: Path, check_banks
+) -> None:
     from o2o_select.experiments.attach import probe_mismatch
     from o2o_select.experiments.keep import load_kept
 
@@ -590,9 +586,7 @@ def test_keep_copies_the_pools_the_banks_were_made_from(tiny_run: Path, tmp_path
     assert all(c["ope"] == c["estimates"]["fqe-bounded"] for c in d["candidates"])
     assert d["provenance"]["ope_attached"]["pool"]["probe_max_abs_diff"] == 0.0
     assert d["provenance"]["ope_confidence"]["top"] in {c["name"] for c in d["candidates"]}
-    r = subprocess.run([sys.executable, str(CHECKER), str(new), "--budget", "100"],
-                       capture_output=True, text=True)  # fmt: skip
-    assert r.returncode == 0, r.stdout + r.stderr
+    check_banks([new], budget=100)
     # another pair's pool is refused in one line, before any FQE
     r = _run(["bank", "attach-ope", str(banks[0]), str(kept1), "--out", str(tmp_path / "x.gz")])
     assert r.returncode != 0 and "not the pool" in r.stderr and "Traceback" not in r.stderr
