@@ -21,6 +21,12 @@ CHECKERS = (
 
 
 @pytest.fixture(scope="session")
+def shared_checker_or_none() -> Path | None:
+    """The contract's checker script, or ``None`` where it is absent."""
+    return next((p for p in CHECKERS if p.is_file()), None)
+
+
+@pytest.fixture(scope="session")
 def shared_checker() -> Path:
     """The contract's checker script; the test is skipped where it is absent (nothing to
     compare the package's validator with on a machine without ``../shared``)."""

@@ -312,14 +312,16 @@ CASES: list[tuple[str, Any, str, str | None, str | None]] = [
 
 
 @pytest.fixture(scope="module")
-def checker(shared_checker: Path) -> Any:
-    return load_checker(shared_checker)
+def checker(shared_checker_or_none: Path | None) -> Any:
+    """The contract's checker as a module; ``None`` without ``../shared`` (the package's
+    own rules are then tested alone)."""
+    return None if shared_checker_or_none is None else load_checker(shared_checker_or_none)
 
 
 def test_valid_bank_has_no_problems(tmp_path: Path, checker: Any) -> None:
     p = dump(make_dict(), tmp_path / "ok.json")
     assert validate_bank(make_dict(), p) == []
-    assert list(checker.problems(str(p))) == []
+    assert checker is None or list(checker.problems(str(p))) == []
 
 
 @pytest.mark.parametrize(
@@ -341,8 +343,9 @@ def test_each_rule_is_enforced(
         assert cand in msg
     if ckpt is not None:
         assert f"{cand} {ckpt}:" in msg
-    # Same verdict and wording as the independent checker.
-    assert validate_bank(d, str(path)) == list(checker.problems(str(path)))
+    # Same verdict and wording as the independent checker, where it is here.
+    if checker is not None:
+        assert validate_bank(d, str(path)) == list(checker.problems(str(path)))
 
 
 def test_several_problems_are_counted(tmp_path: Path) -> None:
