@@ -60,11 +60,14 @@ PROBE_CASES = [
 ]
 
 
-def test_probes_valid_and_kept_on_round_trip(tmp_path: Path) -> None:
+def test_probes_valid_and_kept_on_round_trip(
+    tmp_path: Path, shared_checker_or_none: Path | None
+) -> None:
     d = with_probes()
     p = dump(d, tmp_path / "ok.json")
     assert validate_bank(d, p) == []
-    assert list(load_checker().problems(str(p))) == []
+    if shared_checker_or_none is not None:  # the format's own checker, where it is here
+        assert list(load_checker(shared_checker_or_none).problems(str(p))) == []
     back = bank_to_dict(bank_from_dict(copy.deepcopy(d), p))
     assert back["probe_states"] == d["probe_states"]
     assert [c["probe_actions"] for c in back["candidates"]] == [
@@ -75,11 +78,13 @@ def test_probes_valid_and_kept_on_round_trip(tmp_path: Path) -> None:
 @pytest.mark.parametrize(
     ("mutate", "fragment"), [c[1:] for c in PROBE_CASES], ids=[c[0] for c in PROBE_CASES]
 )
-def test_probe_rule_matches_checker(tmp_path: Path, mutate: Any, fragment: str) -> None:
+def test_probe_rule_matches_checker(
+    tmp_path: Path, mutate: Any, fragment: str, shared_checker_or_none: Path | None
+) -> None:
     d = with_probes()
     mutate(d)
     p = dump(d, tmp_path / "bad.json")
     ours = validate_bank(d, p)
-    theirs = list(load_checker().problems(str(p)))
-    assert ours == theirs
     assert any(fragment in m for m in ours), ours
+    if shared_checker_or_none is not None:  # same verdict and wording as the format's checker
+        assert ours == list(load_checker(shared_checker_or_none).problems(str(p)))
