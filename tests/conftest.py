@@ -37,7 +37,7 @@ def shared_checker() -> Path:
 
 
 @pytest.fixture
-def check_banks() -> Callable[..., None]:
+def check_banks(shared_checker_or_none: Path | None) -> Callable[..., None]:
     """``check(paths, budget=None)``: assert that bank files pass the contract's checker.
 
     The shared checker runs where it exists; elsewhere (a fresh machine without
@@ -49,7 +49,7 @@ def check_banks() -> Callable[..., None]:
 
     from o2o_select.core.bank import read_bank_json, validate_bank
 
-    checker = next((p for p in CHECKERS if p.is_file()), None)
+    checker = shared_checker_or_none
 
     def check(paths: Sequence[str | Path], budget: int | str | None = None) -> None:
         if checker is not None:

@@ -710,14 +710,10 @@ def estimate_quality_lines(
     rows = [
         q for p, f in zip(order, banks, strict=True) for q in bank_quality(load_bank(f), p.label)
     ]
-    chosen = {Pair(*_split_pair(s)).label for s in cfg.replay.ope_chosen_on or ()}
+    # The same ENV:KIND:SEED spelling ExperimentConfig validates the names against.
+    named = set(cfg.replay.ope_chosen_on or ())
+    chosen = {Pair(e, k, s).label for e, k, s in cfg.triples() if f"{e}:{k}:{s}" in named}
     return quality_lines(rows, chosen_on=chosen)
-
-
-def _split_pair(sel: str) -> tuple[str, str, int]:
-    """``ENV:KIND:SEED`` (validated by :class:`ExperimentConfig`) as its parts."""
-    env, kind, seed = sel.rsplit(":", 2)
-    return env, kind, int(seed)
 
 
 def _copy_banks(
