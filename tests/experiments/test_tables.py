@@ -189,3 +189,38 @@ def test_the_bank_table_gives_each_datasets_position_and_flags_a_low_medium() ->
     flagged = _low_medium_lines({"hc-s1": dict(s, kind="medium")})
     assert want < 0.2 and flagged and "hc-s1" in flagged[0]
     assert _low_medium_lines({"hc-s1": dict(s, kind="random")}) == []
+
+
+def test_overall_interval_table_by_hand():
+    from o2o_select.experiments.results_page import (
+        OVERALL_REPS,
+        OVERALL_SEED,
+        overall_interval_table,
+    )
+    from o2o_select.experiments.stats import nested_bootstrap_mean_ci
+
+    recs = [
+        *_hopper_medium_two_seeds(),
+        _rec("AntBulletEnv-v0", "medium", 0, "oe", 8000, 8.5),
+        _rec("AntBulletEnv-v0", "medium", 0, "ft", 8000, 1.0),
+        _rec("AntBulletEnv-v0", "medium", 0, "ft", 16000, 99.0),  # another budget
+    ]
+    md = overall_interval_table(recs, 8000).splitlines()
+    assert md[0] == "| strategy | overall [95 % CI] | − OE [95 % CI] | banks above OE |"
+
+    def ci(groups):
+        p, lo, hi = nested_bootstrap_mean_ci(groups, OVERALL_REPS, rng=OVERALL_SEED)
+        return f"{p:.1f} [{lo:.1f}, {hi:.1f}]"
+
+    # Bank means over replay seeds: Hopper s0 OE 15, FT 40; s1 OE 60, FT 32; Ant OE 8.5, FT 1.
+    # OE: cells (15 + 60) / 2 = 37.5 and 8.5, overall 23.0, the table's Overall Average.
+    assert md[2] == f"| OE | {ci([[15.0, 60.0], [8.5]])} | – | – |"
+    assert md[2].startswith("| OE | 23.0 [")
+    # FT: cells 36 and 1, overall 18.5; FT - OE per bank 25, -28, -7.5: cells -1.5 and
+    # -7.5, overall -4.5; above OE on 1 of 3 banks.
+    ft = f"| FT | {ci([[40.0, 32.0], [1.0]])} | {ci([[25.0, -28.0], [-7.5]])} | 1 of 3 |"
+    assert md[3] == ft
+    assert md[3].startswith("| FT | 18.5 [") and "| -4.5 [" in md[3]
+    assert len(md) == 4
+    # Without OE at a budget there is no table.
+    assert overall_interval_table(recs, 16000) == ""

@@ -410,6 +410,75 @@ def seed_table(records: list[ReplayRecord], budgets: tuple[int, ...]) -> str:
     return "\n".join(lines)
 
 
+#: Replications and seed of the page's bootstrap intervals over banks.
+OVERALL_REPS, OVERALL_SEED = 2000, 0
+
+
+def _bank_means(
+    records: list[ReplayRecord], budget: int
+) -> dict[tuple[str, str], dict[str, dict[str, float]]]:
+    """Per (env, dataset) cell, per bank file, each strategy's mean score over replay seeds."""
+    acc: dict[tuple[str, str], dict[str, dict[str, list[float]]]] = defaultdict(
+        lambda: defaultdict(lambda: defaultdict(list))
+    )
+    for r in records:
+        if int(r.budget) == budget:
+            acc[(r.env, r.dataset)][r.bank][r.strategy].append(float(r.score))
+    return {
+        cell: {
+            bank: {s: float(np.mean(v)) for s, v in by_s.items()} for bank, by_s in banks.items()
+        }
+        for cell, banks in acc.items()
+    }
+
+
+def _interval(groups: list[list[float]]) -> str:
+    from o2o_select.experiments.stats import nested_bootstrap_mean_ci
+
+    point, lo, hi = nested_bootstrap_mean_ci(groups, OVERALL_REPS, rng=OVERALL_SEED)
+    ci = "–" if lo != lo else f"[{lo:.1f}, {hi:.1f}]"
+    return f"{point:.1f} {ci}"
+
+
+def overall_interval_table(records: list[ReplayRecord], budget: int, reference: str = "oe") -> str:
+    """Markdown: each strategy's overall score with a 95 % bootstrap interval over banks.
+
+    The overall is the table's *Overall Average*: the mean over (env, dataset) cells of
+    each cell's mean, a bank's score being its mean over replay seeds.  The interval
+    resamples cells and, within a cell, its banks (the pair's dataset seeds;
+    :func:`o2o_select.experiments.stats.nested_bootstrap_mean_ci`), so it says how far
+    the overall moves with the pairs and datasets drawn, not with replay noise.  The
+    same is done for each bank's difference from ``reference``, with the banks where the
+    strategy scores above it.  Empty when ``reference`` was not replayed.
+    """
+    from o2o_select.experiments.tables import LABELS
+
+    cells = _bank_means(records, budget)
+    present = {s for banks in cells.values() for by_s in banks.values() for s in by_s}
+    if reference not in present:
+        return ""
+    ref = LABELS.get(reference, reference)
+    lines = [
+        f"| strategy | overall [95 % CI] | − {ref} [95 % CI] | banks above {ref} |",
+        "|---|---|---|---|",
+    ]
+    for s in (s for s in LABELS if s in present):
+        groups = [[m[s] for m in banks.values() if s in m] for banks in cells.values()]
+        groups = [g for g in groups if g]
+        diffs = [
+            [m[s] - m[reference] for m in banks.values() if s in m and reference in m]
+            for banks in cells.values()
+        ]
+        diffs = [g for g in diffs if g]
+        flat = [d for g in diffs for d in g]
+        if s == reference or not diffs:
+            vs, above = "–", "–"
+        else:
+            vs, above = _interval(diffs), f"{sum(d > 0 for d in flat)} of {len(flat)}"
+        lines.append(f"| {LABELS[s]} | {_interval(groups)} | {vs} | {above} |")
+    return "\n".join(lines)
+
+
 def seed_spread(records: list[ReplayRecord], budgets: tuple[int, ...]) -> str:
     """Markdown: how much a strategy's score moves with the dataset seed, against replay noise.
 
@@ -811,6 +880,26 @@ def _budget_lines(cfg: ExperimentConfig, recs: list[ReplayRecord], b: int, md: s
         "200K pretraining steps and 10K + 10K per iteration):",
         "",
         paper_comparison(recs, b, cfg.replay.budgets),
+        "",
+        *_overall_lines(recs, b),
+    ]
+
+
+def _overall_lines(recs: list[ReplayRecord], b: int) -> list[str]:
+    """Budget ``b``'s overall scores with their intervals over banks (none without OE)."""
+    table = overall_interval_table(recs, b)
+    if not table:
+        return []
+    return [
+        "The overall row with its uncertainty over banks: a 95 % percentile-bootstrap "
+        f"interval ({OVERALL_REPS} replications, seed {OVERALL_SEED}) that resamples the "
+        "(env, dataset) pairs and, within a pair, its seeds' banks, after averaging the "
+        "replay seeds. It measures how far the overall moves with the pairs and datasets "
+        "drawn (the ± above is replay noise only). Each bank's difference from OE, the "
+        "baseline the paper's Algorithm 1 is claimed to beat, is resampled the same way "
+        "(paired).",
+        "",
+        table,
         "",
     ]
 

@@ -37,6 +37,7 @@ from o2o_select.core.errors import O2OError
 
 __all__ = [
     "iqm",
+    "nested_bootstrap_mean_ci",
     "percentile_interval",
     "performance_profile",
     "performance_profile_ci",
@@ -213,6 +214,71 @@ def stratified_bootstrap_ci(
     point = float(statistic(a.ravel()))
     boot = _resample_by_task(a, reps, rng).reshape(reps, -1)
     lo, hi = percentile_interval(_apply(statistic, boot, vec), alpha)
+    return point, lo, hi
+
+
+def nested_bootstrap_mean_ci(
+    groups: Sequence[Sequence[float]],
+    reps: int = 2000,
+    alpha: float = 0.05,
+    *,
+    rng: np.random.Generator | int,
+) -> tuple[float, float, float]:
+    """Mean of group means, with a two-level percentile-bootstrap CI.
+
+    The point is ``(1/G) sum_g mean(groups[g])``: a table's overall row, a mean over its
+    cells (groups: an env-dataset pair), each cell the mean of its banks (members: the
+    pair's dataset seeds).  A replication draws ``G`` groups with replacement and, for
+    each draw, that group's members with replacement (each draw on its own, so a group
+    drawn twice is resampled twice).  Sampling groups alone would leave out how much a
+    pair's value moves with its dataset; with one member per group it is the plain
+    bootstrap over groups.  Written here because neither scipy nor rliable has a
+    nested bootstrap.
+
+    Parameters
+    ----------
+    groups
+        ``G`` non-empty sequences of finite values.
+    reps
+        Bootstrap replications.
+    alpha
+        One minus the coverage (0.05: a 95 % interval).
+    rng
+        Generator or seed (keyword only, required).
+
+    Returns
+    -------
+    tuple of float
+        ``(point, lo, hi)``; ``lo`` and ``hi`` are ``nan`` when there is no spread to
+        resample (one group of one value, or every value equal).
+
+    Raises
+    ------
+    O2OError
+        If there are no groups, a group is empty, a value is not finite, or ``alpha`` /
+        ``reps`` are out of range.
+    """
+    _check_alpha(alpha, reps)
+    gs = [np.asarray(g, dtype=float).ravel() for g in groups]
+    if not gs:
+        raise O2OError("nested bootstrap needs at least one group")
+    for k, g in enumerate(gs):
+        if g.size == 0:
+            raise O2OError(f"nested bootstrap: group {k} is empty")
+        if not np.all(np.isfinite(g)):
+            raise O2OError(f"nested bootstrap: group {k} has a non-finite value")
+    point = float(np.mean([g.mean() for g in gs]))
+    if np.ptp(np.concatenate(gs)) == 0 or (len(gs) == 1 and gs[0].size == 1):
+        return point, float("nan"), float("nan")
+    gen = _generator(rng)
+    n = len(gs)
+    pick = gen.integers(0, n, size=(reps, n))  # (reps, slots): which group fills each slot
+    # inner[g][r, j]: a resampled mean of group g for slot j of replication r.
+    inner = np.stack(
+        [g[gen.integers(0, g.size, size=(reps, n, g.size))].mean(axis=-1) for g in gs]
+    )  # (groups, reps, slots)
+    boot = inner[pick, np.arange(reps)[:, None], np.arange(n)[None, :]].mean(axis=1)
+    lo, hi = percentile_interval(boot, alpha)
     return point, lo, hi
 
 
