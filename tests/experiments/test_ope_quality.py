@@ -144,10 +144,14 @@ def test_ope_chosen_on_must_name_a_pair_of_the_suite() -> None:
     from o2o_select.experiments.expconfig import load_config
 
     cfg = load_config(Path(__file__).parents[2] / "configs" / "small.toml")
-    assert cfg.replay.ope_chosen_on == ("HopperBulletEnv-v0:medium:0",)
+    # Suite v2's estimate was chosen on a v1 pool, which no pair of v2 was built from.
+    assert cfg.replay.ope_chosen_on is None
     d = cfg.to_dict()
-    d["replay"]["ope_chosen_on"] = ["HopperBulletEnv-v0:medium:9"]
     from o2o_select.experiments.expconfig import config_from_record
+
+    d["replay"]["ope_chosen_on"] = ["HopperBulletEnv-v0:medium:0"]
+    assert config_from_record(d).replay.ope_chosen_on == ("HopperBulletEnv-v0:medium:0",)
+    d["replay"]["ope_chosen_on"] = ["HopperBulletEnv-v0:medium:9"]
 
     with pytest.raises(O2OError, match=r"\[replay\] ope_chosen_on: 'HopperBulletEnv-v0:medium:9'"):
         config_from_record(d)
