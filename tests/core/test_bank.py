@@ -204,6 +204,41 @@ CASES: list[tuple[str, Any, str, str | None, str | None]] = [
         None,
     ),
     (
+        "estimates-not-obj",
+        lambda d: d["candidates"][1].update(estimates=[1.0]),
+        "estimates must be an object of name -> number",
+        "candidate 1 (B)",
+        None,
+    ),
+    (
+        "estimates-bad-name",
+        lambda d: d["candidates"][0].update(estimates={"fqe 10k": 1.0}),
+        "estimates: bad name 'fqe 10k'",
+        "candidate 0 (A)",
+        None,
+    ),
+    (
+        "estimates-long-name",
+        lambda d: d["candidates"][0].update(estimates={"f" * 65: 1.0}),
+        "estimates: bad name 'fffff",
+        "candidate 0 (A)",
+        None,
+    ),
+    (
+        "estimates-str",
+        lambda d: d["candidates"][1].update(estimates={"critic": "650"}),
+        "estimates['critic'] must be a finite number, got '650'",
+        "candidate 1 (B)",
+        None,
+    ),
+    (
+        "estimates-nan",
+        lambda d: d["candidates"][1].update(estimates={"fqe-ens.mean": 1.0, "x": float("nan")}),
+        "estimates['x'] must be a finite number, got nan",
+        "candidate 1 (B)",
+        None,
+    ),
+    (
         "ckpts-empty",
         lambda d: d["candidates"][1].update(checkpoints=[]),
         "checkpoints must be a non-empty list",
@@ -623,3 +658,12 @@ def test_replay_evaluation_reports_sd_of_the_drawn_episodes():
     drawn = {1.0, 3.0, 7.0}
     pairs = [(a, b) for a in drawn for b in drawn if a < b and (a + b) / 2 == ev.estimate]
     assert len(pairs) == 1 and ev.sd == abs(pairs[0][1] - pairs[0][0]) / 2
+
+
+def test_valid_estimates_pass(tmp_path: Path, checker: Any) -> None:
+    d = make_dict()
+    d["candidates"][0]["estimates"] = {"fqe-10k": 1.0, "critic": -3, "a.b_C9": 0.0}
+    d["candidates"][1]["estimates"] = {}
+    p = dump(d, tmp_path / "est.json")
+    assert validate_bank(d, p) == []
+    assert checker is None or list(checker.problems(str(p))) == []

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 from collections.abc import Sequence
 from typing import Any
 
@@ -122,6 +123,7 @@ def validate_bank(obj: Any, path: str | os.PathLike[str], budget: int | None = N
             out.append(
                 f"{where}: ope must be a finite number, got {c.get('ope')!r}{_huge(c.get('ope'))}"
             )
+        out.extend(_estimate_problems(where, c.get("estimates")))
         ck = c.get("checkpoints")
         if not isinstance(ck, list) or not ck:
             out.append(f"{where}: checkpoints must be a non-empty list")
@@ -148,6 +150,25 @@ def validate_bank(obj: Any, path: str | os.PathLike[str], budget: int | None = N
         need = budget // obj["finetune_steps"] + 1
         if n_ckpt < need:
             out.append(f"{path}: budget {budget} needs {need} checkpoints, the bank has {n_ckpt}")
+    return out
+
+
+#: An estimate's name (``estimates``): 1-64 letters, digits, ``-``, ``_`` and ``.``.
+ESTIMATE_NAME = re.compile(r"[A-Za-z0-9._-]{1,64}")
+
+
+def _estimate_problems(where: str, est: Any) -> list[str]:
+    """The optional ``estimates`` object's problems: names as the format allows, finite values."""
+    if est is None:
+        return []
+    if not isinstance(est, dict):
+        return [f"{where}: estimates must be an object of name -> number"]
+    out = []
+    for k, v in est.items():
+        if not (isinstance(k, str) and ESTIMATE_NAME.fullmatch(k)):
+            out.append(f"{where}: estimates: bad name {k!r}")
+        if not _is_number(v):
+            out.append(f"{where}: estimates[{k!r}] must be a finite number, got {v!r}{_huge(v)}")
     return out
 
 
