@@ -157,8 +157,8 @@ def create_selection(
         Transitions per fine-tuning iteration and per evaluation (the paper's
         10K + 10K by default).
     strategy : str or Strategy
-        A registry name (``"recommended"``, ``"ours"``, ``"oe"``, ...: ``o2o
-        config show`` lists them) or a strategy object.
+        A registry name (``"recommended"``, ``"ours"``, ``"oe"``, ...: ``o2o run
+        --help`` lists them) or a strategy object.
     storage : str or Path, optional
         A journal file: every charge and result is appended as it happens, and
         a selection created again with the same arguments and storage resumes

@@ -35,8 +35,8 @@ def show_cmd(
         str | None,
         typer.Option(
             "--strategy",
-            help="Show this strategy's settings table too ([strategy.NAME], its defaults "
-            "unless SOURCE sets them).",
+            help="A template that runs this strategy, with its settings table "
+            "(\\[strategy.NAME]: its defaults unless SOURCE sets them).",
         ),
     ] = None,
 ) -> None:

@@ -42,8 +42,8 @@ def demo_config() -> Any:
         ope_steps=1_000,
         fqe_hidden=(64, 64),
     )
-    # The recommended strategy beside the paper's Algorithm 1 and plain fine-tuning; OE is
-    # what the gate runs on this dataset (its quality is 0.27), so it is not run twice.
+    # The recommended strategy beside the paper's Algorithm 1 and plain fine-tuning (either
+    # is left out if it is what `recommended` runs, so that no strategy is run twice).
     others = tuple(s for s in ("ours", "ft") if s != RECOMMENDED)
     on = OnlineConfig(
         budget=16_000, strategies=("recommended", *others), finetune_steps=1_000, eval_steps=1_000
@@ -61,7 +61,7 @@ def demo_cmd(
         typer.Option("--workers", help="Parallel per-candidate tasks (default all cores)."),
     ] = None,
 ) -> None:
-    """A small end-to-end run (Pendulum-v1, 16 tiny candidates): ours vs OE and FT."""
+    """A small end-to-end run (Pendulum-v1, 16 tiny candidates): recommended vs ours and FT."""
     from o2o_select.experiments.live_run import run
 
     t0 = time.perf_counter()

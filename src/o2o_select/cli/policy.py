@@ -34,8 +34,17 @@ def evaluate_policy(
 
 @app.command("evaluate")
 def evaluate_cmd(
-    policy: Annotated[Path, typer.Argument(help="A .d3 file (e.g. a run folder's policy.d3).")],
-    env: Annotated[str, typer.Option("--env", help="Gymnasium env id.")],
+    policy: Annotated[
+        Path,
+        typer.Argument(
+            help="A .d3 file (e.g. a run folder's policy.d3), or a safe-format .pt beside "
+            "its .json (o2o export's output)."
+        ),
+    ],
+    env: Annotated[
+        str,
+        typer.Option("--env", help="Gymnasium env id, or a factory path package.module:factory."),
+    ],
     episodes: Annotated[int, typer.Option("--episodes", help="Full greedy episodes.")] = 10,
     seed: Annotated[int, typer.Option("--seed")] = 12345,
     trust_pickle: Annotated[

@@ -24,9 +24,9 @@ class ETCConfig:
     at least ``eval_steps`` transitions (so a small share evaluates only the best
     OPE candidates of the shortlist).
     ``check_every``: fine-tuning iterations of the winner between greedy
-    evaluations (0 = only the final one).  ``monitor``: how the committed
-    candidate is tracked between checks.  ``lcb``: winner's-curse margin, in
-    standard errors.
+    evaluations (0 = only the final one); between checks the committed candidate is
+    tracked by those evaluations only (``etc`` has no ``monitor`` setting).  ``lcb``:
+    winner's-curse margin, in standard errors.
     """
 
     shortlist: int = 0
