@@ -183,3 +183,13 @@ def test_no_arguments_prints_help_without_traceback(tmp_path):
     assert "Traceback" not in r.stderr
     assert r.returncode in (0, 2)  # click < 8.2 exits 0 here, later clicks 2
     assert "Usage:" in r.stdout + r.stderr
+
+
+def test_bank_build_out_that_names_a_bank_file_is_refused(tmp_path):
+    # bank build's -o is the bank file and --out the run folder; a bank-file name given to
+    # --out would otherwise become a folder of that name.
+    argv = ["bank", "build", "--env", "Pendulum-v1", "--dataset", "random"]
+    r = run_o2o([*argv, "-o", "b.json.gz", "--out", "x.json.gz"], tmp_path)
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    assert "--out x.json.gz: that is the run folder; the bank file is -o/--output" in r.stderr
+    assert not any(tmp_path.iterdir())

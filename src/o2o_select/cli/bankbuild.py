@@ -172,6 +172,9 @@ def build(
     """Pretrain (or reuse) the pool, fine-tune every candidate J times, record every checkpoint."""
     cfg = _build_config(ctx, config)
     _check_inputs(cfg, out, workers)
+    if run_dir is not None and run_dir.name.endswith((".json", ".json.gz")):
+        # Every other command's --out is its output; here it is the run folder.
+        raise O2OError(f"--out {run_dir}: that is the run folder; the bank file is -o/--output")
     from o2o_select.experiments.bankbuild import build_bank
     from o2o_select.logging import verbosity
     from o2o_select.rl.scale import ScaleConfig
