@@ -15,6 +15,11 @@ if [ -n "$CONSTRAINTS" ]; then
   [ -f "$CONSTRAINTS" ] || { echo "setup: no constraints file $CONSTRAINTS (make it: bash scripts/lock.sh)" >&2; exit 1; }
   pin=(-c "$CONSTRAINTS")
 fi
+# constraints.txt was locked on Python 3.11: another version may lack a wheel it pins.
+if [ -n "$CONSTRAINTS" ] && ! "$PY" -c 'import sys; sys.exit(sys.version_info[:2] != (3, 11))' 2>/dev/null; then
+  echo "setup: $CONSTRAINTS was locked on Python 3.11, $PY is $("$PY" -V 2>&1); set PYTHON=python3.11, or CONSTRAINTS= to let pip choose" >&2
+  exit 1
+fi
 if [ ! -x .venv/bin/python ]; then
   "$PY" -m venv .venv
 fi
