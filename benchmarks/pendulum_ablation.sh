@@ -7,8 +7,11 @@ O2O=${O2O:-.venv/bin/o2o}
 B=${1:-benchmarks/results/pendulum-bank/Pendulum-v1-medium-s0.json.gz}
 echo "| ours settings | N = 8,000 | N = 16,000 |"
 echo "|---|---|---|"
-for opt in "" "--pseudo-obs 1" "--pseudo-obs 2" "--pseudo-obs 10" "--model ar2-const" \
-           "--model ar0-const" "--model ar2-garch11" "--quantile 75" "--max-root inf"; do
+# "--unfittable legacy": the default before issue 25 (a first pick's jump from the
+# pseudo-observations keeps its max-UCB above v_B); the last two rows rank by the critic.
+for opt in "" "--unfittable legacy" "--pseudo-obs 1" "--pseudo-obs 2" "--pseudo-obs 10" \
+           "--model ar2-const" "--model ar0-const" "--model ar2-garch11" "--quantile 75" \
+           "--max-root inf" "--ope-field critic" "--ope-field critic --unfittable legacy"; do
   # shellcheck disable=SC2086
   cells=$("$O2O" replay "$B" --budget 8000 16000 --seeds 20 --strategies ours $opt 2>/dev/null \
           | grep "Overall Average" | sed -E 's/.*\| \**\*([^*]+)\*\** \|$/\1/' | paste -sd'|' -)
