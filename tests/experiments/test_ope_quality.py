@@ -94,12 +94,13 @@ def test_mean_interval_covers_mean_and_skips_nan() -> None:
 
 
 def test_quality_lines_table() -> None:
-    cands = [{"ope": o, "estimates": {"x|y": o}} for o in (1, 2, 3)]
+    # An estimate's name cannot hold a "|" (the bank format refuses it); a bank label can.
+    cands = [{"ope": o, "estimates": {"x.y": o}} for o in (1, 2, 3)]
     bank = _bank([1, 2, 3], [1, 3, 2], cands)
-    bank.extra["provenance"] = {"config": {"pool": {"ope_key": "x|y"}}}
+    bank.extra["provenance"] = {"config": {"pool": {"ope_key": "x.y"}}}
     rows = bank_quality(bank, "bank|1")
     text = "\n".join(quality_lines(rows))
-    assert "| `x\\|y` | 1 | 1 | +1.00 | +0.50 |" in text  # ρ(v_J): ranks (1,3,2) -> 0.5
+    assert "| `x.y` | 1 | 1 | +1.00 | +0.50 |" in text  # ρ(v_J): ranks (1,3,2) -> 0.5
     assert "| bank\\|1 | +1.00 / 0.00* |" in text
     assert quality_lines([]) == []
 
