@@ -268,7 +268,7 @@ def nested_bootstrap_mean_ci(
         if not np.all(np.isfinite(g)):
             raise O2OError(f"nested bootstrap: group {k} has a non-finite value")
     point = float(np.mean([g.mean() for g in gs]))
-    if np.ptp(np.concatenate(gs)) == 0 or (len(gs) == 1 and gs[0].size == 1):
+    if np.ptp(np.concatenate(gs)) == 0:  # one value, or all equal: nothing to resample
         return point, float("nan"), float("nan")
     gen = _generator(rng)
     n = len(gs)
