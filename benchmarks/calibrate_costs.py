@@ -23,18 +23,22 @@ from pathlib import Path
 import numpy as np
 
 from o2o_select.experiments import costs
+from o2o_select.experiments.measured import marker_seconds
 
 
 def sweep_tasks(run: Path) -> list[tuple[str, float, int, int]]:
-    """``(algo, cpu_s, grad_steps, eval_steps)`` of every finished sweep task under ``run``."""
+    """``(algo, cpu_s, grad_steps, eval_steps)`` of every timed, finished sweep task in ``run``."""
     out = []
     for done in sorted(run.glob("banks/*/records/.*.done.json")):
+        sec = marker_seconds(done)  # the pipeline's own reader: untimed markers have no cpu_s
+        if not sec.timed:
+            continue
         name = done.name[1 : -len(".done.json")]
-        info = json.loads(done.read_text())["info"]
+        grad = int(json.loads(done.read_text())["info"]["grad_steps"])
         rec = json.loads((done.parent / f"{name}.json").read_text())
         algo = str(rec["settings"]["spec"]["algo"])
         steps = sum(int(x) for c in rec["checkpoints"] for x in c["lengths"])
-        out.append((algo, float(info["cpu_s"]), int(info["grad_steps"]), steps))
+        out.append((algo, sec.cpu_s, grad, steps))
     return out
 
 
