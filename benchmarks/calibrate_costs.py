@@ -23,18 +23,20 @@ from pathlib import Path
 import numpy as np
 
 from o2o_select.experiments import costs
-from o2o_select.experiments.measured import marker_seconds
+from o2o_select.experiments.measured import info_seconds, marker_info
+from o2o_select.experiments.stages import MARKER
 
 
 def sweep_tasks(run: Path) -> list[tuple[str, float, int, int]]:
     """``(algo, cpu_s, grad_steps, eval_steps)`` of every timed, finished sweep task in ``run``."""
     out = []
-    for done in sorted(run.glob("banks/*/records/.*.done.json")):
-        sec = marker_seconds(done)  # the pipeline's own reader: untimed markers have no cpu_s
+    for done in sorted(run.glob(f"banks/*/records/.*{MARKER}")):
+        info = marker_info(done)  # the pipeline's own reader, once per marker
+        sec = info_seconds(info)  # untimed markers have no cpu_s
         if not sec.timed:
             continue
-        name = done.name[1 : -len(".done.json")]
-        grad = int(json.loads(done.read_text())["info"]["grad_steps"])
+        name = done.name[1 : -len(MARKER)]
+        grad = int(info["grad_steps"])
         rec = json.loads((done.parent / f"{name}.json").read_text())
         algo = str(rec["settings"]["spec"]["algo"])
         steps = sum(int(x) for c in rec["checkpoints"] for x in c["lengths"])

@@ -45,13 +45,17 @@ def info_seconds(info: Any) -> Spent:
         return Spent(tasks=1)
 
 
+def marker_info(path: Path) -> Any:
+    """A marker file's ``info`` (``{}`` if the file is unreadable or records none)."""
+    try:
+        return json.loads(path.read_text()).get("info", {})
+    except (OSError, ValueError, AttributeError):
+        return {}
+
+
 def marker_seconds(path: Path) -> Spent:
     """The seconds one marker file records (an unreadable or untimed marker: untimed)."""
-    try:
-        info = json.loads(path.read_text()).get("info", {})
-    except (OSError, ValueError, AttributeError):
-        return Spent(tasks=1)
-    return info_seconds(info)
+    return info_seconds(marker_info(path))
 
 
 def spent(markers: list[Path]) -> Spent:
