@@ -39,6 +39,11 @@ def test_expand_multi_options():
     ]
 
 
+def test_short_budget_option_takes_several_values_too():
+    argv = ["replay", "a.json", "-b", "8000", "16000", "b.json"]
+    assert expand_multi_options(argv) == ["replay", "a.json", "-b", "8000", "-b", "16000", "b.json"]
+
+
 def test_two_budgets_two_tables_and_json(bank, tmp_path, capsys):
     out = tmp_path / "r.json"
     rc = main(

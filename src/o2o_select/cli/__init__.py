@@ -210,8 +210,8 @@ def _second_budget(argv: list[str], multi: tuple[str, ...]) -> str | None:
     if "--budget" in multi:
         return None
     for k, tok in enumerate(argv[:-2]):
-        if tok == "--budget" and argv[k + 2].replace("_", "").isdigit():
-            return f"--budget takes one value here; got a second one ({argv[k + 2]})"
+        if tok in ("--budget", "-b") and argv[k + 2].replace("_", "").isdigit():
+            return f"{tok} takes one value here; got a second one ({argv[k + 2]})"
     return None
 
 

@@ -31,11 +31,11 @@ from o2o_select.core.strategies import PAPER_ORDER
 if TYPE_CHECKING:
     from o2o_select.experiments.records import ReplayRecord
 
-#: Options that take several space-separated values (``--budget 160000 320000``;
-#: ``--baselines`` is ``o2o compare``'s).
+#: Options that take several space-separated values (``--budget 160000 320000``, or
+#: ``-b 160000 320000``; ``--baselines`` is ``o2o compare``'s).
 #: click options have a fixed arity, so these are expanded to repeated options
 #: before click parses them (see :func:`expand_multi_options`).
-MULTI_VALUE_OPTIONS = ("--budget", "--strategies", "--baselines")
+MULTI_VALUE_OPTIONS = ("--budget", "-b", "--strategies", "--baselines")
 
 
 def expand_multi_options(
@@ -53,7 +53,7 @@ def expand_multi_options(
         """Whether ``tok`` reads as a value of ``opt`` (an integer or a list of strategy names)."""
         if tok.startswith("-"):
             return False
-        if opt == "--budget":
+        if opt in ("--budget", "-b"):
             return tok.replace("_", "").isdigit()
         return all(t in STRATEGIES for t in tok.split(",") if t)
 
@@ -126,6 +126,14 @@ _PlotOpt = Annotated[
     Path | None,
     typer.Option("--plot", help="Draw the ours timeline (first seed) per bank into DIR."),
 ]
+_TraceOpt = Annotated[
+    bool,
+    typer.Option(
+        "--trace",
+        help="After the tables, print each bank's ranked pool and every run's steps "
+        "with the true value of each checkpoint.",
+    ),
+]
 
 
 @app.command("replay")
@@ -146,6 +154,7 @@ def replay_cmd(
     standardize: StandardizeOpt = FORECAST.standardize,
     workers: WorkersOpt = None,
     ope_field: OpeFieldOpt = "ope",
+    trace: _TraceOpt = False,
 ) -> None:
     """Replay strategies on curve banks and print the paper's tables (one per budget)."""
     from o2o_select.experiments.replay import ReplaySpec, replay_runs
@@ -182,6 +191,8 @@ def replay_cmd(
         print(f"wrote {len(records)} records to {json_out}", file=sys.stderr)
     if plot is not None:
         _plot_timelines(banks, records, spec.budgets, spec.seeds[0], plot)
+    if trace:
+        _print_traces(banks, records, ope_field)
 
 
 def _check_options(fmt: str, seeds: int, workers: int | None, json_out: Path | None) -> None:
@@ -194,6 +205,23 @@ def _check_options(fmt: str, seeds: int, workers: int | None, json_out: Path | N
         raise O2OError(f"--workers must be >= 1, got {workers}")
     if json_out is not None:
         _check_writable(json_out, "--json")
+
+
+def _print_traces(banks: list[Path], records: list[ReplayRecord], ope_field: str) -> None:
+    """Print each bank's pool in ranking order, then every record's steps (``--trace``)."""
+    from o2o_select.core.bank import load_bank
+    from o2o_select.experiments.replay import rank_by
+    from o2o_select.experiments.trace import format_pool, format_trace
+
+    for path in banks:
+        bank = rank_by(load_bank(str(path)), ope_field)
+        print(f"## {path.name}: the pool ranked by {ope_field}\n")
+        print(format_pool(bank, ope_field))
+        print()
+        for r in records:
+            if r.bank == path.name:
+                print(format_trace(bank, r))
+                print()
 
 
 def _plot_timelines(
