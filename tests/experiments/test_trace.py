@@ -80,6 +80,10 @@ def test_trace_rows_carry_observation_truth_forecast_and_spend(bank):
     assert lines[-1] == "| 2 | a | 1 | - | 3.0 | - | - | 20 |"
 
 
+def test_a_run_without_online_steps_says_so(bank):
+    assert format_trace(bank, _record([])).endswith("\n\n(no online steps)")
+
+
 def test_trace_refuses_a_record_without_history_or_a_foreign_candidate(bank):
     with pytest.raises(ValueError, match="no history"):
         format_trace(

@@ -94,6 +94,8 @@ def format_trace(bank: CurveBank, record: ReplayRecord) -> str:
             f"{_estimate(step)} | {true_v:.1f} | {_num(step.get('max_ucb'))} | "
             f"{_how(step)} | {step['spent']} |"
         )
+    if not record.history:
+        return "\n".join([head, "", sub, "", "(no online steps)"])
     return "\n".join([head, "", sub, "", *rows])
 
 
