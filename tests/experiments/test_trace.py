@@ -123,3 +123,11 @@ def test_replay_trace_prints_every_run_and_the_ranked_pool(tmp_path, capsys):
     assert out.count("the pool ranked by ope") == 1
     assert out.count("### SynthAnt-v0-medium-s0.json.gz · ") == 4  # 2 strategies x 2 seeds
     assert "· oe · N=40000 · seed 1" in out
+
+
+def test_names_from_a_bank_file_cannot_break_the_table_or_the_terminal(bank):
+    bank.candidates[0].name = "a|\x1b[31m"
+    hist = [{"candidate": "a|\x1b[31m", "checkpoint": 1, "spent": 5}]
+    row = format_trace(bank, _record(hist)).splitlines()[-1]
+    assert "\x1b" not in row and "a\\|\\x1b[31m" in row
+    assert row.count(" | ") == 7  # eight cells, none split by the name's pipe

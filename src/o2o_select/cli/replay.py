@@ -215,7 +215,7 @@ def _print_traces(banks: list[Path], records: list[ReplayRecord], ope_field: str
 
     for path in banks:
         bank = rank_by(load_bank(str(path)), ope_field)
-        print(f"## {path.name}: the pool ranked by {ope_field}\n")
+        print(f"## {escape.terminal(path.name)}: the pool ranked by {escape.terminal(ope_field)}\n")
         print(format_pool(bank, ope_field))
         print()
         for r in records:

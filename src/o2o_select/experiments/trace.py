@@ -9,8 +9,19 @@ from __future__ import annotations
 
 from typing import Any
 
+from o2o_select.core import escape
 from o2o_select.core.bank.model import CurveBank
 from o2o_select.experiments.records import ReplayRecord
+
+
+def _cell(text: object) -> str:
+    """``text`` as one table cell a terminal shows literally: control characters escaped, ``|`` too.
+
+    Names and fallback reasons come from bank files; the full markdown escape
+    (``escape.markdown``) would also mark every parenthesis, which a terminal
+    shows as is.
+    """
+    return escape.terminal(text).replace("|", "\\|")
 
 
 def _num(x: float | None, spec: str = ".1f") -> str:
@@ -38,8 +49,8 @@ def _how(step: dict[str, Any]) -> str:
     if "model" in step:
         model = step.get("model") or "-"
         fallback = step.get("fallback")
-        return f"{model} ({fallback})" if fallback else model
-    return str(step.get("phase") or step.get("source") or "-")
+        return _cell(f"{model} ({fallback})" if fallback else model)
+    return _cell(step.get("phase") or step.get("source") or "-")
 
 
 def format_trace(bank: CurveBank, record: ReplayRecord) -> str:
@@ -70,14 +81,15 @@ def format_trace(bank: CurveBank, record: ReplayRecord) -> str:
     index = {c.name: i for i, c in enumerate(bank.candidates)}
     pick = record.selected
     head = (
-        f"### {record.bank} · {record.strategy} · N={record.budget} · seed {record.seed}: "
-        f"picked {pick.candidate if pick else '-'} @{pick.checkpoint if pick else '-'} "
+        f"### {_cell(record.bank)} · {_cell(record.strategy)} · N={record.budget} · "
+        f"seed {record.seed}: picked {_cell(pick.candidate) if pick else '-'} "
+        f"@{pick.checkpoint if pick else '-'} "
         f"(true v {_num(record.value)}, score {record.score:.1f})"
     )
     rho = "-" if record.ranking_rho is None else f"{record.ranking_rho:+.2f}"
     sub = (
         f"v_B {bank.behavior_value:.1f} · random {_num(bank.random_value)} · "
-        f"ranked by {record.ranking or 'ope'} (Spearman rho with v_0 {rho})"
+        f"ranked by {_cell(record.ranking or 'ope')} (Spearman rho with v_0 {rho})"
     )
     rows = [
         "| # | candidate | ckpt | observed (episodes) | true v | max-UCB "
@@ -87,10 +99,12 @@ def format_trace(bank: CurveBank, record: ReplayRecord) -> str:
     for k, step in enumerate(record.history):
         name = step["candidate"]
         if name not in index:
-            raise ValueError(f"{record.bank}: the history names {name!r}, not in the bank")
+            raise ValueError(
+                f"{escape.terminal(record.bank)}: the history names {name!r}, not in the bank"
+            )
         true_v = bank.true_value(index[name], int(step["checkpoint"]))
         rows.append(
-            f"| {step.get('iteration', k + 1)} | {name} | {step['checkpoint']} | "
+            f"| {step.get('iteration', k + 1)} | {_cell(name)} | {step['checkpoint']} | "
             f"{_estimate(step)} | {true_v:.1f} | {_num(step.get('max_ucb'))} | "
             f"{_how(step)} | {step['spent']} |"
         )
@@ -118,13 +132,13 @@ def format_pool(bank: CurveBank, ranking: str = "ope") -> str:
     order = sorted(range(bank.n_candidates), key=lambda i: -bank.candidates[i].ope)
     last = bank.n_checkpoints - 1
     rows = [
-        f"| rank | candidate | {ranking} | v_0 | v_J |",
+        f"| rank | candidate | {_cell(ranking)} | v_0 | v_J |",
         "|---|---|---|---|---|",
     ]
     for r, i in enumerate(order, start=1):
         c = bank.candidates[i]
         rows.append(
-            f"| {r} | {c.name} | {c.ope:.1f} | {bank.true_value(i, 0):.1f} | "
+            f"| {r} | {_cell(c.name)} | {c.ope:.1f} | {bank.true_value(i, 0):.1f} | "
             f"{bank.true_value(i, last):.1f} |"
         )
     return "\n".join(rows)
