@@ -207,10 +207,12 @@ def _second_budget(argv: list[str], multi: tuple[str, ...]) -> str | None:
 
     Without it, a command with a list of paths would read ``B`` as one more path.
     """
+    from o2o_select.cli.replay import BUDGET_OPTIONS
+
     if "--budget" in multi:
         return None
     for k, tok in enumerate(argv[:-2]):
-        if tok in ("--budget", "-b") and argv[k + 2].replace("_", "").isdigit():
+        if tok in BUDGET_OPTIONS and argv[k + 2].replace("_", "").isdigit():
             return f"{tok} takes one value here; got a second one ({argv[k + 2]})"
     return None
 

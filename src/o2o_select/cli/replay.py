@@ -35,7 +35,9 @@ if TYPE_CHECKING:
 #: ``-b 160000 320000``; ``--baselines`` is ``o2o compare``'s).
 #: click options have a fixed arity, so these are expanded to repeated options
 #: before click parses them (see :func:`expand_multi_options`).
-MULTI_VALUE_OPTIONS = ("--budget", "-b", "--strategies", "--baselines")
+#: The spellings of the budget option (its values are integers).
+BUDGET_OPTIONS = ("--budget", "-b")
+MULTI_VALUE_OPTIONS = (*BUDGET_OPTIONS, "--strategies", "--baselines")
 
 
 def expand_multi_options(
@@ -53,7 +55,7 @@ def expand_multi_options(
         """Whether ``tok`` reads as a value of ``opt`` (an integer or a list of strategy names)."""
         if tok.startswith("-"):
             return False
-        if opt in ("--budget", "-b"):
+        if opt in BUDGET_OPTIONS:
             return tok.replace("_", "").isdigit()
         return all(t in STRATEGIES for t in tok.split(",") if t)
 

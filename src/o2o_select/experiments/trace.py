@@ -77,7 +77,9 @@ def format_trace(bank: CurveBank, record: ReplayRecord) -> str:
         If the record has no history, or names a candidate the bank lacks.
     """
     if record.history is None:
-        raise ValueError(f"{record.bank}: the record of {record.strategy} has no history")
+        raise ValueError(
+            f"{escape.terminal(record.bank)}: the record of {record.strategy} has no history"
+        )
     index = {c.name: i for i, c in enumerate(bank.candidates)}
     pick = record.selected
     head = (
@@ -91,6 +93,8 @@ def format_trace(bank: CurveBank, record: ReplayRecord) -> str:
         f"v_B {bank.behavior_value:.1f} · random {_num(bank.random_value)} · "
         f"ranked by {_cell(record.ranking or 'ope')} (Spearman rho with v_0 {rho})"
     )
+    if not record.history:
+        return "\n".join([head, "", sub, "", "(no online steps)"])
     rows = [
         "| # | candidate | ckpt | observed (episodes) | true v | max-UCB "
         "| forecast / phase | spent |",
@@ -108,8 +112,6 @@ def format_trace(bank: CurveBank, record: ReplayRecord) -> str:
             f"{_estimate(step)} | {true_v:.1f} | {_num(step.get('max_ucb'))} | "
             f"{_how(step)} | {step['spent']} |"
         )
-    if not record.history:
-        return "\n".join([head, "", sub, "", "(no online steps)"])
     return "\n".join([head, "", sub, "", *rows])
 
 
