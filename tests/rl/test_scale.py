@@ -115,6 +115,30 @@ def test_one_worker_never_imports_ray() -> None:
     assert r.returncode == 0, r.stderr
 
 
+def test_a_lone_graph_task_runs_here_single_threaded_without_ray() -> None:
+    """A graph of one task (a bank's assembly left to redo) starts no local Ray: it runs in
+    this process with one torch thread, as a Ray worker would, and the thread count is
+    restored after, also when the task fails."""
+    code = (
+        "import os, sys, torch\n"
+        "from o2o_select.core.errors import O2OError\n"
+        "from o2o_select.rl.scale import GraphTask, ScaleConfig, run_graph\n"
+        "torch.set_num_threads(2)\n"
+        "def seen(): return (os.getpid(), torch.get_num_threads())\n"
+        "def bad(): raise O2OError('refused')\n"
+        "res = run_graph([GraphTask('a', 'assemble', seen, {})], ScaleConfig(workers=4),\n"
+        "                progress=False)\n"
+        "assert res.results == {'a': (os.getpid(), 1)} and not res.failed, res\n"
+        "res = run_graph([GraphTask('b', 'assemble', bad, {})], ScaleConfig(workers=4),\n"
+        "                progress=False)\n"
+        "assert res.failed == {'b': 'refused'}, res\n"
+        "assert torch.get_num_threads() == 2\n"
+        "assert 'ray' not in sys.modules, 'ray was imported'\n"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+
+
 _LISTENERS = r"""
 import os, subprocess, sys
 import ray

@@ -160,6 +160,21 @@ def _call(fn: Callable[..., Any], kw: dict[str, Any], level: int | None = None) 
         return False, str(e)
 
 
+def _as_a_worker(fn: Callable[..., Any], kw: dict[str, Any]) -> Any:
+    """``fn(**kw)`` in this process with one torch thread, as :func:`_call` runs it."""
+    try:
+        import torch
+    except ImportError:  # pragma: no cover
+        return fn(**kw)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    _quiet_d3rlpy()
+    try:
+        return fn(**kw)
+    finally:
+        torch.set_num_threads(threads)
+
+
 # -- task graphs ------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class GraphTask:
@@ -231,14 +246,18 @@ def run_graph(
     t0 = time.perf_counter()
     if not tasks:
         return GraphResult(results, failed)
-    if not scale.uses_ray():
+    # A lone task gains nothing from a pool of local workers, and starting one costs more
+    # than a tiny task (~10 s); it runs here, single-threaded as a worker would run it, so
+    # what it writes is what a worker would have written.  A cluster address is kept.
+    lone = scale.uses_ray() and len(tasks) == 1 and scale.ray_address is None
+    if not scale.uses_ray() or lone:
         for t in tasks:
             bad = [d for d in t.deps if d in failed]
             if bad:
                 failed[t.key] = f"skipped: {bad[0]} failed"
             else:
                 try:
-                    results[t.key] = t.fn(**t.kwargs)
+                    results[t.key] = _as_a_worker(t.fn, t.kwargs) if lone else t.fn(**t.kwargs)
                 except O2OError as e:
                     failed[t.key] = str(e)
             done[t.stage] = done.get(t.stage, 0) + 1
