@@ -185,7 +185,10 @@ def test_the_bank_table_gives_each_datasets_position_and_flags_a_low_medium() ->
     assert s["dataset_position"] == pytest.approx(want)
     table = stats_table({"hc-s1": s})
     assert f"| {100 * want:.0f} % |" in table
-    assert all(row.count("|") == 12 for row in table.splitlines())  # 11 columns
+    # |D| as the dataset stage recorded it (HalfCheetah s1's medium: 20000 transitions)
+    assert s["transitions"] == 20000 and "| hc-s1 | 20,000 |" in table
+    assert all(row.count("|") == 13 for row in table.splitlines())  # 12
+    assert "| hc-s1 | – |" in stats_table({"hc-s1": dict(s, transitions=None)})
     flagged = _low_medium_lines({"hc-s1": dict(s, kind="medium")})
     assert want < 0.2 and flagged and "hc-s1" in flagged[0]
     assert _low_medium_lines({"hc-s1": dict(s, kind="random")}) == []

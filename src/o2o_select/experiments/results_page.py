@@ -92,12 +92,15 @@ def bank_stats(bank: CurveBank) -> dict[str, Any]:
     delta = (tail - v[:, 0]) / scale
     ope = np.array([c.ope for c in bank.candidates])
     pick = int(np.argmax(ope))
+    made = (bank.extra.get("provenance") or {}).get("dataset") or {}
     return {
         "behavior_value": bank.behavior_value,
         "random_value": bank.random_value,
         "best_v0": float(v[:, 0].max()),
         "oracle": float(v.max()),
         "dataset_position": dataset_position(bank.behavior_value, bank.random_value, v.max()),
+        # |D|, as the dataset stage recorded it (a bank made elsewhere may not say)
+        "transitions": made.get("transitions"),
         "best_final": float(v[:, -1].max()),
         "ope_pick_v0": float(v[pick, 0]),
         "ope_pick_final": float(v[pick, -1]),
@@ -133,18 +136,23 @@ def _f(x: float) -> str:
     return "–" if x != x else f"{x:.1f}"
 
 
+def _count(n: Any) -> str:
+    return f"{n:,}" if isinstance(n, int) and not isinstance(n, bool) else "–"
+
+
 def stats_table(stats: dict[str, dict[str, Any]]) -> str:
     """Markdown: one row per bank."""
     head = (
-        "| bank | v_B | random | v_B's position | Best v_0 | oracle v* | best v_J "
+        "| bank | transitions | v_B | random | v_B's position | Best v_0 | oracle v* | best v_J "
         "| OPE pick v_0 → v_J | improve / stagnate / collapse | ρ(OPE, v_0) | ρ(OPE, v_J) |\n|"
         + "---|"
-        * 11
+        * 12
     )
     rows = [head]
     for name, s in stats.items():
         rows.append(
-            f"| {name} | {_f(s['behavior_value'])} | {_f(s['random_value'])} "
+            f"| {name} | {_count(s.get('transitions'))} | {_f(s['behavior_value'])} "
+            f"| {_f(s['random_value'])} "
             f"| {_pct(s['dataset_position'])} | {_f(s['best_v0'])} "
             f"| {_f(s['oracle'])} | {_f(s['best_final'])} | {_f(s['ope_pick_v0'])} → "
             f"{_f(s['ope_pick_final'])} | {s['improve']} / {s['stagnate']} / {s['collapse']} "
@@ -911,7 +919,8 @@ def _bank_lines(stats: dict[str, dict[str, Any]]) -> list[str]:
         "",
         "Improve / stagnate / collapse: the mean of the last 4 checkpoints against j = 0, "
         f"beyond ±{TREND_BAND:.0%} of (v* − random). ρ: Spearman rank correlation of the "
-        "OPE estimate with the true value. v_B's position: (v_B − random) / (v* − random), where "
+        "OPE estimate with the true value. Transitions: the dataset's size |D|. "
+        "v_B's position: (v_B − random) / (v* − random), where "
         "the dataset's behaviour lies between the random policy (0 %) and the best checkpoint "
         "of the bank (100 %).",
         "",
