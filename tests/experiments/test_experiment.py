@@ -5,6 +5,7 @@ from __future__ import annotations
 import gzip
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -261,6 +262,18 @@ def _run(args: list[str], timeout: float = 600) -> subprocess.CompletedProcess[s
     return subprocess.run([*O2O, *args], capture_output=True, text=True, timeout=timeout, cwd=ROOT)
 
 
+# The kill-and-resume tests build one of tiny.toml's two pairs (its 8 candidates still give a
+# mid-stage point to kill at) and compare it with that pair's bank from the full build.
+ONE_PAIR = ["--only", "Pendulum-v1:random:0"]
+
+
+def _one_pair(values: dict[str, Any]) -> dict[str, Any]:
+    picked = {k: v for k, v in values.items() if k == "Pendulum-v1-random-s0.json.gz"}
+    if len(picked) != 1:
+        raise KeyError(f"the full build has no Pendulum-v1-random-s0 bank: {sorted(values)}")
+    return picked
+
+
 def _bank_values(folder: Path) -> dict[str, Any]:
     """Every bank's candidates (names, OPE, episodes, probes) without provenance."""
     out = {}
@@ -402,8 +415,10 @@ def test_new_replay_setting_reruns_only_replay_and_corrupt_bank_is_rebuilt(
 @pytest.mark.slow
 def test_killed_experiment_resumes_to_the_same_banks(tiny_run: Path, tmp_path: Path) -> None:
     out = tmp_path / "exp"
+    # One pair of the two: every stage still runs (and is killed inside the sweep), at half cost.
+    cmd = [*O2O, "experiment", str(TINY), "--out", str(out), "--workers", "1", "-q", *ONE_PAIR]
     proc = subprocess.Popen(
-        [*O2O, "experiment", str(TINY), "--out", str(out), "--workers", "1", "-q"],
+        cmd,
         cwd=ROOT,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
@@ -418,9 +433,9 @@ def test_killed_experiment_resumes_to_the_same_banks(tiny_run: Path, tmp_path: P
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     assert not list(out.glob("banks/*/bank.json.gz"))
-    r = _run(["experiment", str(TINY), "--out", str(out), "--workers", "1", "-q"])
+    r = _run(["experiment", str(TINY), "--out", str(out), "--workers", "1", "-q", *ONE_PAIR])
     assert r.returncode == 0, r.stderr[-2000:]
-    assert _bank_values(out) == _bank_values(tiny_run)
+    assert _bank_values(out) == _one_pair(_bank_values(tiny_run))
 
 
 # -- two-node Ray -------------------------------------------------------------------------------
@@ -497,6 +512,9 @@ def test_two_node_ray_cluster_survives_a_lost_node(tiny_run: Path, tmp_path: Pat
         raylet = [p for p in second if "raylet" in _procs().get(p, (0, ""))[1].split(" ")[0]]
         assert len(raylet) == 1, second
         out = tmp_path / "exp"
+        # Stages are content-keyed: the dataset is taken over from the reference build, so the
+        # cluster spends its time on the stages a node is lost in (pretraining, OPE, sweep).
+        shutil.copytree(tiny_run / "datasets", out / "datasets")
         proc = subprocess.Popen(
             [
                 *O2O,
@@ -507,6 +525,7 @@ def test_two_node_ray_cluster_survives_a_lost_node(tiny_run: Path, tmp_path: Pat
                 "--ray-address",
                 f"127.0.0.1:{port}",
                 "-q",
+                *ONE_PAIR,
             ],
             cwd=ROOT,
             env=env,
@@ -524,7 +543,7 @@ def test_two_node_ray_cluster_survives_a_lost_node(tiny_run: Path, tmp_path: Pat
         os.kill(raylet[0], signal.SIGKILL)  # the second node is gone, with its workers
         _, err = proc.communicate(timeout=900)
         assert proc.returncode == 0, err[-3000:]
-        assert _bank_values(out) == _bank_values(tiny_run)
+        assert _bank_values(out) == _one_pair(_bank_values(tiny_run))
     finally:
         # Stop exactly what we started (`ray stop` would end every Ray on the machine).
         for p in _tree(ours | {p for p, (_, cmd) in _procs().items() if str(temp) in cmd}):
