@@ -217,8 +217,10 @@ def run_graph(
     room, latest stage first (so a cluster builds many pairs at the same time,
     and a pair's bank is written as soon as its sweeps are done); a task whose
     worker or node dies is retried (``max_retries``) -- the tasks are
-    idempotent and resume from what they wrote.  A failed task (a user error)
-    fails its dependents only; the others run on.  ``stages`` orders the
+    idempotent and resume from what they wrote.  A graph of one task with no
+    cluster address runs in this process, single-threaded as a worker runs it
+    (starting a local Ray would cost more than many tasks).  A failed task (a
+    user error) fails its dependents only; the others run on.  ``stages`` orders the
     stages, earliest first (default: the order they first appear in
     ``tasks``, which misleads when an early stage of the first pair is done).
     ``progress``: a status line per finished task (default: when the
