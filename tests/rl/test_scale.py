@@ -101,6 +101,13 @@ def test_user_error_in_task_is_reraised(
             )
 
 
+def _passes_without_ray(code: str) -> None:
+    """``code`` runs in a fresh interpreter, its asserts hold, and it never imported Ray."""
+    code += "import sys\nassert 'ray' not in sys.modules, 'ray was imported'\n"
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+
+
 def test_one_worker_never_imports_ray() -> None:
     code = (
         "import sys\n"
@@ -109,10 +116,8 @@ def test_one_worker_never_imports_ray() -> None:
         "assert map_tasks(dict, kw, ScaleConfig(workers=1), progress=False) == kw\n"
         "assert map_tasks(dict, kw[:1], ScaleConfig(workers=4), progress=False) == kw[:1]\n"
         "assert map_tasks(dict, [], ScaleConfig(workers=4)) == []\n"
-        "assert 'ray' not in sys.modules, 'ray was imported'\n"
     )
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
-    assert r.returncode == 0, r.stderr
+    _passes_without_ray(code)
 
 
 def test_a_lone_graph_task_runs_here_single_threaded_without_ray() -> None:
@@ -133,10 +138,8 @@ def test_a_lone_graph_task_runs_here_single_threaded_without_ray() -> None:
         "                progress=False)\n"
         "assert res.failed == {'b': 'refused'}, res\n"
         "assert torch.get_num_threads() == 2\n"
-        "assert 'ray' not in sys.modules, 'ray was imported'\n"
     )
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
-    assert r.returncode == 0, r.stderr
+    _passes_without_ray(code)
 
 
 _LISTENERS = r"""
