@@ -7,6 +7,8 @@
 #   bash benchmarks/suite_v2.sh [RUN_DIR] [REPORT_DIR] [SEEDS]     (~1 CPU-h per pair, plus a
 #   behaviour SAC per env and seed: `o2o experiment configs/small.toml --plan` says how much)
 # Each finished pair's dataset and pretrained pool go to REPORT/kept (o2o experiment --keep).
+# A pair whose bank is already in REPORT/banks is skipped (run folders do not outlive a machine,
+# the report does; FORCE=1 rebuilds it). A build made elsewhere lands with suite_v2_land.sh.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 RUN=${1:-runs/suite-v2}
@@ -21,6 +23,10 @@ KINDS="random medium-replay medium-expert medium"
 for seed in $SEEDS; do
   for env in $ENVS; do
     for kind in $KINDS; do
+      if [ -z "${FORCE:-}" ] && [ -f "$REPORT/banks/$env-$kind-s$seed.json.gz" ]; then
+        echo "[suite-v2] $env:$kind:$seed: its bank is in $REPORT/banks; skipped" >&2
+        continue
+      fi
       "$O2O" experiment "$CFG" --out "$RUN" --workers 2 --only "$env:$kind:$seed" \
         --report "$REPORT" --keep "$REPORT/kept" \
         || echo "[suite-v2] $env:$kind:$seed failed; going on" >&2

@@ -1,0 +1,40 @@
+#!/usr/bin/env bash
+# Land banks built elsewhere into benchmarks/suite-v2: copy each bank, its figure and its kept
+# dataset and pool from a build's report folder, merge what they cost into compute.json, then
+# remake the page, tables and sensitivity from the banks here (no run folder: --report-only).
+#   bash benchmarks/suite_v2_land.sh BUILD_REPORT LABEL [LABEL ...]
+# LABEL is ENV-KIND-sSEED, e.g. HopperBulletEnv-v0-medium-s1 (the bank's file name).
+# BUILD_REPORT is the --report folder of a build (benchmarks/suite_v2.sh's second argument).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+[ $# -ge 2 ] || { echo "usage: $0 BUILD_REPORT LABEL [LABEL ...]" >&2; exit 2; }
+SRC=$1; shift
+DST=benchmarks/suite-v2
+O2O=${O2O:-.venv/bin/o2o}
+PY=${PY:-.venv/bin/python}
+export OMP_NUM_THREADS=1
+for label in "$@"; do
+  for f in "banks/$label.json.gz" "figures/$label.png" "kept/$label/kept.json"; do
+    [ -f "$SRC/$f" ] || { echo "land: $SRC/$f: missing (is $label finished there?)" >&2; exit 1; }
+  done
+done
+for label in "$@"; do
+  cp "$SRC/banks/$label.json.gz" "$DST/banks/"
+  cp "$SRC/figures/$label.png" "$DST/figures/"
+  rm -rf "$DST/kept/$label"
+  cp -r "$SRC/kept/$label" "$DST/kept/"
+done
+# compute.json maps bank keys to measured cost; the build's copy holds the new banks' entries.
+"$PY" - "$SRC/compute.json" "$DST/compute.json" <<'PY'
+import json
+import sys
+from pathlib import Path
+
+from o2o_select.experiments.measured import load_compute, merge_compute
+
+src, dst = (Path(a) for a in sys.argv[1:])
+dst.write_text(json.dumps(merge_compute(load_compute(dst), load_compute(src)), indent=1) + "\n")
+PY
+empty=$(mktemp -d)
+trap 'rm -rf "$empty"' EXIT
+"$O2O" experiment configs/small.toml --out "$empty" --report-only --report "$DST" --quiet
