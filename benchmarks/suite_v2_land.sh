@@ -24,16 +24,28 @@ for label in "$@"; do
   rm -rf "$DST/kept/$label"
   cp -r "$SRC/kept/$label" "$DST/kept/"
 done
-# compute.json maps bank keys to measured cost; the build's copy holds the new banks' entries.
-"$PY" - "$SRC/compute.json" "$DST/compute.json" <<'PY'
+# compute.json maps bank labels to measured cost: take the landed banks' entries (and their
+# datasets') from the build's copy, nothing else it holds.
+"$PY" - "$SRC/compute.json" "$DST/compute.json" "$@" <<'PY'
 import json
+import re
 import sys
 from pathlib import Path
 
 from o2o_select.experiments.measured import load_compute, merge_compute
 
-src, dst = (Path(a) for a in sys.argv[1:])
-dst.write_text(json.dumps(merge_compute(load_compute(dst), load_compute(src)), indent=1) + "\n")
+src, dst = (Path(a) for a in sys.argv[1:3])
+labels = sys.argv[3:]
+built = load_compute(src)
+missing = [x for x in labels if x not in built["pairs"]]
+if missing:
+    sys.exit(f"land: {src}: pairs.{missing[0]}: no measured cost for this bank")
+datasets = {re.sub(r"-[a-z-]+-s(\d+)$", r" s\1", x) for x in labels}  # ENV-KIND-sN -> "ENV sN"
+fresh = {
+    "pairs": {x: built["pairs"][x] for x in labels},
+    "datasets": {k: v for k, v in built["datasets"].items() if k in datasets},
+}
+dst.write_text(json.dumps(merge_compute(load_compute(dst), fresh), indent=1) + "\n")
 PY
 empty=$(mktemp -d)
 trap 'rm -rf "$empty"' EXIT
