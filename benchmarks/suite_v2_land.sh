@@ -6,9 +6,10 @@
 # LABEL is ENV-KIND-sSEED, e.g. HopperBulletEnv-v0-medium-s1 (the bank's file name).
 # BUILD_REPORT is the --report folder of a build (benchmarks/suite_v2.sh's second argument).
 set -euo pipefail
-cd "$(dirname "$0")/.."
 [ $# -ge 2 ] || { echo "usage: $0 BUILD_REPORT LABEL [LABEL ...]" >&2; exit 2; }
-SRC=$1; shift
+[ -d "$1" ] || { echo "land: $1: no such report folder" >&2; exit 1; }
+SRC=$(cd "$1" && pwd); shift
+cd "$(dirname "$0")/.."
 DST=benchmarks/suite-v2
 O2O=${O2O:-.venv/bin/o2o}
 PY=${PY:-.venv/bin/python}
@@ -18,12 +19,6 @@ for label in "$@"; do
     [ -f "$SRC/$f" ] || { echo "land: $SRC/$f: missing (is $label finished there?)" >&2; exit 1; }
   done
 done
-for label in "$@"; do
-  cp "$SRC/banks/$label.json.gz" "$DST/banks/"
-  cp "$SRC/figures/$label.png" "$DST/figures/"
-  rm -rf "$DST/kept/$label"
-  cp -r "$SRC/kept/$label" "$DST/kept/"
-done
 # compute.json maps bank labels to measured cost: take the landed banks' entries (and their
 # datasets') from the build's copy, nothing else it holds.
 "$PY" - "$SRC/compute.json" "$DST/compute.json" "$@" <<'PY'
@@ -32,11 +27,15 @@ import re
 import sys
 from pathlib import Path
 
+from o2o_select.core.errors import O2OError
 from o2o_select.experiments.measured import load_compute, merge_compute
 
 src, dst = (Path(a) for a in sys.argv[1:3])
 labels = sys.argv[3:]
-built = load_compute(src)
+try:
+    built, kept = load_compute(src), load_compute(dst)
+except O2OError as e:  # one line naming the file and field, not a traceback
+    sys.exit(f"land: {e}")
 missing = [x for x in labels if x not in built["pairs"]]
 if missing:
     sys.exit(f"land: {src}: pairs.{missing[0]}: no measured cost for this bank")
@@ -45,8 +44,14 @@ fresh = {
     "pairs": {x: built["pairs"][x] for x in labels},
     "datasets": {k: v for k, v in built["datasets"].items() if k in datasets},
 }
-dst.write_text(json.dumps(merge_compute(load_compute(dst), fresh), indent=1) + "\n")
+dst.write_text(json.dumps(merge_compute(kept, fresh), indent=1) + "\n")
 PY
+for label in "$@"; do
+  cp "$SRC/banks/$label.json.gz" "$DST/banks/"
+  cp "$SRC/figures/$label.png" "$DST/figures/"
+  rm -rf "$DST/kept/$label"
+  cp -r "$SRC/kept/$label" "$DST/kept/"
+done
 empty=$(mktemp -d)
 trap 'rm -rf "$empty"' EXIT
 "$O2O" experiment configs/small.toml --out "$empty" --report-only --report "$DST" --quiet
