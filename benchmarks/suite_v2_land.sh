@@ -15,6 +15,8 @@ O2O=${O2O:-.venv/bin/o2o}
 PY=${PY:-.venv/bin/python}
 export OMP_NUM_THREADS=1
 for label in "$@"; do
+  [[ $label =~ ^[A-Za-z0-9.]+-v[0-9]+-[a-z-]+-s[0-9]+$ ]] ||
+    { echo "land: $label: not a bank label (ENV-KIND-sSEED)" >&2; exit 2; }
   for f in "banks/$label.json.gz" "figures/$label.png" "kept/$label/kept.json"; do
     [ -f "$SRC/$f" ] || { echo "land: $SRC/$f: missing (is $label finished there?)" >&2; exit 1; }
   done
