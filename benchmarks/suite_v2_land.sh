@@ -15,33 +15,36 @@ O2O=${O2O:-.venv/bin/o2o}
 PY=${PY:-.venv/bin/python}
 export OMP_NUM_THREADS=1
 for label in "$@"; do
-  [[ $label =~ ^[A-Za-z0-9.]+-v[0-9]+-[a-z-]+-s[0-9]+$ ]] ||
-    { echo "land: $label: not a bank label (ENV-KIND-sSEED)" >&2; exit 2; }
   for f in "banks/$label.json.gz" "figures/$label.png" "kept/$label/kept.json"; do
     [ -f "$SRC/$f" ] || { echo "land: $SRC/$f: missing (is $label finished there?)" >&2; exit 1; }
   done
 done
+# Each label must be a pair of the suite's config (so no other path reaches the rm -rf below).
 # compute.json maps bank labels to measured cost: take the landed banks' entries (and their
 # datasets') from the build's copy, nothing else it holds.
-"$PY" - "$SRC/compute.json" "$DST/compute.json" "$@" <<'PY'
+"$PY" - configs/small.toml "$SRC/compute.json" "$DST/compute.json" "$@" <<'PY'
 import json
-import re
 import sys
 from pathlib import Path
 
 from o2o_select.core.errors import O2OError
-from o2o_select.experiments.measured import load_compute, merge_compute
+from o2o_select.experiments.expconfig import load_config
+from o2o_select.experiments.measured import dataset_entry, load_compute, merge_compute
+from o2o_select.experiments.pipeline import select_pairs
 
-src, dst = (Path(a) for a in sys.argv[1:3])
-labels = sys.argv[3:]
+cfg_path, src, dst = (Path(a) for a in sys.argv[1:4])
+labels = sys.argv[4:]
 try:
+    suite = {p.label: p for p in select_pairs(load_config(cfg_path), None)}
     built, kept = load_compute(src), load_compute(dst)
 except O2OError as e:  # one line naming the file and field, not a traceback
     sys.exit(f"land: {e}")
-missing = [x for x in labels if x not in built["pairs"]]
-if missing:
-    sys.exit(f"land: {src}: pairs.{missing[0]}: no measured cost for this bank")
-datasets = {re.sub(r"-[a-z-]+-s(\d+)$", r" s\1", x) for x in labels}  # ENV-KIND-sN -> "ENV sN"
+for x in labels:
+    if x not in suite:
+        sys.exit(f"land: {x}: not a bank of {cfg_path} (ENV-KIND-sSEED)")
+    if x not in built["pairs"]:
+        sys.exit(f"land: {src}: pairs.{x}: no measured cost for this bank")
+datasets = {dataset_entry(suite[x].env, suite[x].seed) for x in labels}
 fresh = {
     "pairs": {x: built["pairs"][x] for x in labels},
     "datasets": {k: v for k, v in built["datasets"].items() if k in datasets},

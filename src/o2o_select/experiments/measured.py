@@ -107,6 +107,11 @@ COMPUTE_FORMAT = "o2o-compute/1"
 COMPUTE_STAGES = ("pretrain", "ope", "sweep", "assemble")
 
 
+def dataset_entry(env: str, seed: int) -> str:
+    """The key of an (env, seed)'s dataset in a compute record's ``datasets``."""
+    return f"{env} s{seed}"
+
+
 def spent_to_json(s: Spent) -> dict[str, Any]:
     """``s`` as a JSON object."""
     return {"cpu_s": s.cpu_s, "wall_s": s.wall_s, "timed": s.timed, "tasks": s.tasks}
@@ -145,7 +150,7 @@ def measured_compute(
     for env, seed in sorted({(p.env, p.seed) for p in pairs}):
         d = dataset_spent(root, cfg, env, seed)
         if d.tasks:
-            out["datasets"][f"{env} s{seed}"] = spent_to_json(d)
+            out["datasets"][dataset_entry(env, seed)] = spent_to_json(d)
     return out
 
 
@@ -220,10 +225,11 @@ def compute_lines(
     data = Spent()
     dl = ["| datasets (env, seed) | CPU hours |", "|---|---|"]
     for env, seed in sorted({(p.env, p.seed) for p in pairs}):
-        got = record["datasets"].get(f"{env} s{seed}")
-        d = spent_from_json(got, f"datasets.{env} s{seed}") if got is not None else Spent()
+        name = dataset_entry(env, seed)
+        got = record["datasets"].get(name)
+        d = spent_from_json(got, f"datasets.{name}") if got is not None else Spent()
         data = data + d
-        dl.append(f"| {env} s{seed} | {_h(d) if got is not None else 'not recorded'} |")
+        dl.append(f"| {name} | {_h(d) if got is not None else 'not recorded'} |")
     everything = total + data
     return [
         "## Compute",
