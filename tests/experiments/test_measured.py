@@ -192,3 +192,14 @@ def test_the_page_projects_every_planned_pair_not_only_the_built_ones() -> None:
     assert "B has no fully timed bank" in every
     more = "\n".join(compute_lines(record, {built: "k"}, planned=[*planned, Pair("C", "k1", 0)]))
     assert "B, C have no fully timed bank and borrow the measured envs' mean." in more
+
+
+def test_dataset_env_inverts_dataset_entry_and_names_a_bad_key() -> None:
+    from o2o_select.core.errors import O2OError
+    from o2o_select.experiments.measured import dataset_entry, dataset_env
+
+    for env, seed in [("HopperBulletEnv-v0", 0), ("My Env s", 12)]:
+        assert dataset_env(dataset_entry(env, seed)) == env
+    for bad in ["HopperBulletEnv-v0", "HopperBulletEnv-v0 sx", " s1", "Hopper s"]:
+        with pytest.raises(O2OError, match="is not 'ENV sSEED'"):
+            dataset_env(bad)

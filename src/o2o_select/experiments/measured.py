@@ -112,6 +112,20 @@ def dataset_entry(env: str, seed: int) -> str:
     return f"{env} s{seed}"
 
 
+def dataset_env(key: str) -> str:
+    """The env of dataset key ``key``: the inverse of :func:`dataset_entry` on its env.
+
+    Raises
+    ------
+    O2OError
+        When ``key`` is not ``"ENV sSEED"`` with an integer seed.
+    """
+    env, sep, seed = key.rpartition(" s")
+    if not sep or not env or not seed.isdigit():
+        raise O2OError(f"datasets: key {key!r} is not 'ENV sSEED'")
+    return env
+
+
 def spent_to_json(s: Spent) -> dict[str, Any]:
     """``s`` as a JSON object."""
     return {"cpu_s": s.cpu_s, "wall_s": s.wall_s, "timed": s.timed, "tasks": s.tasks}
@@ -297,7 +311,7 @@ def project(record: dict[str, Any], pairs: Collection[Pair], seeds: int = 4) -> 
     for name, d in record["datasets"].items():
         sp = spent_from_json(d, name)
         if sp.tasks and sp.timed == sp.tasks:
-            ds_env.setdefault(name.rsplit(" s", 1)[0], []).append(sp.cpu_s / 3600)
+            ds_env.setdefault(dataset_env(name), []).append(sp.cpu_s / 3600)
     every = [h for hs in per_env.values() for h in hs]
     every_ds = [h for hs in ds_env.values() for h in hs] or [0.0]
     kinds: dict[str, set[str]] = {}
